@@ -1,0 +1,71 @@
+# The paper's method, stage by stage, with the paper's values as defaults
+# (Sect. 3: features and self-calibrated stereo; Sect. 4: highlights, colour, luminance;
+# Sect. 5: rendering). Every param a node does not list keeps its implementation's default;
+# `starfx list` names the implementations.
+description: Star-effect simulation after the paper, depth-aware star sizes
+nodes:
+  features:
+    stage: features
+    impl: orb
+    inputs: [base, match]
+    params:
+      n_features: 5000
+      fast_threshold: 20
+  calibration:
+    stage: calibration
+    impl: hartley
+    inputs: [base, match, features]
+    params:
+      ratio: 0.8                # Eq. 3: T_distance
+      cross_x_fraction: 0.15    # Eq. 3: T_cross,x = 0.15 * N_cols
+      cross_y_fraction: 0.01    # Eq. 3: T_cross,y = 0.01 * N_rows
+      ransac_threshold_px: 1.0
+  disparity:
+    stage: disparity
+    impl: sgbm
+    inputs: [base, match, calibration]
+    params:
+      block_size: 5
+  filtering:
+    stage: filtering
+    impl: joint-bilateral
+    inputs: [base, disparity]
+    params:
+      diameter_px: 9
+      sigma_color: 25.0
+      sigma_space_px: 9.0
+  highlights:
+    stage: highlights
+    impl: paper
+    inputs: [base]
+    params:
+      clip_level: 1.0           # Eq. 4: R = G = B = G_max
+      max_aspect: 1.5           # Eq. 5: lambda_S < 1.5
+      min_radius_px: 2.0        # Eq. 5: 2 < R_S
+      max_radius_fraction: 0.03 # Eq. 5: R_S < 0.03 * N_cols
+  color:
+    stage: color
+    impl: paper
+    inputs: [base, highlights]
+    params:
+      neighbourhood_factor: 1.5 # Eq. 8: disc of radius 1.5 * R_S
+  luminance:
+    stage: luminance
+    impl: paper
+    inputs: [highlights, color, filtering]
+    params:
+      c_intensity: 1.0          # Eq. 11: C_intensity
+      color_weights: {red: 0.3, yellow: 1.0, green: 0.4, others: 0.2}   # Eq. 9
+      hue_classes:              # Eq. 10: [class, from_deg, to_deg)
+        - [red, 0.0, 30.0]
+        - [yellow, 30.0, 75.0]
+        - [green, 75.0, 165.0]
+        - [red, 330.0, 360.0]
+  render:
+    stage: render
+    impl: eq12
+    inputs: [base, highlights, color, luminance]
+    params:
+      texture: aperture-6
+      size_fraction: 0.25
+      strength: 1.0

@@ -1,0 +1,3 @@
+from starfx.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""The engine: graph, cache, runner and image IO; the only code that touches disk."""

@@ -1,0 +1,74 @@
+"""How each kind of node output is stored: images and maps through OpenImageIO, the rest as files.
+
+| kind    | value                                  | file                                  |
+|---------|----------------------------------------|---------------------------------------|
+| image   | (H, W, C) uint8 / uint16 / float32     | PNG for integers, EXR for float       |
+| map     | (H, W) float32, NaN = unknown          | single-channel float32 EXR            |
+| preview | (H, W, 3) uint8, for a person          | PNG                                   |
+| table   | JSON-able dicts and lists              | JSON                                  |
+| array   | any numpy array                        | .npy                                  |
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from starfx.engine.imageio import read_image, write_image
+
+
+def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
+    """Write ``value`` of ``kind`` into ``directory``; return the file's path."""
+    if kind == "image":
+        value = np.asarray(value)
+        suffix = ".exr" if value.dtype == np.float32 else ".png"
+        path = directory / f"{name}{suffix}"
+        write_image(path, value)
+    elif kind == "map":
+        path = directory / f"{name}.exr"
+        write_image(path, np.asarray(value, dtype=np.float32))
+    elif kind == "preview":
+        path = directory / f"{name}.png"
+        write_image(path, np.asarray(value, dtype=np.uint8))
+    elif kind == "table":
+        path = directory / f"{name}.json"
+        path.write_text(json.dumps(to_json(value), indent=1, sort_keys=True))
+    elif kind == "array":
+        path = directory / f"{name}.npy"
+        np.save(path, np.asarray(value), allow_pickle=False)
+    else:
+        raise ValueError(f"unknown artifact kind {kind!r}")
+    return path
+
+
+def read_artifact(path: Path, kind: str) -> Any:
+    if kind in ("image", "preview"):
+        return read_image(path).pixels
+    if kind == "map":
+        return read_image(path).pixels[:, :, 0]
+    if kind == "table":
+        return json.loads(path.read_text())
+    if kind == "array":
+        return np.load(path, allow_pickle=False)
+    raise ValueError(f"unknown artifact kind {kind!r}")
+
+
+def to_json(value: Any) -> Any:
+    """Plain JSON values from numpy scalars and arrays; non-finite floats become null."""
+    if isinstance(value, dict):
+        return {str(k): to_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_json(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer, int)):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    return value

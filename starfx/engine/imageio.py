@@ -1,0 +1,102 @@
+"""The one image reader and writer: OpenImageIO, with atomic writes.
+
+Every pixel array in starfx is (H, W, C). OpenImageIO's Python binding scrambles a 2-D (H, W)
+array handed to ``ImageOutput.write_image`` without any error, so a single-channel map is always
+given a channel axis before it is written.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+from starfx.errors import InputError
+
+# mkstemp makes owner-only files; a finished image gets the permissions the user's umask asks for.
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+_NATIVE_DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float": np.float32}
+_TYPEDESCS = {
+    np.dtype(np.uint8): "uint8",
+    np.dtype(np.uint16): "uint16",
+    np.dtype(np.float32): "float",
+}
+
+
+@dataclass(frozen=True)
+class ImageFile:
+    """Decoded pixels plus the metadata to write an image back in the same style."""
+
+    pixels: np.ndarray  # (H, W, C) uint8, uint16 or float32
+    attributes: dict[str, object] = field(default_factory=dict)
+
+
+def read_image(path: Path) -> ImageFile:
+    """Read any format OpenImageIO knows; 8/16-bit stay integer, everything else becomes float32."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: file is empty")
+    image_input = oiio.ImageInput.open(str(path))
+    if image_input is None:
+        raise InputError(f"{path}: not a readable image ({_last_oiio_error()})")
+    try:
+        spec = image_input.spec()
+        dtype = _NATIVE_DTYPES.get(str(spec.format), np.float32)
+        pixels = image_input.read_image(0, 0, 0, spec.nchannels, _TYPEDESCS[np.dtype(dtype)])
+        if pixels is None or image_input.has_error:
+            raise InputError(f"{path}: image data is damaged ({_last_oiio_error(image_input)})")
+        attributes = {a.name: a.value for a in spec.extra_attribs}
+    finally:
+        image_input.close()
+    pixels = np.asarray(pixels, dtype=dtype)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, np.newaxis]
+    return ImageFile(pixels=pixels, attributes=attributes)
+
+
+def write_image(
+    path: Path, pixels: np.ndarray, attributes: dict[str, object] | None = None
+) -> None:
+    """Write (H, W), (H, W, C) pixels atomically: a temp file beside ``path``, then a rename."""
+    path = Path(path)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, np.newaxis]
+    pixels = np.ascontiguousarray(pixels)
+    height, width, channels = pixels.shape
+    if pixels.dtype not in _TYPEDESCS:
+        raise TypeError(f"{path}: cannot write {pixels.dtype} pixels")
+    spec = oiio.ImageSpec(width, height, channels, _TYPEDESCS[pixels.dtype])
+    for name, value in (attributes or {}).items():
+        if not name.startswith("oiio:"):
+            spec.attribute(name, value)
+    if path.suffix.lower() == ".exr":
+        spec.attribute("compression", "zip")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, temp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        image_output = oiio.ImageOutput.create(temp_name)
+        if image_output is None:
+            raise OSError(f"{path}: cannot write this format ({_last_oiio_error()})")
+        try:
+            if not image_output.open(temp_name, spec) or not image_output.write_image(pixels):
+                raise OSError(f"{path}: write failed ({_last_oiio_error(image_output)})")
+        finally:
+            image_output.close()
+        os.chmod(temp_name, 0o666 & ~_UMASK)
+        os.replace(temp_name, path)
+    except BaseException:
+        Path(temp_name).unlink(missing_ok=True)
+        raise
+
+
+def _last_oiio_error(handle: object | None = None) -> str:
+    message = (handle.geterror() if handle is not None else "") or oiio.geterror()
+    return " ".join(message.split()) or "unknown error"

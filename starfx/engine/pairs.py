@@ -1,0 +1,92 @@
+"""Finding stereo pairs in the folders and files a user names.
+
+A pair is ``NAME_L.ext`` + ``NAME_R.ext`` (also ``_left``/``_right``, ``_base``/``_match``, any
+case), or a folder holding exactly two images (sorted by name, the first is the base).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from starfx.errors import ConfigError
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp", ".webp", ".hdr"}
+_SIDE = re.compile(r"^(?P<name>.+?)[_-](?P<side>l|r|left|right|base|match)$", re.IGNORECASE)
+_BASE_SIDES = {"l", "left", "base"}
+
+
+@dataclass(frozen=True)
+class Pair:
+    name: str
+    base: Path
+    match: Path
+
+
+@dataclass(frozen=True)
+class Discovery:
+    pairs: list[Pair]
+    unpaired: list[Path]  # images that pair with nothing, reported and skipped
+
+
+def is_image(path: Path) -> bool:
+    return (
+        path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES and not path.name.startswith(".")
+    )
+
+
+def discover_pairs(inputs: list[Path]) -> Discovery:
+    """Pairs from folders and files; a missing path or an input with no pair is a ConfigError."""
+    loose_images: list[Path] = []
+    pairs: list[Pair] = []
+    for given in inputs:
+        path = Path(given)
+        if not path.exists():
+            raise ConfigError(f"{path}: no such file or folder")
+        if path.is_file():
+            if not is_image(path):
+                raise ConfigError(
+                    f"{path}: not an image file ({', '.join(sorted(IMAGE_SUFFIXES))})"
+                )
+            loose_images.append(path)
+            continue
+        images = sorted(child for child in path.iterdir() if is_image(child))
+        loose_images.extend(images)
+        for folder in sorted(child for child in path.iterdir() if child.is_dir()):
+            folder_images = sorted(child for child in folder.iterdir() if is_image(child))
+            if len(folder_images) == 2 and not _by_suffix(folder_images)[0]:
+                pairs.append(Pair(folder.name, folder_images[0], folder_images[1]))
+            else:
+                loose_images.extend(folder_images)
+    suffix_pairs, unpaired = _by_suffix(loose_images)
+    pairs.extend(suffix_pairs)
+    names = [pair.name for pair in pairs]
+    clashes = sorted({name for name in names if names.count(name) > 1})
+    if clashes:
+        raise ConfigError(
+            f"two pairs share the name {clashes[0]!r}: rename one, outputs would collide"
+        )
+    if not pairs:
+        shown = ", ".join(str(p) for p in inputs)
+        raise ConfigError(f"{shown}: no stereo pairs found (expected NAME_L/NAME_R images)")
+    return Discovery(sorted(pairs, key=lambda pair: pair.name), sorted(set(unpaired)))
+
+
+def _by_suffix(images: list[Path]) -> tuple[list[Pair], list[Path]]:
+    sides: dict[tuple[Path, str], dict[bool, list[Path]]] = {}
+    unpaired: list[Path] = []
+    for image in images:
+        match = _SIDE.match(image.stem)
+        if match is None:
+            unpaired.append(image)
+            continue
+        group = sides.setdefault((image.parent, match["name"]), {True: [], False: []})
+        group[match["side"].lower() in _BASE_SIDES].append(image)
+    pairs = []
+    for (_, name), group in sides.items():
+        if len(group[True]) == 1 and len(group[False]) == 1:
+            pairs.append(Pair(name, group[True][0], group[False][0]))
+        else:
+            unpaired.extend(group[True] + group[False])
+    return pairs, unpaired

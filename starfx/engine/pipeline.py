@@ -1,0 +1,357 @@
+"""Pipelines: YAML graphs of stage nodes, validated completely before any work starts.
+
+A pipeline file::
+
+    extends: default          # optional: a shipped name or a path relative to this file
+    nodes:
+      render:
+        stage: render         # defaults to the node's name
+        impl: eq12
+        inputs: [base, highlights, color, luminance]   # or {slot: source}
+        params: {strength: 2.0}
+
+A node of an extending file overrides the node of the same name field by field; its params are
+merged into the parent's, unless it changes ``impl``, which starts from that impl's defaults.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from starfx.engine import registry
+from starfx.engine.resources import shipped_file, shipped_names, shipped_pipeline
+from starfx.errors import ConfigError
+
+_NODE_FIELDS = ("stage", "impl", "inputs", "params")
+
+
+@dataclass(frozen=True)
+class Node:
+    name: str
+    stage: str
+    impl: str
+    params: dict[str, Any]  # every param of the implementation, defaults filled in
+    inputs: dict[str, str]  # input slot -> node name or pair source
+    files: dict[str, Path]  # file param -> the file it names
+
+    @property
+    def implementation(self) -> registry.Implementation:
+        return registry.lookup(self.stage, self.impl)
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    path: Path
+    nodes: dict[str, Node]  # in topological order
+
+    def consumers(self, name: str) -> list[str]:
+        return [node.name for node in self.nodes.values() if name in node.inputs.values()]
+
+
+def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeline:
+    """Load, merge ``extends``, apply ``--set NODE.FIELD=VALUE`` overrides and validate."""
+    path = resolve_pipeline(name_or_path, relative_to=Path.cwd())
+    raw_nodes = _load_nodes(path, chain=())
+    for override in overrides:
+        _apply_override(raw_nodes, override)
+    nodes = {
+        name: _build_node(name, raw, where, path.parent) for name, (raw, where) in raw_nodes.items()
+    }
+    wheres = {name: where for name, (_, where) in raw_nodes.items()}
+    return Pipeline(path=path, nodes=_topological(nodes, wheres))
+
+
+def resolve_pipeline(name_or_path: str | Path, relative_to: Path) -> Path:
+    """A path (absolute or relative to ``relative_to``) or the name of a shipped pipeline."""
+    text = str(name_or_path)
+    candidate = Path(text) if Path(text).is_absolute() else relative_to / text
+    if candidate.is_file():
+        return candidate.resolve()
+    shipped = shipped_pipeline(text)
+    if shipped is not None:
+        return shipped
+    raise ConfigError(f"pipeline {text!r}: no such file, and no shipped pipeline of that name")
+
+
+class _LineLoader(yaml.SafeLoader):
+    """Safe YAML that remembers the line of every mapping key and refuses duplicate keys."""
+
+
+class _LinedDict(dict):
+    lines: dict[str, int]
+
+
+def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode) -> _LinedDict:
+    mapping = _LinedDict()
+    mapping.lines = {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        line = key_node.start_mark.line + 1
+        if key in mapping:
+            raise ConfigError(f"{loader.name}:{line}: duplicate key {key!r}")
+        mapping[key] = loader.construct_object(value_node, deep=True)
+        mapping.lines[key] = line
+    return mapping
+
+
+_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _read_yaml(path: Path) -> _LinedDict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path}: cannot read pipeline ({error})") from error
+    loader = _LineLoader(text)
+    loader.name = str(path)
+    try:
+        document = loader.get_single_data()
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        line = f":{mark.line + 1}" if mark else ""
+        raise ConfigError(
+            f"{path}{line}: invalid YAML: {error.problem or error.context}"
+        ) from error
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: invalid YAML: {' '.join(str(error).split())}") from error
+    finally:
+        loader.dispose()
+    if not isinstance(document, _LinedDict):
+        raise ConfigError(f"{path}: a pipeline is a mapping with a 'nodes' key")
+    return document
+
+
+_RawNodes = dict[str, tuple[dict[str, Any], str]]  # node name -> (fields, "file:line")
+
+
+def _load_nodes(path: Path, chain: tuple[Path, ...]) -> _RawNodes:
+    if path in chain:
+        raise ConfigError(f"{path}: 'extends' loops back to itself")
+    document = _read_yaml(path)
+    unknown = set(document) - {"extends", "nodes", "description"}
+    if unknown:
+        key = sorted(unknown)[0]
+        raise ConfigError(f"{path}:{document.lines[key]}: unknown top-level key {key!r}")
+    nodes: _RawNodes = {}
+    if "extends" in document:
+        where = f"{path}:{document.lines['extends']}"
+        if not isinstance(document["extends"], str):
+            raise ConfigError(f"{where}: 'extends' names one pipeline")
+        parent = resolve_pipeline(document["extends"], relative_to=path.parent)
+        nodes = _load_nodes(parent, chain + (path,))
+    declared = document.get("nodes", {})
+    if not isinstance(declared, dict):
+        raise ConfigError(f"{path}:{document.lines.get('nodes', 1)}: 'nodes' must be a mapping")
+    for name, fields in declared.items():
+        where = f"{path}:{declared.lines[name]}"
+        if not isinstance(fields, dict):
+            raise ConfigError(
+                f"{where}: node {name!r} must be a mapping of {', '.join(_NODE_FIELDS)}"
+            )
+        for field_name in fields:
+            if field_name not in _NODE_FIELDS:
+                field_where = f"{path}:{fields.lines[field_name]}"
+                raise ConfigError(f"{field_where}: node {name!r}: unknown field {field_name!r}")
+        inherited, _ = nodes.get(name, ({}, where))
+        merged = {**inherited, **fields}
+        changes_impl = "impl" in fields and fields["impl"] != inherited.get("impl")
+        if "params" in fields and isinstance(fields["params"], dict) and not changes_impl:
+            merged["params"] = {**inherited.get("params", {}), **fields["params"]}
+        elif changes_impl and "params" not in fields:
+            merged.pop("params", None)
+        nodes[name] = (merged, _field_location(path, fields, where))
+    if not nodes:
+        raise ConfigError(f"{path}: the pipeline has no nodes")
+    return nodes
+
+
+def _field_location(path: Path, fields: _LinedDict, node_where: str) -> str:
+    """Where the node's params live, for errors about params; else the node itself."""
+    if "params" in fields and isinstance(fields["params"], _LinedDict) and fields["params"]:
+        return f"{path}:{min(fields['params'].lines.values())}"
+    return node_where
+
+
+def _apply_override(nodes: _RawNodes, override: str) -> None:
+    where = f"--set {override}"
+    target, equals, text = override.partition("=")
+    node_name, dot, field_name = target.strip().partition(".")
+    if not equals or not dot or not node_name or not field_name:
+        raise ConfigError(f"{where}: expected NODE.PARAM=VALUE (or NODE.impl=NAME)")
+    if node_name not in nodes:
+        raise ConfigError(f"{where}: no node {node_name!r} (nodes: {', '.join(nodes)})")
+    try:
+        value = yaml.safe_load(text) if text.strip() else ""
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{where}: value is not a YAML scalar ({error})") from error
+    fields, _ = nodes[node_name]
+    fields = dict(fields)
+    if field_name in ("impl", "stage"):
+        if fields.get(field_name) != value:
+            fields.pop("params", None)
+        fields[field_name] = value
+    else:
+        fields["params"] = {**fields.get("params", {}), field_name: value}
+    nodes[node_name] = (fields, where)
+
+
+def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Path) -> Node:
+    stage = raw.get("stage", name)
+    impl_name = raw.get("impl")
+    if not isinstance(stage, str) or not isinstance(impl_name, str):
+        raise ConfigError(
+            f"{where}: node {name!r} needs 'impl' (and 'stage' unless named after it)"
+        )
+    try:
+        implementation = registry.lookup(stage, impl_name)
+    except ConfigError as error:
+        raise ConfigError(f"{where}: node {name!r}: {error}") from None
+    params_given = raw.get("params") or {}
+    if not isinstance(params_given, dict):
+        raise ConfigError(f"{where}: node {name!r}: 'params' must be a mapping")
+    params = dict(implementation.defaults)
+    for param, value in params_given.items():
+        if param not in implementation.defaults:
+            known = ", ".join(implementation.defaults) or "none"
+            raise ConfigError(
+                f"{where}: node {name!r}: unknown param {param!r} for {implementation.ident}"
+                f" (known: {known})"
+            )
+        params[param] = _checked(value, implementation.defaults[param], f"{name}.{param}", where)
+    inputs = _inputs(name, raw.get("inputs"), implementation, where)
+    files = {
+        param: _resolve_file(params[param], kind, where, pipeline_dir)
+        for param, kind in implementation.files.items()
+    }
+    return Node(name=name, stage=stage, impl=impl_name, params=params, inputs=inputs, files=files)
+
+
+def _resolve_file(value: str, kind: str, where: str, pipeline_dir: Path) -> Path:
+    """A path (absolute, or relative to the current folder or the pipeline's) or a shipped name."""
+    for folder in (Path.cwd(), pipeline_dir):
+        candidate = folder / Path(value).expanduser()
+        if candidate.is_file():
+            return candidate.resolve()
+    shipped = shipped_file(kind, value)
+    if shipped is None:
+        known = ", ".join(shipped_names(kind))
+        raise ConfigError(
+            f"{where}: {kind[:-1]} {value!r}: no such file and no shipped one (shipped: {known})"
+        )
+    return shipped
+
+
+def _inputs(
+    name: str, declared: Any, implementation: registry.Implementation, where: str
+) -> dict[str, str]:
+    if declared is None:
+        declared = list(implementation.inputs)
+    if isinstance(declared, list) and all(isinstance(item, str) for item in declared):
+        declared = {item: item for item in declared}
+    if not isinstance(declared, dict) or not all(isinstance(v, str) for v in declared.values()):
+        raise ConfigError(
+            f"{where}: node {name!r}: 'inputs' is a list of names or {{slot: source}}"
+        )
+    missing = [slot for slot in implementation.inputs if slot not in declared]
+    extra = [slot for slot in declared if slot not in implementation.inputs]
+    if missing or extra:
+        wanted = ", ".join(implementation.inputs)
+        problem = f"missing input {missing[0]!r}" if missing else f"unexpected input {extra[0]!r}"
+        raise ConfigError(
+            f"{where}: node {name!r}: {problem} ({implementation.ident} takes {wanted})"
+        )
+    return dict(declared)
+
+
+def _checked(value: Any, default: Any, name: str, where: str) -> Any:
+    """``value`` converted to the type of ``default``, recursively for lists and mappings."""
+    expected = type(default)
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif isinstance(default, list):
+        ok = isinstance(value, list)
+        if ok and default:
+            value = [
+                _checked_item(item, default[0], f"{name}[{i}]", where)
+                for i, item in enumerate(value)
+            ]
+    elif isinstance(default, dict):
+        ok = isinstance(value, dict)
+        if ok and default:
+            sample = next(iter(default.values()))
+            value = {
+                k: _checked(v, default.get(k, sample), f"{name}.{k}", where)
+                for k, v in value.items()
+            }
+    else:
+        ok = isinstance(value, expected)
+    if not ok:
+        shown = "null" if value is None else f"{value!r}"
+        raise ConfigError(f"{where}: param {name} must be {_type_name(default)}, got {shown}")
+    return value
+
+
+def _checked_item(item: Any, template: Any, name: str, where: str) -> Any:
+    """A list param's item; when the template is a row (a list), position by position."""
+    if not isinstance(template, list):
+        return _checked(item, template, name, where)
+    if not isinstance(item, list) or len(item) != len(template):
+        raise ConfigError(
+            f"{where}: param {name} must be a list of {len(template)} like {template}"
+        )
+    return [
+        _checked(v, t, f"{name}[{i}]", where)
+        for i, (v, t) in enumerate(zip(item, template, strict=True))
+    ]
+
+
+def _type_name(default: Any) -> str:
+    if isinstance(default, list):
+        return "a list"
+    if isinstance(default, dict):
+        return "a mapping"
+    return {bool: "true or false", float: "a number", int: "an integer", str: "a string"}.get(
+        type(default), type(default).__name__
+    )
+
+
+def _topological(nodes: dict[str, Node], wheres: dict[str, str]) -> dict[str, Node]:
+    for node in nodes.values():
+        where = f"{wheres[node.name]}: node {node.name!r}"
+        for slot, source in node.inputs.items():
+            if source in registry.PAIR_SOURCES:
+                if slot not in registry.PAIR_SOURCES:
+                    raise ConfigError(f"{where}: input {slot!r} cannot be the pair's {source}")
+                continue
+            if source not in nodes:
+                raise ConfigError(f"{where}: input {slot!r} names no node {source!r}")
+            if nodes[source].stage != slot:
+                raise ConfigError(
+                    f"{where}: input {slot!r} needs a {slot} node,"
+                    f" but {source!r} is a {nodes[source].stage} node"
+                )
+    ordered: dict[str, Node] = {}
+    remaining = dict(nodes)
+    while remaining:
+        ready = [
+            name
+            for name, node in remaining.items()
+            if all(s in ordered or s in registry.PAIR_SOURCES for s in node.inputs.values())
+        ]
+        if not ready:
+            first = min(remaining, key=lambda name: list(nodes).index(name))
+            cycle = ", ".join(sorted(remaining))
+            raise ConfigError(f"{wheres[first]}: the graph has a cycle through nodes {cycle}")
+        for name in ready:
+            ordered[name] = remaining.pop(name)
+    return ordered

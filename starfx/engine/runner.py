@@ -1,0 +1,274 @@
+"""Running a pipeline over pairs: plan keys in the parent, compute misses in joblib workers.
+
+For each pair the parent hashes the two images and derives every node's key; a pair whose nodes
+are all cached is finished in the parent (no worker is started for it), the others go to joblib.
+A node's outputs reach its consumers in memory when computed in the same run, else from the cache.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+from joblib import Parallel, delayed
+from tqdm import tqdm
+
+from starfx.engine import registry
+from starfx.engine.artifacts import to_json
+from starfx.engine.cache import Cache, Entry, file_key, node_key
+from starfx.engine.imageio import ImageFile, read_image, write_image
+from starfx.engine.pairs import Pair
+from starfx.engine.pipeline import Pipeline
+from starfx.errors import ConfigError, InputError, StarfxError
+
+# The stages whose per-highlight records, merged by index, form the manifest's "highlights".
+_RECORD_STAGES = ("highlights", "color", "luminance")
+
+
+@dataclass(frozen=True)
+class PairPlan:
+    pair: Pair
+    keys: dict[str, str]  # node name -> cache key
+    cached: dict[str, bool]  # node name -> an entry exists
+
+    @property
+    def complete(self) -> bool:
+        return all(self.cached.values())
+
+
+def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
+    keys = {"base": file_key(pair.base), "match": file_key(pair.match)}
+    for node in pipeline.nodes.values():
+        implementation = node.implementation
+        input_keys = {slot: keys[source] for slot, source in node.inputs.items()}
+        input_keys.update({f"file:{param}": file_key(path) for param, path in node.files.items()})
+        keys[node.name] = node_key(
+            implementation.ident, implementation.code_version, node.params, input_keys
+        )
+    node_keys = {name: keys[name] for name in pipeline.nodes}
+    cached = {name: cache.get(key) is not None for name, key in node_keys.items()}
+    return PairPlan(pair, node_keys, cached)
+
+
+def final_image_node(pipeline: Pipeline) -> str:
+    """The last node, in graph order, that makes an ``image``: its image is the pair's result."""
+    makers = [n for n, node in pipeline.nodes.items() if "image" in node.implementation.outputs]
+    if not makers:
+        raise ConfigError(f"{pipeline.path}: no node produces an 'image' to write as the result")
+    return makers[-1]
+
+
+def final_image_path(out_dir: Path, pair: Pair) -> Path:
+    return out_dir / f"{pair.name}{pair.base.suffix.lower()}"
+
+
+def run_pairs(
+    plans: list[PairPlan],
+    pipeline: Pipeline,
+    cache: Cache,
+    out_dir: Path,
+    n_jobs: int,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """Run every planned pair; return their manifests in the order of ``plans``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    to_compute = [plan for plan in plans if not plan.complete]
+    workers = max(1, min(n_jobs, len(to_compute)))
+    manifests: dict[str, dict[str, Any]] = {}
+    with tqdm(total=len(plans), unit="pair", disable=not progress, desc="starfx") as bar:
+        for plan in plans:
+            if plan.complete:
+                manifests[plan.pair.name] = execute_pair(plan, pipeline, cache.root, out_dir, 0)
+                bar.update()
+        results: Iterator[dict[str, Any]]
+        if workers == 1:
+            results = (execute_pair(p, pipeline, cache.root, out_dir, 0) for p in to_compute)
+        else:
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            results = Parallel(n_jobs=workers, return_as="generator_unordered")(
+                delayed(execute_pair)(p, pipeline, cache.root, out_dir, threads) for p in to_compute
+            )
+        for manifest in results:
+            manifests[manifest["pair"]] = manifest
+            bar.update()
+    return [manifests[plan.pair.name] for plan in plans]
+
+
+def execute_pair(
+    plan: PairPlan, pipeline: Pipeline, cache_root: Path, out_dir: Path, cv_threads: int
+) -> dict[str, Any]:
+    """Compute the pair's missing nodes, write its final image and manifest; never raises."""
+    if cv_threads:
+        cv2.setNumThreads(cv_threads)
+    pair = plan.pair
+    started = time.perf_counter()
+    manifest: dict[str, Any] = {
+        "pair": pair.name,
+        "status": "ok",
+        "error": None,
+        "base": str(pair.base.resolve()),
+        "match": str(pair.match.resolve()),
+        "pipeline": str(pipeline.path),
+        "nodes": {},
+        "highlights": [],
+    }
+    try:
+        sources = _PairSources(pair)
+        entries = _run_nodes(plan, pipeline, Cache(cache_root), sources, manifest["nodes"])
+        manifest["highlights"] = _highlight_records(pipeline, entries)
+        image = entries[final_image_node(pipeline)].load("image")
+        write_image(final_image_path(out_dir, pair), image, sources.base.attributes)
+    except StarfxError as error:
+        manifest.update(status="failed", error=str(error))
+    except Exception as error:  # a bug must not stop the other pairs; keep what explains it
+        manifest.update(status="failed", error=f"{type(error).__name__}: {error}".splitlines()[0])
+        manifest["traceback"] = traceback.format_exc()
+    manifest["seconds"] = round(time.perf_counter() - started, 4)
+    _write_json(out_dir / f"{pair.name}.json", manifest)
+    return manifest
+
+
+class _PairSources:
+    """The pair's two images, decoded on first use as 3-channel RGB."""
+
+    def __init__(self, pair: Pair):
+        self.pair = pair
+        self._images: dict[str, ImageFile] = {}
+
+    @property
+    def base(self) -> ImageFile:
+        return self._read("base")
+
+    def pixels(self, side: str) -> Any:
+        return self._read(side).pixels
+
+    def _read(self, side: str) -> ImageFile:
+        if side not in self._images:
+            path = getattr(self.pair, side)
+            image = read_image(path)
+            self._images[side] = ImageFile(_as_rgb(image.pixels), image.attributes)
+            if len(self._images) == 2:
+                self._check_sizes()
+        return self._images[side]
+
+    def _check_sizes(self) -> None:
+        base, match = (self._images[side].pixels.shape[:2] for side in ("base", "match"))
+        if base != match:
+            raise InputError(
+                f"{self.pair.match}: match image is {match[1]}x{match[0]} but base image"
+                f" {self.pair.base.name} is {base[1]}x{base[0]}; a pair needs equal sizes"
+            )
+
+
+def _as_rgb(pixels: Any) -> Any:
+    channels = pixels.shape[2]
+    if channels == 1:
+        return pixels.repeat(3, axis=2)
+    if channels == 2:  # gray + alpha
+        return pixels[:, :, :1].repeat(3, axis=2)
+    return pixels[:, :, :3]
+
+
+def _run_nodes(
+    plan: PairPlan,
+    pipeline: Pipeline,
+    cache: Cache,
+    sources: _PairSources,
+    node_records: dict[str, Any],
+) -> dict[str, Entry]:
+    entries: dict[str, Entry] = {}
+    in_memory: dict[str, dict[str, Any]] = {}
+    for name, node in pipeline.nodes.items():
+        started = time.perf_counter()
+        key = plan.keys[name]
+        entry = cache.get(key)
+        cached = entry is not None
+        implementation = node.implementation
+        if entry is None:
+            inputs = {}
+            for slot, source in node.inputs.items():
+                if source in registry.PAIR_SOURCES:
+                    inputs[slot] = sources.pixels(source)
+                else:
+                    computed = source in in_memory
+                    inputs[slot] = in_memory[source] if computed else _LazyOutputs(entries[source])
+            files = {param: read_image(path).pixels for param, path in node.files.items()}
+            outputs = implementation.function(**inputs, **{**node.params, **files})
+            missing = set(implementation.outputs) - set(outputs)
+            if missing:
+                raise RuntimeError(f"{implementation.ident} did not return {sorted(missing)}")
+            compute_seconds = time.perf_counter() - started
+            meta = {
+                "node": name,
+                "impl": implementation.ident,
+                "params": node.params,
+                "compute_seconds": compute_seconds,
+            }
+            entry = cache.put(key, outputs, dict(implementation.outputs), meta)
+            in_memory[name] = outputs
+        entries[name] = entry
+        node_records[name] = {
+            "stage": node.stage,
+            "impl": node.impl,
+            "key": key,
+            "cached": cached,
+            "seconds": round(time.perf_counter() - started, 4),
+            "params": to_json(node.params),
+            "artifacts": entry.artifact_paths,
+        }
+    return entries
+
+
+class _LazyOutputs(dict):
+    """A cached node's outputs, each read from its entry the first time a consumer asks."""
+
+    def __init__(self, entry: Entry):
+        super().__init__()
+        self._entry = entry
+
+    def __missing__(self, name: str) -> Any:
+        value = self._entry.load(name)
+        self[name] = value
+        return value
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._entry.record["artifacts"]
+
+
+def _highlight_records(pipeline: Pipeline, entries: dict[str, Entry]) -> list[dict[str, Any]]:
+    merged: list[dict[str, Any]] = []
+    for stage in _RECORD_STAGES:
+        for name, node in pipeline.nodes.items():
+            if node.stage == stage and "records" in entries[name].record["artifacts"]:
+                records = entries[name].load("records")
+                if not merged:
+                    merged = [dict(record) for record in records]
+                for target, record in zip(merged, records, strict=True):
+                    target.update(record)
+    return merged
+
+
+def _write_json(path: Path, document: dict[str, Any]) -> None:
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary.write_text(json.dumps(to_json(document), indent=1))
+    os.replace(temporary, path)
+
+
+def write_run_summary(out_dir: Path, pipeline: Pipeline, manifests: list[dict[str, Any]]) -> Path:
+    summary = {
+        "pipeline": str(pipeline.path),
+        "pairs": {
+            m["pair"]: {"status": m["status"], "error": m["error"], "seconds": m["seconds"]}
+            for m in manifests
+        },
+    }
+    path = out_dir / "run.json"
+    _write_json(path, summary)
+    return path

@@ -1,0 +1,12 @@
+"""The paper's eight stages, one module each; importing this package registers them."""
+
+from starfx.stages import (  # noqa: F401
+    calibration,
+    color,
+    disparity,
+    features,
+    filtering,
+    highlights,
+    luminance,
+    render,
+)

@@ -1,0 +1,118 @@
+"""Stage 5, highlights: star-capable overexposed regions (Sect. 4.1, Eq. 4-6)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from starfx.engine.registry import implementation
+from starfx.stages._pixels import full_scale, to_preview
+
+
+def overexposed_mask(image: np.ndarray, clip_level: float) -> np.ndarray:
+    """Eq. (4): R = G = B = G_max, with G_max scaled by ``clip_level`` (1.0 = exactly G_max)."""
+    threshold = clip_level * full_scale(image.dtype)
+    return np.all(image >= threshold, axis=2)
+
+
+def circumradius(points_xy: np.ndarray) -> float:
+    """R_S: radius of the smallest circle holding every pixel centre of the region."""
+    if len(points_xy) < 2:
+        return 0.0
+    _, radius = cv2.minEnclosingCircle(points_xy.astype(np.float32))
+    return float(radius)
+
+
+def classify_regions(
+    mask: np.ndarray, max_aspect: float, min_radius_px: float, max_radius_px: float
+) -> tuple[np.ndarray, list[dict], list[dict]]:
+    """4-connected regions of ``mask``, split into highlights and rejects by Eq. (5).
+
+    Keeps S when lambda_S < max_aspect (bounding box) and min_radius_px < R_S < max_radius_px.
+    A highlight's centroid is Eq. (6), (mu_10 / mu_00, mu_01 / mu_00), in pixel coordinates.
+    Returns the label map and the kept and rejected region records.
+    """
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(
+        mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_32S
+    )
+    kept, rejected = [], []
+    for label in range(1, count):
+        left, top, width, height, area = (int(v) for v in stats[label])
+        aspect = max(width, height) / min(width, height)
+        record = {
+            "label": label,
+            "x": float(centroids[label][0]),
+            "y": float(centroids[label][1]),
+            "area_px": area,
+            "bbox": [left, top, width, height],
+            "aspect": aspect,
+        }
+        # Cheap bounds first: R_S lies between half the longer box side and half its diagonal.
+        if aspect >= max_aspect:
+            reason = "elongated"
+        elif np.hypot(width - 1, height - 1) / 2 <= min_radius_px:
+            reason = "too small"
+        elif (max(width, height) - 1) / 2 >= max_radius_px:
+            reason = "too large"
+        else:
+            window = labels[top : top + height, left : left + width] == label
+            rows, cols = np.nonzero(window)
+            radius = circumradius(np.column_stack([cols + left, rows + top]))
+            record["radius_px"] = radius
+            reason = (
+                "too small"
+                if radius <= min_radius_px
+                else "too large"
+                if radius >= max_radius_px
+                else None
+            )
+        if reason is None:
+            kept.append(record)
+        else:
+            rejected.append({**record, "reason": reason})
+    return labels, kept, rejected
+
+
+def regions_preview(
+    image: np.ndarray, mask: np.ndarray, kept: list[dict], rejected: list[dict]
+) -> np.ndarray:
+    """Fig. 4: overexposed map, every region (red: rejected), and the kept highlights (green)."""
+    overexposed = to_preview(mask.astype(np.uint8) * 255, 480)
+    regions = to_preview(image, 480)
+    scale = regions.shape[1] / image.shape[1]
+    for records, colour in ((rejected, (255, 60, 60)), (kept, (60, 255, 60))):
+        for record in records:
+            left, top, width, height = (v * scale for v in record["bbox"])
+            corner_a = (int(left) - 2, int(top) - 2)
+            corner_b = (int(left + width) + 2, int(top + height) + 2)
+            cv2.rectangle(regions, corner_a, corner_b, colour, 1)
+    highlights = np.zeros_like(regions)
+    for record in kept:
+        centre = (round(record["x"] * scale), round(record["y"] * scale))
+        cv2.circle(highlights, centre, max(2, round(record["radius_px"] * scale)), (255,) * 3, -1)
+    return np.hstack([overexposed, regions, highlights])
+
+
+@implementation(
+    "highlights",
+    "paper",
+    outputs={"records": "table", "rejected": "table", "labels": "array", "preview": "preview"},
+)
+def paper(
+    base: np.ndarray,
+    *,
+    clip_level: float = 1.0,
+    max_aspect: float = 1.5,
+    min_radius_px: float = 2.0,
+    max_radius_fraction: float = 0.03,
+) -> dict:
+    """Highlights by Eq. (4)-(6); ``max_radius_fraction`` is the 0.03 of 0.03 * N_cols."""
+    mask = overexposed_mask(base, clip_level)
+    max_radius_px = max_radius_fraction * base.shape[1]
+    labels, kept, rejected = classify_regions(mask, max_aspect, min_radius_px, max_radius_px)
+    return {
+        "records": kept,
+        "rejected": rejected,
+        "labels": labels,
+        "preview": regions_preview(base, mask, kept, rejected),
+    }

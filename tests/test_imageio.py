@@ -1,0 +1,75 @@
+"""Every artifact kind round-trips bit-exactly through the engine's writers."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from starfx.engine.artifacts import read_artifact, write_artifact
+from starfx.engine.imageio import read_image, write_image
+from starfx.errors import InputError
+
+
+def _random(shape, dtype, seed=0):
+    rng = np.random.default_rng(seed)
+    if np.issubdtype(dtype, np.integer):
+        return rng.integers(0, np.iinfo(dtype).max, size=shape, endpoint=True).astype(dtype)
+    return (rng.standard_normal(shape) * 100).astype(dtype)
+
+
+@pytest.mark.parametrize(
+    "kind, value",
+    [
+        ("image", _random((31, 47, 3), np.uint8)),
+        ("image", _random((31, 47, 3), np.uint16)),
+        ("image", _random((31, 47, 3), np.float32)),
+        ("map", _random((31, 47), np.float32)),
+        ("preview", _random((31, 47, 3), np.uint8)),
+        ("array", _random((5, 32), np.uint8)),
+        ("array", np.eye(3) * 1.0 / 3.0),
+        ("table", {"a": [1, 2.5, None], "b": {"c": "text"}}),
+    ],
+)
+def test_artifact_round_trips_exactly(tmp_path: Path, kind, value):
+    path = write_artifact(tmp_path, "thing", kind, value)
+    loaded = read_artifact(path, kind)
+    if isinstance(value, dict):
+        assert loaded == value
+    else:
+        assert loaded.dtype == value.dtype and loaded.shape == value.shape
+        assert np.array_equal(loaded, value)
+
+
+def test_map_keeps_nan_and_is_single_channel_float_exr(tmp_path: Path):
+    disparity = np.arange(12 * 17, dtype=np.float32).reshape(12, 17)
+    disparity[3, 4] = np.nan
+    path = write_artifact(tmp_path, "disparity", "map", disparity)
+    assert path.suffix == ".exr"
+    raw = read_image(path).pixels
+    assert raw.shape == (12, 17, 1) and raw.dtype == np.float32
+    # A 2-D array handed straight to OpenImageIO comes out scrambled; rows must stay rows.
+    assert np.array_equal(raw[:, :, 0], disparity, equal_nan=True)
+
+
+def test_metadata_survives_a_write(tmp_path: Path):
+    path = tmp_path / "meta.png"
+    write_image(path, _random((8, 9, 3), np.uint8), {"DateTime": "2024:01:02 03:04:05"})
+    assert read_image(path).attributes["DateTime"] == "2024:01:02 03:04:05"
+
+
+def test_write_leaves_no_temporary_files(tmp_path: Path):
+    write_image(tmp_path / "a.tif", _random((8, 9, 3), np.uint16))
+    assert [p.name for p in tmp_path.iterdir()] == ["a.tif"]
+
+
+@pytest.mark.parametrize(
+    "content, words",
+    [(b"", "empty"), (b"this is not an image", "not a readable image")],
+)
+def test_bad_files_give_one_line_errors_naming_the_file(tmp_path: Path, content, words):
+    path = tmp_path / "shot.png"
+    path.write_bytes(content)
+    with pytest.raises(InputError) as raised:
+        read_image(path)
+    message = str(raised.value)
+    assert str(path) in message and words in message and "\n" not in message
