@@ -13,7 +13,7 @@ nodes:
       fast_threshold: 20
   calibration:
     stage: calibration
-    impl: hartley
+    impl: align-rows          # the paper's Hartley rectification: impl: hartley
     inputs: [base, match, features]
     params:
       ratio: 0.8                # Eq. 3: T_distance

@@ -7,9 +7,12 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from starfx import __version__
 from starfx.engine import registry
 from starfx.engine.cache import Cache, default_cache_root
+from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.resources import shipped_names
@@ -48,6 +51,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
     commands.add_parser("list", help="stages, implementations, shipped pipelines and textures")
+
+    texture = commands.add_parser("texture", help="make star textures")
+    texture_commands = texture.add_subparsers(dest="texture_command", required=True)
+    make = texture_commands.add_parser(
+        "make", help="write a diffraction star (or a star-filter star) as a 16-bit PNG, TIFF or EXR"
+    )
+    make.add_argument("--blades", type=int, default=6, help="aperture blades (odd N gives 2N rays)")
+    make.add_argument("--roundness", type=float, default=0.0, help="blade curvature, 0 to 1")
+    make.add_argument("--rotation", type=float, default=0.0, help="degrees, counter-clockwise")
+    make.add_argument("--star-filter", type=int, metavar="POINTS", help="4, 6 or 8 point filter")
+    make.add_argument("--gamma", type=float, default=0.3, help="tone: alpha = intensity ** gamma")
+    make.add_argument("--size", type=int, default=512, help="texture side in pixels")
+    make.add_argument("-o", "--out", type=Path, required=True, help="file to write")
     return parser
 
 
@@ -56,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         if args.command == "list":
             return _list()
+        if args.command == "texture":
+            return _make_texture(args)
         return _run(args)
     except StarfxError as error:
         print(f"starfx: error: {error}", file=sys.stderr)
@@ -92,15 +110,43 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _write_demo_pair(folder: Path) -> Pair:
-    """The built-in demo: the synthetic night scene, written as a pair of PNG images."""
-    from starfx.engine.imageio import write_image
-    from starfx.synthetic import night_scene
+    """The built-in demo: the synthetic night scene, written as a pair of PNG images.
 
-    scene = night_scene()
+    The pair is made again only when the generator's code changed since it was written.
+    """
+    from starfx import synthetic
+
     pair = Pair("demo", folder / "demo_L.png", folder / "demo_R.png")
-    write_image(pair.base, scene.base)
-    write_image(pair.match, scene.match)
+    stamp = folder / "generator.sha256"
+    version = registry.module_code_hash(synthetic.__name__)
+    fresh = pair.base.is_file() and pair.match.is_file() and stamp.is_file()
+    if not fresh or stamp.read_text() != version:
+        scene = synthetic.night_scene()
+        write_image(pair.base, scene.base)
+        write_image(pair.match, scene.match)
+        stamp.write_text(version)
     return pair
+
+
+def _make_texture(args: argparse.Namespace) -> int:
+    from starfx import diffraction
+
+    try:
+        if args.star_filter is not None:
+            alpha = diffraction.star_filter(args.star_filter, args.rotation, args.size, args.gamma)
+        else:
+            alpha = diffraction.aperture_star(
+                args.blades, args.roundness, args.rotation, args.size, args.gamma
+            )
+    except ValueError as error:
+        raise ConfigError(str(error)) from error
+    if args.out.suffix.lower() in (".exr", ".hdr"):
+        pixels = alpha
+    else:
+        pixels = np.round(alpha * 65535.0).astype(np.uint16)
+    write_image(args.out, pixels)
+    print(f"starfx: wrote {args.out}", file=sys.stderr)
+    return EXIT_OK
 
 
 def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:

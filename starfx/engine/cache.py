@@ -19,11 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from starfx.engine.artifacts import read_artifact, to_json, write_artifact
+from starfx.engine.imageio import UMASK
 
 ENTRY_FILE = "entry.json"
 _FORMAT_VERSION = 1
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 
 
 def default_cache_root(explicit: str | Path | None) -> Path:
@@ -100,7 +99,7 @@ class Cache:
                 artifacts[name] = {"file": path.name, "kind": kind, "bytes": path.stat().st_size}
             record = {"key": key, "created": time.time(), **to_json(meta), "artifacts": artifacts}
             (staging / ENTRY_FILE).write_text(json.dumps(record, indent=1, sort_keys=True))
-            staging.chmod(0o777 & ~_UMASK)  # mkdtemp makes it owner-only
+            staging.chmod(0o777 & ~UMASK)  # mkdtemp makes it owner-only
             final = self._entry_dir(key)
             final.parent.mkdir(parents=True, exist_ok=True)
             if final.exists() and self.get(key) is None:

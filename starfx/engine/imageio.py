@@ -18,8 +18,8 @@ import OpenImageIO as oiio
 from starfx.errors import InputError
 
 # mkstemp makes owner-only files; a finished image gets the permissions the user's umask asks for.
-_UMASK = os.umask(0)
-os.umask(_UMASK)
+UMASK = os.umask(0)
+os.umask(UMASK)
 _NATIVE_DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float": np.float32}
 _TYPEDESCS = {
     np.dtype(np.uint8): "uint8",
@@ -90,7 +90,7 @@ def write_image(
                 raise OSError(f"{path}: write failed ({_last_oiio_error(image_output)})")
         finally:
             image_output.close()
-        os.chmod(temp_name, 0o666 & ~_UMASK)
+        os.chmod(temp_name, 0o666 & ~UMASK)
         os.replace(temp_name, path)
     except BaseException:
         Path(temp_name).unlink(missing_ok=True)

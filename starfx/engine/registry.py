@@ -43,7 +43,7 @@ class Implementation:
     @property
     def code_version(self) -> str:
         """Hash of the source of the defining module and of the starfx modules it uses."""
-        return _code_hash(self.function.__module__)
+        return module_code_hash(self.function.__module__)
 
 
 _REGISTRY: dict[tuple[str, str], Implementation] = {}
@@ -117,8 +117,9 @@ def load_all() -> None:
 
 
 @cache
-def _code_hash(module_name: str) -> str:
-    module = sys.modules[module_name]
+def module_code_hash(module_name: str) -> str:
+    """Hash of a module's source and of the sources of the starfx modules it uses."""
+    module = importlib.import_module(module_name)
     used = {module_name}
     for value in vars(module).values():
         used_name = value.__name__ if inspect.ismodule(value) else getattr(value, "__module__", "")

@@ -123,8 +123,9 @@ def execute_pair(
         sources = _PairSources(pair)
         entries = _run_nodes(plan, pipeline, Cache(cache_root), sources, manifest["nodes"])
         manifest["highlights"] = _highlight_records(pipeline, entries)
-        image = entries[final_image_node(pipeline)].load("image")
-        write_image(final_image_path(out_dir, pair), image, sources.base.attributes)
+        manifest["output"] = _write_output(
+            out_dir, pair, entries[final_image_node(pipeline)], sources
+        )
     except StarfxError as error:
         manifest.update(status="failed", error=str(error))
     except Exception as error:  # a bug must not stop the other pairs; keep what explains it
@@ -133,6 +134,19 @@ def execute_pair(
     manifest["seconds"] = round(time.perf_counter() - started, 4)
     _write_json(out_dir / f"{pair.name}.json", manifest)
     return manifest
+
+
+def _write_output(out_dir: Path, pair: Pair, entry: Entry, sources: _PairSources) -> dict:
+    """Write the pair's final image, unless the one there already is this very result."""
+    path = final_image_path(out_dir, pair)
+    try:
+        previous = json.loads((out_dir / f"{pair.name}.json").read_text())["output"]
+        unchanged = previous["key"] == entry.key and file_key(path) == previous["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        unchanged = False
+    if not unchanged:
+        write_image(path, entry.load("image"), sources.base.attributes)
+    return {"path": str(path), "key": entry.key, "sha256": file_key(path)}
 
 
 class _PairSources:

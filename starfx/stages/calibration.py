@@ -2,12 +2,21 @@
 
 The paper self-calibrates an uncalibrated pair: kNN matching with a ratio test and a position
 test (Eq. 3), a fundamental matrix F by RANSAC, and rectifying homographies H_b, H_m from F and
-the matches (Hartley's method, OpenCV ``stereoRectifyUncalibrated``).
+its inlier matches. Two ways to get the homographies:
+
+- ``hartley``: the paper's, Hartley's uncalibrated rectification (OpenCV
+  ``stereoRectifyUncalibrated``). Its matching transform minimises the disparities of the
+  matches with an affine map, which on two hand-held shots of about the same pose (epipoles
+  near infinity) also removes the depth gradient: far and near can swap order.
+- ``align-rows`` (default): the base image stays unwarped (H_b = I) and the match image gets
+  the similarity (roll, zoom, vertical shift) that puts every inlier on its base row, fitted by
+  least squares on the vertical parallax alone. Disparity then stays x_b - x_m, in order.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -124,36 +133,33 @@ def rectified_preview(
     return picture
 
 
-@implementation(
-    "calibration",
-    "hartley",
-    outputs={
-        "matches": "array",
-        "filtered": "array",
-        "inliers": "array",
-        "fundamental": "array",
-        "base_homography": "array",
-        "match_homography": "array",
-        "summary": "table",
-        "matches_preview": "preview",
-        "filtered_preview": "preview",
-        "rectified_preview": "preview",
-    },
-)
-def hartley(
-    base: np.ndarray,
-    match: np.ndarray,
+@dataclass(frozen=True)
+class FilteredMatches:
+    matches: np.ndarray  # (N, 4) x_b, y_b, x_m, y_m: every nearest-neighbour match
+    filtered: np.ndarray  # (M, 4): those passing Eq. (3)
+    fundamental: np.ndarray  # (3, 3) F by RANSAC on ``filtered``
+    inliers: np.ndarray  # (M,) bool: RANSAC inliers of ``filtered``
+
+    @property
+    def base_inliers(self) -> np.ndarray:
+        return self.filtered[self.inliers, :2]
+
+    @property
+    def match_inliers(self) -> np.ndarray:
+        return self.filtered[self.inliers, 2:]
+
+
+def filtered_matches(
     features: Mapping,
-    *,
-    ratio: float = 0.8,
-    cross_x_fraction: float = 0.15,
-    cross_y_fraction: float = 0.01,
-    ransac_threshold_px: float = 1.0,
-    ransac_confidence: float = 0.999,
-    max_canvas_growth: float = 2.0,
-) -> dict:
-    """The paper's self-calibration; matches are (N, 4) arrays of (x_b, y_b, x_m, y_m)."""
-    height, width = base.shape[:2]
+    size: tuple[int, int],
+    ratio: float,
+    cross_x_fraction: float,
+    cross_y_fraction: float,
+    ransac_threshold_px: float,
+    ransac_confidence: float,
+) -> FilteredMatches:
+    """kNN matches, the filter of Eq. (3), then F and its inliers by RANSAC."""
+    width, height = size
     indices, passes_ratio = knn_ratio_matches(
         features["base_descriptors"], features["match_descriptors"], ratio
     )
@@ -167,29 +173,70 @@ def hartley(
     fundamental, inliers = fundamental_ransac(
         filtered[:, :2], filtered[:, 2:], ransac_threshold_px, ransac_confidence
     )
-    base_h, match_h = hartley_homographies(
-        filtered[inliers, :2], filtered[inliers, 2:], fundamental, (width, height)
-    )
-    base_h, match_h, canvas = fit_canvas(base_h, match_h, (width, height), max_canvas_growth)
-    rectified_base = cv2.perspectiveTransform(filtered[inliers, None, :2], base_h)[:, 0]
-    rectified_match = cv2.perspectiveTransform(filtered[inliers, None, 2:], match_h)[:, 0]
+    return FilteredMatches(matches, filtered, fundamental, inliers)
+
+
+def row_alignment(
+    base_points: np.ndarray,
+    match_points: np.ndarray,
+    size: tuple[int, int],
+    iterations: int = 5,
+) -> np.ndarray:
+    """H_m, a similarity about the image centre, with y_b = (H_m p_m)_y by robust least squares.
+
+    Solves y_b - c_y = a (x_m - c_x) + b (y_m - c_y) + t for (a, b, t), trimming matches whose
+    residual exceeds 3 robust sigmas, then H_m rotates by atan2(a, b), scales by hypot(a, b)
+    and shifts by t. The horizontal shift is left at zero: it cannot be told from disparity.
+    """
+    centre = np.array(size, np.float64) / 2.0
+    base_centred, match_centred = base_points - centre, match_points - centre
+    design = np.column_stack([match_centred, np.ones(len(match_centred))])
+    target = base_centred[:, 1]
+    used = np.ones(len(target), bool)
+    for _ in range(iterations):
+        solution, *_ = np.linalg.lstsq(design[used], target[used], rcond=None)
+        residual = np.abs(design @ solution - target)
+        sigma = 1.4826 * np.median(residual[used]) + 1e-6
+        used = residual < max(3.0 * sigma, 0.5)
+        if used.sum() < MIN_MATCHES:
+            raise InputError("too few matches agree on the vertical alignment")
+    a, b, shift_y = solution
+    similarity = np.array([[b, -a, 0.0], [a, b, shift_y], [0.0, 0.0, 1.0]])
+    to_centre = np.array([[1, 0, -centre[0]], [0, 1, -centre[1]], [0, 0, 1]], np.float64)
+    from_centre = np.array([[1, 0, centre[0]], [0, 1, centre[1]], [0, 0, 1]], np.float64)
+    return from_centre @ similarity @ to_centre
+
+
+def calibration_outputs(
+    base: np.ndarray,
+    match: np.ndarray,
+    found: FilteredMatches,
+    base_h: np.ndarray,
+    match_h: np.ndarray,
+    canvas: tuple[int, int],
+    method: str,
+) -> dict:
+    """The node's outputs, with the rectification quality measured on the inliers."""
+    rectified_base = cv2.perspectiveTransform(found.base_inliers[:, None], base_h)[:, 0]
+    rectified_match = cv2.perspectiveTransform(found.match_inliers[:, None], match_h)[:, 0]
     residual_y = np.abs(rectified_base[:, 1] - rectified_match[:, 1])
     disparities = rectified_base[:, 0] - rectified_match[:, 0]
     summary = {
-        "method": "hartley",
-        "matches": len(matches),
-        "after_filter": len(filtered),
-        "inliers": int(inliers.sum()),
+        "method": method,
+        "matches": len(found.matches),
+        "after_filter": len(found.filtered),
+        "inliers": int(found.inliers.sum()),
         "canvas": {"width": canvas[0], "height": canvas[1]},
         "residual_y_median_px": float(np.median(residual_y)),
         "residual_y_p95_px": float(np.percentile(residual_y, 95)),
         "match_disparity_px": [float(v) for v in np.percentile(disparities, [1, 50, 99])],
     }
+    matches, filtered = found.matches, found.filtered
     return {
         "matches": matches,
         "filtered": filtered,
-        "inliers": inliers,
-        "fundamental": fundamental,
+        "inliers": found.inliers,
+        "fundamental": found.fundamental,
         "base_homography": base_h,
         "match_homography": match_h,
         "summary": summary,
@@ -197,3 +244,75 @@ def hartley(
         "filtered_preview": match_preview(base, match, filtered[:, :2], filtered[:, 2:]),
         "rectified_preview": rectified_preview(base, match, base_h, match_h, canvas),
     }
+
+
+CALIBRATION_OUTPUTS = {
+    "matches": "array",
+    "filtered": "array",
+    "inliers": "array",
+    "fundamental": "array",
+    "base_homography": "array",
+    "match_homography": "array",
+    "summary": "table",
+    "matches_preview": "preview",
+    "filtered_preview": "preview",
+    "rectified_preview": "preview",
+}
+
+
+@implementation("calibration", "hartley", outputs=CALIBRATION_OUTPUTS)
+def hartley(
+    base: np.ndarray,
+    match: np.ndarray,
+    features: Mapping,
+    *,
+    ratio: float = 0.8,
+    cross_x_fraction: float = 0.15,
+    cross_y_fraction: float = 0.01,
+    ransac_threshold_px: float = 1.0,
+    ransac_confidence: float = 0.999,
+    max_canvas_growth: float = 2.0,
+) -> dict:
+    """The paper's self-calibration; matches are (N, 4) arrays of (x_b, y_b, x_m, y_m)."""
+    size = (base.shape[1], base.shape[0])
+    found = filtered_matches(
+        features,
+        size,
+        ratio,
+        cross_x_fraction,
+        cross_y_fraction,
+        ransac_threshold_px,
+        ransac_confidence,
+    )
+    base_h, match_h = hartley_homographies(
+        found.base_inliers, found.match_inliers, found.fundamental, size
+    )
+    base_h, match_h, canvas = fit_canvas(base_h, match_h, size, max_canvas_growth)
+    return calibration_outputs(base, match, found, base_h, match_h, canvas, "hartley")
+
+
+@implementation("calibration", "align-rows", outputs=CALIBRATION_OUTPUTS)
+def align_rows(
+    base: np.ndarray,
+    match: np.ndarray,
+    features: Mapping,
+    *,
+    ratio: float = 0.8,
+    cross_x_fraction: float = 0.15,
+    cross_y_fraction: float = 0.01,
+    ransac_threshold_px: float = 1.0,
+    ransac_confidence: float = 0.999,
+) -> dict:
+    """Eq. (3) and RANSAC F as the paper, then H_b = I and H_m from the vertical parallax."""
+    size = (base.shape[1], base.shape[0])
+    found = filtered_matches(
+        features,
+        size,
+        ratio,
+        cross_x_fraction,
+        cross_y_fraction,
+        ransac_threshold_px,
+        ransac_confidence,
+    )
+    match_h = row_alignment(found.base_inliers, found.match_inliers, size)
+    return calibration_outputs(base, match, found, np.eye(3), match_h, size, "align-rows")
