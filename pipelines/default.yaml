@@ -67,5 +67,5 @@ nodes:
     inputs: [base, highlights, color, luminance]
     params:
       texture: aperture-6
-      size_fraction: 0.25
+      size_fraction: 0.3
       strength: 1.0

@@ -16,7 +16,7 @@ from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.resources import shipped_names
-from starfx.engine.runner import final_image_path, plan_pair, run_pairs, write_run_summary
+from starfx.engine.runner import plan_pair, run_pairs, write_run_summary
 from starfx.errors import ConfigError, StarfxError
 
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
@@ -150,11 +150,13 @@ def _make_texture(args: argparse.Namespace) -> int:
 
 
 def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
-    inputs = {path.resolve() for pair in pairs for path in (pair.base, pair.match)}
+    """Outputs never land in a folder that holds input images: nothing there is overwritten."""
     for pair in pairs:
-        for output in (final_image_path(out_dir, pair), out_dir / f"{pair.name}.json"):
-            if output in inputs:
-                raise ConfigError(f"{output}: output would overwrite an input; choose another -o")
+        for image in (pair.base, pair.match):
+            if image.resolve().parent == out_dir:
+                raise ConfigError(
+                    f"{out_dir}: the output folder holds input images; choose another -o"
+                )
 
 
 def _list() -> int:

@@ -26,7 +26,11 @@ def test_suffix_conventions_any_case(tmp_path: Path):
 def test_subfolder_with_two_images_is_a_pair_sorted_by_name(tmp_path: Path):
     _touch(tmp_path, "street/IMG_0002.jpg", "street/IMG_0001.jpg")
     (pair,) = discover_pairs([tmp_path]).pairs
-    assert (pair.name, pair.base.name, pair.match.name) == ("street", "IMG_0001.jpg", "IMG_0002.jpg")
+    assert (pair.name, pair.base.name, pair.match.name) == (
+        "street",
+        "IMG_0001.jpg",
+        "IMG_0002.jpg",
+    )
 
 
 def test_unpaired_files_are_reported_and_skipped(tmp_path: Path):

@@ -9,7 +9,14 @@ from starfx.engine.registry import implementation
 from starfx.errors import ConfigError
 
 PAPER_NODES = [
-    "features", "calibration", "disparity", "filtering", "highlights", "color", "luminance", "render",
+    "features",
+    "calibration",
+    "disparity",
+    "filtering",
+    "highlights",
+    "color",
+    "luminance",
+    "render",
 ]
 
 
@@ -70,7 +77,10 @@ def test_yaml_object_tags_are_refused(tmp_path: Path):
     "text, words",
     [
         ("nodes:\n  x: [unclosed\n", r"bad.yaml:\d+: invalid YAML"),
-        ("nodes:\n  features:\n    stage: nosuch\n    impl: orb\n", r"bad.yaml:2: .*unknown stage 'nosuch'"),
+        (
+            "nodes:\n  features:\n    stage: nosuch\n    impl: orb\n",
+            r"bad.yaml:2: .*unknown stage 'nosuch'",
+        ),
         ("nodes:\n  features:\n    impl: sift9\n", r"bad.yaml:2: .*unknown implementation 'sift9'"),
         (
             "extends: default\nnodes:\n  render:\n    params:\n      strenght: 2\n",
@@ -126,7 +136,9 @@ def test_a_cycle_is_named_with_its_line(tmp_path: Path):
         "  first: {stage: echo, impl: same, inputs: {echo: second}}\n"
         "  second: {stage: echo, impl: same, inputs: {echo: first}}\n"
     )
-    with pytest.raises(ConfigError, match=r"loop.yaml:2: the graph has a cycle through nodes first, second"):
+    with pytest.raises(
+        ConfigError, match=r"loop.yaml:2: the graph has a cycle through nodes first, second"
+    ):
         load_pipeline(_write(tmp_path, "loop.yaml", text))
 
 

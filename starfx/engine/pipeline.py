@@ -24,7 +24,7 @@ from typing import Any
 import yaml
 
 from starfx.engine import registry
-from starfx.engine.resources import shipped_file, shipped_names, shipped_pipeline
+from starfx.engine.resources import shipped_file, shipped_names
 from starfx.errors import ConfigError
 
 _NODE_FIELDS = ("stage", "impl", "inputs", "params")
@@ -72,7 +72,7 @@ def resolve_pipeline(name_or_path: str | Path, relative_to: Path) -> Path:
     candidate = Path(text) if Path(text).is_absolute() else relative_to / text
     if candidate.is_file():
         return candidate.resolve()
-    shipped = shipped_pipeline(text)
+    shipped = shipped_file("pipelines", text)
     if shipped is not None:
         return shipped
     raise ConfigError(f"pipeline {text!r}: no such file, and no shipped pipeline of that name")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 _PACKAGE_DIR = Path(__file__).resolve().parent.parent
+_SUFFIXES = {"pipelines": (".yaml",), "textures": (".png", ".exr", ".tif", ".tiff")}
 
 
 def shipped_dir(kind: str) -> Path:
@@ -13,20 +14,14 @@ def shipped_dir(kind: str) -> Path:
     return installed if installed.is_dir() else _PACKAGE_DIR.parent / kind
 
 
-def shipped_pipeline(name: str) -> Path | None:
-    path = shipped_dir("pipelines") / f"{name}.yaml"
-    return path.resolve() if path.is_file() else None
-
-
 def shipped_file(kind: str, name: str) -> Path | None:
-    """A shipped image of ``kind`` (``textures``) by its name without extension."""
+    """A shipped file of ``kind`` (``pipelines``, ``textures``) by its name without extension."""
     for path in sorted(shipped_dir(kind).glob(f"{name}.*")):
-        if path.suffix.lower() in (".png", ".exr", ".tif", ".tiff"):
+        if path.suffix.lower() in _SUFFIXES[kind]:
             return path.resolve()
     return None
 
 
 def shipped_names(kind: str) -> list[str]:
-    return sorted(
-        {path.stem for path in shipped_dir(kind).iterdir() if not path.name.startswith(".")}
-    )
+    paths = shipped_dir(kind).iterdir()
+    return sorted({path.stem for path in paths if path.suffix.lower() in _SUFFIXES[kind]})

@@ -93,7 +93,7 @@ def eq12(
     luminance: Mapping,
     *,
     texture: str | np.ndarray = "aperture-6",
-    size_fraction: float = 0.25,
+    size_fraction: float = 0.3,
     strength: float = 1.0,
 ) -> dict:
     """The paper's rendering. ``texture`` names a shipped texture or an image path in the

@@ -1,0 +1,190 @@
+"""The command line end to end: the demo, caching and invalidation, exit codes and errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import run_starfx
+
+from starfx.engine.imageio import read_image, write_image
+
+PAPER_NODES = {
+    "features",
+    "calibration",
+    "disparity",
+    "filtering",
+    "highlights",
+    "color",
+    "luminance",
+    "render",
+}
+
+
+def test_demo_writes_image_manifest_and_run_summary(demo_run):
+    out = demo_run.out
+    manifest = demo_run.manifest()
+    assert manifest["status"] == "ok" and manifest["error"] is None
+    assert set(manifest["nodes"]) == PAPER_NODES
+    assert manifest["highlights"], "the demo has lamps"
+    for record in manifest["highlights"]:
+        assert set(record) >= {
+            "x",
+            "y",
+            "radius_px",
+            "hue_deg",
+            "saturation",
+            "color_class",
+            "disparity",
+            "luminance",
+        }
+    rendered = read_image(out / "demo.png").pixels
+    base = read_image(Path(manifest["base"])).pixels
+    assert rendered.shape == base.shape and rendered.dtype == base.dtype
+    assert not np.array_equal(rendered, base), "stars were added"
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["pairs"]["demo"]["status"] == "ok"
+    assert summary["pipeline"].endswith("default.yaml")
+
+
+def test_filtering_disparity_artifact_is_a_base_frame_float_exr(demo_run, demo_scene):
+    path = Path(demo_run.manifest()["nodes"]["filtering"]["artifacts"]["disparity"])
+    assert path.suffix == ".exr" and path.is_absolute()
+    raw = read_image(path).pixels
+    assert raw.dtype == np.float32 and raw.shape == (*demo_scene.base.shape[:2], 1)
+
+
+def test_rerun_is_fully_cached_and_much_faster(tmp_path: Path):
+    cold_started = time.perf_counter()
+    cold = run_starfx("--quiet", out=tmp_path / "out", cache=tmp_path / "cache")
+    cold_seconds = time.perf_counter() - cold_started
+    cold_cached = cold.cached()
+    warm_started = time.perf_counter()
+    warm = run_starfx("--quiet", out=tmp_path / "out", cache=tmp_path / "cache")
+    warm_seconds = time.perf_counter() - warm_started
+    assert cold.returncode == warm.returncode == 0
+    assert not any(cold_cached.values())
+    assert all(warm.cached().values())
+    # Not a speed goal: a cached run that redid work would take as long as the cold one.
+    assert warm_seconds * 3 < cold_seconds, (cold_seconds, warm_seconds)
+
+
+def test_render_param_recomputes_only_render(demo_run, tmp_path: Path):
+    cache = demo_run.out.parent / "cache"
+    run = run_starfx("--quiet", "--set", "render.strength=2.5", out=tmp_path / "out", cache=cache)
+    assert run.returncode == 0, run.stderr
+    assert [node for node, cached in run.cached().items() if not cached] == ["render"]
+    assert run.manifest()["nodes"]["render"]["params"]["strength"] == 2.5
+
+
+def test_highlight_threshold_recomputes_highlights_and_its_descendants(demo_run, tmp_path: Path):
+    cache = demo_run.out.parent / "cache"
+    run = run_starfx(
+        "--quiet", "--set", "highlights.max_aspect=1.4", out=tmp_path / "out", cache=cache
+    )
+    assert run.returncode == 0, run.stderr
+    recomputed = {node for node, cached in run.cached().items() if not cached}
+    assert recomputed == {"highlights", "color", "luminance", "render"}
+
+
+def test_touching_an_input_recomputes_everything_downstream(demo_run, tmp_path: Path):
+    pair = tmp_path / "pairs"
+    pair.mkdir()
+    manifest = demo_run.manifest()
+    shutil.copy(manifest["base"], pair / "street_L.png")
+    shutil.copy(manifest["match"], pair / "street_R.png")
+    cache = demo_run.out.parent / "cache"
+    first = run_starfx("--quiet", str(pair), out=tmp_path / "out", cache=cache)
+    assert all(first.cached("street").values()), "same content as the demo: same entries"
+    match = read_image(pair / "street_R.png").pixels.copy()
+    match[0, 0] ^= 1  # one pixel of the match image only
+    write_image(pair / "street_R.png", match)
+    second = run_starfx("--quiet", str(pair), out=tmp_path / "out", cache=cache)
+    recomputed = {node for node, cached in second.cached("street").items() if not cached}
+    assert recomputed == {
+        "features",
+        "calibration",
+        "disparity",
+        "filtering",
+        "luminance",
+        "render",
+    }
+
+
+def test_a_failing_pair_does_not_stop_the_others(demo_run, tmp_path: Path):
+    pairs = tmp_path / "pairs"
+    pairs.mkdir()
+    manifest = demo_run.manifest()
+    shutil.copy(manifest["base"], pairs / "good_L.png")
+    shutil.copy(manifest["match"], pairs / "good_R.png")
+    (pairs / "broken_L.png").write_bytes(b"")
+    shutil.copy(manifest["match"], pairs / "broken_R.png")
+    run = run_starfx(
+        "--quiet", str(pairs), out=tmp_path / "out", cache=demo_run.out.parent / "cache"
+    )
+    assert run.returncode == 1
+    assert run.manifest("good")["status"] == "ok" and (tmp_path / "out" / "good.png").is_file()
+    broken = run.manifest("broken")
+    assert broken["status"] == "failed" and "broken_L.png: file is empty" in broken["error"]
+    assert not (tmp_path / "out" / "broken.png").exists()
+    assert "broken failed" in run.stderr and "Traceback" not in run.stderr
+    summary = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert {name: p["status"] for name, p in summary["pairs"].items()} == {
+        "broken": "failed",
+        "good": "ok",
+    }
+
+
+def test_pairs_of_different_sizes_say_both_sizes(demo_run, tmp_path: Path):
+    pairs = tmp_path / "pairs"
+    pairs.mkdir()
+    base = read_image(Path(demo_run.manifest()["base"])).pixels
+    write_image(pairs / "odd_L.png", base)
+    write_image(pairs / "odd_R.png", base[:700, :1000])
+    run = run_starfx("--quiet", str(pairs), out=tmp_path / "out", cache=tmp_path / "cache")
+    assert run.returncode == 1
+    assert "1000x700" in run.manifest("odd")["error"] and "1200x800" in run.manifest("odd")["error"]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["-p", "no-such-pipeline"], "pipeline 'no-such-pipeline'"),
+        (["--set", "render.strength=loud"], "render.strength must be a number"),
+        (["--set", "render.texture=missing.png"], "texture 'missing.png'"),
+        (["/no/such/folder"], "/no/such/folder: no such file or folder"),
+        (["-j", "0"], "needs at least 1 job"),
+    ],
+)
+def test_usage_errors_exit_2_with_one_line(tmp_path: Path, args, words):
+    run = run_starfx(*args, out=tmp_path / "out", cache=tmp_path / "cache")
+    assert run.returncode == 2
+    assert words in run.stderr and run.stderr.count("\n") == 1 and "Traceback" not in run.stderr
+
+
+def test_an_output_folder_holding_input_images_is_refused(demo_run, tmp_path: Path):
+    shutil.copy(demo_run.manifest()["base"], tmp_path / "x.png")
+    shutil.copy(demo_run.manifest()["base"], tmp_path / "x_L.png")
+    shutil.copy(demo_run.manifest()["match"], tmp_path / "x_R.png")
+    before = {path.name: path.read_bytes() for path in tmp_path.iterdir()}
+    run = run_starfx(str(tmp_path), out=tmp_path, cache=tmp_path / "cache")
+    assert run.returncode == 2 and "holds input images" in run.stderr
+    assert {path.name: path.read_bytes() for path in tmp_path.glob("*.png")} == before
+
+
+def test_python_m_and_console_script_agree():
+    script = Path(sys.executable).parent / "starfx"
+    outputs = [
+        subprocess.run(command, capture_output=True, text=True)
+        for command in ([sys.executable, "-m", "starfx", "list"], [str(script), "list"])
+    ]
+    assert [o.returncode for o in outputs] == [0, 0]
+    assert outputs[0].stdout == outputs[1].stdout
+    assert "stage calibration: align-rows, hartley" in outputs[0].stdout
+    assert "aperture-6" in outputs[0].stdout and "default" in outputs[0].stdout
