@@ -34,9 +34,13 @@ class Run:
 
 
 def run_starfx(*args: str, out: Path, cache: Path, env: dict | None = None, cwd=None) -> Run:
-    """``python -m starfx run ... -o OUT --cache CACHE`` in a real subprocess."""
+    """``python -m starfx run ... -o OUT --cache CACHE`` in a real subprocess.
+
+    It runs outside the checkout, so it is the installed package that runs.
+    """
     command = [sys.executable, "-m", "starfx", "run", *args, "-o", str(out), "--cache", str(cache)]
     environment = {**os.environ, **(env or {})}
+    cwd = cwd or Path(out).parent
     done = subprocess.run(command, capture_output=True, text=True, env=environment, cwd=cwd)
     return Run(done.returncode, done.stdout, done.stderr, out)
 
