@@ -11,6 +11,7 @@ nodes:
     params:
       n_features: 5000
       fast_threshold: 20
+      stretch_percentiles: [0.5, 99.5]   # contrast stretch of dark night images first
   calibration:
     stage: calibration
     impl: align-rows          # the paper's Hartley rectification: impl: hartley

@@ -16,6 +16,7 @@ merged into the parent's, unless it changes ``impl``, which starts from that imp
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -214,7 +215,7 @@ def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Pat
     params_given = raw.get("params") or {}
     if not isinstance(params_given, dict):
         raise ConfigError(f"{where}: node {name!r}: 'params' must be a mapping")
-    params = dict(implementation.defaults)
+    params = copy.deepcopy(dict(implementation.defaults))
     for param, value in params_given.items():
         if param not in implementation.defaults:
             known = ", ".join(implementation.defaults) or "none"

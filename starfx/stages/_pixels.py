@@ -22,13 +22,26 @@ def to_gray8(image: np.ndarray) -> np.ndarray:
     return np.clip(gray * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
+def stretch_contrast(gray: np.ndarray, low_percent: float, high_percent: float) -> np.ndarray:
+    """Map the ``low``-``high`` percentile range of a dark night image linearly onto 0-255, so
+    FAST's fixed threshold sees the same contrast as in a daylight image."""
+    low, high = np.percentile(gray, [low_percent, high_percent])
+    if high - low < 1:
+        return gray
+    scaled = (gray.astype(np.float32) - low) * (255.0 / (high - low))
+    return np.clip(scaled + 0.5, 0, 255).astype(np.uint8)
+
+
 def to_unit(image: np.ndarray) -> np.ndarray:
     """float32 copy with full scale mapped to 1.0."""
     return image.astype(np.float32) / np.float32(full_scale(image.dtype))
 
 
 def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarray:
-    """(h, w, 3) uint8 picture no larger than ``max_side`` for a person to look at."""
+    """(h, w, 3) uint8 picture no larger than ``max_side`` for a person to look at.
+
+    Always a new array: previews are drawn on, and a stage never changes its inputs.
+    """
     if image.ndim == 2:
         image = image[:, :, np.newaxis].repeat(3, axis=2)
     if image.dtype != np.uint8:
@@ -37,7 +50,7 @@ def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarra
     if scale < 1.0:
         size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
         image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-    return np.ascontiguousarray(image)
+    return image.copy()
 
 
 def colorize_disparity(disparity: np.ndarray) -> np.ndarray:

@@ -157,8 +157,14 @@ def filtered_matches(
     cross_y_fraction: float,
     ransac_threshold_px: float,
     ransac_confidence: float,
+    pre_align_rows: bool,
 ) -> FilteredMatches:
-    """kNN matches, the filter of Eq. (3), then F and its inliers by RANSAC."""
+    """kNN matches, the filter of Eq. (3), then F and its inliers by RANSAC.
+
+    With ``pre_align_rows`` the position test sees the match points after a coarse row
+    alignment (see ``coarse_row_alignment``), so a hand-held roll or shift larger than
+    T_cross,y does not empty the filter.
+    """
     width, height = size
     indices, passes_ratio = knn_ratio_matches(
         features["base_descriptors"], features["match_descriptors"], ratio
@@ -166,8 +172,15 @@ def filtered_matches(
     base_points = features["base_keypoints"][indices[:, 0], :2].astype(np.float64)
     match_points = features["match_keypoints"][indices[:, 1], :2].astype(np.float64)
     matches = np.hstack([base_points, match_points])
+    tested_points = match_points
+    if pre_align_rows:
+        candidates = passes_ratio & (
+            np.abs(base_points[:, 0] - match_points[:, 0]) < cross_x_fraction * width
+        )
+        coarse = coarse_row_alignment(base_points[candidates], match_points[candidates], size)
+        tested_points = cv2.perspectiveTransform(match_points[:, None], coarse)[:, 0]
     keep = passes_ratio & position_test(
-        base_points, match_points, cross_x_fraction * width, cross_y_fraction * height
+        base_points, tested_points, cross_x_fraction * width, cross_y_fraction * height
     )
     filtered = matches[keep]
     fundamental, inliers = fundamental_ransac(
@@ -200,7 +213,40 @@ def row_alignment(
         used = residual < max(3.0 * sigma, 0.5)
         if used.sum() < MIN_MATCHES:
             raise InputError("too few matches agree on the vertical alignment")
-    a, b, shift_y = solution
+    return _similarity_about(centre, *solution)
+
+
+def coarse_row_alignment(
+    base_points: np.ndarray,
+    match_points: np.ndarray,
+    size: tuple[int, int],
+    threshold_px: float = 1.5,
+    trials: int = 500,
+) -> np.ndarray:
+    """RANSAC of the row model of ``row_alignment`` over unfiltered matches (seeded, so
+    deterministic): the best of ``trials`` three-match fits by count within ``threshold_px``."""
+    if len(base_points) < MIN_MATCHES:
+        raise InputError(f"only {len(base_points)} matches to align the rows (need {MIN_MATCHES})")
+    centre = np.array(size, np.float64) / 2.0
+    design = np.column_stack([match_points - centre, np.ones(len(match_points))])
+    target = base_points[:, 1] - centre[1]
+    samples = np.random.default_rng(0).integers(0, len(target), size=(trials, 3))
+    best, best_count = None, -1
+    for sample in samples:
+        try:
+            solution = np.linalg.solve(design[sample], target[sample])
+        except np.linalg.LinAlgError:
+            continue
+        count = int((np.abs(design @ solution - target) < threshold_px).sum())
+        if count > best_count:
+            best, best_count = solution, count
+    if best is None:
+        raise InputError("no row alignment fits the matches (degenerate geometry)")
+    return _similarity_about(centre, *best)
+
+
+def _similarity_about(centre: np.ndarray, a: float, b: float, shift_y: float) -> np.ndarray:
+    """x' = b x - a y, y' = a x + b y + shift_y in coordinates centred on ``centre``."""
     similarity = np.array([[b, -a, 0.0], [a, b, shift_y], [0.0, 0.0, 1.0]])
     to_centre = np.array([[1, 0, -centre[0]], [0, 1, -centre[1]], [0, 0, 1]], np.float64)
     from_centre = np.array([[1, 0, centre[0]], [0, 1, centre[1]], [0, 0, 1]], np.float64)
@@ -283,6 +329,7 @@ def hartley(
         cross_y_fraction,
         ransac_threshold_px,
         ransac_confidence,
+        pre_align_rows=False,
     )
     base_h, match_h = hartley_homographies(
         found.base_inliers, found.match_inliers, found.fundamental, size
@@ -303,7 +350,8 @@ def align_rows(
     ransac_threshold_px: float = 1.0,
     ransac_confidence: float = 0.999,
 ) -> dict:
-    """Eq. (3) and RANSAC F as the paper, then H_b = I and H_m from the vertical parallax."""
+    """Eq. (3) after a coarse row alignment, RANSAC F as the paper, then H_b = I and H_m
+    from the vertical parallax of F's inliers."""
     size = (base.shape[1], base.shape[0])
     found = filtered_matches(
         features,
@@ -313,6 +361,7 @@ def align_rows(
         cross_y_fraction,
         ransac_threshold_px,
         ransac_confidence,
+        pre_align_rows=True,
     )
     match_h = row_alignment(found.base_inliers, found.match_inliers, size)
     return calibration_outputs(base, match, found, np.eye(3), match_h, size, "align-rows")

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation
-from starfx.stages._pixels import colorize_disparity, to_gray8, to_preview
+from starfx.stages._pixels import colorize_disparity, stretch_contrast, to_gray8, to_preview
 
 SGBM_SCALE = 16.0  # StereoSGBM returns fixed-point disparities with 4 fractional bits
 
@@ -94,14 +94,19 @@ def sgbm(
     range_margin: float = 0.25,
     range_floor_px: int = 16,
     three_way: bool = False,
+    stretch_percentiles: list = [0.5, 99.5],
 ) -> dict:
     """SGM disparity of the rectified pair, searched over the range the matches span."""
     height, width = base.shape[:2]
     summary = calibration["summary"]
     canvas = (summary["canvas"]["width"], summary["canvas"]["height"])
     base_h, match_h = calibration["base_homography"], calibration["match_homography"]
-    rectified_base = cv2.warpPerspective(to_gray8(base), base_h, canvas)
-    rectified_match = cv2.warpPerspective(to_gray8(match), match_h, canvas)
+    # Dark night images are stretched first: SGM's penalties assume a full intensity range.
+    low_percent, high_percent = stretch_percentiles
+    rectified_base, rectified_match = (
+        cv2.warpPerspective(stretch_contrast(to_gray8(image), low_percent, high_percent), h, canvas)
+        for image, h in ((base, base_h), (match, match_h))
+    )
     low, median, high = summary["match_disparity_px"]
     sign = 1.0 if median >= 0 else -1.0
     if sign < 0:  # match camera on the left: mirror both so SGBM searches positive shifts

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation
-from starfx.stages._pixels import to_gray8, to_preview
+from starfx.stages._pixels import stretch_contrast, to_gray8, to_preview
 
 # Columns of a keypoint array: what cv2.KeyPoint holds, as float32.
 KEYPOINT_COLUMNS = ("x", "y", "size", "angle", "response", "octave")
@@ -63,13 +63,24 @@ def orb(
     scale_factor: float = 1.2,
     n_levels: int = 8,
     fast_threshold: int = 20,
+    stretch_percentiles: list = [0.5, 99.5],
 ) -> dict:
-    """ORB (oriented FAST + rotated BRIEF) on both images, as the paper uses."""
+    """ORB (oriented FAST + rotated BRIEF) on both images, as the paper uses, after a contrast
+    stretch between ``stretch_percentiles`` (``[0, 100]`` leaves the images as they are)."""
+    low, high = stretch_percentiles
     base_keypoints, base_descriptors = detect_orb(
-        to_gray8(base), n_features, scale_factor, n_levels, fast_threshold
+        stretch_contrast(to_gray8(base), low, high),
+        n_features,
+        scale_factor,
+        n_levels,
+        fast_threshold,
     )
     match_keypoints, match_descriptors = detect_orb(
-        to_gray8(match), n_features, scale_factor, n_levels, fast_threshold
+        stretch_contrast(to_gray8(match), low, high),
+        n_features,
+        scale_factor,
+        n_levels,
+        fast_threshold,
     )
     height, width = base.shape[:2]
     return {
