@@ -188,3 +188,30 @@ def test_python_m_and_console_script_agree():
     assert outputs[0].stdout == outputs[1].stdout
     assert "stage calibration: align-rows, hartley" in outputs[0].stdout
     assert "aperture-6" in outputs[0].stdout and "default" in outputs[0].stdout
+
+
+def test_16_bit_float_and_gray_pairs_in_parallel_keep_their_format(demo_scene, tmp_path: Path):
+    """-j 2 over three pairs: each result has its base's format, bit depth and metadata."""
+    pairs = tmp_path / "pairs"
+    pairs.mkdir()
+    for side, image in (("L", demo_scene.base), ("R", demo_scene.match)):
+        meta = {"Artist": "night shooter", "DateTime": "2026:12:14 21:00:00"}
+        write_image(pairs / f"deep_{side}.tif", image.astype(np.uint16) * 257, meta)
+        write_image(pairs / f"hdr_{side}.exr", image.astype(np.float32) / 255.0)
+        write_image(pairs / f"gray_{side}.png", image.mean(axis=2).round().astype(np.uint8))
+    run = run_starfx(str(pairs), "-j", "2", out=tmp_path / "out", cache=tmp_path / "cache")
+    assert run.returncode == 0, run.stderr
+    assert "3/3" in run.stderr, "the progress bar counts pairs"
+    expected = {"deep.tif": np.uint16, "hdr.exr": np.float32, "gray.png": np.uint8}
+    for name, dtype in expected.items():
+        result = read_image(tmp_path / "out" / name)
+        assert result.pixels.dtype == dtype and result.pixels.shape == (800, 1200, 3)
+        assert len(run.manifest(name.split(".")[0])["highlights"]) == len(demo_scene.lamps)
+    assert read_image(tmp_path / "out" / "deep.tif").attributes["Artist"] == "night shooter"
+    serial = run_starfx(
+        str(pairs), "-j", "1", "--quiet", out=tmp_path / "serial", cache=tmp_path / "c2"
+    )
+    assert serial.returncode == 0 and serial.stderr == ""
+    for name in expected:
+        parallel_bytes = (tmp_path / "out" / name).read_bytes()
+        assert (tmp_path / "serial" / name).read_bytes() == parallel_bytes

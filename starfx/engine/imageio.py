@@ -33,7 +33,8 @@ class ImageFile:
     """Decoded pixels plus the metadata to write an image back in the same style."""
 
     pixels: np.ndarray  # (H, W, C) uint8, uint16 or float32
-    attributes: dict[str, object] = field(default_factory=dict)
+    attributes: dict[str, object] = field(default_factory=dict)  # metadata name -> value
+    attribute_types: dict[str, str] = field(default_factory=dict)  # name -> OIIO type
 
 
 def read_image(path: Path) -> ImageFile:
@@ -53,16 +54,20 @@ def read_image(path: Path) -> ImageFile:
         if pixels is None or image_input.has_error:
             raise InputError(f"{path}: image data is damaged ({_last_oiio_error(image_input)})")
         attributes = {a.name: a.value for a in spec.extra_attribs}
+        attribute_types = {a.name: str(a.type) for a in spec.extra_attribs}
     finally:
         image_input.close()
     pixels = np.asarray(pixels, dtype=dtype)
     if pixels.ndim == 2:
         pixels = pixels[:, :, np.newaxis]
-    return ImageFile(pixels=pixels, attributes=attributes)
+    return ImageFile(pixels, attributes, attribute_types)
 
 
 def write_image(
-    path: Path, pixels: np.ndarray, attributes: dict[str, object] | None = None
+    path: Path,
+    pixels: np.ndarray,
+    attributes: dict[str, object] | None = None,
+    attribute_types: dict[str, str] | None = None,
 ) -> None:
     """Write (H, W), (H, W, C) pixels atomically: a temp file beside ``path``, then a rename."""
     path = Path(path)
@@ -73,8 +78,13 @@ def write_image(
     if pixels.dtype not in _TYPEDESCS:
         raise TypeError(f"{path}: cannot write {pixels.dtype} pixels")
     spec = oiio.ImageSpec(width, height, channels, _TYPEDESCS[pixels.dtype])
+    types = attribute_types or {}
     for name, value in (attributes or {}).items():
-        if not name.startswith("oiio:"):
+        if name.startswith("oiio:"):
+            continue
+        if name in types:
+            spec.attribute(name, oiio.TypeDesc(types[name]), value)
+        else:
             spec.attribute(name, value)
     if path.suffix.lower() == ".exr":
         spec.attribute("compression", "zip")

@@ -145,7 +145,8 @@ def _write_output(out_dir: Path, pair: Pair, entry: Entry, sources: _PairSources
     except (OSError, ValueError, KeyError, TypeError):
         unchanged = False
     if not unchanged:
-        write_image(path, entry.load("image"), sources.base.attributes)
+        base = sources.base
+        write_image(path, entry.load("image"), base.attributes, base.attribute_types)
     return {"path": str(path), "key": entry.key, "sha256": file_key(path)}
 
 
@@ -167,7 +168,9 @@ class _PairSources:
         if side not in self._images:
             path = getattr(self.pair, side)
             image = read_image(path)
-            self._images[side] = ImageFile(_as_rgb(image.pixels), image.attributes)
+            self._images[side] = ImageFile(
+                _as_rgb(image.pixels), image.attributes, image.attribute_types
+            )
             if len(self._images) == 2:
                 self._check_sizes()
         return self._images[side]
