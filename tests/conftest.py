@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -45,6 +46,14 @@ def run_starfx(*args: str, out: Path, cache: Path, env: dict | None = None, cwd=
     return Run(done.returncode, done.stdout, done.stderr, out)
 
 
+def copy_demo_pair(demo_run: Run, folder: Path, name: str) -> Path:
+    """The demo's two images as the pair NAME in ``folder``."""
+    folder.mkdir(exist_ok=True)
+    shutil.copy(demo_run.manifest()["base"], folder / f"{name}_L.png")
+    shutil.copy(demo_run.manifest()["match"], folder / f"{name}_R.png")
+    return folder
+
+
 @pytest.fixture(scope="session")
 def demo_run(tmp_path_factory) -> Run:
     """One cold run of the demo, shared by the tests that only read its results."""
@@ -54,16 +63,29 @@ def demo_run(tmp_path_factory) -> Run:
     return run
 
 
-@pytest.fixture(scope="session")
-def demo_outputs(demo_scene) -> dict[str, dict]:
-    """The default pipeline's node functions run in memory on the demo scene (no engine)."""
+PAPER_NODES = {
+    "features",
+    "calibration",
+    "disparity",
+    "filtering",
+    "highlights",
+    "color",
+    "luminance",
+    "render",
+}
+
+
+def run_in_memory(base, match, names=None, pipeline: str = "default") -> dict[str, dict]:
+    """The pipeline's node functions (or those of ``names`` and their inputs) run in memory,
+    without the engine: stage algorithms on arrays."""
     from starfx.engine.imageio import read_image
     from starfx.engine.pipeline import load_pipeline
 
-    pipeline = load_pipeline("default")
     outputs: dict[str, dict] = {}
-    images = {"base": demo_scene.base, "match": demo_scene.match}
-    for name, node in pipeline.nodes.items():
+    images = {"base": base, "match": match}
+    for name, node in load_pipeline(pipeline).nodes.items():
+        if names is not None and name not in names:
+            continue
         inputs = {
             slot: images[source] if source in images else outputs[source]
             for slot, source in node.inputs.items()
@@ -71,3 +93,9 @@ def demo_outputs(demo_scene) -> dict[str, dict]:
         files = {param: read_image(path).pixels for param, path in node.files.items()}
         outputs[name] = node.implementation.function(**inputs, **{**node.params, **files})
     return outputs
+
+
+@pytest.fixture(scope="session")
+def demo_outputs(demo_scene) -> dict[str, dict]:
+    """The default pipeline's node functions run in memory on the demo scene."""
+    return run_in_memory(demo_scene.base, demo_scene.match)

@@ -11,20 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_starfx
+from conftest import PAPER_NODES, copy_demo_pair, run_starfx
 
 from starfx.engine.imageio import read_image, write_image
-
-PAPER_NODES = {
-    "features",
-    "calibration",
-    "disparity",
-    "filtering",
-    "highlights",
-    "color",
-    "luminance",
-    "render",
-}
 
 
 def test_demo_writes_image_manifest_and_run_summary(demo_run):
@@ -94,11 +83,7 @@ def test_highlight_threshold_recomputes_highlights_and_its_descendants(demo_run,
 
 
 def test_touching_an_input_recomputes_everything_downstream(demo_run, tmp_path: Path):
-    pair = tmp_path / "pairs"
-    pair.mkdir()
-    manifest = demo_run.manifest()
-    shutil.copy(manifest["base"], pair / "street_L.png")
-    shutil.copy(manifest["match"], pair / "street_R.png")
+    pair = copy_demo_pair(demo_run, tmp_path / "pairs", "street")
     cache = demo_run.out.parent / "cache"
     first = run_starfx("--quiet", str(pair), out=tmp_path / "out", cache=cache)
     assert all(first.cached("street").values()), "same content as the demo: same entries"
@@ -118,13 +103,9 @@ def test_touching_an_input_recomputes_everything_downstream(demo_run, tmp_path: 
 
 
 def test_a_failing_pair_does_not_stop_the_others(demo_run, tmp_path: Path):
-    pairs = tmp_path / "pairs"
-    pairs.mkdir()
-    manifest = demo_run.manifest()
-    shutil.copy(manifest["base"], pairs / "good_L.png")
-    shutil.copy(manifest["match"], pairs / "good_R.png")
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "good")
     (pairs / "broken_L.png").write_bytes(b"")
-    shutil.copy(manifest["match"], pairs / "broken_R.png")
+    shutil.copy(pairs / "good_R.png", pairs / "broken_R.png")
     run = run_starfx(
         "--quiet", str(pairs), out=tmp_path / "out", cache=demo_run.out.parent / "cache"
     )

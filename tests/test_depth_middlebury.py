@@ -6,6 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from conftest import run_in_memory
 from scipy.stats import spearmanr
 from skimage import data
 
@@ -30,14 +31,7 @@ def _hand_held(image: np.ndarray, roll_deg: float, shift_y_px: float, zoom: floa
 
 
 def _depth(base: np.ndarray, match: np.ndarray) -> np.ndarray:
-    pipeline = load_pipeline("default")
-    outputs: dict = {}
-    images = {"base": base, "match": match}
-    for name in DEPTH_NODES:
-        node = pipeline.nodes[name]
-        inputs = {s: images.get(src, outputs.get(src)) for s, src in node.inputs.items()}
-        outputs[name] = node.implementation.function(**inputs, **node.params)
-    return outputs["filtering"]["disparity"]
+    return run_in_memory(base, match, DEPTH_NODES)["filtering"]["disparity"]
 
 
 def _scores(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:

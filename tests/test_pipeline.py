@@ -3,21 +3,11 @@
 from pathlib import Path
 
 import pytest
+from conftest import PAPER_NODES
 
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.registry import implementation
 from starfx.errors import ConfigError
-
-PAPER_NODES = [
-    "features",
-    "calibration",
-    "disparity",
-    "filtering",
-    "highlights",
-    "color",
-    "luminance",
-    "render",
-]
 
 
 def _write(folder: Path, name: str, text: str) -> Path:

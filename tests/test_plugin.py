@@ -7,12 +7,11 @@ entry_points.txt), found by importlib.metadata exactly as an installed package w
 from __future__ import annotations
 
 import json
-import shutil
 import textwrap
 from pathlib import Path
 
 import numpy as np
-from conftest import run_starfx
+from conftest import copy_demo_pair, run_starfx
 
 from starfx.engine.imageio import read_image
 
@@ -59,10 +58,7 @@ def test_a_plugin_stage_runs_and_its_code_is_part_of_the_key(demo_run, tmp_path:
         "    inputs: [base, highlights]\n"
         "    params: {half_size_px: 3}\n"
     )
-    pairs = tmp_path / "pairs"
-    pairs.mkdir()
-    shutil.copy(demo_run.manifest()["base"], pairs / "demo_L.png")
-    shutil.copy(demo_run.manifest()["match"], pairs / "demo_R.png")
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "demo")
     env = {"PYTHONPATH": str(site)}
     cache = demo_run.out.parent / "cache"
     first = run_starfx(

@@ -68,19 +68,15 @@ def orb(
     """ORB (oriented FAST + rotated BRIEF) on both images, as the paper uses, after a contrast
     stretch between ``stretch_percentiles`` (``[0, 100]`` leaves the images as they are)."""
     low, high = stretch_percentiles
-    base_keypoints, base_descriptors = detect_orb(
-        stretch_contrast(to_gray8(base), low, high),
-        n_features,
-        scale_factor,
-        n_levels,
-        fast_threshold,
-    )
-    match_keypoints, match_descriptors = detect_orb(
-        stretch_contrast(to_gray8(match), low, high),
-        n_features,
-        scale_factor,
-        n_levels,
-        fast_threshold,
+    (base_keypoints, base_descriptors), (match_keypoints, match_descriptors) = (
+        detect_orb(
+            stretch_contrast(to_gray8(image), low, high),
+            n_features,
+            scale_factor,
+            n_levels,
+            fast_threshold,
+        )
+        for image in (base, match)
     )
     height, width = base.shape[:2]
     return {
