@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 from pathlib import Path
@@ -20,6 +21,8 @@ from starfx.engine.runner import plan_pair, run_pairs, write_run_summary
 from starfx.errors import ConfigError, StarfxError
 
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
+# Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
+EVALUATIONS = ("depth",)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -52,6 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     commands.add_parser("list", help="stages, implementations, shipped pipelines and textures")
 
+    evaluate = commands.add_parser("eval", help="measure stages against scenes with known truth")
+    evaluations = evaluate.add_subparsers(dest="evaluation", required=True, parser_class=_Parser)
+    for name in EVALUATIONS:
+        module = importlib.import_module(f"starfx.evaluation.{name}")
+        module.add_arguments(evaluations.add_parser(name, help=module.__doc__.splitlines()[0]))
+
     texture = commands.add_parser("texture", help="make star textures")
     texture_commands = texture.add_subparsers(dest="texture_command", required=True)
     make = texture_commands.add_parser(
@@ -74,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
             return _list()
         if args.command == "texture":
             return _make_texture(args)
+        if args.command == "eval":
+            return importlib.import_module(f"starfx.evaluation.{args.evaluation}").run(args)
         return _run(args)
     except StarfxError as error:
         print(f"starfx: error: {error}", file=sys.stderr)

@@ -76,23 +76,11 @@ PAPER_NODES = {
 
 
 def run_in_memory(base, match, names=None, pipeline: str = "default") -> dict[str, dict]:
-    """The pipeline's node functions (or those of ``names`` and their inputs) run in memory,
-    without the engine: stage algorithms on arrays."""
-    from starfx.engine.imageio import read_image
+    """The pipeline's node functions (all, or ``names``) run in memory, without the cache."""
     from starfx.engine.pipeline import load_pipeline
+    from starfx.engine.runner import run_in_memory as run
 
-    outputs: dict[str, dict] = {}
-    images = {"base": base, "match": match}
-    for name, node in load_pipeline(pipeline).nodes.items():
-        if names is not None and name not in names:
-            continue
-        inputs = {
-            slot: images[source] if source in images else outputs[source]
-            for slot, source in node.inputs.items()
-        }
-        files = {param: read_image(path).pixels for param, path in node.files.items()}
-        outputs[name] = node.implementation.function(**inputs, **{**node.params, **files})
-    return outputs
+    return run(load_pipeline(pipeline), base, match, names)
 
 
 @pytest.fixture(scope="session")

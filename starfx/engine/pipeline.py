@@ -25,6 +25,7 @@ from typing import Any
 import yaml
 
 from starfx.engine import registry
+from starfx.engine.artifacts import to_json
 from starfx.engine.resources import shipped_file, shipped_names
 from starfx.errors import ConfigError
 
@@ -38,7 +39,7 @@ class Node:
     impl: str
     params: dict[str, Any]  # every param of the implementation, defaults filled in
     inputs: dict[str, str]  # input slot -> node name or pair source
-    files: dict[str, Path]  # file param -> the file it names
+    files: dict[str, Path | Node]  # file param -> the file it names, or its generator node
 
     @property
     def implementation(self) -> registry.Implementation:
@@ -223,13 +224,35 @@ def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Pat
                 f"{where}: node {name!r}: unknown param {param!r} for {implementation.ident}"
                 f" (known: {known})"
             )
-        params[param] = _checked(value, implementation.defaults[param], f"{name}.{param}", where)
+        if param in implementation.files:
+            params[param] = to_json(value)  # a name, a path, or an inline generator node
+        else:
+            default = implementation.defaults[param]
+            params[param] = _checked(value, default, f"{name}.{param}", where)
     inputs = _inputs(name, raw.get("inputs"), implementation, where)
     files = {
-        param: _resolve_file(params[param], kind, where, pipeline_dir)
+        param: _file_or_generator(f"{name}.{param}", params[param], kind, where, pipeline_dir)
         for param, kind in implementation.files.items()
     }
     return Node(name=name, stage=stage, impl=impl_name, params=params, inputs=inputs, files=files)
+
+
+def _file_or_generator(
+    name: str, value: Any, kind: str, where: str, pipeline_dir: Path
+) -> Path | Node:
+    """A file param: a name or path, or ``{impl: ..., params: {...}}`` of a generator stage."""
+    if isinstance(value, str):
+        return _resolve_file(value, kind, where, pipeline_dir)
+    stage = registry.GENERATOR_STAGES[kind]
+    if not isinstance(value, dict) or set(value) - {"impl", "params"} or "impl" not in value:
+        raise ConfigError(
+            f"{where}: param {name} is a {kind[:-1]} name, a path,"
+            f" or {{impl: NAME, params: {{...}}}} of stage {stage!r}"
+        )
+    generator = _build_node(name, {"stage": stage, "inputs": {}, **value}, where, pipeline_dir)
+    if generator.inputs or generator.files:
+        raise ConfigError(f"{where}: param {name}: a {stage} generator takes no inputs")
+    return generator
 
 
 def _resolve_file(value: str, kind: str, where: str, pipeline_dir: Path) -> Path:

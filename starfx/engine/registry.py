@@ -24,6 +24,9 @@ from starfx.errors import ConfigError
 PAIR_SOURCES = ("base", "match")
 ARTIFACT_KINDS = ("image", "map", "preview", "table", "array")
 ENTRY_POINT_GROUP = "starfx.stages"
+# A file param of a kind here may instead be an inline node of this stage (no inputs; its
+# "image" output stands in for the file), e.g. a texture made by a generator.
+GENERATOR_STAGES = {"textures": "texture"}
 
 
 @dataclass(frozen=True)
@@ -34,7 +37,7 @@ class Implementation:
     inputs: tuple[str, ...]
     outputs: Mapping[str, str]  # artifact name -> kind
     defaults: Mapping[str, Any]
-    files: Mapping[str, str]  # param naming a file -> shipped kind ("textures"): see lookup
+    files: Mapping[str, str]  # param naming a file -> shipped kind ("textures")
 
     @property
     def ident(self) -> str:
@@ -54,9 +57,9 @@ def implementation(
 ):
     """Register a function as the implementation ``stage/name`` producing ``outputs``.
 
-    A param listed in ``files`` names an image file (a path, or a shipped name of that kind):
-    the engine resolves it, keys the cache on the file's content and hands the function the
-    decoded pixels in its place.
+    A param listed in ``files`` names an image file (a path, or a shipped name of that kind), or
+    is an inline generator node (``GENERATOR_STAGES``): the engine resolves it, keys the cache on
+    the file's content (or the generator's key) and hands the function the pixels in its place.
     """
 
     def register(function: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:

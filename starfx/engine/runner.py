@@ -11,7 +11,7 @@ import json
 import os
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,7 @@ from starfx.engine.artifacts import to_json
 from starfx.engine.cache import Cache, Entry, file_key, node_key
 from starfx.engine.imageio import ImageFile, read_image, write_image
 from starfx.engine.pairs import Pair
-from starfx.engine.pipeline import Pipeline
+from starfx.engine.pipeline import Node, Pipeline
 from starfx.errors import ConfigError, InputError, StarfxError
 
 # The stages whose per-highlight records, merged by index, form the manifest's "highlights".
@@ -35,7 +35,7 @@ _RECORD_STAGES = ("highlights", "color", "luminance")
 @dataclass(frozen=True)
 class PairPlan:
     pair: Pair
-    keys: dict[str, str]  # node name -> cache key
+    keys: dict[str, str]  # pair image, node or generator node name -> cache key
     cached: dict[str, bool]  # node name -> an entry exists
 
     @property
@@ -46,15 +46,58 @@ class PairPlan:
 def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
     keys = {"base": file_key(pair.base), "match": file_key(pair.match)}
     for node in pipeline.nodes.values():
-        implementation = node.implementation
-        input_keys = {slot: keys[source] for slot, source in node.inputs.items()}
-        input_keys.update({f"file:{param}": file_key(path) for param, path in node.files.items()})
-        keys[node.name] = node_key(
-            implementation.ident, implementation.code_version, node.params, input_keys
-        )
-    node_keys = {name: keys[name] for name in pipeline.nodes}
-    cached = {name: cache.get(key) is not None for name, key in node_keys.items()}
-    return PairPlan(pair, node_keys, cached)
+        _key_node(node, keys)
+    cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
+    return PairPlan(pair, keys, cached)
+
+
+def _key_node(node: Node, keys: dict[str, str]) -> str:
+    """The node's key, stored in ``keys`` with those of its generator nodes (file params)."""
+    implementation = node.implementation
+    input_keys = {slot: keys[source] for slot, source in node.inputs.items()}
+    for param, target in node.files.items():
+        target_key = file_key(target) if isinstance(target, Path) else _key_node(target, keys)
+        input_keys[f"file:{param}"] = target_key
+    keys[node.name] = node_key(
+        implementation.ident, implementation.code_version, node.params, input_keys
+    )
+    return keys[node.name]
+
+
+def compute_node(node: Node, inputs: dict[str, Any], file_values: dict[str, Any]) -> dict:
+    """Call the node's implementation; its outputs, checked against what it declares."""
+    implementation = node.implementation
+    outputs = implementation.function(**inputs, **{**node.params, **file_values})
+    missing = set(implementation.outputs) - set(outputs)
+    if missing:
+        raise RuntimeError(f"{implementation.ident} did not return {sorted(missing)}")
+    return outputs
+
+
+def run_in_memory(
+    pipeline: Pipeline, base: Any, match: Any, names: Iterable[str] | None = None
+) -> dict[str, dict[str, Any]]:
+    """The pipeline's nodes (all, or ``names`` in graph order) on two RGB arrays, no cache.
+
+    For evaluations and notebooks: stage algorithms on arrays, the outputs kept in memory.
+    """
+    wanted = set(pipeline.nodes if names is None else names)
+    images = {"base": base, "match": match}
+    outputs: dict[str, dict[str, Any]] = {}
+    for name, node in pipeline.nodes.items():
+        if name in wanted:
+            inputs = {
+                slot: images.get(source, outputs.get(source))
+                for slot, source in node.inputs.items()
+            }
+            file_values = {
+                param: read_image(target).pixels
+                if isinstance(target, Path)
+                else compute_node(target, {}, {})["image"]
+                for param, target in node.files.items()
+            }
+            outputs[name] = compute_node(node, inputs, file_values)
+    return outputs
 
 
 def final_image_node(pipeline: Pipeline) -> str:
@@ -207,7 +250,6 @@ def _run_nodes(
         key = plan.keys[name]
         entry = cache.get(key)
         cached = entry is not None
-        implementation = node.implementation
         if entry is None:
             inputs = {}
             for slot, source in node.inputs.items():
@@ -216,19 +258,9 @@ def _run_nodes(
                 else:
                     computed = source in in_memory
                     inputs[slot] = in_memory[source] if computed else _LazyOutputs(entries[source])
-            files = {param: read_image(path).pixels for param, path in node.files.items()}
-            outputs = implementation.function(**inputs, **{**node.params, **files})
-            missing = set(implementation.outputs) - set(outputs)
-            if missing:
-                raise RuntimeError(f"{implementation.ident} did not return {sorted(missing)}")
-            compute_seconds = time.perf_counter() - started
-            meta = {
-                "node": name,
-                "impl": implementation.ident,
-                "params": node.params,
-                "compute_seconds": compute_seconds,
-            }
-            entry = cache.put(key, outputs, dict(implementation.outputs), meta)
+            file_values = _file_values(node, plan.keys, cache)
+            outputs = compute_node(node, inputs, file_values)
+            entry = _store(cache, key, node, outputs, time.perf_counter() - started)
             in_memory[name] = outputs
         entries[name] = entry
         node_records[name] = {
@@ -241,6 +273,35 @@ def _run_nodes(
             "artifacts": entry.artifact_paths,
         }
     return entries
+
+
+def _store(cache: Cache, key: str, node: Node, outputs: dict, seconds: float) -> Entry:
+    implementation = node.implementation
+    meta = {
+        "node": node.name,
+        "impl": implementation.ident,
+        "params": node.params,
+        "compute_seconds": seconds,
+    }
+    return cache.put(key, outputs, dict(implementation.outputs), meta)
+
+
+def _file_values(node: Node, keys: dict[str, str], cache: Cache) -> dict[str, Any]:
+    """Pixels for each file param: the file decoded, or the generator node's cached image."""
+    values = {}
+    for param, target in node.files.items():
+        if isinstance(target, Path):
+            values[param] = read_image(target).pixels
+            continue
+        entry = cache.get(keys[target.name])
+        if entry is None:
+            started = time.perf_counter()
+            outputs = compute_node(target, {}, {})
+            _store(cache, keys[target.name], target, outputs, time.perf_counter() - started)
+            values[param] = outputs["image"]
+        else:
+            values[param] = entry.load("image")
+    return values
 
 
 class _LazyOutputs(dict):
