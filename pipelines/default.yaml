@@ -21,20 +21,24 @@ nodes:
       cross_x_fraction: 0.15    # Eq. 3: T_cross,x = 0.15 * N_cols
       cross_y_fraction: 0.01    # Eq. 3: T_cross,y = 0.01 * N_rows
       ransac_threshold_px: 1.0
+      on_depth_failure: fallback  # or error: a pair without depth fails instead
   disparity:
     stage: disparity
-    impl: sgbm
+    impl: sgbm                # SGM [5]; also sgbm-3way, bm
     inputs: [base, match, calibration]
     params:
       block_size: 5
+      lr_tolerance_px: 1.0      # left-right check; 0 turns it off
+      working_scale: 1.0        # 0.5: match at half size, for large photos
   filtering:
     stage: filtering
-    impl: joint-bilateral
+    impl: joint-bilateral     # also wls
     inputs: [base, disparity]
     params:
       diameter_px: 9
       sigma_color: 25.0
       sigma_space_px: 9.0
+      fill: smooth              # holes: smooth, background or none
   highlights:
     stage: highlights
     impl: paper
@@ -53,7 +57,7 @@ nodes:
   luminance:
     stage: luminance
     impl: paper
-    inputs: [highlights, color, filtering]
+    inputs: [base, highlights, color, filtering]
     params:
       c_intensity: 1.0          # Eq. 11: C_intensity
       color_weights: {red: 0.3, yellow: 1.0, green: 0.4, others: 0.2}   # Eq. 9

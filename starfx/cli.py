@@ -22,7 +22,7 @@ from starfx.errors import ConfigError, StarfxError
 
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
-EVALUATIONS = ("depth",)
+EVALUATIONS = ("depth", "highlights")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,8 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
     make.add_argument("--rotation", type=float, default=0.0, help="degrees, counter-clockwise")
     make.add_argument("--star-filter", type=int, metavar="POINTS", help="4, 6 or 8 point filter")
     make.add_argument("--gamma", type=float, default=0.3, help="tone: alpha = intensity ** gamma")
+    make.add_argument(
+        "--dispersion", type=float, default=0.0, help="0 to 1: spread of wavelengths (RGB if > 0)"
+    )
     make.add_argument("--size", type=int, default=512, help="texture side in pixels")
     make.add_argument("-o", "--out", type=Path, required=True, help="file to write")
+    make.add_argument("--preview", type=Path, help="also write an 8-bit PNG preview here")
     return parser
 
 
@@ -111,6 +115,9 @@ def _run(args: argparse.Namespace) -> int:
     plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
     manifests = run_pairs(plans, pipeline, cache, out_dir, args.jobs, progress=not args.quiet)
     write_run_summary(out_dir, pipeline, manifests)
+    for manifest in manifests:
+        for warning in manifest["warnings"]:
+            print(f"starfx: {manifest['pair']}: warning: {warning}", file=sys.stderr)
     failed = [m for m in manifests if m["status"] != "ok"]
     for manifest in failed:
         print(f"starfx: {manifest['pair']} failed: {manifest['error']}", file=sys.stderr)
@@ -140,14 +147,18 @@ def _write_demo_pair(folder: Path) -> Pair:
 
 
 def _make_texture(args: argparse.Namespace) -> int:
+    import cv2
+
     from starfx import diffraction
 
     try:
         if args.star_filter is not None:
-            alpha = diffraction.star_filter(args.star_filter, args.rotation, args.size, args.gamma)
+            alpha = diffraction.star_filter(
+                args.star_filter, args.rotation, args.size, args.gamma, args.dispersion
+            )
         else:
             alpha = diffraction.aperture_star(
-                args.blades, args.roundness, args.rotation, args.size, args.gamma
+                args.blades, args.roundness, args.rotation, args.size, args.gamma, args.dispersion
             )
     except ValueError as error:
         raise ConfigError(str(error)) from error
@@ -157,6 +168,11 @@ def _make_texture(args: argparse.Namespace) -> int:
         pixels = np.round(alpha * 65535.0).astype(np.uint16)
     write_image(args.out, pixels)
     print(f"starfx: wrote {args.out}", file=sys.stderr)
+    if args.preview is not None:
+        side = min(args.size, 256)  # a thumbnail: textures/previews/ is for looking at
+        small = cv2.resize(alpha, (side, side), interpolation=cv2.INTER_AREA)
+        write_image(args.preview, np.round(np.clip(small, 0, 1) * 255.0).astype(np.uint8))
+        print(f"starfx: wrote {args.preview}", file=sys.stderr)
     return EXIT_OK
 
 

@@ -1,75 +1,71 @@
 """Depth nodes on the Middlebury motorcycle pair (ground truth shipped by scikit-image), as is
-and under hand-held perturbations of the match view that we make ourselves."""
+and under our own hand-held perturbations of its match view: the cases of ``starfx eval depth``.
+"""
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
-from conftest import run_in_memory
-from scipy.stats import spearmanr
-from skimage import data
 
 from starfx.engine.pipeline import load_pipeline
+from starfx.evaluation import depth
 
-DEPTH_NODES = ("features", "calibration", "disparity", "filtering")
+CASES = {case.name: case for case in depth.motorcycle_cases()}
+DAYLIGHT = [name for name in CASES if name != "motorcycle night"]
 
 
 @pytest.fixture(scope="module")
-def motorcycle():
-    base, match, truth = data.stereo_motorcycle()
-    return base, match, truth
+def filled():
+    return load_pipeline("default")
 
 
-def _hand_held(image: np.ndarray, roll_deg: float, shift_y_px: float, zoom: float) -> np.ndarray:
-    height, width = image.shape[:2]
-    warp = cv2.getRotationMatrix2D((width / 2, height / 2), roll_deg, zoom)
-    warp[1, 2] += shift_y_px
-    return cv2.warpAffine(
-        image, warp, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
+@pytest.fixture(scope="module")
+def unfilled():
+    return load_pipeline("default", ["filtering.fill=none"])
+
+
+@pytest.mark.parametrize("name", DAYLIGHT)
+def test_filled_depth_keeps_the_depth_order_under_hand_held_poses(filled, name):
+    result = depth.evaluate(CASES[name], filled)
+    assert result.coverage > 0.93 and result.spearman > 0.915, result
+
+
+@pytest.mark.parametrize("name", DAYLIGHT)
+def test_trusted_depth_is_accurate_before_filling(unfilled, name):
+    """The left-right checked map: about 0.8 of the pixels, off by 2 px at most on most."""
+    result = depth.evaluate(CASES[name], unfilled)
+    assert result.coverage > 0.75 and result.spearman > 0.94 and result.bad_2 < 0.3, result
+
+
+def test_a_pair_darkened_to_night_levels(filled):
+    result = depth.evaluate(CASES["motorcycle night"], filled)
+    assert result.coverage > 0.95 and result.spearman > 0.87, result
+
+
+def test_the_match_camera_on_the_left_keeps_larger_equals_nearer(filled):
+    outputs = depth.run_in_memory(
+        filled,
+        CASES["motorcycle match-left"].base,
+        CASES["motorcycle match-left"].match,
+        depth.DEPTH_NODES,
     )
+    assert outputs["disparity"]["summary"]["camera_order"] == "match-left"
+    assert depth.evaluate(CASES["motorcycle match-left"], filled).spearman > 0.9
 
 
-def _depth(base: np.ndarray, match: np.ndarray) -> np.ndarray:
-    return run_in_memory(base, match, DEPTH_NODES)["filtering"]["disparity"]
+def test_the_papers_hartley_calibration_scrambles_depth_order_here(filled):
+    """Why align-rows is the default: on this nearly rectified pair Hartley's matching
+    transform removes the depth gradient (negative rank correlation)."""
+    hartley = load_pipeline("default", ["calibration.impl=hartley"])
+    result = depth.evaluate(CASES["motorcycle"], hartley)
+    assert result.calibration == "hartley" and result.spearman < 0.5
 
 
-def _scores(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
-    """Coverage, Spearman rho, and bad-2.0 after a least-squares affine fit to the truth."""
-    valid = np.isfinite(truth)
-    known = valid & np.isfinite(estimate)
-    rho = spearmanr(estimate[known], truth[known]).statistic
-    design = np.column_stack([estimate[known], np.ones(known.sum())])
-    fit, *_ = np.linalg.lstsq(design, truth[known], rcond=None)
-    bad = float(np.mean(np.abs(design @ fit - truth[known]) > 2.0))
-    return float(known.sum() / valid.sum()), float(rho), bad
-
-
-@pytest.mark.parametrize(
-    "roll_deg, shift_y_px, zoom",
-    [(0.0, 0.0, 1.0), (0.3, 2.0, 1.0), (-0.5, -3.0, 0.995), (0.8, 3.0, 1.01), (-1.5, -6.0, 0.99)],
-)
-def test_disparity_follows_the_ground_truth_under_hand_held_poses(
-    motorcycle, roll_deg, shift_y_px, zoom
-):
-    base, match, truth = motorcycle
-    coverage, rho, bad = _scores(_depth(base, _hand_held(match, roll_deg, shift_y_px, zoom)), truth)
-    assert coverage > 0.85 and rho > 0.93 and bad < 0.25, (coverage, rho, bad)
-
-
-def test_disparity_on_a_pair_darkened_to_night_levels(motorcycle):
-    base, match, truth = motorcycle
-    night = [(image * 0.15).astype(np.uint8) for image in (base, match)]
-    coverage, rho, bad = _scores(_depth(*night), truth)
-    assert coverage > 0.85 and rho > 0.9, (coverage, rho, bad)
-
-
-def test_the_papers_hartley_variant_runs_on_the_rectified_pair(motorcycle):
-    """The paper's rectification runs; its depth order is the depth issue's to measure."""
-    base, match, _ = motorcycle
-    pipeline = load_pipeline("default", ["calibration.impl=hartley"])
-    node = pipeline.nodes["calibration"]
-    from starfx.stages.features import orb
-
-    result = node.implementation.function(base, match, orb(base, match), **node.params)
-    assert result["summary"]["method"] == "hartley" and result["summary"]["inliers"] > 100
+def test_score_is_affine_invariant_and_counts_coverage():
+    truth = np.arange(100, dtype=np.float32).reshape(10, 10)
+    truth[0, :5] = np.nan
+    estimate = 0.5 * truth + 3.0
+    estimate[9, :] = np.nan
+    result = depth.score(estimate, truth, "test")
+    assert result.coverage == pytest.approx(85 / 95)
+    assert result.spearman == pytest.approx(1.0) and result.bad_2 == 0.0

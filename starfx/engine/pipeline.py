@@ -229,6 +229,12 @@ def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Pat
         else:
             default = implementation.defaults[param]
             params[param] = _checked(value, default, f"{name}.{param}", where)
+            allowed = implementation.choices.get(param)
+            if allowed is not None and params[param] not in allowed:
+                shown = ", ".join(str(choice) for choice in allowed)
+                raise ConfigError(
+                    f"{where}: param {name}.{param} must be one of {shown}, got {value!r}"
+                )
     inputs = _inputs(name, raw.get("inputs"), implementation, where)
     files = {
         param: _file_or_generator(f"{name}.{param}", params[param], kind, where, pipeline_dir)

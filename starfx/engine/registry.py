@@ -38,6 +38,7 @@ class Implementation:
     outputs: Mapping[str, str]  # artifact name -> kind
     defaults: Mapping[str, Any]
     files: Mapping[str, str]  # param naming a file -> shipped kind ("textures")
+    choices: Mapping[str, tuple]  # param -> the values it may take
 
     @property
     def ident(self) -> str:
@@ -53,13 +54,19 @@ _REGISTRY: dict[tuple[str, str], Implementation] = {}
 
 
 def implementation(
-    stage: str, name: str, *, outputs: Mapping[str, str], files: Mapping[str, str] | None = None
+    stage: str,
+    name: str,
+    *,
+    outputs: Mapping[str, str],
+    files: Mapping[str, str] | None = None,
+    choices: Mapping[str, tuple] | None = None,
 ):
     """Register a function as the implementation ``stage/name`` producing ``outputs``.
 
     A param listed in ``files`` names an image file (a path, or a shipped name of that kind), or
     is an inline generator node (``GENERATOR_STAGES``): the engine resolves it, keys the cache on
     the file's content (or the generator's key) and hands the function the pixels in its place.
+    A param listed in ``choices`` may take only the values given there.
     """
 
     def register(function: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
@@ -80,7 +87,14 @@ def implementation(
                 f"{function.__qualname__}: unknown artifact kinds {sorted(unknown_kinds)}"
             )
         _REGISTRY[(stage, name)] = Implementation(
-            stage, name, function, tuple(inputs), dict(outputs), defaults, dict(files or {})
+            stage,
+            name,
+            function,
+            tuple(inputs),
+            dict(outputs),
+            defaults,
+            dict(files or {}),
+            dict(choices or {}),
         )
         return function
 

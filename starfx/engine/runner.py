@@ -161,11 +161,18 @@ def execute_pair(
         "pipeline": str(pipeline.path),
         "nodes": {},
         "highlights": [],
+        "warnings": [],
     }
     try:
         sources = _PairSources(pair)
         entries = _run_nodes(plan, pipeline, Cache(cache_root), sources, manifest["nodes"])
         manifest["highlights"] = _highlight_records(pipeline, entries)
+        manifest["warnings"] = [
+            f"{name}: {warning}"
+            for name, entry in entries.items()
+            if "warnings" in entry.record["artifacts"]
+            for warning in entry.load("warnings")
+        ]
         manifest["output"] = _write_output(
             out_dir, pair, entries[final_image_node(pipeline)], sources
         )

@@ -64,7 +64,7 @@ def hand_held(
     centre = np.array([[1, 0, -width / 2], [0, 1, -height / 2], [0, 0, 1]], np.float64)
     warp = similarity @ np.linalg.inv(centre) @ tilt @ centre
     return cv2.warpPerspective(
-        image, warp, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
+        image, warp, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
     )
 
 

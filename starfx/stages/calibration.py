@@ -15,7 +15,7 @@ its inlier matches. Two ways to get the homographies:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import cv2
@@ -276,6 +276,8 @@ def calibration_outputs(
         "residual_y_median_px": float(np.median(residual_y)),
         "residual_y_p95_px": float(np.percentile(residual_y, 95)),
         "match_disparity_px": [float(v) for v in np.percentile(disparities, [1, 50, 99])],
+        "ok": True,
+        "fallback": None,
     }
     matches, filtered = found.matches, found.filtered
     return {
@@ -289,6 +291,7 @@ def calibration_outputs(
         "matches_preview": match_preview(base, match, matches[:, :2], matches[:, 2:]),
         "filtered_preview": match_preview(base, match, filtered[:, :2], filtered[:, 2:]),
         "rectified_preview": rectified_preview(base, match, base_h, match_h, canvas),
+        "warnings": [],
     }
 
 
@@ -303,10 +306,108 @@ CALIBRATION_OUTPUTS = {
     "matches_preview": "preview",
     "filtered_preview": "preview",
     "rectified_preview": "preview",
+    "warnings": "table",
 }
+DEPTH_FAILURE_CHOICES = {"on_depth_failure": ("fallback", "error")}
 
 
-@implementation("calibration", "hartley", outputs=CALIBRATION_OUTPUTS)
+def with_depth_fallback(
+    calibrate: Callable[[], dict],
+    on_depth_failure: str,
+    base: np.ndarray,
+    match: np.ndarray,
+    method: str,
+) -> dict:
+    """``calibrate()``, or when the pair defeats self-calibration (too few matches, degenerate
+    geometry) and ``on_depth_failure`` is ``fallback``: outputs that say so, with identity
+    homographies, so the pair still renders, its stars sized without depth."""
+    try:
+        return calibrate()
+    except InputError as error:
+        if on_depth_failure == "error":
+            raise InputError(f"self-calibration failed: {error}") from error
+        reason = f"self-calibration failed ({error}); stars are sized without depth"
+    empty = np.zeros((0, 4), np.float64)
+    size = (base.shape[1], base.shape[0])
+    return {
+        "matches": empty,
+        "filtered": empty,
+        "inliers": np.zeros(0, bool),
+        "fundamental": np.zeros((3, 3)),
+        "base_homography": np.eye(3),
+        "match_homography": np.eye(3),
+        "summary": {
+            "method": method,
+            "ok": False,
+            "fallback": reason,
+            "inliers": 0,
+            "canvas": {"width": size[0], "height": size[1]},
+        },
+        "matches_preview": match_preview(base, match, empty[:, :2], empty[:, 2:]),
+        "filtered_preview": match_preview(base, match, empty[:, :2], empty[:, 2:]),
+        "rectified_preview": rectified_preview(base, match, np.eye(3), np.eye(3), size),
+        "warnings": [reason],
+    }
+
+
+@dataclass(frozen=True)
+class MatchFilter:
+    """The params of Eq. (3) and of RANSAC F, common to every calibration."""
+
+    ratio: float
+    cross_x_fraction: float
+    cross_y_fraction: float
+    ransac_threshold_px: float
+    ransac_confidence: float
+    min_inliers: int
+    min_parallax_px: float
+    pre_align_rows: bool
+
+    def apply(self, features: Mapping, size: tuple[int, int]) -> FilteredMatches:
+        return filtered_matches(
+            features,
+            size,
+            self.ratio,
+            self.cross_x_fraction,
+            self.cross_y_fraction,
+            self.ransac_threshold_px,
+            self.ransac_confidence,
+            self.pre_align_rows,
+        )
+
+
+def self_calibrate(
+    base: np.ndarray,
+    match: np.ndarray,
+    features: Mapping,
+    method: str,
+    match_filter: MatchFilter,
+    rectify: Callable[[FilteredMatches, tuple[int, int]], tuple],
+    on_depth_failure: str,
+) -> dict:
+    """Matches, F and the homographies ``rectify`` makes of them, with the depth fallback."""
+    size = (base.shape[1], base.shape[0])
+
+    def calibrate() -> dict:
+        found = match_filter.apply(features, size)
+        if found.inliers.sum() < match_filter.min_inliers:
+            raise InputError(
+                f"only {found.inliers.sum()} matches fit one geometry"
+                f" (need {match_filter.min_inliers})"
+            )
+        base_h, match_h, canvas = rectify(found, size)
+        outputs = calibration_outputs(base, match, found, base_h, match_h, canvas, method)
+        low, _, high = outputs["summary"]["match_disparity_px"]
+        if high - low < match_filter.min_parallax_px:
+            raise InputError(f"the shots show no parallax ({high - low:.2f} px): no depth in them")
+        return outputs
+
+    return with_depth_fallback(calibrate, on_depth_failure, base, match, method)
+
+
+@implementation(
+    "calibration", "hartley", outputs=CALIBRATION_OUTPUTS, choices=DEPTH_FAILURE_CHOICES
+)
 def hartley(
     base: np.ndarray,
     match: np.ndarray,
@@ -318,27 +419,38 @@ def hartley(
     ransac_threshold_px: float = 1.0,
     ransac_confidence: float = 0.999,
     max_canvas_growth: float = 2.0,
+    min_inliers: int = 30,
+    min_parallax_px: float = 1.0,
+    on_depth_failure: str = "fallback",
 ) -> dict:
-    """The paper's self-calibration; matches are (N, 4) arrays of (x_b, y_b, x_m, y_m)."""
-    size = (base.shape[1], base.shape[0])
-    found = filtered_matches(
-        features,
-        size,
+    """The paper's self-calibration; matches are (N, 4) arrays of (x_b, y_b, x_m, y_m).
+
+    Fewer than ``min_inliers`` RANSAC inliers, or a disparity spread of the inliers under
+    ``min_parallax_px`` (two shots from one spot), count as a failure of self-calibration.
+    """
+    match_filter = MatchFilter(
         ratio,
         cross_x_fraction,
         cross_y_fraction,
         ransac_threshold_px,
         ransac_confidence,
+        min_inliers,
+        min_parallax_px,
         pre_align_rows=False,
     )
-    base_h, match_h = hartley_homographies(
-        found.base_inliers, found.match_inliers, found.fundamental, size
-    )
-    base_h, match_h, canvas = fit_canvas(base_h, match_h, size, max_canvas_growth)
-    return calibration_outputs(base, match, found, base_h, match_h, canvas, "hartley")
+
+    def rectify(found: FilteredMatches, size: tuple[int, int]) -> tuple:
+        base_h, match_h = hartley_homographies(
+            found.base_inliers, found.match_inliers, found.fundamental, size
+        )
+        return fit_canvas(base_h, match_h, size, max_canvas_growth)
+
+    return self_calibrate(base, match, features, "hartley", match_filter, rectify, on_depth_failure)
 
 
-@implementation("calibration", "align-rows", outputs=CALIBRATION_OUTPUTS)
+@implementation(
+    "calibration", "align-rows", outputs=CALIBRATION_OUTPUTS, choices=DEPTH_FAILURE_CHOICES
+)
 def align_rows(
     base: np.ndarray,
     match: np.ndarray,
@@ -349,19 +461,27 @@ def align_rows(
     cross_y_fraction: float = 0.01,
     ransac_threshold_px: float = 1.0,
     ransac_confidence: float = 0.999,
+    min_inliers: int = 30,
+    min_parallax_px: float = 1.0,
+    on_depth_failure: str = "fallback",
 ) -> dict:
     """Eq. (3) after a coarse row alignment, RANSAC F as the paper, then H_b = I and H_m
-    from the vertical parallax of F's inliers."""
-    size = (base.shape[1], base.shape[0])
-    found = filtered_matches(
-        features,
-        size,
+    from the vertical parallax of F's inliers; failures as for ``hartley``."""
+    match_filter = MatchFilter(
         ratio,
         cross_x_fraction,
         cross_y_fraction,
         ransac_threshold_px,
         ransac_confidence,
+        min_inliers,
+        min_parallax_px,
         pre_align_rows=True,
     )
-    match_h = row_alignment(found.base_inliers, found.match_inliers, size)
-    return calibration_outputs(base, match, found, np.eye(3), match_h, size, "align-rows")
+
+    def rectify(found: FilteredMatches, size: tuple[int, int]) -> tuple:
+        match_h = row_alignment(found.base_inliers, found.match_inliers, size)
+        return np.eye(3), match_h, size
+
+    return self_calibrate(
+        base, match, features, "align-rows", match_filter, rectify, on_depth_failure
+    )

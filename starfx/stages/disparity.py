@@ -1,7 +1,12 @@
 """Stage 3, disparity: SGM on the rectified pair, mapped back to the base image by H_b^-1 (Sect. 3).
 
 Disparity is reported with "larger = nearer": when the rectified matches say the match camera
-sits to the left (base x < match x), the sign is flipped.
+sits to the left (base x < match x), both views are mirrored for the matcher and back.
+
+A disparity is kept only where it is trusted: the matcher accepted it, a second matcher run
+from the match view agrees within ``lr_tolerance_px`` (the left-right check, which removes
+occlusions and false matches), and it points into the part of the rectified match image that
+holds pixels of the match photo. Unknown stays NaN: filling is the filtering stage's job.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ import numpy as np
 from starfx.engine.registry import implementation
 from starfx.stages._pixels import colorize_disparity, stretch_contrast, to_gray8, to_preview
 
-SGBM_SCALE = 16.0  # StereoSGBM returns fixed-point disparities with 4 fractional bits
+FIXED_POINT = 16.0  # OpenCV's matchers return disparities with 4 fractional bits
 
 
 def search_range(
@@ -30,34 +35,59 @@ def search_range(
     return minimum, int(min(max(count, 16), 16 * max(1, width // 32)))
 
 
-def sgbm_disparity(
-    base_gray: np.ndarray,
-    match_gray: np.ndarray,
+def make_matcher(
+    kind: str,
     min_disparity: int,
     num_disparities: int,
     block_size: int,
     uniqueness: int,
     speckle_window: int,
-    mode: int,
-) -> np.ndarray:
-    """Semi-global matching (OpenCV StereoSGBM); float32 px, NaN where no match was accepted."""
-    channels = 1
-    matcher = cv2.StereoSGBM_create(
+) -> cv2.StereoMatcher:
+    """An OpenCV matcher: ``sgbm`` (semi-global matching [5]), ``sgbm-3way`` or ``bm``."""
+    if kind == "bm":
+        matcher = cv2.StereoBM_create(numDisparities=num_disparities, blockSize=block_size | 1)
+        matcher.setMinDisparity(min_disparity)
+        matcher.setUniquenessRatio(uniqueness)
+        matcher.setSpeckleWindowSize(speckle_window)
+        matcher.setSpeckleRange(2)
+        return matcher
+    mode = cv2.STEREO_SGBM_MODE_SGBM_3WAY if kind == "sgbm-3way" else cv2.STEREO_SGBM_MODE_SGBM
+    return cv2.StereoSGBM_create(
         minDisparity=min_disparity,
         numDisparities=num_disparities,
         blockSize=block_size,
-        P1=8 * channels * block_size**2,
-        P2=32 * channels * block_size**2,
+        P1=8 * block_size**2,
+        P2=32 * block_size**2,
         disp12MaxDiff=1,
         uniquenessRatio=uniqueness,
         speckleWindowSize=speckle_window,
         speckleRange=2,
         mode=mode,
     )
-    raw = matcher.compute(base_gray, match_gray).astype(np.float32)
-    disparity = raw / SGBM_SCALE
-    disparity[raw < min_disparity * SGBM_SCALE] = np.nan
-    return disparity
+
+
+def checked_disparity(
+    matcher: cv2.StereoMatcher,
+    base_gray: np.ndarray,
+    match_gray: np.ndarray,
+    match_valid: np.ndarray,
+    lr_tolerance_px: float,
+) -> np.ndarray:
+    """float32 disparity of the rectified pair, NaN where not trusted (see the module doc)."""
+    raw = matcher.compute(base_gray, match_gray).astype(np.float32) / FIXED_POINT
+    unknown = raw < matcher.getMinDisparity()
+    columns = np.arange(raw.shape[1], dtype=np.float32)[None, :]
+    match_columns = np.round(columns - np.where(unknown, 0, raw)).astype(np.int64)
+    inside = (match_columns >= 0) & (match_columns < raw.shape[1])
+    rows = np.arange(raw.shape[0])[:, None]
+    clipped = np.clip(match_columns, 0, raw.shape[1] - 1)
+    trusted = ~unknown & inside & match_valid[rows, clipped]
+    if lr_tolerance_px > 0:
+        right = cv2.ximgproc.createRightMatcher(matcher)
+        from_match = right.compute(match_gray, base_gray).astype(np.float32) / FIXED_POINT
+        # The right matcher reports negative disparities in the match view's frame.
+        trusted &= np.abs(raw + from_match[rows, clipped]) <= lr_tolerance_px
+    return np.where(trusted, raw, np.nan).astype(np.float32)
 
 
 def to_base_frame(rectified: np.ndarray, base_h: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -72,73 +102,127 @@ def to_base_frame(rectified: np.ndarray, base_h: np.ndarray, size: tuple[int, in
     )
 
 
-@implementation(
-    "disparity",
-    "sgbm",
-    outputs={
-        "disparity_rectified": "map",
-        "disparity": "map",
-        "summary": "table",
-        "rectified_preview": "preview",
-        "preview": "preview",
-    },
-)
-def sgbm(
+def rectified_disparity(
     base: np.ndarray,
     match: np.ndarray,
     calibration: Mapping,
-    *,
-    block_size: int = 5,
-    uniqueness: int = 10,
-    speckle_window: int = 100,
-    range_margin: float = 0.25,
-    range_floor_px: int = 16,
-    three_way: bool = False,
-    stretch_percentiles: list = [0.5, 99.5],
-) -> dict:
-    """SGM disparity of the rectified pair, searched over the range the matches span."""
-    height, width = base.shape[:2]
+    kind: str,
+    block_size: int,
+    uniqueness: int,
+    speckle_window: int,
+    range_margin: float,
+    range_floor_px: int,
+    stretch_percentiles: list,
+    lr_tolerance_px: float,
+    working_scale: float,
+) -> tuple[np.ndarray, dict]:
+    """The rectified pair matched at ``working_scale`` of full size, in full-size pixels."""
     summary = calibration["summary"]
     canvas = (summary["canvas"]["width"], summary["canvas"]["height"])
-    base_h, match_h = calibration["base_homography"], calibration["match_homography"]
+    scale = np.diag([working_scale, working_scale, 1.0])
+    small = (max(16, round(canvas[0] * working_scale)), max(16, round(canvas[1] * working_scale)))
+    base_h = scale @ calibration["base_homography"]
+    match_h = scale @ calibration["match_homography"]
     # Dark night images are stretched first: SGM's penalties assume a full intensity range.
     low_percent, high_percent = stretch_percentiles
     rectified_base, rectified_match = (
-        cv2.warpPerspective(stretch_contrast(to_gray8(image), low_percent, high_percent), h, canvas)
+        cv2.warpPerspective(stretch_contrast(to_gray8(image), low_percent, high_percent), h, small)
         for image, h in ((base, base_h), (match, match_h))
     )
-    low, median, high = summary["match_disparity_px"]
-    sign = 1.0 if median >= 0 else -1.0
-    if sign < 0:  # match camera on the left: mirror both so SGBM searches positive shifts
+    match_valid = cv2.warpPerspective(np.ones(match.shape[:2], np.uint8), match_h, small) > 0
+    low, median, high = (working_scale * v for v in summary["match_disparity_px"])
+    mirrored = median < 0
+    if mirrored:  # match camera on the left: mirror both so the matcher searches positive shifts
         rectified_base, rectified_match = rectified_base[:, ::-1], rectified_match[:, ::-1]
+        match_valid = match_valid[:, ::-1]
         low, median, high = -high, -median, -low
     min_disparity, num_disparities = search_range(
-        (low, median, high), width, range_margin, range_floor_px
+        (low, median, high), small[0], range_margin, max(16, round(range_floor_px * working_scale))
     )
-    mode = cv2.STEREO_SGBM_MODE_SGBM_3WAY if three_way else cv2.STEREO_SGBM_MODE_SGBM
-    rectified = sgbm_disparity(
+    matcher = make_matcher(
+        kind, min_disparity, num_disparities, block_size, uniqueness, speckle_window
+    )
+    disparity = checked_disparity(
+        matcher,
         np.ascontiguousarray(rectified_base),
         np.ascontiguousarray(rectified_match),
-        min_disparity,
-        num_disparities,
-        block_size,
-        uniqueness,
-        speckle_window,
-        mode,
+        np.ascontiguousarray(match_valid),
+        lr_tolerance_px,
     )
-    if sign < 0:
-        rectified = np.ascontiguousarray(rectified[:, ::-1])
-    base_frame = to_base_frame(rectified, base_h, (width, height))
-    finite = np.isfinite(base_frame)
+    if mirrored:
+        disparity = disparity[:, ::-1]
+    if working_scale != 1.0:
+        disparity = cv2.resize(disparity, canvas, interpolation=cv2.INTER_NEAREST) / working_scale
+    info = {
+        "matcher": kind,
+        "min_disparity_px": min_disparity / working_scale,
+        "num_disparities": num_disparities,
+        "working_scale": working_scale,
+        "camera_order": "match-left" if mirrored else "match-right",
+    }
+    return np.ascontiguousarray(disparity, dtype=np.float32), info
+
+
+DISPARITY_OUTPUTS = {
+    "disparity_rectified": "map",
+    "disparity": "map",
+    "summary": "table",
+    "rectified_preview": "preview",
+    "preview": "preview",
+}
+
+
+def disparity_outputs(base: np.ndarray, calibration: Mapping, rectified: np.ndarray, info: dict):
+    height, width = base.shape[:2]
+    base_frame = to_base_frame(rectified, calibration["base_homography"], (width, height))
     return {
         "disparity_rectified": rectified,
         "disparity": base_frame,
-        "summary": {
-            "min_disparity": min_disparity,
-            "num_disparities": num_disparities,
-            "camera_order": "match-right" if sign > 0 else "match-left",
-            "coverage": float(finite.mean()),
-        },
+        "summary": {**info, "coverage": float(np.isfinite(base_frame).mean())},
         "rectified_preview": to_preview(colorize_disparity(rectified)),
         "preview": to_preview(colorize_disparity(base_frame)),
     }
+
+
+def _register(kind: str, default_block_size: int) -> None:
+    @implementation("disparity", kind, outputs=DISPARITY_OUTPUTS)
+    def node(
+        base: np.ndarray,
+        match: np.ndarray,
+        calibration: Mapping,
+        *,
+        block_size: int = default_block_size,
+        uniqueness: int = 10,
+        speckle_window: int = 100,
+        range_margin: float = 0.25,
+        range_floor_px: int = 16,
+        stretch_percentiles: list = [0.5, 99.5],
+        lr_tolerance_px: float = 1.0,
+        working_scale: float = 1.0,
+    ) -> dict:
+        """Disparity of the rectified pair over the range its matches span, with the left-right
+        check (``lr_tolerance_px`` 0 turns it off), at ``working_scale`` of full size; all
+        unknown when self-calibration failed."""
+        if not calibration["summary"]["ok"]:
+            unknown = np.full(base.shape[:2], np.nan, np.float32)
+            return disparity_outputs(base, calibration, unknown, {"fallback": "no calibration"})
+        rectified, info = rectified_disparity(
+            base,
+            match,
+            calibration,
+            kind,
+            block_size,
+            uniqueness,
+            speckle_window,
+            range_margin,
+            range_floor_px,
+            stretch_percentiles,
+            lr_tolerance_px,
+            working_scale,
+        )
+        return disparity_outputs(base, calibration, rectified, info)
+
+
+_register("sgbm", 5)
+_register("sgbm-3way", 5)
+_register("bm", 15)
