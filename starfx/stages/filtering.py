@@ -81,20 +81,20 @@ def fill_smooth(
 def filled(
     disparity: np.ndarray, base: np.ndarray, fill: str, smoothness: float, fill_sigma_color: float
 ) -> np.ndarray:
+    """The map with its holes filled the way ``fill`` (one of ``FILL_CHOICES``) says."""
     if fill == "none":
         return disparity
     if fill == "background":
         return fill_background(disparity)
-    if fill == "smooth":
-        guide_u8 = np.clip(to_unit(base) * 255.0 + 0.5, 0, 255).astype(np.uint8)
-        return fill_smooth(disparity, guide_u8, smoothness, fill_sigma_color)
-    raise ValueError(f"fill must be smooth, background or none, not {fill!r}")
+    guide_u8 = np.clip(to_unit(base) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return fill_smooth(disparity, guide_u8, smoothness, fill_sigma_color)
 
 
 FILTERING_OUTPUTS = {"disparity": "map", "preview": "preview"}
+FILL_CHOICES = {"fill": ("smooth", "background", "none")}
 
 
-@implementation("filtering", "joint-bilateral", outputs=FILTERING_OUTPUTS)
+@implementation("filtering", "joint-bilateral", outputs=FILTERING_OUTPUTS, choices=FILL_CHOICES)
 def joint_bilateral_node(
     base: np.ndarray,
     disparity: Mapping,
@@ -116,7 +116,7 @@ def joint_bilateral_node(
     return {"disparity": result, "preview": to_preview(colorize_disparity(result))}
 
 
-@implementation("filtering", "wls", outputs=FILTERING_OUTPUTS)
+@implementation("filtering", "wls", outputs=FILTERING_OUTPUTS, choices=FILL_CHOICES)
 def wls_node(
     base: np.ndarray,
     disparity: Mapping,
