@@ -32,9 +32,9 @@ def test_filled_depth_keeps_the_depth_order_under_hand_held_poses(filled, name):
 
 @pytest.mark.parametrize("name", DAYLIGHT)
 def test_trusted_depth_is_accurate_before_filling(unfilled, name):
-    """The left-right checked map: about 0.8 of the pixels, off by 2 px at most on most."""
+    """The left-right checked, smoothed map: about 3/4 of the pixels, 9 in 10 within 2 px."""
     result = depth.evaluate(CASES[name], unfilled)
-    assert result.coverage > 0.75 and result.spearman > 0.94 and result.bad_2 < 0.3, result
+    assert result.coverage > 0.7 and result.spearman > 0.95 and result.bad_2 < 0.15, result
 
 
 def test_a_pair_darkened_to_night_levels(filled):
