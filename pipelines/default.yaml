@@ -32,12 +32,14 @@ nodes:
       working_scale: 1.0        # 0.5: match at half size, for large photos
   filtering:
     stage: filtering
-    impl: joint-bilateral     # also wls
+    # Edge-aware weighted-least-squares smoothing guided by the base image; the paper's joint
+    # bilateral filter is impl: joint-bilateral (diameter_px 9, sigma_color 25, sigma_space_px 9).
+    # `starfx eval depth --set filtering.impl=joint-bilateral` compares them.
+    impl: wls
     inputs: [base, disparity]
     params:
-      diameter_px: 9
-      sigma_color: 25.0
-      sigma_space_px: 9.0
+      smoothness: 8000.0
+      sigma_color: 1.5
       fill: smooth              # holes: smooth, background or none
   highlights:
     stage: highlights
