@@ -152,6 +152,7 @@ def execute_pair(
         cv2.setNumThreads(cv_threads)
     pair = plan.pair
     started = time.perf_counter()
+    previous = _previous_manifest(out_dir, pair)
     manifest: dict[str, Any] = {
         "pair": pair.name,
         "status": "ok",
@@ -162,6 +163,14 @@ def execute_pair(
         "nodes": {},
         "highlights": [],
         "warnings": [],
+        # What the last run of this pair into OUT used, so a reader can tell what changed.
+        "previous": {
+            "pipeline": previous.get("pipeline"),
+            "nodes": {
+                name: {field: record.get(field) for field in _REMEMBERED_FIELDS}
+                for name, record in previous.get("nodes", {}).items()
+            },
+        },
     }
     try:
         sources = _PairSources(pair)
@@ -174,7 +183,7 @@ def execute_pair(
             for warning in entry.load("warnings")
         ]
         manifest["output"] = _write_output(
-            out_dir, pair, entries[final_image_node(pipeline)], sources
+            out_dir, pair, entries[final_image_node(pipeline)], sources, previous.get("output")
         )
     except StarfxError as error:
         manifest.update(status="failed", error=str(error))
@@ -186,13 +195,25 @@ def execute_pair(
     return manifest
 
 
-def _write_output(out_dir: Path, pair: Pair, entry: Entry, sources: _PairSources) -> dict:
+_REMEMBERED_FIELDS = ("impl", "key", "params", "inputs", "code")
+
+
+def _previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
+    try:
+        previous = json.loads((out_dir / f"{pair.name}.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return previous if isinstance(previous, dict) else {}
+
+
+def _write_output(
+    out_dir: Path, pair: Pair, entry: Entry, sources: _PairSources, previous: dict | None
+) -> dict:
     """Write the pair's final image, unless the one there already is this very result."""
     path = final_image_path(out_dir, pair)
     try:
-        previous = json.loads((out_dir / f"{pair.name}.json").read_text())["output"]
         unchanged = previous["key"] == entry.key and file_key(path) == previous["sha256"]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, KeyError, TypeError):
         unchanged = False
     if not unchanged:
         base = sources.base
@@ -277,6 +298,8 @@ def _run_nodes(
             "cached": cached,
             "seconds": round(time.perf_counter() - started, 4),
             "params": to_json(node.params),
+            "inputs": {slot: plan.keys[source] for slot, source in node.inputs.items()},
+            "code": node.implementation.code_version,
             "artifacts": entry.artifact_paths,
         }
     return entries
