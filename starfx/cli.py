@@ -6,6 +6,7 @@ import argparse
 import importlib
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from starfx.engine.runner import plan_pair, run_pairs, write_run_summary
 from starfx.errors import ConfigError, StarfxError
 
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
+DEFAULT_MAX_MEGAPIXELS = 100.0
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
 EVALUATIONS = ("depth", "highlights")
 
@@ -52,8 +54,30 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a param (or NODE.impl=NAME); repeatable",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--max-megapixels",
+        type=float,
+        default=DEFAULT_MAX_MEGAPIXELS,
+        help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g}: what 2 jobs fit in 24 GB)",
+    )
 
     commands.add_parser("list", help="stages, implementations, shipped pipelines and textures")
+
+    cache = commands.add_parser("cache", help="look after the cache of node outputs")
+    cache_commands = cache.add_subparsers(dest="cache_command", required=True, parser_class=_Parser)
+    for name, help_text in (
+        ("ls", "list the entries, least recently used first"),
+        ("verify", "check every entry's files against their checksums"),
+        ("gc", "remove least recently used entries down to --max-size"),
+    ):
+        sub = cache_commands.add_parser(name, help=help_text)
+        sub.add_argument(
+            "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
+        )
+        if name == "verify":
+            sub.add_argument("--discard", action="store_true", help="remove damaged entries")
+        if name == "gc":
+            sub.add_argument("--max-size", required=True, type=_size_bytes, help="e.g. 500M, 20G")
 
     evaluate = commands.add_parser("eval", help="measure stages against scenes with known truth")
     evaluations = evaluate.add_subparsers(dest="evaluation", required=True, parser_class=_Parser)
@@ -87,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
             return _list()
         if args.command == "texture":
             return _make_texture(args)
+        if args.command == "cache":
+            return _cache(args)
         if args.command == "eval":
             return importlib.import_module(f"starfx.evaluation.{args.evaluation}").run(args)
         return _run(args)
@@ -113,7 +139,9 @@ def _run(args: argparse.Namespace) -> int:
     _refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
     plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
-    manifests = run_pairs(plans, pipeline, cache, out_dir, args.jobs, progress=not args.quiet)
+    manifests = run_pairs(
+        plans, pipeline, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels
+    )
     write_run_summary(out_dir, pipeline, manifests)
     for manifest in manifests:
         for warning in manifest["warnings"]:
@@ -184,6 +212,58 @@ def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
                 raise ConfigError(
                     f"{out_dir}: the output folder holds input images; choose another -o"
                 )
+
+
+def _size_bytes(text: str) -> int:
+    """``500M``, ``20G``, ``1.5GB``, ``123`` (bytes) as a number of bytes."""
+    units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+    number = text.strip().upper().removesuffix("B").removesuffix("I")
+    unit = number[-1:] if number[-1:] in units else ""
+    try:
+        return int(float(number[: len(number) - len(unit)]) * units[unit])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a size like 500M or 20G") from None
+
+
+def _human(size_bytes: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if size_bytes < 1024 or unit == "GB":
+            return f"{size_bytes:.0f} {unit}" if unit == "B" else f"{size_bytes:.1f} {unit}"
+        size_bytes /= 1024
+    return ""
+
+
+def _cache(args: argparse.Namespace) -> int:
+    cache = Cache(default_cache_root(args.cache))
+    if args.cache_command == "ls":
+        entries = sorted(cache.entries(), key=lambda entry: entry.directory.stat().st_mtime)
+        for entry in entries:
+            used = time.strftime("%Y-%m-%d %H:%M", time.localtime(entry.directory.stat().st_mtime))
+            node = f"{entry.record.get('node', '?')} ({entry.record.get('impl', '?')})"
+            print(f"{entry.key[:16]}  {used}  {_human(entry.size_bytes):>9}  {node}")
+        total = sum(entry.size_bytes for entry in entries)
+        print(f"{len(entries)} entries, {_human(total)} in {cache.root}")
+        return EXIT_OK
+    if args.cache_command == "verify":
+        damaged = 0
+        for entry in cache.entries():
+            for problem in entry.problems():
+                damaged += 1
+                print(f"{entry.key[:16]} {entry.record.get('node', '?')}: {problem}")
+                if args.discard:
+                    cache.discard(entry.key)
+        for directory in cache.broken_entries():
+            damaged += 1
+            print(f"{directory.name[:16]}: no readable entry.json")
+            if args.discard:
+                cache.discard(directory.name)
+        action = "discarded" if args.discard else "will be recomputed when next needed"
+        print(f"starfx: {damaged} damaged" + (f", {action}" if damaged else ""), file=sys.stderr)
+        return EXIT_PAIR_FAILED if damaged and not args.discard else EXIT_OK
+    removed = cache.collect_garbage(args.max_size)
+    freed = sum(entry.size_bytes for entry in removed)
+    print(f"starfx: removed {len(removed)} entries, {_human(freed)}", file=sys.stderr)
+    return EXIT_OK
 
 
 def _list() -> int:

@@ -1,19 +1,26 @@
-"""Content-addressed cache of node outputs; an entry appears whole or not at all.
+"""Content-addressed cache of node outputs; an entry appears whole or not at all, and is used
+only while its files are what was written.
 
 Layout: ``ROOT/entries/KEY[:2]/KEY/`` holds the artifact files and ``entry.json``. An entry is
 staged in ``ROOT/staging/`` (artifacts first, ``entry.json`` last) and moved into place by one
-directory rename, so a reader sees either nothing or the complete entry. An entry is used only if
-its ``entry.json`` parses and every artifact it lists is present with its recorded size.
+directory rename, so a reader sees either nothing or the complete entry. ``entry.json`` records
+each artifact's size and SHA-256: ``get`` checks the sizes, every ``load`` checks the checksum
+and raises ``DamagedEntry`` on a mismatch, so a damaged file is recomputed, never used.
+``ROOT/locks/KEY.lock`` serialises the computing of one key across processes. An entry
+directory's modification time is its last use, for ``gc``.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
 import shutil
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +29,17 @@ from starfx.engine.artifacts import read_artifact, to_json, write_artifact
 from starfx.engine.imageio import UMASK
 
 ENTRY_FILE = "entry.json"
-_FORMAT_VERSION = 1
+_FORMAT_VERSION = 2
+_STALE_STAGING_SECONDS = 3600.0  # a staging folder this old belongs to a writer that died
+
+
+class DamagedEntry(Exception):
+    """A cache entry's file no longer matches the checksum recorded when it was written."""
+
+    def __init__(self, key: str, file_name: str):
+        super().__init__(f"cache entry {key[:12]}: {file_name} is damaged")
+        self.key = key
+        self.file_name = file_name
 
 
 def default_cache_root(explicit: str | Path | None) -> Path:
@@ -44,7 +61,7 @@ def node_key(impl_ident: str, code_version: str, params: dict[str, Any], input_k
 
 
 def file_key(path: Path) -> str:
-    """Key of a pair image: the hash of its bytes."""
+    """Key of a file: the SHA-256 of its bytes."""
     digest = hashlib.sha256()
     with open(path, "rb") as stream:
         for block in iter(lambda: stream.read(1 << 20), b""):
@@ -64,9 +81,34 @@ class Entry:
             name: str(self.directory / a["file"]) for name, a in self.record["artifacts"].items()
         }
 
+    @property
+    def size_bytes(self) -> int:
+        return sum(a["bytes"] for a in self.record["artifacts"].values())
+
     def load(self, name: str) -> Any:
+        """The artifact's value, after checking its file against the recorded checksum."""
         artifact = self.record["artifacts"][name]
-        return read_artifact(self.directory / artifact["file"], artifact["kind"])
+        path = self.directory / artifact["file"]
+        try:
+            intact = file_key(path) == artifact.get("sha256")
+        except OSError:
+            intact = False
+        if not intact:
+            raise DamagedEntry(self.key, artifact["file"])
+        return read_artifact(path, artifact["kind"])
+
+    def problems(self) -> list[str]:
+        """Every artifact file that is missing or does not match its checksum."""
+        found = []
+        for artifact in self.record["artifacts"].values():
+            path = self.directory / artifact["file"]
+            if not path.is_file():
+                found.append(f"{artifact['file']} is missing")
+            elif "sha256" not in artifact:
+                found.append(f"{artifact['file']} has no checksum (an older starfx wrote it)")
+            elif file_key(path) != artifact["sha256"]:
+                found.append(f"{artifact['file']} does not match its checksum")
+        return found
 
 
 class Cache:
@@ -77,15 +119,29 @@ class Cache:
         return self.root / "entries" / key[:2] / key
 
     def get(self, key: str) -> Entry | None:
+        """The entry if it is complete (every file present at its recorded size), else None."""
         directory = self._entry_dir(key)
         try:
             record = json.loads((directory / ENTRY_FILE).read_text())
             for artifact in record["artifacts"].values():
                 if (directory / artifact["file"]).stat().st_size != artifact["bytes"]:
                     return None
+            os.utime(directory)  # last used, for gc
         except (OSError, ValueError, KeyError, TypeError):
             return None
         return Entry(key, directory, record)
+
+    @contextmanager
+    def lock(self, key: str) -> Iterator[None]:
+        """Hold the key's lock: one process computes an entry while the others wait for it."""
+        locks = self.root / "locks"
+        locks.mkdir(parents=True, exist_ok=True)
+        with open(locks / f"{key}.lock", "a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
 
     def put(self, key: str, outputs: dict[str, Any], kinds: dict[str, str], meta: dict) -> Entry:
         """Store ``outputs`` (artifact name -> value) atomically; return the entry."""
@@ -96,15 +152,20 @@ class Cache:
             artifacts = {}
             for name, kind in kinds.items():
                 path = write_artifact(staging, name, kind, outputs[name])
-                artifacts[name] = {"file": path.name, "kind": kind, "bytes": path.stat().st_size}
+                artifacts[name] = {
+                    "file": path.name,
+                    "kind": kind,
+                    "bytes": path.stat().st_size,
+                    "sha256": file_key(path),
+                }
             record = {"key": key, "created": time.time(), **to_json(meta), "artifacts": artifacts}
             (staging / ENTRY_FILE).write_text(json.dumps(record, indent=1, sort_keys=True))
             staging.chmod(0o777 & ~UMASK)  # mkdtemp makes it owner-only
             final = self._entry_dir(key)
             final.parent.mkdir(parents=True, exist_ok=True)
             if final.exists() and self.get(key) is None:
-                # A damaged entry is moved out of the way, never used or merged into.
-                os.rename(final, tempfile.mkdtemp(prefix="damaged.", dir=staging_root))
+                # An incomplete entry is moved out of the way, never merged into.
+                self.discard(key)
             try:
                 os.rename(staging, final)
             except OSError:
@@ -112,6 +173,52 @@ class Cache:
                 if self.get(key) is None:
                     raise
         finally:
-            for leftover in (staging, *staging_root.glob("damaged.*")):
-                shutil.rmtree(leftover, ignore_errors=True)
+            shutil.rmtree(staging, ignore_errors=True)
         return Entry(key, final, record)
+
+    def discard(self, key: str) -> None:
+        """Remove an entry: renamed away first, so no reader sees it half deleted."""
+        directory = self._entry_dir(key)
+        staging_root = self.root / "staging"
+        staging_root.mkdir(parents=True, exist_ok=True)
+        doomed = Path(tempfile.mkdtemp(prefix="discarded.", dir=staging_root))
+        with suppress(FileNotFoundError):
+            os.rename(directory, doomed / key)
+        shutil.rmtree(doomed, ignore_errors=True)
+
+    def entries(self) -> Iterator[Entry]:
+        """Every entry whose record can be read, damaged files or not."""
+        for record_path in sorted((self.root / "entries").glob(f"*/*/{ENTRY_FILE}")):
+            try:
+                record = json.loads(record_path.read_text())
+            except (OSError, ValueError):
+                continue
+            yield Entry(record_path.parent.name, record_path.parent, record)
+
+    def broken_entries(self) -> list[Path]:
+        """Entry folders without a readable record (e.g. emptied by hand)."""
+        broken = []
+        for directory in sorted((self.root / "entries").glob("*/*")):
+            try:
+                json.loads((directory / ENTRY_FILE).read_text())
+            except (OSError, ValueError):
+                broken.append(directory)
+        return broken
+
+    def collect_garbage(self, max_bytes: int) -> list[Entry]:
+        """Remove the least recently used entries until the rest take at most ``max_bytes``;
+        also stale staging folders of writers that died. Returns the removed entries."""
+        now = time.time()
+        for leftover in (self.root / "staging").glob("*"):
+            if now - leftover.stat().st_mtime > _STALE_STAGING_SECONDS:
+                shutil.rmtree(leftover, ignore_errors=True)
+        by_last_use = sorted(self.entries(), key=lambda entry: entry.directory.stat().st_mtime)
+        total = sum(entry.size_bytes for entry in by_last_use)
+        removed = []
+        for entry in by_last_use:
+            if total <= max_bytes:
+                break
+            self.discard(entry.key)
+            total -= entry.size_bytes
+            removed.append(entry)
+        return removed

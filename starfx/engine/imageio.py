@@ -36,9 +36,43 @@ class ImageFile:
     attributes: dict[str, object] = field(default_factory=dict)  # metadata name -> value
     attribute_types: dict[str, str] = field(default_factory=dict)  # name -> OIIO type
 
+    @property
+    def orientation(self) -> int:
+        """The EXIF Orientation tag: 1 is upright; 2-8 say how to turn the pixels to show them."""
+        value = self.attributes.get("Orientation", 1)
+        return value if value in _TO_UPRIGHT else 1
 
-def read_image(path: Path) -> ImageFile:
-    """Read any format OpenImageIO knows; 8/16-bit stay integer, everything else becomes float32."""
+
+# EXIF Orientation -> the pixel turn that shows the image upright, and its inverse.
+_TO_UPRIGHT = {
+    1: lambda p: p,
+    2: lambda p: p[:, ::-1],
+    3: lambda p: p[::-1, ::-1],
+    4: lambda p: p[::-1, :],
+    5: lambda p: p.transpose(1, 0, 2),
+    6: lambda p: np.rot90(p, k=-1),
+    7: lambda p: p[::-1, ::-1].transpose(1, 0, 2),
+    8: lambda p: np.rot90(p, k=1),
+}
+_FROM_UPRIGHT = {**_TO_UPRIGHT, 6: _TO_UPRIGHT[8], 8: _TO_UPRIGHT[6]}
+
+
+def upright(pixels: np.ndarray, orientation: int) -> np.ndarray:
+    """(H, W, C) pixels turned as their EXIF Orientation says, so they show as shot."""
+    return np.ascontiguousarray(_TO_UPRIGHT[orientation](pixels))
+
+
+def from_upright(pixels: np.ndarray, orientation: int) -> np.ndarray:
+    """The inverse of ``upright``: pixels stored the way the Orientation tag expects them."""
+    return np.ascontiguousarray(_FROM_UPRIGHT[orientation](pixels))
+
+
+def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
+    """Read any format OpenImageIO knows; 8/16-bit stay integer, everything else becomes float32.
+
+    An image over ``max_megapixels`` is refused before its pixels are decoded, so a photo that
+    would not fit in memory is a clear error and not the kernel's out-of-memory killer.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
@@ -49,6 +83,12 @@ def read_image(path: Path) -> ImageFile:
         raise InputError(f"{path}: not a readable image ({_last_oiio_error()})")
     try:
         spec = image_input.spec()
+        megapixels = spec.width * spec.height / 1e6
+        if max_megapixels is not None and megapixels > max_megapixels:
+            raise InputError(
+                f"{path}: {spec.width}x{spec.height} is {megapixels:.0f} megapixels, over the"
+                f" {max_megapixels:g} this run allows (--max-megapixels)"
+            )
         dtype = _NATIVE_DTYPES.get(str(spec.format), np.float32)
         pixels = image_input.read_image(0, 0, 0, spec.nchannels, _TYPEDESCS[np.dtype(dtype)])
         if pixels is None or image_input.has_error:

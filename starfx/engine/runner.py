@@ -22,8 +22,8 @@ from tqdm import tqdm
 
 from starfx.engine import registry
 from starfx.engine.artifacts import to_json
-from starfx.engine.cache import Cache, Entry, file_key, node_key
-from starfx.engine.imageio import ImageFile, read_image, write_image
+from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key, node_key
+from starfx.engine.imageio import ImageFile, from_upright, read_image, upright, write_image
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.errors import ConfigError, InputError, StarfxError
@@ -119,6 +119,7 @@ def run_pairs(
     out_dir: Path,
     n_jobs: int,
     progress: bool,
+    max_megapixels: float | None = None,
 ) -> list[dict[str, Any]]:
     """Run every planned pair; return their manifests in the order of ``plans``."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -128,15 +129,21 @@ def run_pairs(
     with tqdm(total=len(plans), unit="pair", disable=not progress, desc="starfx") as bar:
         for plan in plans:
             if plan.complete:
-                manifests[plan.pair.name] = execute_pair(plan, pipeline, cache.root, out_dir, 0)
+                manifests[plan.pair.name] = execute_pair(
+                    plan, pipeline, cache.root, out_dir, 0, max_megapixels
+                )
                 bar.update()
         results: Iterator[dict[str, Any]]
         if workers == 1:
-            results = (execute_pair(p, pipeline, cache.root, out_dir, 0) for p in to_compute)
+            results = (
+                execute_pair(p, pipeline, cache.root, out_dir, 0, max_megapixels)
+                for p in to_compute
+            )
         else:
             threads = max(1, (os.cpu_count() or 1) // workers)
             results = Parallel(n_jobs=workers, return_as="generator_unordered")(
-                delayed(execute_pair)(p, pipeline, cache.root, out_dir, threads) for p in to_compute
+                delayed(execute_pair)(p, pipeline, cache.root, out_dir, threads, max_megapixels)
+                for p in to_compute
             )
         for manifest in results:
             manifests[manifest["pair"]] = manifest
@@ -145,7 +152,12 @@ def run_pairs(
 
 
 def execute_pair(
-    plan: PairPlan, pipeline: Pipeline, cache_root: Path, out_dir: Path, cv_threads: int
+    plan: PairPlan,
+    pipeline: Pipeline,
+    cache_root: Path,
+    out_dir: Path,
+    cv_threads: int,
+    max_megapixels: float | None,
 ) -> dict[str, Any]:
     """Compute the pair's missing nodes, write its final image and manifest; never raises."""
     if cv_threads:
@@ -172,19 +184,30 @@ def execute_pair(
             },
         },
     }
+    cache = Cache(cache_root)
+    repairs: list[str] = []
     try:
-        sources = _PairSources(pair)
-        entries = _run_nodes(plan, pipeline, Cache(cache_root), sources, manifest["nodes"])
-        manifest["highlights"] = _highlight_records(pipeline, entries)
-        manifest["warnings"] = [
-            f"{name}: {warning}"
-            for name, entry in entries.items()
-            if "warnings" in entry.record["artifacts"]
-            for warning in entry.load("warnings")
-        ]
-        manifest["output"] = _write_output(
-            out_dir, pair, entries[final_image_node(pipeline)], sources, previous.get("output")
-        )
+        sources = _PairSources(pair, max_megapixels)
+        for attempt in range(_REPAIR_ATTEMPTS + 1):
+            try:
+                entries = _run_nodes(plan, pipeline, cache, sources, manifest["nodes"])
+                manifest["highlights"] = _highlight_records(pipeline, entries)
+                manifest["warnings"] = repairs + [
+                    f"{name}: {warning}"
+                    for name, entry in entries.items()
+                    if "warnings" in entry.record["artifacts"]
+                    for warning in entry.load("warnings")
+                ]
+                final_entry = entries[final_image_node(pipeline)]
+                manifest["output"] = _write_output(
+                    out_dir, pair, final_entry, sources, previous.get("output")
+                )
+                break
+            except DamagedEntry as damaged:
+                if attempt == _REPAIR_ATTEMPTS:
+                    raise
+                cache.discard(damaged.key)
+                repairs.append(f"{damaged}: discarded and recomputed")
     except StarfxError as error:
         manifest.update(status="failed", error=str(error))
     except Exception as error:  # a bug must not stop the other pairs; keep what explains it
@@ -196,6 +219,7 @@ def execute_pair(
 
 
 _REMEMBERED_FIELDS = ("impl", "key", "params", "inputs", "code")
+_REPAIR_ATTEMPTS = 3  # damaged cache entries replaced in one pair before it counts as failed
 
 
 def _previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
@@ -217,15 +241,17 @@ def _write_output(
         unchanged = False
     if not unchanged:
         base = sources.base
-        write_image(path, entry.load("image"), base.attributes, base.attribute_types)
+        stored = from_upright(entry.load("image"), base.orientation)
+        write_image(path, stored, base.attributes, base.attribute_types)
     return {"path": str(path), "key": entry.key, "sha256": file_key(path)}
 
 
 class _PairSources:
-    """The pair's two images, decoded on first use as 3-channel RGB."""
+    """The pair's two images, decoded on first use as upright 3-channel RGB."""
 
-    def __init__(self, pair: Pair):
+    def __init__(self, pair: Pair, max_megapixels: float | None):
         self.pair = pair
+        self.max_megapixels = max_megapixels
         self._images: dict[str, ImageFile] = {}
 
     @property
@@ -238,10 +264,9 @@ class _PairSources:
     def _read(self, side: str) -> ImageFile:
         if side not in self._images:
             path = getattr(self.pair, side)
-            image = read_image(path)
-            self._images[side] = ImageFile(
-                _as_rgb(image.pixels), image.attributes, image.attribute_types
-            )
+            image = read_image(path, self.max_megapixels)
+            pixels = upright(_as_rgb(image.pixels), image.orientation)
+            self._images[side] = ImageFile(pixels, image.attributes, image.attribute_types)
             if len(self._images) == 2:
                 self._check_sizes()
         return self._images[side]
@@ -279,17 +304,21 @@ def _run_nodes(
         entry = cache.get(key)
         cached = entry is not None
         if entry is None:
-            inputs = {}
-            for slot, source in node.inputs.items():
-                if source in registry.PAIR_SOURCES:
-                    inputs[slot] = sources.pixels(source)
-                else:
-                    computed = source in in_memory
-                    inputs[slot] = in_memory[source] if computed else _LazyOutputs(entries[source])
-            file_values = _file_values(node, plan.keys, cache)
-            outputs = compute_node(node, inputs, file_values)
-            entry = _store(cache, key, node, outputs, time.perf_counter() - started)
-            in_memory[name] = outputs
+            with cache.lock(key):
+                entry = cache.get(key)  # another process may have made it while we waited
+                if entry is None:
+                    inputs = {}
+                    for slot, source in node.inputs.items():
+                        if source in registry.PAIR_SOURCES:
+                            inputs[slot] = sources.pixels(source)
+                        elif source in in_memory:
+                            inputs[slot] = in_memory[source]
+                        else:
+                            inputs[slot] = _LazyOutputs(entries[source])
+                    file_values = _file_values(node, plan.keys, cache)
+                    outputs = compute_node(node, inputs, file_values)
+                    entry = _store(cache, key, node, outputs, time.perf_counter() - started)
+                    in_memory[name] = outputs
         entries[name] = entry
         node_records[name] = {
             "stage": node.stage,
