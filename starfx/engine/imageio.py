@@ -122,10 +122,11 @@ def write_image(
     for name, value in (attributes or {}).items():
         if name.startswith("oiio:"):
             continue
-        if name in types:
-            spec.attribute(name, oiio.TypeDesc(types[name]), value)
-        else:
+        if isinstance(value, (int, float, str)):
+            # Plain values by value: the binding drops a scalar given as e.g. "uint16".
             spec.attribute(name, value)
+        elif name in types:
+            spec.attribute(name, oiio.TypeDesc(types[name]), value)
     if path.suffix.lower() == ".exr":
         spec.attribute("compression", "zip")
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -302,7 +302,6 @@ def _run_nodes(
         started = time.perf_counter()
         key = plan.keys[name]
         entry = cache.get(key)
-        cached = entry is not None
         if entry is None:
             with cache.lock(key):
                 entry = cache.get(key)  # another process may have made it while we waited
@@ -319,6 +318,7 @@ def _run_nodes(
                     outputs = compute_node(node, inputs, file_values)
                     entry = _store(cache, key, node, outputs, time.perf_counter() - started)
                     in_memory[name] = outputs
+        cached = name not in in_memory
         entries[name] = entry
         node_records[name] = {
             "stage": node.stage,
