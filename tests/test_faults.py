@@ -285,3 +285,60 @@ def test_exif_orientation_is_processed_upright_and_written_back_the_same_way(tmp
     result = read_image(tmp_path / "out" / "phone.jpg")
     assert result.attributes["Orientation"] == 6
     assert result.pixels.shape == stored["L"].shape, "stored the way the tag expects"
+
+
+def test_rgba_no_highlight_and_textureless_pairs_render_and_say_what_happened(tmp_path: Path):
+    pairs = tmp_path / "pairs"
+    pairs.mkdir()
+    scene = night_scene(**SMALL, seed=70)
+    alpha = np.full((*scene.base.shape[:2], 1), 255, np.uint8)
+    write_image(pairs / "rgba_L.png", np.concatenate([scene.base, alpha], axis=2))
+    write_image(pairs / "rgba_R.png", np.concatenate([scene.match, alpha], axis=2))
+    dim = (scene.base * 0.5).astype(np.uint8)  # nothing is blown out any more
+    write_image(pairs / "dim_L.png", dim)
+    write_image(pairs / "dim_R.png", (scene.match * 0.5).astype(np.uint8))
+    flat = np.full((300, 450, 3), 40, np.uint8)
+    flat[150:157, 220:227] = 255
+    write_image(pairs / "flat_L.png", flat)
+    write_image(pairs / "flat_R.png", flat)
+    run = run_starfx(str(pairs), "--quiet", out=tmp_path / "out", cache=tmp_path / "cache")
+    assert run.returncode == 0, run.stderr
+    assert len(run.manifest("rgba")["highlights"]) == len(scene.lamps)
+    dim_manifest = run.manifest("dim")
+    assert dim_manifest["highlights"] == []
+    assert any("result is unchanged" in warning for warning in dim_manifest["warnings"])
+    assert np.array_equal(read_image(tmp_path / "out" / "dim.png").pixels, dim)
+    assert "dim: warning: no star-capable highlight" in run.stderr
+    flat_manifest = run.manifest("flat")
+    assert any("stars are sized without depth" in w for w in flat_manifest["warnings"])
+    assert len(flat_manifest["highlights"]) == 1 and flat_manifest["highlights"][0]["luminance"] > 0
+
+
+def test_cache_ls_and_gc_least_recently_used_first(tmp_path: Path):
+    pairs = tmp_path / "pairs"
+    pairs.mkdir()
+    _write_pair(pairs, "old", 80)
+    cache = tmp_path / "cache"
+    run_starfx(str(pairs), "--quiet", out=tmp_path / "out", cache=cache)
+    old_keys = {
+        r["key"] for r in json.loads((tmp_path / "out" / "old.json").read_text())["nodes"].values()
+    }
+    time.sleep(1.1)  # entries' last-use times are file times
+    run_starfx(
+        str(pairs), "--quiet", "--set", "render.strength=2.0", out=tmp_path / "new", cache=cache
+    )
+    new_render = json.loads((tmp_path / "new" / "old.json").read_text())["nodes"]["render"]["key"]
+
+    def starfx_cache(*args: str) -> subprocess.CompletedProcess:
+        command = [sys.executable, "-m", "starfx", "cache", *args, "--cache", str(cache)]
+        return subprocess.run(command, capture_output=True, text=True)
+
+    listing = starfx_cache("ls")
+    assert listing.returncode == 0 and f"{len(old_keys) + 1} entries" in listing.stdout
+    assert listing.stdout.splitlines()[-2].startswith(new_render[:16]), "most recent last"
+    entry_sizes = [line.split() for line in listing.stdout.splitlines()[:-1]]
+    assert len(entry_sizes) == len(old_keys) + 1
+    gc = starfx_cache("gc", "--max-size", "1")
+    assert gc.returncode == 0 and "removed 9 entries" in gc.stderr
+    assert "0 entries" in starfx_cache("ls").stdout
+    assert starfx_cache("gc", "--max-size", "lots").returncode == 2

@@ -198,6 +198,10 @@ def execute_pair(
                     if "warnings" in entry.record["artifacts"]
                     for warning in entry.load("warnings")
                 ]
+                if not manifest["highlights"]:
+                    manifest["warnings"].append(
+                        "no star-capable highlight in the base image: the result is unchanged"
+                    )
                 final_entry = entries[final_image_node(pipeline)]
                 manifest["output"] = _write_output(
                     out_dir, pair, final_entry, sources, previous.get("output")
