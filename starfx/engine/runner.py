@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-from joblib import Parallel, delayed
+from joblib import Parallel, delayed, parallel_config
 from tqdm import tqdm
 
 from starfx.engine import registry
@@ -120,11 +120,16 @@ def run_pairs(
     n_jobs: int,
     progress: bool,
     max_megapixels: float | None = None,
+    scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every planned pair; return their manifests in the order of ``plans``."""
+    """Run every planned pair; return their manifests in the order of ``plans``.
+
+    Pairs whose nodes are all cached finish here; the others run in joblib workers: local
+    (loky) processes, or with ``scheduler`` the workers of that dask.distributed cluster, which
+    must see the cache and output folders at the same paths.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     to_compute = [plan for plan in plans if not plan.complete]
-    workers = max(1, min(n_jobs, len(to_compute)))
     manifests: dict[str, dict[str, Any]] = {}
     with tqdm(total=len(plans), unit="pair", disable=not progress, desc="starfx") as bar:
         for plan in plans:
@@ -133,22 +138,64 @@ def run_pairs(
                     plan, pipeline, cache.root, out_dir, 0, max_megapixels
                 )
                 bar.update()
-        results: Iterator[dict[str, Any]]
-        if workers == 1:
-            results = (
-                execute_pair(p, pipeline, cache.root, out_dir, 0, max_megapixels)
-                for p in to_compute
-            )
-        else:
-            threads = max(1, (os.cpu_count() or 1) // workers)
-            results = Parallel(n_jobs=workers, return_as="generator_unordered")(
-                delayed(execute_pair)(p, pipeline, cache.root, out_dir, threads, max_megapixels)
-                for p in to_compute
-            )
-        for manifest in results:
+        for manifest in _computed(
+            to_compute, pipeline, cache, out_dir, n_jobs, max_megapixels, scheduler
+        ):
             manifests[manifest["pair"]] = manifest
             bar.update()
     return [manifests[plan.pair.name] for plan in plans]
+
+
+def _computed(
+    plans: list[PairPlan],
+    pipeline: Pipeline,
+    cache: Cache,
+    out_dir: Path,
+    n_jobs: int,
+    max_megapixels: float | None,
+    scheduler: str | None,
+) -> Iterator[dict[str, Any]]:
+    """Manifests of the pairs with work to do, as they finish."""
+    if scheduler is not None:
+        yield from _on_dask(plans, pipeline, cache, out_dir, max_megapixels, scheduler)
+        return
+    workers = max(1, min(n_jobs, len(plans)))
+    if workers == 1:
+        for plan in plans:
+            yield execute_pair(plan, pipeline, cache.root, out_dir, 0, max_megapixels)
+        return
+    # OpenCV's own threads share the cores with the other workers.
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    yield from Parallel(n_jobs=workers, return_as="generator_unordered")(
+        delayed(execute_pair)(p, pipeline, cache.root, out_dir, threads, max_megapixels)
+        for p in plans
+    )
+
+
+def _on_dask(
+    plans: list[PairPlan],
+    pipeline: Pipeline,
+    cache: Cache,
+    out_dir: Path,
+    max_megapixels: float | None,
+    scheduler: str,
+) -> Iterator[dict[str, Any]]:
+    """The pairs on a dask.distributed cluster through joblib's dask backend."""
+    try:
+        from distributed import Client
+    except ImportError as error:
+        raise ConfigError('--scheduler needs dask: pip install "starfx[dask]"') from error
+    try:
+        client = Client(scheduler, timeout=10)
+    except (OSError, TimeoutError) as error:
+        raise ConfigError(
+            f"--scheduler {scheduler}: cannot reach the scheduler ({error})"
+        ) from error
+    with client, parallel_config(backend="dask"):
+        yield from Parallel(n_jobs=-1, return_as="generator_unordered")(
+            delayed(execute_pair)(p, pipeline, cache.root, out_dir, 1, max_megapixels)
+            for p in plans
+        )
 
 
 def execute_pair(

@@ -48,6 +48,19 @@ def joint_bilateral(
     return result
 
 
+def fast_global_smoother(
+    guide_u8: np.ndarray, values: np.ndarray, smoothness: float, sigma_color: float
+) -> np.ndarray:
+    """ximgproc's fast global smoother [Min et al. 2014] on one OpenCV thread: with more its
+    results change in the last bits with the thread count, and a render must not depend on -j."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return cv2.ximgproc.fastGlobalSmootherFilter(guide_u8, values, smoothness, sigma_color)
+    finally:
+        cv2.setNumThreads(threads)
+
+
 def fill_background(disparity: np.ndarray) -> np.ndarray:
     """Each NaN takes the smaller (farther) of the nearest known values left and right on its
     row: an occluded pixel belongs to the background beside its occluder."""
@@ -71,8 +84,8 @@ def fill_smooth(
     if not valid.any():
         return disparity
     known = np.where(valid > 0, disparity, 0).astype(np.float32)
-    smooth = cv2.ximgproc.fastGlobalSmootherFilter(guide_u8, known, smoothness, sigma_color)
-    weight = cv2.ximgproc.fastGlobalSmootherFilter(guide_u8, valid, smoothness, sigma_color)
+    smooth = fast_global_smoother(guide_u8, known, smoothness, sigma_color)
+    weight = fast_global_smoother(guide_u8, valid, smoothness, sigma_color)
     with np.errstate(invalid="ignore", divide="ignore"):
         interpolated = np.where(weight > MIN_WEIGHT, smooth / weight, np.nan)
     return np.where(valid > 0, disparity, interpolated).astype(np.float32)
@@ -132,10 +145,10 @@ def wls_node(
     guide_u8 = np.clip(to_unit(base) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     known = disparity["disparity"]
     valid = np.isfinite(known).astype(np.float32)
-    smooth = cv2.ximgproc.fastGlobalSmootherFilter(
+    smooth = fast_global_smoother(
         guide_u8, np.where(valid > 0, known, 0).astype(np.float32), smoothness, sigma_color
     )
-    weight = cv2.ximgproc.fastGlobalSmootherFilter(guide_u8, valid, smoothness, sigma_color)
+    weight = fast_global_smoother(guide_u8, valid, smoothness, sigma_color)
     with np.errstate(invalid="ignore", divide="ignore"):
         smoothed = np.where((valid > 0) & (weight > MIN_WEIGHT), smooth / weight, np.nan)
     result = filled(smoothed.astype(np.float32), base, fill, fill_smoothness, fill_sigma_color)
