@@ -175,6 +175,8 @@ def test_sigkill_at_any_moment_then_rerun_gives_the_same_outputs(tmp_path: Path)
     )
     for name in ("p0", "p1", "p2"):
         assert all(again.cached(name).values()), "everything that finished was kept"
+    leftovers = [*(tmp_path / "out").glob(".*"), *(tmp_path / "cache" / "staging").iterdir()]
+    assert leftovers == [], "what killed writers left behind is cleared"
 
 
 def test_a_damaged_cache_file_is_reported_and_recomputed_never_used(tmp_path: Path):

@@ -26,11 +26,10 @@ from pathlib import Path
 from typing import Any
 
 from starfx.engine.artifacts import read_artifact, to_json, write_artifact
-from starfx.engine.imageio import UMASK
+from starfx.engine.imageio import UMASK, remove_orphans, temporary_prefix
 
 ENTRY_FILE = "entry.json"
 _FORMAT_VERSION = 2
-_STALE_STAGING_SECONDS = 3600.0  # a staging folder this old belongs to a writer that died
 
 
 class DamagedEntry(Exception):
@@ -147,7 +146,7 @@ class Cache:
         """Store ``outputs`` (artifact name -> value) atomically; return the entry."""
         staging_root = self.root / "staging"
         staging_root.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f"{key[:16]}.", dir=staging_root))
+        staging = Path(tempfile.mkdtemp(prefix=temporary_prefix(key[:16]), dir=staging_root))
         try:
             artifacts = {}
             for name, kind in kinds.items():
@@ -181,7 +180,7 @@ class Cache:
         directory = self._entry_dir(key)
         staging_root = self.root / "staging"
         staging_root.mkdir(parents=True, exist_ok=True)
-        doomed = Path(tempfile.mkdtemp(prefix="discarded.", dir=staging_root))
+        doomed = Path(tempfile.mkdtemp(prefix=temporary_prefix("discarded"), dir=staging_root))
         with suppress(FileNotFoundError):
             os.rename(directory, doomed / key)
         shutil.rmtree(doomed, ignore_errors=True)
@@ -207,11 +206,8 @@ class Cache:
 
     def collect_garbage(self, max_bytes: int) -> list[Entry]:
         """Remove the least recently used entries until the rest take at most ``max_bytes``;
-        also stale staging folders of writers that died. Returns the removed entries."""
-        now = time.time()
-        for leftover in (self.root / "staging").glob("*"):
-            if now - leftover.stat().st_mtime > _STALE_STAGING_SECONDS:
-                shutil.rmtree(leftover, ignore_errors=True)
+        also the staging folders of writers that died. Returns the removed entries."""
+        remove_orphans(self.root / "staging")
         by_last_use = sorted(self.entries(), key=lambda entry: entry.directory.stat().st_mtime)
         total = sum(entry.size_bytes for entry in by_last_use)
         removed = []

@@ -8,6 +8,7 @@ given a channel axis before it is written.
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,7 +131,9 @@ def write_image(
     if path.suffix.lower() == ".exr":
         spec.attribute("compression", "zip")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    fd, temp_name = tempfile.mkstemp(
+        dir=path.parent, prefix=f"{temporary_prefix(path.stem)}", suffix=path.suffix
+    )
     os.close(fd)
     try:
         image_output = oiio.ImageOutput.create(temp_name)
@@ -146,6 +149,36 @@ def write_image(
     except BaseException:
         Path(temp_name).unlink(missing_ok=True)
         raise
+
+
+def temporary_prefix(name: str) -> str:
+    """Prefix of a file being written: hidden, and naming the writer's process."""
+    return f".{name}.pid{os.getpid()}."
+
+
+def remove_orphans(folder: Path) -> list[Path]:
+    """Delete the temporary files and folders of writers that are no longer running (a run
+    killed mid-write leaves them; they never carry a final name)."""
+    removed = []
+    for path in folder.glob(".*.pid*.*") if folder.is_dir() else ():
+        pid_part = path.name.rsplit(".pid", 1)[-1].split(".", 1)[0]
+        if pid_part.isdigit() and not _running(int(pid_part)):
+            if path.is_dir():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _last_oiio_error(handle: object | None = None) -> str:

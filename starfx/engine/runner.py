@@ -23,7 +23,15 @@ from tqdm import tqdm
 from starfx.engine import registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key, node_key
-from starfx.engine.imageio import ImageFile, from_upright, read_image, upright, write_image
+from starfx.engine.imageio import (
+    ImageFile,
+    from_upright,
+    read_image,
+    remove_orphans,
+    temporary_prefix,
+    upright,
+    write_image,
+)
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.errors import ConfigError, InputError, StarfxError
@@ -129,6 +137,8 @@ def run_pairs(
     must see the cache and output folders at the same paths.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
+    for folder in (out_dir, cache.root / "staging"):
+        remove_orphans(folder)
     to_compute = [plan for plan in plans if not plan.complete]
     manifests: dict[str, dict[str, Any]] = {}
     with tqdm(total=len(plans), unit="pair", disable=not progress, desc="starfx") as bar:
@@ -444,7 +454,7 @@ def _highlight_records(pipeline: Pipeline, entries: dict[str, Entry]) -> list[di
 
 
 def _write_json(path: Path, document: dict[str, Any]) -> None:
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary = path.with_name(f"{temporary_prefix(path.name)}tmp")
     temporary.write_text(json.dumps(to_json(document), indent=1))
     os.replace(temporary, path)
 
