@@ -46,7 +46,7 @@ nodes:
     impl: paper
     inputs: [base]
     params:
-      clip_level: 1.0           # Eq. 4: R = G = B = G_max
+      clip_level: 1.0           # Eq. 4: R = G = B = G_max (JPEG clipping at 250: 0.98)
       max_aspect: 1.5           # Eq. 5: lambda_S < 1.5
       min_radius_px: 2.0        # Eq. 5: 2 < R_S
       max_radius_fraction: 0.03 # Eq. 5: R_S < 0.03 * N_cols
@@ -68,9 +68,15 @@ nodes:
         - [yellow, 30.0, 75.0]
         - [green, 75.0, 165.0]
         - [red, 330.0, 360.0]
+      ring_inner_factor: 1.0    # d: a percentile of the filtered disparity in the ring
+      ring_outer_factor: 3.0    #   from 1 x to 3 x R_S around the region,
+      ring_percentile: 75.0     #   high, as what lies behind a lamp is farther
+      halo_level: 0.5           # no depth at all: d guessed from the halo (monocular)
+      halo_max_radius_fraction: 0.05
+      monocular_disparity_per_halo_px: 2.0
   render:
     stage: render
-    impl: eq12
+    impl: eq12                # in linear light: impl: linear (its own params, exposure etc.)
     inputs: [base, highlights, color, luminance]
     params:
       texture: aperture-6

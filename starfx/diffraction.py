@@ -9,6 +9,11 @@ an even-bladed iris share their streaks (N rays) while an odd-bladed iris gives 
 Both textures follow the paper's convention for alpha: an N x N float tile, peak 1 at the centre
 pixel (size // 2, size // 2), added to the image as I(p + p_S) += alpha(p) (R_S, G_S, B_S). Angles
 are counter-clockwise as displayed (x right, y up); at rotation 0 one ray points straight up.
+
+With `dispersion` > 0 a texture is an N x N x 3 linear-RGB tile: the far field of wavelength
+lambda is the pattern scaled by lambda (Fraunhofer), so each visible wavelength's scaled pattern is
+weighted by the CIE 1931 colour matching functions, converted to linear sRGB and summed. Each
+channel peaks at 1 in the centre (white), and the rays' fine structure shows a faint rainbow.
 """
 
 from __future__ import annotations
@@ -49,6 +54,22 @@ _CORE_WIDTH_FRACTION = 0.004  # Moffat width, fraction of the inscribed radius
 _CORE_MOFFAT_BETA = 2.5
 _STAR_FILTER_POINTS = (4, 6, 8)
 
+# Spectral dispersion: visible wavelengths, and the one at which the pattern has its nominal scale.
+_VISIBLE_NM = np.arange(400.0, 701.0, 10.0)
+_REFERENCE_NM = 550.0
+# CIE 1931 2-degree colour matching functions as sums of piecewise Gaussians
+# (mu_nm, sigma_below_nm, sigma_above_nm, weight): Wyman, Sloan and Shirley 2013, "Simple analytic
+# approximations to the CIE XYZ color matching functions", JCGT 2(2), Table 1.
+_CIE_XYZ_LOBES = (
+    ((599.8, 37.9, 31.0, 1.056), (442.0, 16.0, 26.7, 0.362), (501.1, 20.4, 26.2, -0.065)),
+    ((568.8, 46.9, 40.5, 0.821), (530.9, 16.3, 31.1, 0.286)),
+    ((437.0, 11.8, 36.0, 1.217), (459.0, 26.0, 13.8, 0.681)),
+)
+# XYZ to linear sRGB (IEC 61966-2-1, D65).
+_XYZ_TO_LINEAR_SRGB = np.array(
+    [[3.2406, -1.5372, -0.4986], [-0.9689, 1.8758, 0.0415], [0.0557, -0.2040, 1.0570]]
+)
+
 _MIN_SIZE = 32
 
 
@@ -58,6 +79,7 @@ def aperture_star(
     rotation_deg: float = 0.0,
     size: int = 512,
     gamma: float = 0.3,
+    dispersion: float = 0.0,
 ) -> np.ndarray:
     """Star texture alpha of an iris with `blades` blades (size x size float32, peak 1 at centre).
 
@@ -65,23 +87,37 @@ def aperture_star(
     bulging outward by `roundness` (0: straight blades, 1: a circle, giving the Airy pattern),
     averaged over wavelengths 0.9..1.1 x the mean, then exposed, toned with `gamma` and windowed
     (see `_tone`). Even `blades` give `blades` rays, odd give 2 * `blades`; `rotation_deg` turns
-    the iris and so the star (counter-clockwise; at 0 one ray points straight up).
+    the iris and so the star (counter-clockwise; at 0 one ray points straight up). `dispersion`
+    in [0, 1] spreads the wavelengths (see `_wavelength_scales`): above 0 the tile is RGB.
     """
     if blades < 3:
         raise ValueError(f"blades must be at least 3, got {blades}")
     if not 0.0 <= roundness <= 1.0:
         raise ValueError(f"roundness must be in [0, 1], got {roundness}")
-    _check_tile(size, gamma)
+    _check_tile(size, gamma, dispersion)
     aperture = _iris_aperture(blades, roundness, np.deg2rad(rotation_deg), _APERTURE_DIAMETER_PX)
-    half_width_bins = int(np.ceil(_FFT_SIZE * _TILE_EDGE_FREQUENCY / _WAVELENGTH_SCALES.min())) + 2
+    smallest_scale = _WAVELENGTH_SCALES.min() * _wavelength_scales(dispersion).min()
+    half_width_bins = int(np.ceil(_FFT_SIZE * _TILE_EDGE_FREQUENCY / smallest_scale)) + 2
     spectrum_intensity = _fraunhofer_intensity(aperture, _FFT_SIZE, half_width_bins)
+    white_light = _white_light_average(spectrum_intensity)
     bins_per_tile_px = _FFT_SIZE * _TILE_EDGE_FREQUENCY / _inscribed_radius(size)
-    intensity = _resample_to_tile(_white_light_average(spectrum_intensity), bins_per_tile_px, size)
+    if dispersion == 0.0:
+        intensity = _resample_to_tile(white_light, bins_per_tile_px, size)
+    else:
+        # The pattern of scale s reads the unscaled one at f / s: I_s(f) = I(f / s) / s^2.
+        intensity = _spectral_sum(
+            lambda scale: _resample_to_tile(white_light, bins_per_tile_px / scale, size) / scale**2,
+            dispersion,
+        )
     return _tone(intensity, gamma)
 
 
 def star_filter(
-    points: int = 4, rotation_deg: float = 0.0, size: int = 512, gamma: float = 0.3
+    points: int = 4,
+    rotation_deg: float = 0.0,
+    size: int = 512,
+    gamma: float = 0.3,
+    dispersion: float = 0.0,
 ) -> np.ndarray:
     """Cross-screen star-filter texture: `points` thin rays (4, 6 or 8), same conventions.
 
@@ -90,20 +126,74 @@ def star_filter(
     I = (1 + (r / w)^2)^-beta + sum over points/2 lines of
     A * r_d / (r_d + r) * (sigma_0 / sigma(r)) * exp(-d^2 / (2 sigma(r)^2)): a Moffat core (the
     profile of a photographed star; Moffat 1969, A&A 3, 455) plus streaks decaying as 1/r, d the
-    distance to the line, sigma(r) widening with r. Toned and windowed as in `aperture_star`.
+    distance to the line, sigma(r) widening with r. Toned and windowed as in `aperture_star`;
+    `dispersion` as there (a grating's orders spread with wavelength, so its streaks go RGB).
     """
     if points not in _STAR_FILTER_POINTS:
         raise ValueError(f"points must be one of {_STAR_FILTER_POINTS}, got {points}")
-    _check_tile(size, gamma)
-    intensity = _star_filter_intensity(points, np.deg2rad(rotation_deg), size)
+    _check_tile(size, gamma, dispersion)
+    rotation_rad = np.deg2rad(rotation_deg)
+    if dispersion == 0.0:
+        intensity = _star_filter_intensity(points, rotation_rad, size)
+    else:
+        intensity = _spectral_sum(
+            lambda scale: _star_filter_intensity(points, rotation_rad, size, scale) / scale**2,
+            dispersion,
+        )
     return _tone(intensity, gamma)
 
 
-def _check_tile(size: int, gamma: float) -> None:
+def linear_intensity(alpha: np.ndarray, gamma: float) -> np.ndarray:
+    """The Fraunhofer intensity I / I(0) a texture's alpha was toned from: the inverse of `_tone`.
+
+    alpha ** (1 / gamma) is the shoulder s(E I / I(0)) / s(E), so I / I(0) = x / E with
+    x = s / (1 - s), s = alpha ** (1 / gamma) * s(E). It spans many decades (1 at the centre),
+    as light does; the window stays in it, so it is still 0 at the tile border.
+    """
+    shoulder = np.clip(alpha, 0.0, 1.0) ** (1.0 / gamma) * (_EXPOSURE / (1.0 + _EXPOSURE))
+    return (shoulder / (1.0 - shoulder) / _EXPOSURE).astype(np.float32)
+
+
+def _check_tile(size: int, gamma: float, dispersion: float) -> None:
     if size < _MIN_SIZE:
         raise ValueError(f"size must be at least {_MIN_SIZE} px, got {size}")
     if gamma <= 0.0:
         raise ValueError(f"gamma must be positive, got {gamma}")
+    if not 0.0 <= dispersion <= 1.0:
+        raise ValueError(f"dispersion must be in [0, 1], got {dispersion}")
+
+
+def _wavelength_scales(dispersion: float) -> np.ndarray:
+    """Scale of the pattern at each of `_VISIBLE_NM`: s = 1 + dispersion (lambda / 550 nm - 1).
+
+    Dispersion 1 is the physical spread of 400..700 nm (0.73..1.27), 0 none at all.
+    """
+    return 1.0 + dispersion * (_VISIBLE_NM / _REFERENCE_NM - 1.0)
+
+
+def _linear_srgb_weights() -> np.ndarray:
+    """(wavelengths, 3) weights of `_VISIBLE_NM` in linear sRGB; each channel sums to 1.
+
+    A monochromatic light outside the sRGB gamut has negative components: they are clipped, and
+    the normalisation makes an equal-energy white (1, 1, 1).
+    """
+    xyz = np.zeros((len(_VISIBLE_NM), 3))
+    for channel, lobes in enumerate(_CIE_XYZ_LOBES):
+        for mu_nm, sigma_below_nm, sigma_above_nm, weight in lobes:
+            sigma = np.where(mu_nm > _VISIBLE_NM, sigma_below_nm, sigma_above_nm)
+            xyz[:, channel] += weight * np.exp(-0.5 * ((_VISIBLE_NM - mu_nm) / sigma) ** 2)
+    rgb = np.clip(xyz @ _XYZ_TO_LINEAR_SRGB.T, 0.0, None)
+    return rgb / rgb.sum(axis=0)
+
+
+def _spectral_sum(intensity_at_scale, dispersion: float) -> np.ndarray:
+    """(size, size, 3) linear-RGB intensity: sum over wavelengths of weight * pattern at scale."""
+    weights = _linear_srgb_weights()
+    total = None
+    for scale, weight in zip(_wavelength_scales(dispersion), weights, strict=True):
+        band = intensity_at_scale(scale)[..., np.newaxis] * weight
+        total = band if total is None else total + band
+    return total
 
 
 def _inscribed_radius(size: int) -> int:
@@ -211,9 +301,13 @@ def _warp(image: np.ndarray, output_to_input: np.ndarray, size: int) -> np.ndarr
     )
 
 
-def _star_filter_intensity(points: int, rotation_rad: float, size: int) -> np.ndarray:
-    """Intensity of a cross-screen star: Moffat core + points/2 streaks through the centre."""
+def _star_filter_intensity(
+    points: int, rotation_rad: float, size: int, scale: float = 1.0
+) -> np.ndarray:
+    """Intensity of a cross-screen star: Moffat core + points/2 streaks through the centre,
+    at `scale` times its nominal size."""
     x, y = _tile_offsets(size)
+    x, y = x / scale, y / scale
     edge_radius = _inscribed_radius(size)
     radius = np.hypot(x, y)
     core_width = _CORE_WIDTH_FRACTION * edge_radius
@@ -246,7 +340,8 @@ def _tone(intensity: np.ndarray, gamma: float) -> np.ndarray:
     many decades: where E I << I(0), alpha ~ (E I / I(0)) ** gamma. I(0), at the centre, is the
     maximum (|F(f)| <= F(0) for a non-negative aperture), so alpha peaks at exactly 1 there.
     w = 1 - smoothstep((r / R - t0) / (1 - t0)), R the inscribed radius, is 1 near the centre and
-    exactly 0 at and beyond the inscribed circle, so no square edge shows.
+    exactly 0 at and beyond the inscribed circle, so no square edge shows. An RGB intensity is
+    exposed as one (its channels keep their balance) and its saturated centre is white.
     """
     size = intensity.shape[0]
     centre_px = size // 2
@@ -256,7 +351,10 @@ def _tone(intensity: np.ndarray, gamma: float) -> np.ndarray:
         (np.hypot(x, y) / edge_radius - _WINDOW_FLAT_FRACTION) / (1 - _WINDOW_FLAT_FRACTION), 0, 1
     )
     window = 1 - taper**2 * (3 - 2 * taper)
-    exposed = _EXPOSURE * intensity / intensity[centre_px, centre_px]
+    if intensity.ndim == 3:
+        window = window[..., np.newaxis]
+    # One exposure for all channels: dividing each by its own centre would tint the rays.
+    exposed = _EXPOSURE * intensity / np.mean(intensity[centre_px, centre_px])
     shoulder = exposed / (1 + exposed)
     alpha = (shoulder / shoulder[centre_px, centre_px]) ** gamma * window
     return alpha.astype(np.float32)

@@ -137,6 +137,26 @@ def test_eq5_limits_on_drawn_regions():
     ]
 
 
+@pytest.mark.parametrize(
+    "dtype, clipped, below",
+    [(np.uint8, 255, 254), (np.uint16, 65535, 65534), (np.float32, 1.0, 0.999)],
+)
+def test_eq4_clips_at_the_full_scale_of_each_pixel_type(dtype, clipped, below):
+    image = np.zeros((60, 400, 3), dtype)
+    cv2.circle(image, (50, 30), 5, (clipped,) * 3, -1)
+    cv2.circle(image, (200, 30), 5, (below,) * 3, -1)
+    assert [round(r["x"]) for r in highlights.paper(image)["records"]] == [50]
+
+
+def test_a_jpeg_clip_level_counts_highlights_at_250_to_254():
+    image = np.zeros((60, 400, 3), np.uint8)
+    cv2.circle(image, (50, 30), 5, (252, 253, 251), -1)  # a JPEG's blown-out lamp
+    cv2.circle(image, (200, 30), 5, (249, 255, 255), -1)  # one channel below 250
+    assert highlights.paper(image)["records"] == []
+    kept = highlights.paper(image, clip_level=250 / 255)["records"]
+    assert [round(r["x"]) for r in kept] == [50]
+
+
 def test_centroid_is_eq6_with_mu00_in_both_denominators():
     image = np.zeros((60, 400, 3), np.uint8)
     image[20:27, 30:35] = 255  # 5 wide, 7 tall: aspect 1.4
@@ -194,12 +214,64 @@ def test_luminance_follows_depth_within_each_colour_class(demo_scene, demo_outpu
         assert ordered == sorted(ordered), f"{name}: luminance out of depth order"
 
 
-def test_eq11_luminance_and_disparity_sampling():
+def test_eq11_luminance_and_ring_sampling():
     assert luminance.luminance(2.0, 0.3, 10.0) == pytest.approx(60.0)
     disparity = np.full((50, 50), np.nan, np.float32)
     disparity[20:30, 28:31] = 7.0  # known only on the glow beside a blown-out core
-    assert luminance.sample_disparity(disparity, 25.0, 25.0, 6.0) == 7.0
-    assert luminance.sample_disparity(disparity, 5.0, 5.0, 3.0) is None
+    assert luminance.ring_disparity(disparity, 25.0, 25.0, 2.0, 6.0, 75.0) == 7.0
+    assert luminance.ring_disparity(disparity, 5.0, 5.0, 1.0, 3.0, 75.0) is None
+
+
+def test_ring_excludes_the_core_and_its_high_percentile_keeps_to_the_lamp():
+    rows, cols = np.mgrid[0:61, 0:61]
+    distance = np.hypot(cols - 30.0, rows - 30.0)
+    disparity = np.full((61, 61), 4.0, np.float32)  # the far background behind the lamp
+    disparity[distance <= 3] = 50.0  # a textureless core matched wrongly
+    glow = (distance > 3) & (distance <= 9) & (cols >= 30)  # the glow seen on one side only
+    disparity[glow] = 20.0
+    sampled = luminance.ring_disparity(disparity, 30.0, 30.0, 3.0, 9.0, 75.0)
+    assert sampled == 20.0
+    assert luminance.ring_disparity(disparity, 30.0, 30.0, 3.0, 9.0, 25.0) == 4.0
+
+
+def _luminance_of(disparity: np.ndarray, base: np.ndarray, records: list[dict]) -> list[dict]:
+    colours = [{"hue_deg": 45.0, "saturation": 0.8} for _ in records]
+    return luminance.paper(
+        base, {"records": records}, {"records": colours}, {"disparity": disparity}
+    )["records"]
+
+
+def test_depth_fallbacks_are_flagged_with_what_was_used():
+    base = np.zeros((100, 200, 3), np.uint8)
+    records = [{"x": 40.0, "y": 50.0, "radius_px": 3.0}, {"x": 150.0, "y": 50.0, "radius_px": 3.0}]
+    disparity = np.full((100, 200), np.nan, np.float32)
+    disparity[:, :100] = 8.0  # known around the first highlight only
+    disparity[0, :20] = 2.0
+    near, occluded = _luminance_of(disparity, base, records)
+    assert near["depth_source"] == "ring" and not near["depth_fallback"]
+    assert near["disparity"] == near["disparity_used"] == 8.0
+    assert occluded["depth_fallback"] and occluded["depth_source"] == "map median"
+    assert occluded["disparity"] is None and occluded["disparity_used"] == 8.0
+    assert occluded["luminance"] == pytest.approx(near["luminance"])
+
+
+def test_monocular_fallback_when_calibration_failed():
+    """An all-NaN disparity map: every highlight still gets a luminance, larger for the lamp
+    with the larger halo, each record flagged."""
+    base = np.full((200, 400, 3), 10, np.uint8)
+    rows, cols = np.mgrid[0:200, 0:400]
+    records = []
+    for x, core_px, halo_px in ((100.0, 3, 8), (300.0, 5, 20)):
+        distance = np.hypot(cols - x, rows - 100.0)
+        base[distance <= halo_px] = (250, 200, 60)
+        base[distance <= core_px] = 255
+        records.append({"x": x, "y": 100.0, "radius_px": float(core_px)})
+    small, large = _luminance_of(np.full((200, 400), np.nan, np.float32), base, records)
+    for record, halo_px in ((small, 8), (large, 20)):
+        assert record["depth_fallback"] and record["depth_source"] == "monocular"
+        assert abs(record["halo_radius_px"] - halo_px) <= 1
+        assert record["disparity"] is None and record["luminance"] > 0
+    assert large["luminance"] > 4 * small["luminance"]
 
 
 # --- render ------------------------------------------------------------------------------

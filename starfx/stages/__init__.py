@@ -1,4 +1,5 @@
-"""The paper's eight stages, one module each; importing this package registers them."""
+"""The paper's eight stages and the star-texture generator, one module each; importing this
+package registers them."""
 
 from starfx.stages import (  # noqa: F401
     calibration,
@@ -9,4 +10,5 @@ from starfx.stages import (  # noqa: F401
     highlights,
     luminance,
     render,
+    texture,
 )

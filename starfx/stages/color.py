@@ -62,3 +62,14 @@ def paper(base: np.ndarray, highlights: Mapping, *, neighbourhood_factor: float 
         )
         records.append({"hue_deg": hue, "saturation": saturation, "color_from": [column, row]})
     return {"records": records}
+
+
+@implementation("color", "white", outputs={"records": "table"})
+def white(highlights: Mapping) -> dict:
+    """Every highlight white (S = 0): the tutorials' monochromatic stars, which cannot know the
+    colour an overexposed core has lost (the paper's Sect. 6)."""
+    return {
+        "records": [
+            {"hue_deg": 0.0, "saturation": 0.0, "color_from": None} for _ in highlights["records"]
+        ]
+    }

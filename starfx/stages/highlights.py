@@ -10,7 +10,11 @@ from starfx.stages._pixels import full_scale, to_preview
 
 
 def overexposed_mask(image: np.ndarray, clip_level: float) -> np.ndarray:
-    """Eq. (4): R = G = B = G_max, with G_max scaled by ``clip_level`` (1.0 = exactly G_max)."""
+    """Eq. (4): R = G = B = G_max, with G_max scaled by ``clip_level`` (1.0 = exactly G_max).
+
+    G_max is 255 for 8-bit, 65535 for 16-bit and 1.0 for float images. A JPEG often clips
+    highlights at 250-254 rather than 255: ``clip_level`` 250 / 255 = 0.98 counts them.
+    """
     threshold = clip_level * full_scale(image.dtype)
     return np.all(image >= threshold, axis=2)
 
@@ -23,41 +27,61 @@ def circumradius(points_xy: np.ndarray) -> float:
     return float(radius)
 
 
-def classify_regions(
-    mask: np.ndarray, max_aspect: float, min_radius_px: float, max_radius_px: float
-) -> tuple[np.ndarray, list[dict], list[dict]]:
-    """4-connected regions of ``mask``, split into highlights and rejects by Eq. (5).
+def overexposed_regions(mask: np.ndarray) -> tuple[np.ndarray, list[dict]]:
+    """The family F_overexposed: 4-connected regions of ``mask``, as a label map and records.
 
-    Keeps S when lambda_S < max_aspect (bounding box) and min_radius_px < R_S < max_radius_px.
-    A highlight's centroid is Eq. (6), (mu_10 / mu_00, mu_01 / mu_00), in pixel coordinates.
-    Returns the label map and the kept and rejected region records.
+    A record's centroid is Eq. (6), (mu_10 / mu_00, mu_01 / mu_00), in pixel coordinates; its
+    aspect is lambda_S, the longer over the shorter side of its bounding box.
     """
     count, labels, stats, centroids = cv2.connectedComponentsWithStats(
         mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_32S
     )
-    kept, rejected = [], []
+    records = []
     for label in range(1, count):
         left, top, width, height, area = (int(v) for v in stats[label])
-        aspect = max(width, height) / min(width, height)
-        record = {
-            "label": label,
-            "x": float(centroids[label][0]),
-            "y": float(centroids[label][1]),
-            "area_px": area,
-            "bbox": [left, top, width, height],
-            "aspect": aspect,
-        }
+        records.append(
+            {
+                "label": label,
+                "x": float(centroids[label][0]),
+                "y": float(centroids[label][1]),
+                "area_px": area,
+                "bbox": [left, top, width, height],
+                "aspect": max(width, height) / min(width, height),
+            }
+        )
+    return labels, records
+
+
+def region_circumradius(labels: np.ndarray, record: dict) -> float:
+    """R_S of the region of ``record`` in the label map."""
+    left, top, width, height = record["bbox"]
+    window = labels[top : top + height, left : left + width] == record["label"]
+    rows, cols = np.nonzero(window)
+    return circumradius(np.column_stack([cols + left, rows + top]))
+
+
+def classify_regions(
+    mask: np.ndarray, max_aspect: float, min_radius_px: float, max_radius_px: float
+) -> tuple[np.ndarray, list[dict], list[dict]]:
+    """F_highlight by Eq. (5): the regions of ``mask`` split into highlights and rejects.
+
+    Keeps S when lambda_S < max_aspect and min_radius_px < R_S < max_radius_px; a reject's
+    record says why (``elongated``, ``too small``, ``too large``). Returns the label map and the
+    kept and rejected region records.
+    """
+    labels, records = overexposed_regions(mask)
+    kept, rejected = [], []
+    for record in records:
+        _, _, width, height = record["bbox"]
         # Cheap bounds first: R_S lies between half the longer box side and half its diagonal.
-        if aspect >= max_aspect:
+        if record["aspect"] >= max_aspect:
             reason = "elongated"
         elif np.hypot(width - 1, height - 1) / 2 <= min_radius_px:
             reason = "too small"
         elif (max(width, height) - 1) / 2 >= max_radius_px:
             reason = "too large"
         else:
-            window = labels[top : top + height, left : left + width] == label
-            rows, cols = np.nonzero(window)
-            radius = circumradius(np.column_stack([cols + left, rows + top]))
+            radius = region_circumradius(labels, record)
             record["radius_px"] = radius
             reason = (
                 "too small"
@@ -115,4 +139,24 @@ def paper(
         "rejected": rejected,
         "labels": labels,
         "preview": regions_preview(base, mask, kept, rejected),
+    }
+
+
+@implementation(
+    "highlights",
+    "all-overexposed",
+    outputs={"records": "table", "rejected": "table", "labels": "array", "preview": "preview"},
+)
+def all_overexposed(base: np.ndarray, *, clip_level: float = 1.0) -> dict:
+    """Every overexposed region of Eq. (4), without Eq. (5)'s filter: the tutorials' way that the
+    paper compares against (Sect. 6, Fig. 8), sparkles and blown-out windows included."""
+    mask = overexposed_mask(base, clip_level)
+    labels, records = overexposed_regions(mask)
+    for record in records:
+        record["radius_px"] = region_circumradius(labels, record)
+    return {
+        "records": records,
+        "rejected": [],
+        "labels": labels,
+        "preview": regions_preview(base, mask, records, []),
     }

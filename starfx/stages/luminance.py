@@ -3,6 +3,14 @@
 Eq. (11): V_S = C_intensity * C_color(S) * d(p_S)^2, with d the filtered disparity at the
 highlight. Here d is taken in percent of the image width, so one C_intensity gives the same
 look at any resolution, and V_S is in units of the image's full scale (1.0 = G_max).
+
+Where d comes from, in order (each record says which, in ``depth_source``):
+
+- ``ring``: a high percentile of the known disparities in a ring around the region;
+- ``map median``: no known disparity in the ring (an occlusion, the paper's Fig. 10), so the
+  median of the whole map; flagged ``depth_fallback``;
+- ``monocular``: the map knows nothing at all (self-calibration failed), so d is guessed from
+  the light's halo in the base image (nearer lamps look larger); flagged ``depth_fallback``.
 """
 
 from __future__ import annotations
@@ -12,6 +20,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from starfx.engine.registry import implementation
+from starfx.stages._pixels import to_unit
 
 # Eq. (10) as (class, from_deg, to_deg) ranges; hues in no range are "others".
 PAPER_HUE_CLASSES = [
@@ -32,30 +41,81 @@ def color_class(hue_deg: float, hue_classes: list[list]) -> str:
     return "others"
 
 
-def sample_disparity(disparity: np.ndarray, x: float, y: float, radius_px: float) -> float | None:
-    """Median of the known disparities within ``radius_px`` of the centroid, or None.
+def color_weight(name: str, color_weights: Mapping[str, float]) -> float:
+    """Eq. (9): C_color of a class; a class without a weight counts as ``others``."""
+    return float(color_weights.get(name, color_weights.get("others", 0.0)))
 
-    A blown-out core has no texture to match, so its own disparity is unreliable; the disc
-    reaches its glow, which moves with the lamp.
-    """
-    height, width = disparity.shape
+
+def luminance(c_intensity: float, weight: float, disparity_percent: float) -> float:
+    """Eq. (11): V_S = C_intensity * C_color * d^2."""
+    return c_intensity * weight * disparity_percent**2
+
+
+def _disc_window(
+    shape: tuple[int, ...], x: float, y: float, radius_px: float
+) -> tuple[tuple[slice, slice], np.ndarray]:
+    """The bounding window of the disc of ``radius_px`` around (x, y), and each window pixel's
+    distance to (x, y)."""
+    height, width = shape[:2]
     reach = int(np.ceil(radius_px))
     top, bottom = max(0, int(y) - reach), min(height, int(y) + reach + 2)
     left, right = max(0, int(x) - reach), min(width, int(x) + reach + 2)
     rows, cols = np.mgrid[top:bottom, left:right]
-    inside = (cols - x) ** 2 + (rows - y) ** 2 <= radius_px**2
-    values = disparity[top:bottom, left:right][inside]
+    return (slice(top, bottom), slice(left, right)), np.hypot(cols - x, rows - y)
+
+
+def ring_disparity(
+    disparity: np.ndarray,
+    x: float,
+    y: float,
+    inner_radius_px: float,
+    outer_radius_px: float,
+    percentile: float,
+) -> float | None:
+    """The ``percentile`` of the known disparities with inner < r <= outer around (x, y).
+
+    A blown-out core has no texture to match, so its own disparity is unreliable: the ring
+    reaches the glow around it, which moves with the lamp. The ring also sees whatever lies
+    behind the lamp (sky, facades), which is farther, so has smaller disparities, and the
+    filter blurs it into the glow; a high percentile keeps to the lamp. None if nothing is known.
+    """
+    window, distance = _disc_window(disparity.shape, x, y, outer_radius_px)
+    in_ring = (distance > inner_radius_px) & (distance <= outer_radius_px)
+    values = disparity[window][in_ring]
     values = values[np.isfinite(values)]
-    return float(np.median(values)) if len(values) else None
+    return float(np.percentile(values, percentile)) if len(values) else None
 
 
-def luminance(c_intensity: float, color_weight: float, disparity_percent: float) -> float:
-    """Eq. (11): V_S = C_intensity * C_color * d^2."""
-    return c_intensity * color_weight * disparity_percent**2
+def halo_radius_px(
+    image_unit: np.ndarray,
+    x: float,
+    y: float,
+    core_radius_px: float,
+    level: float,
+    max_radius_px: float,
+) -> float:
+    """Monocular size of a light: the radius at which its glow's brightness falls below ``level``.
+
+    Brightness is V = max(R, G, B) (Eq. 7) averaged over 1-px rings around (x, y), starting at
+    the core's circumradius; a light that never falls below ``level`` within ``max_radius_px``
+    gets that.
+    """
+    window, distance = _disc_window(image_unit.shape, x, y, max_radius_px)
+    value = image_unit[window].max(axis=2)
+    ring_index = np.floor(distance).astype(int).ravel()
+    inside = ring_index <= int(max_radius_px)
+    sums = np.bincount(ring_index[inside], value.ravel()[inside], minlength=int(max_radius_px) + 1)
+    counts = np.bincount(ring_index[inside], minlength=int(max_radius_px) + 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ring_mean = sums / counts
+    start = int(np.floor(core_radius_px))
+    below = np.flatnonzero((ring_mean[start:] < level) & (counts[start:] > 0))
+    return float(start + below[0]) if len(below) else float(max_radius_px)
 
 
 @implementation("luminance", "paper", outputs={"records": "table"})
 def paper(
+    base: np.ndarray,
     highlights: Mapping,
     color: Mapping,
     filtering: Mapping,
@@ -63,34 +123,82 @@ def paper(
     c_intensity: float = 1.0,
     color_weights: dict = PAPER_COLOR_WEIGHTS,
     hue_classes: list = PAPER_HUE_CLASSES,
-    sample_radius_factor: float = 1.5,
+    ring_inner_factor: float = 1.0,
+    ring_outer_factor: float = 3.0,
+    ring_percentile: float = 75.0,
+    halo_level: float = 0.5,
+    halo_max_radius_fraction: float = 0.05,
+    monocular_disparity_per_halo_px: float = 2.0,
 ) -> dict:
-    """Per highlight: color_class, disparity (px, None if unknown) and luminance.
+    """Per highlight: color_class, disparity (px in the ring, None if unknown), the disparity
+    used, where it came from, and V_S (Eq. 11).
 
-    A highlight with no known disparity nearby (the paper's Fig. 10 failure) is given the median
-    disparity of the whole map, flagged ``depth_fallback``, so it still gets a star.
+    The ring around a region of circumradius R_S spans ``ring_inner_factor`` R_S to
+    ``ring_outer_factor`` R_S. The monocular guess is d = ``monocular_disparity_per_halo_px``
+    times the halo radius (``halo_radius_px`` at ``halo_level`` of full scale, searched up to
+    ``halo_max_radius_fraction`` of the width): the lamps of the built-in demo street have d
+    about 2 x their halo radius.
     """
     disparity = filtering["disparity"]
     width = disparity.shape[1]
     known = disparity[np.isfinite(disparity)]
-    typical = float(np.median(known)) if len(known) else None
+    map_median = float(np.median(known)) if len(known) else None
+    image_unit = to_unit(base) if map_median is None else None
     records = []
     for highlight, colour in zip(highlights["records"], color["records"], strict=True):
-        sampled = sample_disparity(
-            disparity, highlight["x"], highlight["y"], sample_radius_factor * highlight["radius_px"]
+        x, y, radius = highlight["x"], highlight["y"], highlight["radius_px"]
+        sampled = ring_disparity(
+            disparity,
+            x,
+            y,
+            ring_inner_factor * radius,
+            ring_outer_factor * radius,
+            ring_percentile,
         )
-        used = sampled if sampled is not None else typical
+        record = {"disparity": sampled, "depth_fallback": sampled is None}
+        if sampled is not None:
+            used, record["depth_source"] = sampled, "ring"
+        elif map_median is not None:
+            used, record["depth_source"] = map_median, "map median"
+        else:
+            halo = halo_radius_px(
+                image_unit, x, y, radius, halo_level, halo_max_radius_fraction * width
+            )
+            used = monocular_disparity_per_halo_px * halo
+            record.update(depth_source="monocular", halo_radius_px=halo)
         name = color_class(colour["hue_deg"], hue_classes)
-        weight = color_weights.get(name, color_weights.get("others", 0.0))
-        value = (
-            0.0 if used is None else luminance(c_intensity, weight, 100.0 * max(used, 0) / width)
+        value = luminance(
+            c_intensity, color_weight(name, color_weights), 100.0 * max(used, 0.0) / width
         )
-        records.append(
-            {
-                "color_class": name,
-                "disparity": sampled,
-                "depth_fallback": sampled is None,
-                "luminance": value,
-            }
-        )
+        records.append({"color_class": name, **record, "disparity_used": used, "luminance": value})
+    return {"records": records}
+
+
+@implementation("luminance", "uniform", outputs={"records": "table"})
+def uniform(highlights: Mapping, *, value: float = 4.0) -> dict:
+    """The same V_S for every highlight: the tutorials' uniform-size stars (paper Fig. 8)."""
+    return {"records": [{"luminance": value} for _ in highlights["records"]]}
+
+
+@implementation("luminance", "random", outputs={"records": "table"})
+def random_size(
+    highlights: Mapping,
+    color: Mapping,
+    *,
+    seed: int = 0,
+    min_disparity_percent: float = 0.5,
+    max_disparity_percent: float = 2.5,
+    c_intensity: float = 1.0,
+    color_weights: dict = PAPER_COLOR_WEIGHTS,
+    hue_classes: list = PAPER_HUE_CLASSES,
+) -> dict:
+    """Eq. (11) with d drawn uniformly at random, not measured: the paper's random-size
+    baseline (Fig. 8), with colour but no depth. ``seed`` makes it repeatable."""
+    generator = np.random.default_rng(seed)
+    records = []
+    for _, colour in zip(highlights["records"], color["records"], strict=True):
+        name = color_class(colour["hue_deg"], hue_classes)
+        drawn = float(generator.uniform(min_disparity_percent, max_disparity_percent))
+        value = luminance(c_intensity, color_weight(name, color_weights), drawn)
+        records.append({"color_class": name, "disparity_percent": drawn, "luminance": value})
     return {"records": records}

@@ -3,6 +3,11 @@
 Eq. (12): I(p + p_S) = I(p + p_S) + alpha(p) * (R_S, G_S, B_S), with alpha the N x N star
 texture centred on the highlight's centroid p_S and (R_S, G_S, B_S) the RGB of the highlight's
 (H_S, S_S, V_S). The pattern keeps its shape at any luminance: a weaker light shows less of it.
+
+``eq12`` adds in the image's own encoding, as the paper does. ``linear`` adds light where light
+adds up: it decodes 8- and 16-bit images from sRGB to linear light (float images, EXR, are
+linear already), adds each star's light, lets a star's core spill into white where it
+overexposes, and encodes back. A texture is gray (N, N) or RGB (N, N, 3) (spectral dispersion).
 """
 
 from __future__ import annotations
@@ -12,17 +17,43 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
+from starfx import diffraction
 from starfx.engine.registry import implementation
+from starfx.errors import ConfigError
 from starfx.stages._pixels import full_scale, to_preview, to_unit
 
 
 def texture_alpha(texture: np.ndarray, size_px: int) -> np.ndarray:
-    """The texture as an (N, N) float32 alpha in [0, 1] with its peak at the centre pixel."""
-    alpha = to_unit(texture).mean(axis=2) if texture.ndim == 3 else to_unit(texture)
+    """The texture as a (N, N, C) float32 alpha, C = 1 (gray) or 3 (RGB), peak 1 at the centre.
+
+    Takes a texture as decoded from a file ((N, N, C) of any pixel type) or as a texture node
+    makes it ((N, N) or (N, N, 3) float32).
+    """
+    alpha = to_unit(texture)
+    if alpha.ndim == 2:
+        alpha = alpha[:, :, np.newaxis]
+    alpha = alpha[:, :, :3] if alpha.shape[2] >= 3 else alpha[:, :, :1]
     interpolation = cv2.INTER_AREA if size_px < alpha.shape[0] else cv2.INTER_LINEAR
-    alpha = cv2.resize(alpha, (size_px, size_px), interpolation=interpolation)
+    resized = cv2.resize(alpha, (size_px, size_px), interpolation=interpolation)
+    alpha = resized.reshape(size_px, size_px, alpha.shape[2])
     peak = float(alpha.max())
     return alpha / peak if peak > 0 else alpha
+
+
+def srgb_to_linear(encoded: np.ndarray) -> np.ndarray:
+    """The sRGB decoding (IEC 61966-2-1) of values in [0, 1]."""
+    encoded = np.asarray(encoded, np.float32)
+    return np.where(encoded <= 0.04045, encoded / 12.92, ((encoded + 0.055) / 1.055) ** 2.4).astype(
+        np.float32
+    )
+
+
+def linear_to_srgb(linear: np.ndarray) -> np.ndarray:
+    """The sRGB encoding (IEC 61966-2-1) of linear values in [0, 1]."""
+    linear = np.clip(np.asarray(linear, np.float32), 0.0, 1.0)
+    return np.where(
+        linear <= 0.0031308, linear * 12.92, 1.055 * linear ** (1 / 2.4) - 0.055
+    ).astype(np.float32)
 
 
 def hsv_to_rgb(hue_deg: float, saturation: float, value: float) -> np.ndarray:
@@ -44,20 +75,38 @@ def hsv_to_rgb(hue_deg: float, saturation: float, value: float) -> np.ndarray:
 
 
 def add_star(canvas: np.ndarray, alpha: np.ndarray, x: float, y: float, rgb: np.ndarray) -> None:
-    """Eq. (12) in place on a float (H, W, 3) canvas, with sub-pixel placement of the centre."""
+    """Eq. (12) in place on a float (H, W, 3) canvas, with sub-pixel placement of the centre.
+
+    ``alpha`` is (N, N) or (N, N, C); an RGB alpha scales each channel of ``rgb`` on its own.
+    """
+    region, patch = _star_window(canvas, alpha, x, y)
+    if region is not None:
+        region += patch * rgb
+
+
+def _star_window(
+    canvas: np.ndarray, alpha: np.ndarray, x: float, y: float
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The canvas window under a star centred at (x, y), and the shifted alpha over it, (h, w, C).
+
+    The window is a view: adding to it draws on the canvas. None when the star is off the image.
+    """
+    if alpha.ndim == 2:
+        alpha = alpha[:, :, np.newaxis]
     size = alpha.shape[0]
     column, row = int(np.floor(x)), int(np.floor(y))
     shift = np.float32([[1, 0, x - column], [0, 1, y - row]])
     patch = cv2.warpAffine(alpha, shift, (size + 1, size + 1), flags=cv2.INTER_LINEAR)
+    patch = patch.reshape(size + 1, size + 1, alpha.shape[2])
     top, left = row - size // 2, column - size // 2
     height, width = canvas.shape[:2]
     crop_top, crop_left = max(0, -top), max(0, -left)
     crop_bottom = min(size + 1, height - top)
     crop_right = min(size + 1, width - left)
     if crop_bottom <= crop_top or crop_right <= crop_left:
-        return
+        return None, patch
     region = canvas[top + crop_top : top + crop_bottom, left + crop_left : left + crop_right]
-    region += patch[crop_top:crop_bottom, crop_left:crop_right, None] * rgb
+    return region, patch[crop_top:crop_bottom, crop_left:crop_right]
 
 
 def render_stars(
@@ -107,4 +156,100 @@ def eq12(
         )
     ]
     image = render_stars(base, alpha, stars)
+    return {"image": image, "preview": to_preview(image)}
+
+
+SIZINGS = ("luminance", "scale")  # render/linear's ways to size a star, see `linear`
+
+
+def decode_linear(image: np.ndarray) -> np.ndarray:
+    """Linear light, full scale 1.0: 8- and 16-bit images are sRGB-encoded, float ones linear."""
+    if np.issubdtype(image.dtype, np.integer):
+        return srgb_to_linear(to_unit(image))
+    return image.astype(np.float32)
+
+
+def encode_linear(linear: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The inverse of ``decode_linear``: integers clip at full scale, floats keep the overshoot."""
+    if np.issubdtype(dtype, np.integer):
+        scale = full_scale(dtype)
+        return np.clip(linear_to_srgb(linear) * scale + 0.5, 0, scale).astype(dtype)
+    return np.maximum(linear, 0).astype(dtype)
+
+
+def add_star_light(
+    canvas: np.ndarray, pattern: np.ndarray, x: float, y: float, rgb: np.ndarray, peak: float
+) -> None:
+    """Add a star's light, ``peak`` * pattern * rgb, in place on a linear (H, W, 3) canvas.
+
+    ``rgb`` is the light's colour with its largest channel 1. Where the star's own light L
+    exceeds full scale, a sensor's channels would all clip: the excess L - 1 spills into every
+    channel, L rgb + max(L - 1, 0) (1 - rgb), so the core turns white and the rays keep colour.
+    """
+    region, patch = _star_window(canvas, pattern, x, y)
+    if region is not None:
+        light = peak * patch
+        region += light * rgb + np.maximum(light - 1.0, 0.0) * (1.0 - rgb)
+
+
+def star_scale(luminance: float, reference_luminance: float, exponent: float) -> float:
+    """Explicit sizing: the share of the full tile a star of this luminance gets, at most 1."""
+    if luminance <= 0:
+        return 0.0
+    return min(1.0, (luminance / reference_luminance) ** exponent)
+
+
+@implementation(
+    "render",
+    "linear",
+    outputs={"image": "image", "preview": "preview"},
+    files={"texture": "textures"},
+)
+def linear(
+    base: np.ndarray,
+    highlights: Mapping,
+    color: Mapping,
+    luminance: Mapping,
+    *,
+    texture: str | np.ndarray = "aperture-6",
+    texture_gamma: float = 0.6,
+    size_fraction: float = 0.3,
+    exposure: float = 30000.0,
+    sizing: str = "luminance",
+    reference_luminance: float = 4.0,
+    scale_exponent: float = 0.5,
+) -> dict:
+    """Stars added in linear light, the image written back in its own encoding and type.
+
+    The texture's tone is undone first (``texture_gamma``: 0.6 for the shipped textures), so
+    the pattern is the diffracted light I / I(0), 1 at the centre and falling over decades
+    along the rays. A light of V_S has its core at ``exposure`` * V_S times full scale: a lamp
+    is far brighter than what the sensor holds, and at the default, the generator's own
+    exposure, a light of V_S = 1 shows the texture as the generator toned it. ``sizing``:
+
+    - ``luminance`` (Fig. 5): every star is that pattern times ``exposure`` * V_S. The shape is
+      kept, and a ray shows as far as its light beats the background: since a ray falls as
+      1 / r^2, its visible length grows as sqrt(V_S), in proportion to the disparity;
+    - ``scale``: a star is the pattern shrunk to N * min(1, (V_S / ``reference_luminance``) **
+      ``scale_exponent``), all of them as bright as one of ``reference_luminance``.
+    """
+    if sizing not in SIZINGS:
+        raise ConfigError(f"render.sizing must be one of {', '.join(SIZINGS)}, got {sizing!r}")
+    full_size = texture_size(base.shape, size_fraction)
+    alpha = texture_alpha(texture, full_size)
+    canvas = decode_linear(base)
+    decode_colour = srgb_to_linear if np.issubdtype(base.dtype, np.integer) else np.asarray
+    for h, c, v in zip(highlights["records"], color["records"], luminance["records"], strict=True):
+        rgb = decode_colour(hsv_to_rgb(c["hue_deg"], c["saturation"], 1.0))
+        if sizing == "luminance":
+            pattern, peak = alpha, exposure * v["luminance"]
+        else:
+            scale = star_scale(v["luminance"], reference_luminance, scale_exponent)
+            if scale == 0:
+                continue
+            pattern = texture_alpha(alpha, max(3, int(round(scale * full_size)) // 2 * 2 + 1))
+            peak = exposure * reference_luminance
+        light = diffraction.linear_intensity(pattern, texture_gamma)
+        add_star_light(canvas, light, h["x"], h["y"], rgb, peak)
+    image = encode_linear(canvas, base.dtype)
     return {"image": image, "preview": to_preview(image)}

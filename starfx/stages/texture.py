@@ -1,0 +1,41 @@
+"""Star textures made by the diffraction generator (paper Sect. 2.1 and 5: the N x N alpha).
+
+A texture node has no inputs: its params are the generator's, its ``image`` is the float32 alpha,
+(N, N) gray or (N, N, 3) RGB with ``dispersion``. A render node names one inline instead of a
+file, ``texture: {impl: aperture, params: {blades: 8, roundness: 0.2}}``, and the engine caches it
+like any node. The tone ``gamma`` defaults to 0.6, the tone of the shipped textures.
+"""
+
+from __future__ import annotations
+
+from starfx import diffraction
+from starfx.engine.registry import implementation
+
+
+@implementation("texture", "aperture", outputs={"image": "image"})
+def aperture(
+    *,
+    blades: int = 6,
+    roundness: float = 0.0,
+    rotation_deg: float = 0.0,
+    size: int = 512,
+    gamma: float = 0.6,
+    dispersion: float = 0.0,
+) -> dict:
+    """Fraunhofer star of an iris: even ``blades`` give that many rays, odd twice as many."""
+    return {
+        "image": diffraction.aperture_star(blades, roundness, rotation_deg, size, gamma, dispersion)
+    }
+
+
+@implementation("texture", "star-filter", outputs={"image": "image"})
+def star_filter(
+    *,
+    points: int = 4,
+    rotation_deg: float = 0.0,
+    size: int = 512,
+    gamma: float = 0.6,
+    dispersion: float = 0.0,
+) -> dict:
+    """Cross-screen star filter with ``points`` thin rays (4, 6 or 8)."""
+    return {"image": diffraction.star_filter(points, rotation_deg, size, gamma, dispersion)}
