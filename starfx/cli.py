@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from starfx import __version__
+from starfx.api import read_manifest
 from starfx.engine import registry
 from starfx.engine.cache import Cache, default_cache_root
 from starfx.engine.imageio import write_image
@@ -20,11 +21,13 @@ from starfx.engine.pipeline import load_pipeline
 from starfx.engine.resources import shipped_names
 from starfx.engine.runner import plan_pair, run_pairs, write_run_summary
 from starfx.errors import ConfigError, StarfxError
+from starfx.report import compare, graph, inspection
+from starfx.report.sheet import write_contact_sheets
 
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
 DEFAULT_MAX_MEGAPIXELS = 100.0
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
-EVALUATIONS = ("depth", "highlights")
+EVALUATIONS = ("depth", "highlights", "bench")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -55,6 +58,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument(
+        "--backend",
+        choices=("loky", "dask"),
+        default="loky",
+        help="loky: local worker processes; dask: the cluster at --scheduler",
+    )
+    run.add_argument(
+        "--scheduler",
+        default=os.environ.get("STARFX_SCHEDULER"),
+        metavar="tcp://HOST:PORT",
+        help="dask scheduler (else $STARFX_SCHEDULER); cache and -o must be on shared storage",
+    )
+    run.add_argument(
         "--max-megapixels",
         type=float,
         default=DEFAULT_MAX_MEGAPIXELS,
@@ -62,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     commands.add_parser("list", help="stages, implementations, shipped pipelines and textures")
+    _add_report_commands(commands)
 
     cache = commands.add_parser("cache", help="look after the cache of node outputs")
     cache_commands = cache.add_subparsers(dest="cache_command", required=True, parser_class=_Parser)
@@ -115,6 +131,12 @@ def main(argv: list[str] | None = None) -> int:
             return _cache(args)
         if args.command == "eval":
             return importlib.import_module(f"starfx.evaluation.{args.evaluation}").run(args)
+        if args.command == "compare":
+            return _compare(args)
+        if args.command == "inspect":
+            return _inspect(args)
+        if args.command == "graph":
+            return _graph(args)
         return _run(args)
     except StarfxError as error:
         print(f"starfx: error: {error}", file=sys.stderr)
@@ -128,21 +150,17 @@ def _run(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise ConfigError(f"-j {args.jobs}: needs at least 1 job")
     pipeline = load_pipeline(args.pipeline, args.overrides)
+    scheduler = _scheduler(args)
     out_dir = args.out.resolve()
-    if args.inputs:
-        discovery = discover_pairs(args.inputs)
-        pairs = discovery.pairs
-        for image in discovery.unpaired:
-            print(f"starfx: skipped {image}: pairs with no other image", file=sys.stderr)
-    else:
-        pairs = [_write_demo_pair(out_dir / "demo-pair")]
+    pairs = _input_pairs(args.inputs, out_dir)
     _refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
     plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
     manifests = run_pairs(
-        plans, pipeline, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels
+        plans, pipeline, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels, scheduler
     )
     write_run_summary(out_dir, pipeline, manifests)
+    write_contact_sheets(manifests, out_dir)
     for manifest in manifests:
         for warning in manifest["warnings"]:
             print(f"starfx: {manifest['pair']}: warning: {warning}", file=sys.stderr)
@@ -153,6 +171,15 @@ def _run(args: argparse.Namespace) -> int:
         done = len(manifests) - len(failed)
         print(f"starfx: {done} of {len(manifests)} pairs rendered into {out_dir}", file=sys.stderr)
     return EXIT_PAIR_FAILED if failed else EXIT_OK
+
+
+def _scheduler(args: argparse.Namespace) -> str | None:
+    """The dask scheduler's address for ``--backend dask``, else None (local loky workers)."""
+    if args.backend == "loky":
+        return None
+    if not args.scheduler:
+        raise ConfigError("--backend dask needs --scheduler tcp://HOST:PORT (or $STARFX_SCHEDULER)")
+    return args.scheduler
 
 
 def _write_demo_pair(folder: Path) -> Pair:
@@ -271,4 +298,120 @@ def _list() -> int:
         print(f"stage {stage}: {', '.join(names)}")
     print(f"pipelines: {', '.join(shipped_names('pipelines'))}")
     print(f"textures: {', '.join(shipped_names('textures'))}")
+    return EXIT_OK
+
+
+def _input_pairs(inputs: list[Path], out_dir: Path) -> list[Pair]:
+    """The pairs in the folders and images named, or the demo pair (written into OUT)."""
+    if not inputs:
+        return [_write_demo_pair(out_dir / "demo-pair")]
+    discovery = discover_pairs(inputs)
+    for image in discovery.unpaired:
+        print(f"starfx: skipped {image}: pairs with no other image", file=sys.stderr)
+    return discovery.pairs
+
+
+def _add_report_commands(commands: argparse._SubParsersAction) -> None:
+    """``compare``, ``inspect`` and ``graph``."""
+    overrides = {
+        "dest": "overrides",
+        "action": "append",
+        "default": [],
+        "metavar": "NODE.PARAM=VALUE",
+        "help": "override a param (or NODE.impl=NAME) in every pipeline; repeatable",
+    }
+    comparing = commands.add_parser(
+        "compare", help="run pipeline variants over the same pairs and compare them (A/B)"
+    )
+    comparing.add_argument("inputs", nargs="*", type=Path, help="folders or images; none: the demo")
+    comparing.add_argument(
+        "-p",
+        "--pipeline",
+        dest="pipelines",
+        action="append",
+        required=True,
+        help="YAML path or shipped name; give two or more",
+    )
+    comparing.add_argument(
+        "-o", "--out", type=Path, default=Path("starfx-compare"), help="output folder"
+    )
+    comparing.add_argument(
+        "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
+    )
+    comparing.add_argument(
+        "-j", "--jobs", type=int, default=os.cpu_count() or 1, help="parallel pairs"
+    )
+    comparing.add_argument("--set", **overrides)
+    comparing.add_argument("--quiet", action="store_true", help="no progress bars")
+    comparing.add_argument(
+        "--max-megapixels",
+        type=float,
+        default=DEFAULT_MAX_MEGAPIXELS,
+        help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g})",
+    )
+
+    inspecting = commands.add_parser(
+        "inspect", help="a run's nodes: keys, cache hits, params, artifacts; --explain: why"
+    )
+    inspecting.add_argument("manifest", type=Path, help="OUT/NAME.json")
+    inspecting.add_argument("node", nargs="?", help="show this node in full")
+    inspecting.add_argument(
+        "--explain",
+        action="store_true",
+        help="why each recomputed node was recomputed, since the previous run into OUT",
+    )
+
+    graphing = commands.add_parser("graph", help="a pipeline's graph, as text or Graphviz dot")
+    graphing.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
+    graphing.add_argument("--set", **overrides)
+    graphing.add_argument("--dot", action="store_true", help="Graphviz dot (| dot -Tsvg)")
+
+
+def _compare(args: argparse.Namespace) -> int:
+    if args.jobs < 1:
+        raise ConfigError(f"-j {args.jobs}: needs at least 1 job")
+    if len(args.pipelines) < 2:
+        raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
+    variants = compare.load_variants(args.pipelines, args.overrides)
+    out_dir = args.out.resolve()
+    pairs = _input_pairs(args.inputs, out_dir)
+    for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
+        _refuse_overwriting_inputs(pairs, folder)
+    cache = Cache(default_cache_root(args.cache))
+    runs = compare.run_variants(
+        variants, pairs, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels
+    )
+    compare.write_comparison(runs, cache, out_dir)
+    failed = 0
+    for run in runs:
+        for manifest in run.manifests:
+            where = f"{run.variant.name}/{manifest['pair']}"
+            for warning in manifest["warnings"]:
+                print(f"starfx: {where}: warning: {warning}", file=sys.stderr)
+            if manifest["status"] != "ok":
+                failed += 1
+                print(f"starfx: {where} failed: {manifest['error']}", file=sys.stderr)
+    if not args.quiet:
+        page = out_dir / "compare.html"
+        print(
+            f"starfx: {len(variants)} variants over {len(pairs)} pairs compared: {page}",
+            file=sys.stderr,
+        )
+    return EXIT_PAIR_FAILED if failed else EXIT_OK
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    manifest = read_manifest(args.manifest)
+    if args.explain:
+        print(inspection.explain(manifest), end="")
+    elif args.node:
+        print(inspection.node_detail(manifest, args.node), end="")
+    else:
+        print(inspection.node_table(manifest), end="")
+    return EXIT_OK
+
+
+def _graph(args: argparse.Namespace) -> int:
+    pipeline = load_pipeline(args.pipeline, args.overrides)
+    print(graph.graph_dot(pipeline) if args.dot else graph.graph_text(pipeline), end="")
     return EXIT_OK

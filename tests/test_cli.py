@@ -196,3 +196,47 @@ def test_16_bit_float_and_gray_pairs_in_parallel_keep_their_format(demo_scene, t
     for name in expected:
         parallel_bytes = (tmp_path / "out" / name).read_bytes()
         assert (tmp_path / "serial" / name).read_bytes() == parallel_bytes
+
+
+def test_an_inline_texture_generator_is_a_cached_node(demo_run, tmp_path: Path):
+    pipeline = tmp_path / "inline.yaml"
+    pipeline.write_text(
+        "extends: default\n"
+        "nodes:\n"
+        "  render:\n"
+        "    params:\n"
+        "      texture: {impl: aperture, params: {blades: 8, roundness: 0.2}}\n"
+    )
+    cache = demo_run.out.parent / "cache"
+
+    def texture_entries() -> list[Path]:
+        return [
+            record.parent
+            for record in cache.glob("entries/*/*/entry.json")
+            if json.loads(record.read_text())["node"] == "render.texture"
+        ]
+
+    before = set(texture_entries())
+    first = run_starfx("--quiet", "-p", str(pipeline), out=tmp_path / "a", cache=cache)
+    assert first.returncode == 0, first.stderr
+    made = set(texture_entries()) - before
+    assert len(made) == 1
+    (entry,) = made
+    alpha = read_image(next(entry.glob("image.*"))).pixels
+    assert alpha.dtype == np.float32 and alpha.max() == pytest.approx(1.0)
+    second = run_starfx(
+        "--quiet",
+        "-p",
+        str(pipeline),
+        "--set",
+        "render.strength=1.5",
+        out=tmp_path / "b",
+        cache=cache,
+    )
+    assert second.returncode == 0 and set(texture_entries()) - before == made
+    default_render = demo_run.manifest()["nodes"]["render"]["key"]
+    assert first.manifest()["nodes"]["render"]["key"] != default_render
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(pipeline.read_text().replace("blades: 8", "blades: eight"))
+    refused = run_starfx("-p", str(bad), out=tmp_path / "c", cache=cache)
+    assert refused.returncode == 2 and "render.texture.blades must be an integer" in refused.stderr

@@ -81,7 +81,8 @@ def test_a_batch_with_bad_pairs_renders_every_good_one(batch):
     folder, run = batch
     out = folder / "out"
     assert run.returncode == 1
-    assert len(list(out.glob("good*.png"))) == 15 and len(list(out.glob("*.png"))) == 15
+    results = [path for path in out.glob("*.png") if not path.name.endswith(".sheet.png")]
+    assert len(results) == 15 and all(path.name.startswith("good") for path in results)
     summary = json.loads((out / "run.json").read_text())
     assert len(summary["pairs"]) == 20
     statuses = {name: pair["status"] for name, pair in summary["pairs"].items()}

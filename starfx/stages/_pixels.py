@@ -54,14 +54,69 @@ def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarra
 
 
 def colorize_disparity(disparity: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 perceptual colour map of a disparity map (viridis), unknown in black."""
+    """(H, W, 3) uint8 perceptual colour map of a disparity map (viridis over its 1st-99th
+    percentiles), unknown in black, with a scale bar of the values in the bottom-right corner."""
     finite = np.isfinite(disparity)
     if not finite.any():
         return np.zeros((*disparity.shape, 3), np.uint8)
     low, high = np.percentile(disparity[finite], [1, 99])
     span = max(float(high - low), 1e-6)
-    normalized = np.clip((np.where(finite, disparity, low) - low) / span, 0, 1)
-    bgr = cv2.applyColorMap((normalized * 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
-    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    rgb = viridis(np.clip((np.where(finite, disparity, low) - low) / span, 0, 1))
     rgb[~finite] = 0
+    titles = ["disparity px, larger = nearer"] + (["black: unknown"] if not finite.all() else [])
+    draw_scale_bar(rgb, float(low), float(low) + span, titles)
     return rgb
+
+
+def viridis(unit_values: np.ndarray) -> np.ndarray:
+    """(..., 3) uint8 RGB of the viridis colour map for values in [0, 1]."""
+    levels = (np.asarray(unit_values, np.float32) * 255).astype(np.uint8)
+    bgr = cv2.applyColorMap(levels.reshape(-1, 1), cv2.COLORMAP_VIRIDIS)
+    return bgr[:, 0, ::-1].reshape(*levels.shape, 3).copy()
+
+
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def draw_scale_bar(picture: np.ndarray, low: float, high: float, titles: list[str]) -> None:
+    """Draw, in place, a viridis bar from ``low`` to ``high`` with three values under it and
+    ``titles`` over it, on a dark panel in the bottom-right corner of an RGB uint8 picture.
+
+    Sizes are in units of ``max(H, W) / PREVIEW_MAX_SIDE`` so the text stays legible once the
+    picture is shrunk to a preview; the panel shrinks to fit small pictures.
+    """
+    height, width = picture.shape[:2]
+    unit = min(max(height, width) / PREVIEW_MAX_SIDE, width / 300, height / 130)
+    font_scale, thickness = 0.5 * unit, max(1, round(unit))
+    pad, bar_height, line_height = round(8 * unit), round(14 * unit), round(18 * unit)
+    if bar_height < 3:
+        return  # too small a picture to hold a readable bar
+    text_width = max(cv2.getTextSize(t, _FONT, font_scale, thickness)[0][0] for t in titles)
+    bar_width = max(round(220 * unit), text_width)
+    panel_width = bar_width + 2 * pad
+    panel_height = pad + line_height * len(titles) + bar_height + line_height + pad
+    left, top = width - panel_width - pad, height - panel_height - pad
+    if left < 0 or top < 0:
+        return
+    panel = picture[top : top + panel_height, left : left + panel_width]
+    panel[:] = (panel * 0.25).astype(np.uint8)  # darkened, so the map still shows through
+    white = (255, 255, 255)
+    for index, title in enumerate(titles):
+        baseline = pad + line_height * (index + 1) - round(5 * unit)
+        cv2.putText(panel, title, (pad, baseline), _FONT, font_scale, white, thickness, cv2.LINE_AA)
+    bar_top = pad + line_height * len(titles)
+    panel[bar_top : bar_top + bar_height, pad : pad + bar_width] = viridis(
+        np.linspace(0, 1, bar_width)
+    )[np.newaxis]
+    decimals = int(np.clip(2 - np.floor(np.log10(max(high - low, 1e-6))), 0, 3))
+    for fraction in (0.0, 0.5, 1.0):
+        label = f"{low + fraction * (high - low):.{decimals}f}"
+        label_width = cv2.getTextSize(label, _FONT, font_scale, thickness)[0][0]
+        x = pad + round(fraction * (bar_width - 1))
+        tick_bottom = bar_top + bar_height + round(3 * unit)
+        cv2.line(panel, (x, bar_top + bar_height), (x, tick_bottom), white, thickness)
+        text_x = min(max(x - label_width // 2, pad), pad + bar_width - label_width)
+        baseline = bar_top + bar_height + line_height
+        cv2.putText(
+            panel, label, (text_x, baseline), _FONT, font_scale, white, thickness, cv2.LINE_AA
+        )

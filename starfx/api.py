@@ -1,0 +1,69 @@
+"""The Python API for notebooks: a run's node outputs, straight from the cache.
+
+>>> import starfx
+>>> filtering = starfx.load("starfx-out/demo.json", "filtering")
+>>> filtering["disparity"].shape        # float32 map, NaN where unknown
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from starfx.engine.cache import Cache, DamagedEntry, Entry
+from starfx.errors import ConfigError, StarfxError
+
+
+def load(manifest_path: str | Path, node: str, cache: str | Path | None = None) -> dict[str, Any]:
+    """Every output of ``node`` in the run that wrote ``manifest_path`` (``OUT/NAME.json``).
+
+    Images, previews and float maps (NaN where unknown) come back as numpy arrays, ``.npy``
+    artifacts as arrays, tables as dicts and lists. They are read from the cache the run used
+    (found from the manifest's artifact paths), or from ``cache``.
+    """
+    entry = node_entry(read_manifest(manifest_path), node, cache)
+    outputs = {}
+    for name in entry.record["artifacts"]:
+        try:
+            outputs[name] = entry.load(name)
+        except DamagedEntry as damaged:
+            raise StarfxError(f"{damaged}; `starfx run` recomputes it") from damaged
+    return outputs
+
+
+def read_manifest(path: str | Path) -> dict[str, Any]:
+    """The manifest ``OUT/NAME.json`` that ``starfx run`` wrote."""
+    try:
+        manifest = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as error:
+        raise ConfigError(f"{path}: cannot read the manifest ({error})") from error
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("nodes"), dict):
+        raise ConfigError(f"{path}: not a starfx manifest (no 'nodes')")
+    return manifest
+
+
+def node_entry(manifest: dict[str, Any], node: str, cache: str | Path | None = None) -> Entry:
+    """The cache entry holding ``node``'s outputs in the run ``manifest`` describes."""
+    nodes = manifest["nodes"]
+    if node not in nodes:
+        raise ConfigError(
+            f"no node {node!r} in pair {manifest.get('pair')!r} (nodes: {', '.join(nodes)})"
+        )
+    record = nodes[node]
+    root = Path(cache) if cache is not None else _cache_root(record)
+    entry = Cache(root).get(record["key"])
+    if entry is None:
+        raise StarfxError(
+            f"node {node!r}: its cache entry {record['key'][:12]} is gone from {root}"
+            " (cleared or collected); `starfx run` makes it again"
+        )
+    return entry
+
+
+def _cache_root(record: dict[str, Any]) -> Path:
+    """The cache folder of an entry's artifact path, ``ROOT/entries/KEY[:2]/KEY/FILE``."""
+    artifact = next(iter(record["artifacts"].values()), None)
+    if artifact is None:
+        raise ConfigError("the node lists no artifacts; name the cache folder")
+    return Path(artifact).parents[3]

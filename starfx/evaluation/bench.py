@@ -1,0 +1,459 @@
+"""Timings of the default pipeline against the paper's naive pipeline: cold, warm, cached, batch.
+
+The pairs come from the demo generator (``starfx.synthetic.night_scene``), written as PNG like
+the demo; making them is not timed. Every figure is measured in a fresh process, the way a
+``starfx run`` meets it (libraries imported, nothing else warm), and is the median of
+``--repeat`` runs; its peak RSS is that of the largest process, worker processes included.
+
+- reference: the paper's Sect. 3 as a direct implementation at full resolution (ORB,
+  brute-force kNN with Eq. 3, RANSAC F, Hartley's rectification, SGBM over 0.15 x width,
+  inverse warp, joint bilateral filter of diameter 9), on decoded pixels: no file IO;
+- cold: the default pipeline through the engine (``plan_pair``, ``run_pairs``) into an empty
+  cache and output folder: hashing, decoding, every node, the cache, the result and manifest;
+- cached: the same run again: every node cached, the result already in place;
+- warm: then again with one render param changed (only ``render`` recomputes);
+- batch: ``--batch`` pairs into an empty cache with ``-j 1`` and with ``-j 2``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from joblib.externals.loky import get_reusable_executor
+
+from starfx.engine.cache import Cache
+from starfx.engine.imageio import read_image, write_image
+from starfx.engine.pairs import Pair, discover_pairs
+from starfx.engine.pipeline import load_pipeline
+from starfx.engine.runner import plan_pair, run_pairs, write_run_summary
+from starfx.synthetic import night_scene
+
+SIZES = ((2400, 1600), (6000, 4000))
+QUICK_SIZES = ((600, 400), (900, 600))
+BATCH_PAIRS, QUICK_BATCH_PAIRS = 8, 2
+WARM_CHANGE = "render.strength=1.5"  # a render param off its default: only render recomputes
+_SPAWN = multiprocessing.get_context("spawn")
+
+
+# --- the reference: the paper's depth pipeline written directly ----------------------------
+
+
+def naive_paper_depth(base: np.ndarray, match: np.ndarray) -> dict[str, float]:
+    """Seconds per step of the paper's Sect. 3, done directly at full resolution.
+
+    ORB features; brute-force kNN (k = 2) filtered by Eq. (3) (T_distance 0.8, T_cross,x
+    0.15 N_cols, T_cross,y 0.01 N_rows); F by RANSAC; H_b, H_m by Hartley's uncalibrated
+    rectification; SGBM on the rectified pair over 0.15 N_cols disparities; the disparity map
+    warped back by H_b^-1 and smoothed by a joint bilateral filter of diameter 9 guided by the
+    base image.
+    """
+    steps: dict[str, float] = {}
+    started = time.perf_counter()
+
+    def lap(step: str) -> None:
+        nonlocal started
+        now = time.perf_counter()
+        steps[step] = now - started
+        started = now
+
+    height, width = base.shape[:2]
+    base_gray, match_gray = (cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) for image in (base, match))
+    orb = cv2.ORB_create(nfeatures=5000)
+    base_keypoints, base_descriptors = orb.detectAndCompute(base_gray, None)
+    match_keypoints, match_descriptors = orb.detectAndCompute(match_gray, None)
+    lap("ORB")
+    knn = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(base_descriptors, match_descriptors, k=2)
+    pairs = [
+        (base_keypoints[best.queryIdx].pt, match_keypoints[best.trainIdx].pt)
+        for best, second in (c for c in knn if len(c) == 2)
+        if best.distance < 0.8 * second.distance
+    ]
+    points = np.array(pairs, np.float64).reshape(-1, 4)
+    offset = np.abs(points[:, :2] - points[:, 2:])
+    points = points[(offset[:, 0] < 0.15 * width) & (offset[:, 1] < 0.01 * height)]
+    fundamental, inliers = cv2.findFundamentalMat(
+        points[:, :2], points[:, 2:], cv2.FM_RANSAC, 1.0, 0.999
+    )
+    inliers = inliers.ravel() > 0
+    _, base_h, match_h = cv2.stereoRectifyUncalibrated(
+        points[inliers, :2], points[inliers, 2:], fundamental, (width, height)
+    )
+    lap("kNN, Eq. 3, RANSAC F, rectification")
+    rectified_base = cv2.warpPerspective(base_gray, base_h, (width, height))
+    rectified_match = cv2.warpPerspective(match_gray, match_h, (width, height))
+    block = 5
+    matcher = cv2.StereoSGBM_create(
+        minDisparity=0,
+        numDisparities=16 * int(np.ceil(0.15 * width / 16)),
+        blockSize=block,
+        P1=8 * 3 * block**2,
+        P2=32 * 3 * block**2,
+        disp12MaxDiff=1,
+        uniquenessRatio=10,
+        speckleWindowSize=100,
+        speckleRange=2,
+    )
+    rectified = matcher.compute(rectified_base, rectified_match).astype(np.float32) / 16.0
+    lap("rectify and SGBM")
+    disparity = cv2.warpPerspective(
+        rectified, base_h, (width, height), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+    )
+    cv2.ximgproc.jointBilateralFilter(base.astype(np.float32), disparity, 9, 25.0, 9.0)
+    lap("inverse warp, joint bilateral filter")
+    return steps
+
+
+# --- the figures, each measured in its own process ------------------------------------------
+
+
+@dataclass(frozen=True)
+class Workspace:
+    pairs: Path  # the generated pairs: PAIRS/WxH/NAME_L.png
+    runs: Path  # caches and output folders
+
+
+def pair_folder(workspace: Workspace, size: tuple[int, int]) -> Path:
+    return workspace.pairs / f"{size[0]}x{size[1]}"
+
+
+def _write_pair(folder: Path, width: int, height: int, seed: int) -> float:
+    """Write the demo generator's pair ``seed`` into ``folder``; seconds it took."""
+    started = time.perf_counter()
+    scene = night_scene(width, height, seed=seed)
+    write_image(folder / f"street{seed}_L.png", scene.base)
+    write_image(folder / f"street{seed}_R.png", scene.match)
+    return time.perf_counter() - started
+
+
+def _pairs(workspace: Workspace, size: tuple[int, int], count: int) -> list[Pair]:
+    return discover_pairs([pair_folder(workspace, size)]).pairs[:count]
+
+
+def reference_figure(workspace: Workspace, size: tuple[int, int]) -> dict[str, Any]:
+    pair = _pairs(workspace, size, 1)[0]
+    base, match = (read_image(path).pixels[:, :, :3] for path in (pair.base, pair.match))
+    steps = naive_paper_depth(base, match)
+    return {"seconds": sum(steps.values()), "pairs": 1, "steps": steps}
+
+
+def startup_figure() -> dict[str, Any]:
+    """A new Python importing starfx's command line: paid once per ``starfx run``."""
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import starfx.cli"], check=True)
+    return {"seconds": time.perf_counter() - started, "pairs": 1}
+
+
+def engine_figure(
+    workspace: Workspace,
+    size: tuple[int, int],
+    count: int,
+    run_name: str,
+    jobs: int,
+    overrides: list[str],
+) -> dict[str, Any]:
+    """``count`` pairs of ``size`` through the engine into the cache and folder ``run_name``."""
+    pairs = _pairs(workspace, size, count)
+    folder = workspace.runs / run_name
+    started = time.perf_counter()
+    pipeline = load_pipeline("default", overrides)
+    cache = Cache(folder / "cache")
+    plan_started = time.perf_counter()
+    plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
+    plan_seconds = time.perf_counter() - plan_started
+    manifests = run_pairs(plans, pipeline, cache, folder / "out", jobs, False)
+    write_run_summary(folder / "out", pipeline, manifests)
+    seconds = time.perf_counter() - started
+    if jobs > 1:
+        # joblib keeps its workers for reuse: stopped, they are reaped and their peak RSS counts.
+        get_reusable_executor().shutdown(wait=True)
+    failed = [f"{m['pair']}: {m['error']}" for m in manifests if m["status"] != "ok"]
+    if failed:
+        raise RuntimeError(f"bench pairs failed: {failed}")
+    first = manifests[0]
+    nodes = {name: record["seconds"] for name, record in first["nodes"].items()}
+    return {
+        "seconds": seconds,
+        "pairs": len(pairs),
+        "plan_seconds": plan_seconds,
+        "pair_seconds": first["seconds"],
+        "nodes": nodes,
+        "computed": [name for name, record in first["nodes"].items() if not record["cached"]],
+    }
+
+
+def _peak_rss_bytes() -> int:
+    """The larger peak RSS of this process and of its largest reaped child process."""
+    processes = (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+    return 1024 * max(resource.getrusage(who).ru_maxrss for who in processes)
+
+
+def _child(connection: Any, figure: Callable[..., dict], args: tuple) -> None:
+    try:
+        result = figure(*args)
+        result["peak_rss_bytes"] = _peak_rss_bytes()
+        connection.send(result)
+    except Exception as error:  # reported by the parent, which stops the bench
+        connection.send({"error": f"{type(error).__name__}: {error}"})
+
+
+def in_fresh_process(figure: Callable[..., dict], *args: Any) -> dict[str, Any]:
+    """``figure(*args)`` run in a new Python process; its result and peak RSS."""
+    receiver, sender = _SPAWN.Pipe(duplex=False)
+    process = _SPAWN.Process(target=_child, args=(sender, figure, args))
+    process.start()
+    result = receiver.recv()
+    process.join()
+    if "error" in result:
+        raise RuntimeError(f"{figure.__name__}: {result['error']}")
+    return result
+
+
+# --- the table -------------------------------------------------------------------------------
+
+
+@dataclass
+class Figure:
+    figure: str
+    size: str
+    pairs: int
+    seconds: float  # median over the repeats
+    runs: list[float]
+    peak_rss_mb: float  # largest over the repeats
+    x_reference: float | None = None  # seconds per pair / the reference's at the same size
+    x_cold: float | None = None
+    detail: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def per_pair(self) -> float:
+        return self.seconds / self.pairs
+
+
+def _median_figure(name: str, size: tuple[int, int], results: list[dict]) -> Figure:
+    runs = [r["seconds"] for r in results]
+    middle = min(results, key=lambda r: abs(r["seconds"] - statistics.median(runs)))
+    detail = {k: v for k, v in middle.items() if k not in ("seconds", "pairs", "peak_rss_bytes")}
+    if "nodes" in results[0]:
+        detail["nodes"] = {
+            node: statistics.median(r["nodes"][node] for r in results) for node in middle["nodes"]
+        }
+    return Figure(
+        figure=name,
+        size=f"{size[0]}x{size[1]}",
+        pairs=results[0]["pairs"],
+        seconds=statistics.median(runs),
+        runs=runs,
+        peak_rss_mb=max(r["peak_rss_bytes"] for r in results) / 2**20,
+        detail=detail,
+    )
+
+
+def measure(
+    workspace: Workspace, sizes: tuple, batch: int, repeat: int, overrides: list[str]
+) -> list[Figure]:
+    startup = [in_fresh_process(startup_figure) for _ in range(repeat)]
+    figures = [_median_figure("process start (import starfx.cli)", sizes[0], startup)]
+    for size in sizes:
+        label = f"{size[0]}x{size[1]}"
+        reference = _median_figure(
+            "naive paper pipeline (reference)",
+            size,
+            [in_fresh_process(reference_figure, workspace, size) for _ in range(repeat)],
+        )
+        chains: dict[str, list[dict]] = {"cold": [], "cached": [], "warm": []}
+        for run in range(repeat):
+            name = f"{label}-single-{run}"
+            for kind, changes in (("cold", []), ("cached", []), ("warm", [WARM_CHANGE])):
+                result = in_fresh_process(
+                    engine_figure, workspace, size, 1, name, 1, overrides + changes
+                )
+                chains[kind].append(result)
+        cold = _median_figure("default pipeline, cold", size, chains["cold"])
+        cached = _median_figure("fully cached rerun", size, chains["cached"])
+        warm = _median_figure(f"warm rerun ({WARM_CHANGE})", size, chains["warm"])
+        for figure in (reference, cold, cached, warm):
+            figure.x_reference = figure.per_pair / reference.seconds
+        for figure in (cached, warm):
+            figure.x_cold = figure.seconds / cold.seconds
+        figures += [reference, cold, cached, warm]
+    size = sizes[0]
+    for jobs in (1, 2):
+        results = [
+            in_fresh_process(
+                engine_figure, workspace, size, batch, f"batch-j{jobs}-{run}", jobs, overrides
+            )
+            for run in range(repeat)
+        ]
+        figure = _median_figure(f"batch of {batch}, -j {jobs}", size, results)
+        figure.x_reference = figure.per_pair / figures[1].seconds
+        figures.append(figure)
+    return figures
+
+
+def make_pairs(workspace: Workspace, sizes: tuple, batch: int) -> dict[str, float]:
+    """Generate the pairs two at a time; seconds per pair for each size."""
+    jobs = [(sizes[0], seed) for seed in range(batch)] + [(size, 0) for size in sizes[1:]]
+    for size, _ in jobs:
+        pair_folder(workspace, size).mkdir(parents=True, exist_ok=True)
+    with ProcessPoolExecutor(2, mp_context=_SPAWN) as pool:
+        seconds = list(
+            pool.map(
+                _write_pair,
+                [pair_folder(workspace, size) for size, _ in jobs],
+                [size[0] for size, _ in jobs],
+                [size[1] for size, _ in jobs],
+                [seed for _, seed in jobs],
+            )
+        )
+    per_size: dict[str, list[float]] = {}
+    for (size, _), spent in zip(jobs, seconds, strict=True):
+        per_size.setdefault(f"{size[0]}x{size[1]}", []).append(spent)
+    return {label: statistics.median(spent) for label, spent in per_size.items()}
+
+
+def _ratio(value: float | None) -> str:
+    return "" if value is None else f"{value:.3f}"
+
+
+def table(figures: list[Figure]) -> str:
+    lines = [
+        f"{'figure':40} {'size':>9} {'pairs':>5} {'seconds':>8} {'s/pair':>7}"
+        f" {'x ref':>6} {'x cold':>6} {'peak RSS MB':>11}"
+    ]
+    for f in figures:
+        lines.append(
+            f"{f.figure:40} {f.size:>9} {f.pairs:>5} {f.seconds:8.3f} {f.per_pair:7.3f}"
+            f" {_ratio(f.x_reference):>6} {_ratio(f.x_cold):>6} {f.peak_rss_mb:11.0f}"
+        )
+    return "\n".join(lines)
+
+
+def node_table(figures: list[Figure]) -> str:
+    """Where a cold run's seconds go, per node (each node's compute and cache write)."""
+    colds = [f for f in figures if f.figure == "default pipeline, cold"]
+    nodes = list(colds[0].detail["nodes"])
+    lines = ["cold run, per node (s)".ljust(40) + "".join(f"{f.size:>11}" for f in colds)]
+    rows = [("plan (hash the pair's files)", [f.detail["plan_seconds"] for f in colds])]
+    rows += [(node, [f.detail["nodes"][node] for f in colds]) for node in nodes]
+    rows.append(
+        (
+            "decode, result, manifest",
+            [f.detail["pair_seconds"] - sum(f.detail["nodes"].values()) for f in colds],
+        )
+    )
+    rows.append(("total", [f.seconds for f in colds]))
+    for name, values in rows:
+        lines.append(f"{name:40}" + "".join(f"{v:11.3f}" for v in values))
+    return "\n".join(lines)
+
+
+def targets(figures: list[Figure]) -> list[dict[str, Any]]:
+    """The issue's targets against the full run's figures."""
+    by_name = {(f.figure, f.size): f for f in figures}
+    small, large = (f"{w}x{h}" for w, h in SIZES)
+    cold = by_name[("default pipeline, cold", small)]
+    warm = by_name[(f"warm rerun ({WARM_CHANGE})", small)]
+    cached = by_name[("fully cached rerun", small)]
+    large_cold = by_name[("default pipeline, cold", large)]
+    serial, parallel = (f for f in figures if f.figure.startswith("batch"))
+    speedup = serial.seconds / parallel.seconds
+    return [
+        {
+            "target": f"cold {small} <= 0.25 x reference",
+            "measured": f"{cold.x_reference:.3f} x ({cold.seconds:.2f} s)",
+            "met": cold.x_reference <= 0.25,
+        },
+        {
+            "target": "warm rerun <= 0.05 x cold",
+            "measured": f"{warm.x_cold:.3f} x ({warm.seconds:.3f} s)",
+            "met": warm.x_cold <= 0.05,
+        },
+        {
+            "target": "fully cached <= 0.1 s per pair",
+            "measured": f"{cached.per_pair:.3f} s",
+            "met": cached.per_pair <= 0.1,
+        },
+        {
+            "target": f"cold {large} <= 4 s, peak RSS <= 2.5 GB",
+            "measured": f"{large_cold.seconds:.2f} s, {large_cold.peak_rss_mb / 1024:.2f} GB",
+            "met": large_cold.seconds <= 4.0 and large_cold.peak_rss_mb <= 2.5 * 1024,
+        },
+        {
+            "target": "batch -j 2 vs -j 1 >= 1.7 x throughput",
+            "measured": f"{speedup:.2f} x",
+            "met": speedup >= 1.7,
+        },
+    ]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--quick", action="store_true", help="small sizes, 2 pairs, one run: a smoke test"
+    )
+    parser.add_argument("--repeat", type=int, help="runs per figure, the median kept (default 3)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="override a param of the default pipeline; repeatable",
+    )
+    parser.add_argument("--work", type=Path, help="keep pairs and runs here (default: a temp dir)")
+    parser.add_argument("--json", type=Path, help="also write the figures as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    sizes = QUICK_SIZES if args.quick else SIZES
+    batch = QUICK_BATCH_PAIRS if args.quick else BATCH_PAIRS
+    repeat = args.repeat or (1 if args.quick else 3)
+    root = args.work or Path(tempfile.mkdtemp(prefix="starfx-bench-"))
+    workspace = Workspace(root / "pairs", root / "runs")
+    try:
+        generation = make_pairs(workspace, sizes, batch)
+        shutil.rmtree(workspace.runs, ignore_errors=True)
+        figures = measure(workspace, sizes, batch, repeat, args.overrides)
+    finally:
+        if args.work is None:
+            shutil.rmtree(root, ignore_errors=True)
+    print(
+        f"starfx bench: {os.cpu_count()} cores, median of {repeat} run(s) per figure;"
+        " pairs by the demo generator, PNG (not timed: "
+        + ", ".join(f"{label} {s:.1f} s per pair" for label, s in generation.items())
+        + ")"
+    )
+    print(table(figures))
+    print()
+    print(node_table(figures))
+    checked = [] if args.quick else targets(figures)
+    if checked:
+        print()
+        print(f"{'target':44} {'measured':24} met")
+        for row in checked:
+            print(f"{row['target']:44} {row['measured']:24} {'yes' if row['met'] else 'NO'}")
+    if args.json is not None:
+        document = {
+            "cores": os.cpu_count(),
+            "repeat": repeat,
+            "generation_seconds_per_pair": generation,
+            "figures": [{**asdict(f), "per_pair": f.per_pair} for f in figures],
+            "targets": checked,
+        }
+        args.json.write_text(json.dumps(document, indent=1))
+    return 0
