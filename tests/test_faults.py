@@ -30,9 +30,9 @@ def _write_pair(folder: Path, name: str, seed: int, suffix: str = ".png") -> Non
 def _outputs(out: Path) -> dict[str, bytes]:
     """Every result image and manifest of a run, manifests without their timings."""
     found = {}
-    for path in sorted(out.glob("*.png")):
+    for path in _final_names(out, "*.png"):
         found[path.name] = path.read_bytes()
-    for path in sorted(out.glob("*.json")):
+    for path in _final_names(out, "*.json"):
         if path.name != "run.json":
             manifest = json.loads(path.read_text())
             found[path.name] = json.dumps(
@@ -120,10 +120,15 @@ def test_results_are_byte_identical_across_runs_and_job_counts(batch, tmp_path: 
         assert first[name] == (folder / "out" / name).read_bytes(), "same as the batch run"
 
 
+def _final_names(out: Path, pattern: str) -> list[Path]:
+    """Files under final names: a writer's temporary file is hidden (a leading dot)."""
+    return sorted(path for path in out.glob(pattern) if not path.name.startswith("."))
+
+
 def _final_files_are_whole(out: Path) -> None:
-    for path in out.glob("*.json"):
+    for path in _final_names(out, "*.json"):
         json.loads(path.read_text())
-    for path in out.glob("*.png"):
+    for path in _final_names(out, "*.png"):
         read_image(path)
 
 
