@@ -12,6 +12,7 @@ nodes:
       n_features: 5000
       fast_threshold: 20
       stretch_percentiles: [0.5, 99.5]   # contrast stretch of dark night images first
+      max_side_px: 1600         # larger images are shrunk to find features (0: never)
   calibration:
     stage: calibration
     impl: align-rows          # the paper's Hartley rectification: impl: hartley
@@ -29,7 +30,8 @@ nodes:
     params:
       block_size: 5
       lr_tolerance_px: 1.0      # left-right check; 0 turns it off
-      working_scale: 1.0        # 0.5: match at half size, for large photos
+      working_scale: 1.0        # match at this share of full size at most,
+      working_max_side_px: 1280 #   and at most this long a side (0: no limit)
   filtering:
     stage: filtering
     # Edge-aware weighted-least-squares smoothing guided by the base image; the paper's joint

@@ -2,11 +2,13 @@
 
 | kind    | value                                  | file                                  |
 |---------|----------------------------------------|---------------------------------------|
-| image   | (H, W, C) uint8 / uint16 / float32     | PNG for integers, EXR for float       |
+| image   | (H, W, C) uint8 / uint16 / float32     | TIFF for integers, EXR for float      |
 | map     | (H, W) float32, NaN = unknown          | single-channel float32 EXR            |
 | preview | (H, W, 3) uint8, for a person          | PNG                                   |
 | table   | JSON-able dicts and lists              | JSON                                  |
 | array   | any numpy array                        | .npy                                  |
+
+Images and maps are written uncompressed.
 """
 
 from __future__ import annotations
@@ -20,17 +22,20 @@ import numpy as np
 
 from starfx.engine.imageio import read_image, write_image
 
+# Images and maps are stored uncompressed: zlib would cost more time than some stages take,
+# and saves little on float maps (about 15 %).
+_UNCOMPRESSED = {"compression": "none"}
+
 
 def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
     """Write ``value`` of ``kind`` into ``directory``; return the file's path."""
     if kind == "image":
         value = np.asarray(value)
-        suffix = ".exr" if value.dtype == np.float32 else ".png"
-        path = directory / f"{name}{suffix}"
-        write_image(path, value)
+        path = directory / f"{name}{'.exr' if value.dtype == np.float32 else '.tif'}"
+        write_image(path, value, _UNCOMPRESSED)
     elif kind == "map":
         path = directory / f"{name}.exr"
-        write_image(path, np.asarray(value, dtype=np.float32))
+        write_image(path, np.asarray(value, dtype=np.float32), _UNCOMPRESSED)
     elif kind == "preview":
         path = directory / f"{name}.png"
         write_image(path, np.asarray(value, dtype=np.uint8))

@@ -22,6 +22,7 @@ from starfx.errors import InputError
 UMASK = os.umask(0)
 os.umask(UMASK)
 _NATIVE_DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float": np.float32}
+_PNG_FILTER_SUB = 0x10  # libpng's PNG_FILTER_SUB
 _TYPEDESCS = {
     np.dtype(np.uint8): "uint8",
     np.dtype(np.uint16): "uint16",
@@ -128,8 +129,13 @@ def write_image(
             spec.attribute(name, value)
         elif name in types:
             spec.attribute(name, oiio.TypeDesc(types[name]), value)
-    if path.suffix.lower() == ".exr":
+    if path.suffix.lower() == ".exr" and "compression" not in (attributes or {}):
         spec.attribute("compression", "zip")
+    if path.suffix.lower() == ".png":
+        # zlib level 1 with the Sub filter: about 6 x faster to write than libpng's default
+        # (level 6, adaptive filters) for files about 10 % larger; PNG stays lossless.
+        spec.attribute("png:compressionLevel", 1)
+        spec.attribute("png:filter", _PNG_FILTER_SUB)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, temp_name = tempfile.mkstemp(
         dir=path.parent, prefix=f"{temporary_prefix(path.stem)}", suffix=path.suffix

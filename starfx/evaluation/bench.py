@@ -3,7 +3,8 @@
 The pairs come from the demo generator (``starfx.synthetic.night_scene``), written as PNG like
 the demo; making them is not timed. Every figure is measured in a fresh process, the way a
 ``starfx run`` meets it (libraries imported, nothing else warm), and is the median of
-``--repeat`` runs; its peak RSS is that of the largest process, worker processes included.
+``--repeat`` runs (the reference only once when a run takes over ``SLOW_REFERENCE_SECONDS``);
+its peak RSS is that of the largest process, worker processes included.
 
 - reference: the paper's Sect. 3 as a direct implementation at full resolution (ORB,
   brute-force kNN with Eq. 3, RANSAC F, Hartley's rectification, SGBM over 0.15 x width,
@@ -48,6 +49,7 @@ from starfx.synthetic import night_scene
 SIZES = ((2400, 1600), (6000, 4000))
 QUICK_SIZES = ((600, 400), (900, 600))
 BATCH_PAIRS, QUICK_BATCH_PAIRS = 8, 2
+SLOW_REFERENCE_SECONDS = 20.0  # a reference slower than this (6000 x 4000: ~80 s) runs once
 WARM_CHANGE = "render.strength=1.5"  # a render param off its default: only render recomputes
 _SPAWN = multiprocessing.get_context("spawn")
 
@@ -264,46 +266,47 @@ def _median_figure(name: str, size: tuple[int, int], results: list[dict]) -> Fig
     )
 
 
+STARTUP = "process start (import starfx.cli)"
+REFERENCE = "naive paper pipeline (reference)"
+COLD = "default pipeline, cold"
+CACHED = "fully cached rerun"
+WARM = f"warm rerun ({WARM_CHANGE})"
+
+
+def batch_name(batch: int, jobs: int) -> str:
+    return f"batch of {batch}, -j {jobs}"
+
+
 def measure(
     workspace: Workspace, sizes: tuple, batch: int, repeat: int, overrides: list[str]
 ) -> list[Figure]:
-    startup = [in_fresh_process(startup_figure) for _ in range(repeat)]
-    figures = [_median_figure("process start (import starfx.cli)", sizes[0], startup)]
-    for size in sizes:
-        label = f"{size[0]}x{size[1]}"
-        reference = _median_figure(
-            "naive paper pipeline (reference)",
-            size,
-            [in_fresh_process(reference_figure, workspace, size) for _ in range(repeat)],
-        )
-        chains: dict[str, list[dict]] = {"cold": [], "cached": [], "warm": []}
-        for run in range(repeat):
-            name = f"{label}-single-{run}"
-            for kind, changes in (("cold", []), ("cached", []), ("warm", [WARM_CHANGE])):
-                result = in_fresh_process(
-                    engine_figure, workspace, size, 1, name, 1, overrides + changes
-                )
-                chains[kind].append(result)
-        cold = _median_figure("default pipeline, cold", size, chains["cold"])
-        cached = _median_figure("fully cached rerun", size, chains["cached"])
-        warm = _median_figure(f"warm rerun ({WARM_CHANGE})", size, chains["warm"])
-        for figure in (reference, cold, cached, warm):
-            figure.x_reference = figure.per_pair / reference.seconds
-        for figure in (cached, warm):
-            figure.x_cold = figure.seconds / cold.seconds
-        figures += [reference, cold, cached, warm]
-    size = sizes[0]
-    for jobs in (1, 2):
-        results = [
-            in_fresh_process(
-                engine_figure, workspace, size, batch, f"batch-j{jobs}-{run}", jobs, overrides
-            )
-            for run in range(repeat)
-        ]
-        figure = _median_figure(f"batch of {batch}, -j {jobs}", size, results)
-        figure.x_reference = figure.per_pair / figures[1].seconds
-        figures.append(figure)
-    return figures
+    """Every figure ``repeat`` times, the repeats interleaved (reference, cold, cached, warm,
+    then the batches), so a machine that gets busier slows alike the figures compared."""
+    results: dict[tuple[str, tuple[int, int]], list[dict]] = {}
+
+    def record(name: str, size: tuple[int, int], figure: Callable[..., dict], *args) -> None:
+        results.setdefault((name, size), []).append(in_fresh_process(figure, *args))
+
+    for run in range(repeat):
+        record(STARTUP, sizes[0], startup_figure)
+        for size in sizes:
+            earlier = results.get((REFERENCE, size), [])
+            if all(r["seconds"] < SLOW_REFERENCE_SECONDS for r in earlier):
+                record(REFERENCE, size, reference_figure, workspace, size)
+            folder = f"{size[0]}x{size[1]}-single-{run}"
+            for name, changes in ((COLD, []), (CACHED, []), (WARM, [WARM_CHANGE])):
+                args = (workspace, size, 1, folder, 1, overrides + changes)
+                record(name, size, engine_figure, *args)
+        for jobs in (1, 2):
+            args = (workspace, sizes[0], batch, f"batch-j{jobs}-{run}", jobs, overrides)
+            record(batch_name(batch, jobs), sizes[0], engine_figure, *args)
+    figures = {key: _median_figure(*key, runs) for key, runs in results.items()}
+    for (name, size), figure in figures.items():
+        if name != STARTUP:
+            figure.x_reference = figure.per_pair / figures[(REFERENCE, size)].seconds
+        if name in (CACHED, WARM):
+            figure.x_cold = figure.seconds / figures[(COLD, size)].seconds
+    return list(figures.values())
 
 
 def make_pairs(workspace: Workspace, sizes: tuple, batch: int) -> dict[str, float]:
@@ -346,7 +349,7 @@ def table(figures: list[Figure]) -> str:
 
 def node_table(figures: list[Figure]) -> str:
     """Where a cold run's seconds go, per node (each node's compute and cache write)."""
-    colds = [f for f in figures if f.figure == "default pipeline, cold"]
+    colds = [f for f in figures if f.figure == COLD]
     nodes = list(colds[0].detail["nodes"])
     lines = ["cold run, per node (s)".ljust(40) + "".join(f"{f.size:>11}" for f in colds)]
     rows = [("plan (hash the pair's files)", [f.detail["plan_seconds"] for f in colds])]
@@ -367,10 +370,8 @@ def targets(figures: list[Figure]) -> list[dict[str, Any]]:
     """The issue's targets against the full run's figures."""
     by_name = {(f.figure, f.size): f for f in figures}
     small, large = (f"{w}x{h}" for w, h in SIZES)
-    cold = by_name[("default pipeline, cold", small)]
-    warm = by_name[(f"warm rerun ({WARM_CHANGE})", small)]
-    cached = by_name[("fully cached rerun", small)]
-    large_cold = by_name[("default pipeline, cold", large)]
+    cold, cached, warm = (by_name[(name, small)] for name in (COLD, CACHED, WARM))
+    large_cold = by_name[(COLD, large)]
     serial, parallel = (f for f in figures if f.figure.startswith("batch"))
     speedup = serial.seconds / parallel.seconds
     return [
@@ -396,7 +397,7 @@ def targets(figures: list[Figure]) -> list[dict[str, Any]]:
         },
         {
             "target": "batch -j 2 vs -j 1 >= 1.7 x throughput",
-            "measured": f"{speedup:.2f} x",
+            "measured": f"{speedup:.3f} x",
             "met": speedup >= 1.7,
         },
     ]

@@ -24,6 +24,7 @@ import numpy as np
 from starfx.engine.registry import implementation
 from starfx.errors import InputError
 from starfx.stages._pixels import to_gray8, to_preview
+from starfx.stages.features import preview_of
 
 MIN_MATCHES = 8  # the eight-point algorithm's minimum
 
@@ -103,34 +104,60 @@ def fit_canvas(
     return shift @ base_h, shift @ match_h, canvas
 
 
-def match_preview(
-    base: np.ndarray, match: np.ndarray, base_points: np.ndarray, match_points: np.ndarray
-) -> np.ndarray:
-    """Fig. 2: base and match side by side with a line per match."""
-    left, right = to_preview(base, 640), to_preview(match, 640)
-    scale = left.shape[1] / base.shape[1]
-    picture = np.hstack([left, right])
-    step = max(1, len(base_points) // 300)  # a readable number of lines
-    for (xb, yb), (xm, ym) in zip(
-        base_points[::step] * scale, match_points[::step] * scale, strict=True
-    ):
-        start, end = (round(xb), round(yb)), (round(xm) + left.shape[1], round(ym))
-        cv2.line(picture, start, end, (255, 200, 0), 1, cv2.LINE_AA)
-    return picture
+PAIR_PREVIEW_SIDE = 640  # px, each half of the side-by-side previews
 
 
-def rectified_preview(
-    base: np.ndarray, match: np.ndarray, base_h: np.ndarray, match_h: np.ndarray, canvas: tuple
-) -> np.ndarray:
-    """Fig. 3 top: the rectified pair side by side with a few horizontal epipolar lines."""
-    halves = [
-        to_preview(cv2.warpPerspective(to_gray8(image), h, canvas), 640)
-        for image, h in ((base, base_h), (match, match_h))
-    ]
-    picture = np.hstack(halves)
-    for row in np.linspace(0, picture.shape[0] - 1, 12)[1:-1].round().astype(int):
-        picture[row, :, :] = (255, 80, 80)
-    return picture
+def reduce_homography(homography: np.ndarray, scale_x: float, scale_y: float) -> np.ndarray:
+    """The same homography between the images and the canvas both shrunk by (scale_x, scale_y)."""
+    scaling = np.diag([scale_x, scale_y, 1.0])
+    return scaling @ homography @ np.diag([1.0 / scale_x, 1.0 / scale_y, 1.0])
+
+
+@dataclass(frozen=True)
+class PairPreviews:
+    """The pair shrunk once for the calibration's three previews."""
+
+    base: np.ndarray  # (h, w, 3) uint8
+    match: np.ndarray
+    scale_x: float  # preview width / image width
+    scale_y: float
+
+    @classmethod
+    def of(cls, base: np.ndarray, match: np.ndarray) -> PairPreviews:
+        left, right = preview_of(base, PAIR_PREVIEW_SIDE), preview_of(match, PAIR_PREVIEW_SIDE)
+        return cls(left, right, left.shape[1] / base.shape[1], left.shape[0] / base.shape[0])
+
+    def matches(self, base_points: np.ndarray, match_points: np.ndarray) -> np.ndarray:
+        """Fig. 2: base and match side by side with a line per match."""
+        picture = np.hstack([self.base, self.match])
+        scale = np.array([self.scale_x, self.scale_y])
+        step = max(1, len(base_points) // 300)  # a readable number of lines
+        for (xb, yb), (xm, ym) in zip(
+            base_points[::step] * scale, match_points[::step] * scale, strict=True
+        ):
+            start, end = (round(xb), round(yb)), (round(xm) + self.base.shape[1], round(ym))
+            cv2.line(picture, start, end, (255, 200, 0), 1, cv2.LINE_AA)
+        return picture
+
+    def rectified(self, base_h: np.ndarray, match_h: np.ndarray, canvas: tuple) -> np.ndarray:
+        """Fig. 3 top: the rectified pair side by side with a few horizontal epipolar lines."""
+        small_canvas = (
+            max(1, round(canvas[0] * self.scale_x)),
+            max(1, round(canvas[1] * self.scale_y)),
+        )
+        halves = [
+            to_preview(
+                cv2.warpPerspective(
+                    to_gray8(image), reduce_homography(h, self.scale_x, self.scale_y), small_canvas
+                ),
+                PAIR_PREVIEW_SIDE,
+            )
+            for image, h in ((self.base, base_h), (self.match, match_h))
+        ]
+        picture = np.hstack(halves)
+        for row in np.linspace(0, picture.shape[0] - 1, 12)[1:-1].round().astype(int):
+            picture[row, :, :] = (255, 80, 80)
+        return picture
 
 
 @dataclass(frozen=True)
@@ -280,6 +307,7 @@ def calibration_outputs(
         "fallback": None,
     }
     matches, filtered = found.matches, found.filtered
+    previews = PairPreviews.of(base, match)
     return {
         "matches": matches,
         "filtered": filtered,
@@ -288,9 +316,9 @@ def calibration_outputs(
         "base_homography": base_h,
         "match_homography": match_h,
         "summary": summary,
-        "matches_preview": match_preview(base, match, matches[:, :2], matches[:, 2:]),
-        "filtered_preview": match_preview(base, match, filtered[:, :2], filtered[:, 2:]),
-        "rectified_preview": rectified_preview(base, match, base_h, match_h, canvas),
+        "matches_preview": previews.matches(matches[:, :2], matches[:, 2:]),
+        "filtered_preview": previews.matches(filtered[:, :2], filtered[:, 2:]),
+        "rectified_preview": previews.rectified(base_h, match_h, canvas),
         "warnings": [],
     }
 
@@ -329,6 +357,7 @@ def with_depth_fallback(
         reason = f"self-calibration failed ({error}); stars are sized without depth"
     empty = np.zeros((0, 4), np.float64)
     size = (base.shape[1], base.shape[0])
+    previews = PairPreviews.of(base, match)
     return {
         "matches": empty,
         "filtered": empty,
@@ -343,9 +372,9 @@ def with_depth_fallback(
             "inliers": 0,
             "canvas": {"width": size[0], "height": size[1]},
         },
-        "matches_preview": match_preview(base, match, empty[:, :2], empty[:, 2:]),
-        "filtered_preview": match_preview(base, match, empty[:, :2], empty[:, 2:]),
-        "rectified_preview": rectified_preview(base, match, np.eye(3), np.eye(3), size),
+        "matches_preview": previews.matches(empty[:, :2], empty[:, 2:]),
+        "filtered_preview": previews.matches(empty[:, :2], empty[:, 2:]),
+        "rectified_preview": previews.rectified(np.eye(3), np.eye(3), size),
         "warnings": [reason],
     }
 

@@ -7,6 +7,11 @@ A disparity is kept only where it is trusted: the matcher accepted it, a second 
 from the match view agrees within ``lr_tolerance_px`` (the left-right check, which removes
 occlusions and false matches), and it points into the part of the rectified match image that
 holds pixels of the match photo. Unknown stays NaN: filling is the filtering stage's job.
+
+Large pairs are matched at a working size (``working_max_side_px`` on the longer side): SGM's
+cost grows with the pixel count times the disparity range, about the cube of the scale, while
+the depth order it finds hardly changes. Both maps stay at the working size, in full-size
+pixels; the filtering stage brings the disparity to the base image's size.
 """
 
 from __future__ import annotations
@@ -17,7 +22,14 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation
-from starfx.stages._pixels import colorize_disparity, stretch_contrast, to_gray8, to_preview
+from starfx.stages._pixels import (
+    PREVIEW_MAX_SIDE,
+    colorize_disparity,
+    stretch_contrast,
+    to_preview,
+)
+from starfx.stages.calibration import reduce_homography
+from starfx.stages.features import shrunk_gray8
 
 FIXED_POINT = 16.0  # OpenCV's matchers return disparities with 4 fractional bits
 
@@ -90,6 +102,17 @@ def checked_disparity(
     return np.where(trusted, raw, np.nan).astype(np.float32)
 
 
+def working_size(size: tuple[int, int], largest_scale: float, max_side_px: int) -> tuple[int, int]:
+    """(width, height) to match at: ``largest_scale`` of full size, or less so that the longer
+    side is at most ``max_side_px`` (0: no such limit). SGM's cost grows with the pixel count
+    times the disparity range, about the cube of the scale."""
+    width, height = size
+    scale = largest_scale
+    if max_side_px > 0:
+        scale = min(scale, max_side_px / max(width, height))
+    return max(16, round(width * scale)), max(16, round(height * scale))
+
+
 def to_base_frame(rectified: np.ndarray, base_h: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """d(p) = d_hat(H_b p): the rectified map sampled back on the base image grid."""
     return cv2.warpPerspective(
@@ -114,30 +137,40 @@ def rectified_disparity(
     range_floor_px: int,
     stretch_percentiles: list,
     lr_tolerance_px: float,
-    working_scale: float,
-) -> tuple[np.ndarray, dict]:
-    """The rectified pair matched at ``working_scale`` of full size, in full-size pixels."""
+    small: tuple[int, int],
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The pair shrunk to ``small`` (width, height), rectified and matched: the rectified map
+    and the base-frame map, both at that size, in full-size pixels."""
     summary = calibration["summary"]
+    height, width = base.shape[:2]
+    scale_x, scale_y = small[0] / width, small[1] / height
     canvas = (summary["canvas"]["width"], summary["canvas"]["height"])
-    scale = np.diag([working_scale, working_scale, 1.0])
-    small = (max(16, round(canvas[0] * working_scale)), max(16, round(canvas[1] * working_scale)))
-    base_h = scale @ calibration["base_homography"]
-    match_h = scale @ calibration["match_homography"]
-    # Dark night images are stretched first: SGM's penalties assume a full intensity range.
+    small_canvas = (max(16, round(canvas[0] * scale_x)), max(16, round(canvas[1] * scale_y)))
+    base_h = reduce_homography(calibration["base_homography"], scale_x, scale_y)
+    match_h = reduce_homography(calibration["match_homography"], scale_x, scale_y)
+    # Shrunk by area averaging before the warp, so the matcher sees no aliasing; dark night
+    # images are stretched: SGM's penalties assume a full intensity range.
     low_percent, high_percent = stretch_percentiles
     rectified_base, rectified_match = (
-        cv2.warpPerspective(stretch_contrast(to_gray8(image), low_percent, high_percent), h, small)
+        cv2.warpPerspective(
+            stretch_contrast(shrunk_gray8(image, small), low_percent, high_percent),
+            h,
+            small_canvas,
+        )
         for image, h in ((base, base_h), (match, match_h))
     )
-    match_valid = cv2.warpPerspective(np.ones(match.shape[:2], np.uint8), match_h, small) > 0
-    low, median, high = (working_scale * v for v in summary["match_disparity_px"])
+    match_valid = cv2.warpPerspective(np.ones(small[::-1], np.uint8), match_h, small_canvas) > 0
+    low, median, high = (scale_x * v for v in summary["match_disparity_px"])
     mirrored = median < 0
     if mirrored:  # match camera on the left: mirror both so the matcher searches positive shifts
         rectified_base, rectified_match = rectified_base[:, ::-1], rectified_match[:, ::-1]
         match_valid = match_valid[:, ::-1]
         low, median, high = -high, -median, -low
     min_disparity, num_disparities = search_range(
-        (low, median, high), small[0], range_margin, max(16, round(range_floor_px * working_scale))
+        (low, median, high),
+        small_canvas[0],
+        range_margin,
+        max(16, round(range_floor_px * scale_x)),
     )
     matcher = make_matcher(
         kind, min_disparity, num_disparities, block_size, uniqueness, speckle_window
@@ -151,16 +184,16 @@ def rectified_disparity(
     )
     if mirrored:
         disparity = disparity[:, ::-1]
-    if working_scale != 1.0:
-        disparity = cv2.resize(disparity, canvas, interpolation=cv2.INTER_NEAREST) / working_scale
+    rectified = np.ascontiguousarray(disparity / np.float32(scale_x), dtype=np.float32)
     info = {
         "matcher": kind,
-        "min_disparity_px": min_disparity / working_scale,
+        "min_disparity_px": min_disparity / scale_x,
         "num_disparities": num_disparities,
-        "working_scale": working_scale,
+        "working_scale": scale_x,
+        "working_size": {"width": small[0], "height": small[1]},
         "camera_order": "match-left" if mirrored else "match-right",
     }
-    return np.ascontiguousarray(disparity, dtype=np.float32), info
+    return rectified, to_base_frame(rectified, base_h, small), info
 
 
 DISPARITY_OUTPUTS = {
@@ -172,16 +205,24 @@ DISPARITY_OUTPUTS = {
 }
 
 
-def disparity_outputs(base: np.ndarray, calibration: Mapping, rectified: np.ndarray, info: dict):
-    height, width = base.shape[:2]
-    base_frame = to_base_frame(rectified, calibration["base_homography"], (width, height))
+def disparity_outputs(rectified: np.ndarray, base_frame: np.ndarray, info: dict) -> dict:
     return {
         "disparity_rectified": rectified,
         "disparity": base_frame,
         "summary": {**info, "coverage": float(np.isfinite(base_frame).mean())},
-        "rectified_preview": to_preview(colorize_disparity(rectified)),
-        "preview": to_preview(colorize_disparity(base_frame)),
+        "rectified_preview": to_preview(colorize_disparity(preview_size(rectified))),
+        "preview": to_preview(colorize_disparity(preview_size(base_frame))),
     }
+
+
+def preview_size(disparity: np.ndarray) -> np.ndarray:
+    """The map shrunk (nearest, so unknown stays NaN) to at most the preview size: colouring
+    it there costs a fraction of colouring it whole."""
+    scale = PREVIEW_MAX_SIDE / max(disparity.shape)
+    if scale >= 1.0:
+        return disparity
+    size = (max(1, round(disparity.shape[1] * scale)), max(1, round(disparity.shape[0] * scale)))
+    return cv2.resize(disparity, size, interpolation=cv2.INTER_NEAREST)
 
 
 def _register(kind: str, default_block_size: int) -> None:
@@ -199,28 +240,36 @@ def _register(kind: str, default_block_size: int) -> None:
         stretch_percentiles: list = [0.5, 99.5],
         lr_tolerance_px: float = 1.0,
         working_scale: float = 1.0,
+        working_max_side_px: int = 1280,
     ) -> dict:
         """Disparity of the rectified pair over the range its matches span, with the left-right
-        check (``lr_tolerance_px`` 0 turns it off), at ``working_scale`` of full size; all
-        unknown when self-calibration failed."""
+        check (``lr_tolerance_px`` 0 turns it off); all unknown when self-calibration failed.
+
+        The pair is matched at ``working_scale`` of full size, or less so that the longer side
+        is at most ``working_max_side_px`` (0: no limit). Both maps stay at that size, in
+        full-size pixels: the filtering stage brings the disparity to the base image's size.
+        """
+        height, width = base.shape[:2]
+        small = working_size((width, height), working_scale, working_max_side_px)
         if not calibration["summary"]["ok"]:
-            unknown = np.full(base.shape[:2], np.nan, np.float32)
-            return disparity_outputs(base, calibration, unknown, {"fallback": "no calibration"})
-        rectified, info = rectified_disparity(
-            base,
-            match,
-            calibration,
-            kind,
-            block_size,
-            uniqueness,
-            speckle_window,
-            range_margin,
-            range_floor_px,
-            stretch_percentiles,
-            lr_tolerance_px,
-            working_scale,
+            unknown = np.full(small[::-1], np.nan, np.float32)
+            return disparity_outputs(unknown, unknown, {"fallback": "no calibration"})
+        return disparity_outputs(
+            *rectified_disparity(
+                base,
+                match,
+                calibration,
+                kind,
+                block_size,
+                uniqueness,
+                speckle_window,
+                range_margin,
+                range_floor_px,
+                stretch_percentiles,
+                lr_tolerance_px,
+                small,
+            )
         )
-        return disparity_outputs(base, calibration, rectified, info)
 
 
 _register("sgbm", 5)

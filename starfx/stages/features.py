@@ -1,4 +1,8 @@
-"""Stage 1, features: ORB keypoints and descriptors on the base and the match image (Sect. 3)."""
+"""Stage 1, features: ORB keypoints and descriptors on the base and the match image (Sect. 3).
+
+Large images are shrunk first (``max_side_px``): the self-calibration fits a few parameters to
+hundreds of matches, and keypoints a pixel or two off at full size do not move it.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,13 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation
-from starfx.stages._pixels import stretch_contrast, to_gray8, to_preview
+from starfx.stages._pixels import (
+    PREVIEW_MAX_SIDE,
+    full_scale,
+    stretch_contrast,
+    to_gray8,
+    to_preview,
+)
 
 # Columns of a keypoint array: what cv2.KeyPoint holds, as float32.
 KEYPOINT_COLUMNS = ("x", "y", "size", "angle", "response", "octave")
@@ -35,8 +45,54 @@ def detect_orb(
     return table, descriptors
 
 
+def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The image at (width, height) ``size`` by area averaging; itself when already that size.
+
+    Exact halvings come first while the image stays at least twice ``size``: OpenCV's 2 x 2
+    box path is several times faster than one area resampling of a large image.
+    """
+    width, height = size
+    if (image.shape[1], image.shape[0]) == (width, height):
+        return image
+    while image.shape[1] >= 2 * width and image.shape[0] >= 2 * height:
+        if image.shape[1] % 2 or image.shape[0] % 2:
+            break  # an odd side would lose a row or column
+        halved = (image.shape[1] // 2, image.shape[0] // 2)
+        image = cv2.resize(image, halved, interpolation=cv2.INTER_AREA)
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+
+
+def preview_of(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarray:
+    """``to_preview`` of the image, shrunk first by ``shrink``: the same picture, faster."""
+    scale = min(1.0, max_side / max(image.shape[:2]))
+    size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+    return to_preview(shrink(image, size), max_side)
+
+
+def shrunk_gray8(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(h, w) uint8 luma of an RGB image at (width, height) ``size``. When shrunk, the luma is
+    taken first, so area averaging runs over one channel instead of three."""
+    if (image.shape[1], image.shape[0]) == tuple(size):
+        return to_gray8(image)
+    gray = shrink(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), size)
+    if gray.dtype == np.uint8:
+        return gray
+    levels = gray.astype(np.float32) * np.float32(255.0 / full_scale(image.dtype)) + 0.5
+    return np.clip(levels, 0, 255).astype(np.uint8)
+
+
+def to_full_size(keypoints: np.ndarray, scale_x: float, scale_y: float) -> np.ndarray:
+    """Keypoints found on an image shrunk by (scale_x, scale_y), in full-size pixels: a shrunk
+    pixel's centre x lies at (x + 0.5) / scale_x - 0.5 in the full-size image."""
+    rescaled = keypoints.copy()
+    rescaled[:, 0] = (keypoints[:, 0] + 0.5) / scale_x - 0.5
+    rescaled[:, 1] = (keypoints[:, 1] + 0.5) / scale_y - 0.5
+    rescaled[:, 2] = keypoints[:, 2] / scale_x
+    return rescaled
+
+
 def keypoint_preview(image: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
-    preview = to_preview(image)
+    preview = preview_of(image)
     scale = preview.shape[1] / image.shape[1]
     for x, y in keypoints[:, :2] * scale:
         cv2.circle(preview, (round(x), round(y)), 2, (0, 255, 0), 1, cv2.LINE_AA)
@@ -64,13 +120,21 @@ def orb(
     n_levels: int = 8,
     fast_threshold: int = 20,
     stretch_percentiles: list = [0.5, 99.5],
+    max_side_px: int = 1600,
 ) -> dict:
     """ORB (oriented FAST + rotated BRIEF) on both images, as the paper uses, after a contrast
-    stretch between ``stretch_percentiles`` (``[0, 100]`` leaves the images as they are)."""
+    stretch between ``stretch_percentiles`` (``[0, 100]`` leaves the images as they are).
+
+    Images whose longer side exceeds ``max_side_px`` (0: no limit) are shrunk to it first;
+    keypoints are given in full-size pixels either way.
+    """
     low, high = stretch_percentiles
+    height, width = base.shape[:2]
+    scale = min(1.0, max_side_px / max(width, height)) if max_side_px > 0 else 1.0
+    small = (max(1, round(width * scale)), max(1, round(height * scale)))
     (base_keypoints, base_descriptors), (match_keypoints, match_descriptors) = (
         detect_orb(
-            stretch_contrast(to_gray8(image), low, high),
+            stretch_contrast(shrunk_gray8(image, small), low, high),
             n_features,
             scale_factor,
             n_levels,
@@ -78,7 +142,10 @@ def orb(
         )
         for image in (base, match)
     )
-    height, width = base.shape[:2]
+    base_keypoints, match_keypoints = (
+        to_full_size(keypoints, small[0] / width, small[1] / height)
+        for keypoints in (base_keypoints, match_keypoints)
+    )
     return {
         "base_keypoints": base_keypoints,
         "base_descriptors": base_descriptors,

@@ -8,17 +8,24 @@ occlusion still gets a depth (the paper's Fig. 10 failure): ``fill`` is ``smooth
 edge-aware global interpolation, the fast global smoother [Min et al. 2014] as a normalized
 convolution), ``background`` (each hole takes the farther of its row neighbours, right for
 occlusions) or ``none``.
+
+Both happen at the size of the disparity map, the disparity stage's working size, guided by
+the base image shrunk to it; the result is then brought to the base image's size by guided
+upsampling (the fast guided filter [He and Sun 2015]), so depth edges follow the full-size
+photo.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation
-from starfx.stages._pixels import colorize_disparity, to_preview, to_unit
+from starfx.stages._pixels import colorize_disparity, full_scale, to_preview, to_unit
+from starfx.stages.disparity import preview_size
+from starfx.stages.features import shrink
 
 MIN_WEIGHT = 1e-3  # share of the window's weight that must be known for a filtered value
 
@@ -76,19 +83,28 @@ def fill_background(disparity: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(filled), filled, np.nan).astype(np.float32)
 
 
-def fill_smooth(
+def normalized_smoother(
     disparity: np.ndarray, guide_u8: np.ndarray, smoothness: float, sigma_color: float
 ) -> np.ndarray:
-    """NaNs filled by the fast global smoother of the known values, guided by ``guide_u8``."""
+    """The fast global smoother [Min et al. 2014] of the known values as a normalized
+    convolution, FGS(d * valid) / FGS(valid), NaN where almost nothing known reaches."""
     valid = np.isfinite(disparity).astype(np.float32)
-    if not valid.any():
-        return disparity
     known = np.where(valid > 0, disparity, 0).astype(np.float32)
     smooth = fast_global_smoother(guide_u8, known, smoothness, sigma_color)
     weight = fast_global_smoother(guide_u8, valid, smoothness, sigma_color)
     with np.errstate(invalid="ignore", divide="ignore"):
-        interpolated = np.where(weight > MIN_WEIGHT, smooth / weight, np.nan)
-    return np.where(valid > 0, disparity, interpolated).astype(np.float32)
+        return np.where(weight > MIN_WEIGHT, smooth / weight, np.nan).astype(np.float32)
+
+
+def fill_smooth(
+    disparity: np.ndarray, guide_u8: np.ndarray, smoothness: float, sigma_color: float
+) -> np.ndarray:
+    """NaNs filled by the fast global smoother of the known values, guided by ``guide_u8``."""
+    known = np.isfinite(disparity)
+    if not known.any():
+        return disparity
+    interpolated = normalized_smoother(disparity, guide_u8, smoothness, sigma_color)
+    return np.where(known, disparity, interpolated).astype(np.float32)
 
 
 def filled(
@@ -101,6 +117,76 @@ def filled(
         return fill_background(disparity)
     guide_u8 = np.clip(to_unit(base) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return fill_smooth(disparity, guide_u8, smoothness, fill_sigma_color)
+
+
+def guided_upsample(
+    disparity: np.ndarray,
+    guide_small: np.ndarray,
+    guide: np.ndarray,
+    radius_px: int,
+    epsilon: float,
+) -> np.ndarray:
+    """The map brought to ``guide``'s size by the fast guided filter [He and Sun 2015].
+
+    At the map's size, each window of ``2 radius_px + 1`` pixels fits d = a I + b to the known
+    disparities d and the guide's luma I (``guide_small``, in [0, 1]), ridge-regularised by
+    ``epsilon``; a and b, averaged over the windows, are enlarged bilinearly and applied to the
+    full-size luma, so depth edges follow the full-size image. Unknown stays NaN (nearest).
+    """
+    known = np.isfinite(disparity)
+    weight = known.astype(np.float32)
+    values = np.where(known, disparity, 0).astype(np.float32)
+    window = (2 * radius_px + 1, 2 * radius_px + 1)
+
+    def mean(array: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(array, -1, window, borderType=cv2.BORDER_REFLECT)
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        count = mean(weight)
+        fitted = count > MIN_WEIGHT
+        count = np.where(fitted, count, 1)
+        mean_i = mean(guide_small * weight) / count
+        mean_d = mean(values) / count
+        covariance = mean(guide_small * values) / count - mean_i * mean_d
+        variance = mean(guide_small * guide_small * weight) / count - mean_i * mean_i
+        slope = np.where(fitted, covariance / (variance + epsilon), 0).astype(np.float32)
+        offset = np.where(fitted, mean_d - slope * mean_i, 0).astype(np.float32)
+        fitted_share = mean(fitted.astype(np.float32))
+        slope, offset = (mean(c) / np.maximum(fitted_share, MIN_WEIGHT) for c in (slope, offset))
+    size = (guide.shape[1], guide.shape[0])
+    result = cv2.resize(slope, size, interpolation=cv2.INTER_LINEAR)
+    cv2.multiply(result, guide, dst=result)
+    cv2.add(result, cv2.resize(offset, size, interpolation=cv2.INTER_LINEAR), dst=result)
+    if not known.all():
+        unknown = cv2.resize((~known).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+        result[unknown > 0] = np.nan
+    return result
+
+
+def luma(image: np.ndarray) -> np.ndarray:
+    """(H, W) float32 luma in [0, 1] of an RGB image of any pixel type."""
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    return gray.astype(np.float32) * np.float32(1.0 / full_scale(image.dtype))
+
+
+def filter_at_map_size(
+    base: np.ndarray,
+    disparity: np.ndarray,
+    smooth: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    upsample_radius_px: int,
+    upsample_epsilon: float,
+) -> dict:
+    """The node's outputs: ``smooth(disparity, guide)`` at the disparity map's size (the
+    disparity stage's working size), guided by the base image shrunk to it, then brought to
+    the base image's size by ``guided_upsample``."""
+    guide = shrink(base, (disparity.shape[1], disparity.shape[0]))
+    smoothed = smooth(disparity, guide)
+    result = smoothed
+    if guide is not base:
+        result = guided_upsample(
+            smoothed, luma(guide), luma(base), upsample_radius_px, upsample_epsilon
+        )
+    return {"disparity": result, "preview": to_preview(colorize_disparity(preview_size(smoothed)))}
 
 
 FILTERING_OUTPUTS = {"disparity": "map", "preview": "preview"}
@@ -118,15 +204,27 @@ def joint_bilateral_node(
     fill: str = "smooth",
     fill_smoothness: float = 500.0,
     fill_sigma_color: float = 8.0,
+    upsample_radius_px: int = 1,
+    upsample_epsilon: float = 1e-4,
 ) -> dict:
-    """The paper's joint bilateral filter, then hole filling; larger = nearer, NaN only where
-    nothing is known at all."""
-    guide = to_unit(base) * np.float32(255.0)
-    smoothed = joint_bilateral(
-        disparity["disparity"], guide, diameter_px, sigma_color, sigma_space_px
+    """The paper's joint bilateral filter, then hole filling, at the disparity's size (the
+    window and ``sigma_space_px`` are full-size px), then guided upsampling; larger = nearer,
+    NaN only where nothing is known at all."""
+
+    def smooth(known: np.ndarray, guide: np.ndarray) -> np.ndarray:
+        scale = known.shape[1] / base.shape[1]
+        smoothed = joint_bilateral(
+            known,
+            to_unit(guide) * np.float32(255.0),
+            max(3, round(diameter_px * scale) | 1),
+            sigma_color,
+            sigma_space_px * scale,
+        )
+        return filled(smoothed, guide, fill, fill_smoothness, fill_sigma_color)
+
+    return filter_at_map_size(
+        base, disparity["disparity"], smooth, upsample_radius_px, upsample_epsilon
     )
-    result = filled(smoothed, base, fill, fill_smoothness, fill_sigma_color)
-    return {"disparity": result, "preview": to_preview(colorize_disparity(result))}
 
 
 @implementation("filtering", "wls", outputs=FILTERING_OUTPUTS, choices=FILL_CHOICES)
@@ -139,17 +237,25 @@ def wls_node(
     fill: str = "smooth",
     fill_smoothness: float = 500.0,
     fill_sigma_color: float = 8.0,
+    upsample_radius_px: int = 1,
+    upsample_epsilon: float = 1e-4,
 ) -> dict:
     """Weighted-least-squares smoothing (the fast global smoother of ximgproc, the solver behind
-    its DisparityWLSFilter) as a normalized convolution, then hole filling."""
-    guide_u8 = np.clip(to_unit(base) * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    known = disparity["disparity"]
-    valid = np.isfinite(known).astype(np.float32)
-    smooth = fast_global_smoother(
-        guide_u8, np.where(valid > 0, known, 0).astype(np.float32), smoothness, sigma_color
+    its DisparityWLSFilter) of the known values, then hole filling, at the disparity's size,
+    then guided upsampling.
+
+    ``smoothness`` is FGS's lambda at full size; FGS smooths over about sqrt(lambda) px, so at
+    the working size it is scaled by the squared scale to smooth as far in full-size px. The
+    fill's lambda is used as is: holes are filled at least as far as at full size.
+    """
+
+    def smooth(known: np.ndarray, guide: np.ndarray) -> np.ndarray:
+        guide_u8 = np.clip(to_unit(guide) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        working_smoothness = smoothness * (known.shape[1] / base.shape[1]) ** 2
+        smoothed = normalized_smoother(known, guide_u8, working_smoothness, sigma_color)
+        smoothed[~np.isfinite(known)] = np.nan
+        return filled(smoothed, guide, fill, fill_smoothness, fill_sigma_color)
+
+    return filter_at_map_size(
+        base, disparity["disparity"], smooth, upsample_radius_px, upsample_epsilon
     )
-    weight = fast_global_smoother(guide_u8, valid, smoothness, sigma_color)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        smoothed = np.where((valid > 0) & (weight > MIN_WEIGHT), smooth / weight, np.nan)
-    result = filled(smoothed.astype(np.float32), base, fill, fill_smoothness, fill_sigma_color)
-    return {"disparity": result, "preview": to_preview(colorize_disparity(result))}
