@@ -3,9 +3,24 @@
 They need the ``eval`` extra (scikit-image, scipy): ``pip install "starfx[eval]"``.
 """
 
+import argparse
 import importlib
 
 from starfx.errors import ConfigError
+
+
+def add_pipeline_options(parser: argparse.ArgumentParser, pipeline: bool = True) -> None:
+    """``-p PIPELINE`` (unless ``pipeline`` is false) and repeatable ``--set NODE.PARAM=VALUE``."""
+    if pipeline:
+        parser.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="override a param; repeatable",
+    )
 
 
 def require(module_name: str):

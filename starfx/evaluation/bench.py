@@ -44,6 +44,7 @@ from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.runner import plan_pair, run_pairs, write_run_summary
+from starfx.evaluation import add_pipeline_options
 from starfx.synthetic import night_scene
 
 SIZES = ((2400, 1600), (6000, 4000))
@@ -408,14 +409,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help="small sizes, 2 pairs, one run: a smoke test"
     )
     parser.add_argument("--repeat", type=int, help="runs per figure, the median kept (default 3)")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="NODE.PARAM=VALUE",
-        help="override a param of the default pipeline; repeatable",
-    )
+    add_pipeline_options(parser, pipeline=False)
     parser.add_argument("--work", type=Path, help="keep pairs and runs here (default: a temp dir)")
     parser.add_argument("--json", type=Path, help="also write the figures as JSON")
 

@@ -24,7 +24,7 @@ from starfx.engine.imageio import read_image
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.runner import run_in_memory
 from starfx.errors import StarfxError
-from starfx.evaluation import require
+from starfx.evaluation import add_pipeline_options, require
 
 DEPTH_NODES = ("features", "calibration", "disparity", "filtering")
 OXFORD_PAIR = "00001"
@@ -134,15 +134,7 @@ def evaluate(case: DepthCase, pipeline) -> DepthScore:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="NODE.PARAM=VALUE",
-        help="override a param; repeatable",
-    )
+    add_pipeline_options(parser)
     parser.add_argument("--oxford", type=Path, help="the oxford-night folder (skipped if absent)")
     parser.add_argument(
         "--no-hartley", action="store_true", help="skip the paper's hartley calibration variant"

@@ -26,7 +26,7 @@ import numpy as np
 from starfx.engine.pipeline import Pipeline, load_pipeline
 from starfx.engine.runner import compute_node, run_in_memory
 from starfx.errors import ConfigError
-from starfx.evaluation import require
+from starfx.evaluation import add_pipeline_options, require
 from starfx.evaluation.depth import DEPTH_NODES
 from starfx.evaluation.scenes import SCENES
 from starfx.stages.luminance import PAPER_COLOR_WEIGHTS, color_weight
@@ -145,15 +145,7 @@ def pooled(scores: list[HighlightScore]) -> dict[str, float]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="NODE.PARAM=VALUE",
-        help="override a param; repeatable",
-    )
+    add_pipeline_options(parser)
     parser.add_argument(
         "--scene",
         dest="scenes",
