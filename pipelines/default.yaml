@@ -29,6 +29,7 @@ nodes:
     inputs: [base, match, calibration]
     params:
       block_size: 5
+      uniqueness: 15            # % the best cost must beat the second best by
       lr_tolerance_px: 1.0      # left-right check; 0 turns it off
       working_scale: 1.0        # match at this share of full size at most,
       working_max_side_px: 1280 #   and at most this long a side (0: no limit)
@@ -40,9 +41,10 @@ nodes:
     impl: wls
     inputs: [base, disparity]
     params:
-      smoothness: 8000.0
+      smoothness: 500.0
       sigma_color: 1.5
-      fill: smooth              # holes: smooth, background or none
+      fill: occlusion           # holes: occlusion, smooth or none
+      fill_smoothness: 2000.0   # how far the smooth fill reaches (FGS lambda)
   highlights:
     stage: highlights
     impl: paper

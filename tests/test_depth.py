@@ -3,6 +3,7 @@ either side, other matchers and filters, and the paths where self-calibration mu
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from conftest import run_in_memory
@@ -12,6 +13,8 @@ from starfx.engine.runner import run_in_memory as run_pipeline
 from starfx.errors import InputError
 from starfx.evaluation.depth import DEPTH_NODES, score
 from starfx.stages import calibration
+from starfx.stages import disparity as disparity_stage
+from starfx.stages.filtering import fill_occlusions
 from starfx.synthetic import night_scene
 
 SIZE = {"width": 900, "height": 600}
@@ -54,8 +57,9 @@ def test_match_camera_on_the_left_still_gives_larger_for_nearer():
         ["disparity.impl=sgbm-3way"],
         ["disparity.impl=bm"],
         ["disparity.working_scale=0.5"],
-        ["filtering.impl=wls"],
-        ["filtering.fill=background"],
+        ["filtering.impl=joint-bilateral"],
+        ["filtering.fill=smooth"],
+        ["calibration.row_model=similarity"],
     ],
 )
 def test_other_matchers_filters_and_scales_follow_the_truth(overrides):
@@ -65,15 +69,77 @@ def test_other_matchers_filters_and_scales_follow_the_truth(overrides):
 
 
 def test_unfilled_map_is_nan_where_unknown_and_filled_map_is_not(demo_outputs):
-    from starfx.stages.filtering import fill_background
-
     raw = demo_outputs["disparity"]["disparity"]
     assert (
         np.isnan(raw).mean() > 0.05
         and np.isfinite(demo_outputs["filtering"]["disparity"]).mean() > 0.99
     )
-    row = np.array([[5.0, np.nan, np.nan, 20.0, np.nan]], np.float32)
-    assert fill_background(row).tolist() == [[5.0, 5.0, 5.0, 20.0, 20.0]]
+
+
+def test_occlusion_shaped_holes_take_the_background_and_others_the_smooth_fill():
+    def hole(count: int) -> list[float]:
+        return [np.nan] * count
+
+    row = np.array(
+        [
+            hole(2)
+            + [7, 5]  # left border strip: the match view does not see it
+            + hole(3)
+            + [20, 20]  # beside a nearer object (20 vs 5): occluded background
+            + hole(2)
+            + [20, 9]  # between equal depths: not an occlusion
+            + hole(8)
+            + [12]  # far wider than a step of 3 px can occlude
+        ],
+        np.float32,
+    )
+    smooth = np.full_like(row, 99.0)
+    filled = fill_occlusions(row, smooth, match_left=False)
+    assert filled[0, :2].tolist() == [7, 7]
+    assert filled[0, 4:7].tolist() == [5, 5, 5]
+    assert filled[0, 9:11].tolist() == [99, 99] and (filled[0, 13:21] == 99).all()
+    # With the match camera on the left the occluded strip lies right of the nearer object.
+    mirrored = fill_occlusions(row[:, ::-1], smooth, match_left=True)[:, ::-1]
+    assert mirrored.tolist() == filled.tolist()
+
+
+def test_matchers_keep_pixels_near_the_sides_that_the_match_view_sees():
+    """OpenCV's matchers give up on a border as wide as the largest disparity; padded, only
+    the strip whose match leaves the match view (here 12 px) is lost."""
+    rng = np.random.default_rng(5)
+    texture = cv2.GaussianBlur(rng.integers(0, 256, (120, 260), dtype=np.uint8), (0, 0), 1.0)
+    base, match = texture[:, 0:200], texture[:, 12:212]  # base x is match x - 12
+    matcher = disparity_stage.make_matcher("sgbm", 0, 64, 5, 15, 100)
+    found = disparity_stage.checked_disparity(
+        matcher, base.copy(), match.copy(), np.ones(base.shape, bool), 1.0
+    )
+    assert np.isnan(found[:, :11]).all()
+    inner = found[5:-5, 14:-5]
+    assert np.isfinite(inner).mean() > 0.97 and np.nanmedian(np.abs(inner - 12)) < 0.2
+
+
+def test_the_search_range_reaches_near_content_without_features(demo_scene, demo_outputs):
+    """The demo's matches sit on far, textured facades (99th percentile ~35 px); the road
+    and near lamps go to ~70 px. The coarse pass widens the range to hold them."""
+    summary = demo_outputs["disparity"]["summary"]
+    nearest = np.nanpercentile(demo_scene.disparity, 99.5)
+    assert summary["min_disparity_px"] + summary["num_disparities"] >= nearest
+    assert demo_outputs["calibration"]["summary"]["match_disparity_px"][2] < 0.6 * nearest
+    low, count = disparity_stage.search_range((3.0, 12.0, 51.0), 1200, 0.25, 16, 90.0)
+    assert low <= 3 - 12 and low + count >= 90 + disparity_stage.COARSE_FACTOR
+
+
+def test_refined_matches_undo_orbs_pyramid_grid():
+    """Points off by up to 1.8 px (ORB's coarsest level) come back to within 0.05 px."""
+    rng = np.random.default_rng(7)
+    texture = cv2.GaussianBlur(rng.uniform(0, 255, (400, 600)).astype(np.float32), (0, 0), 2)
+    base = np.repeat(np.clip(texture, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2)
+    shift = np.array([-6.3, 15.7])
+    match = cv2.warpAffine(base, np.array([[1, 0, shift[0]], [0, 1, shift[1]]]), (600, 400))
+    base_points = rng.uniform([60, 60], [540, 340], size=(50, 2))
+    orb_points = base_points + shift + rng.uniform(-1.8, 1.8, size=(50, 2))
+    refined = calibration.refined_match_points(base, match, base_points, orb_points)
+    assert np.abs(refined - (base_points + shift)).max() < 0.05
 
 
 def _flat_pair():
@@ -120,3 +186,25 @@ def test_row_alignment_recovers_a_known_similarity():
     assert np.abs(aligned[:, 1] - base[:, 1]).max() < 1e-6
     recovered = base[:, 0] - aligned[:, 0]
     assert np.corrcoef(recovered, disparity)[0, 1] > 0.999
+
+
+def test_row_alignment_recovers_a_keystone():
+    """A camera turned a little sideways and down: y_b = (H_m p_m)_y, with x divided alike."""
+    rng = np.random.default_rng(4)
+    base = rng.uniform([0, 0], [1000, 700], size=(300, 2))
+    disparity = rng.uniform(2, 40, size=300)
+    ideal_match = np.column_stack([base[:, 0] - disparity, base[:, 1], np.ones(300)])
+    centre = np.array([[1, 0, -500], [0, 1, -350], [0, 0, 1]], np.float64)
+    turn = np.array([[1.0, -0.02, 0.0], [0.02, 1.0, 6.0], [2e-5, -1.5e-5, 1.0]])
+    warp = np.linalg.inv(centre) @ np.linalg.inv(turn) @ centre  # match = warp(ideal)
+    match = ideal_match @ warp.T
+    match = match[:, :2] / match[:, 2:]
+    aligned_h = calibration.row_alignment(base, match, (1000, 700))
+    aligned = np.column_stack([match, np.ones(300)]) @ aligned_h.T
+    aligned = aligned[:, :2] / aligned[:, 2:]
+    assert np.abs(aligned[:, 1] - base[:, 1]).max() < 1e-6
+    recovered = base[:, 0] - aligned[:, 0]
+    assert np.corrcoef(recovered, disparity)[0, 1] > 0.9999
+    similarity_h = calibration.row_alignment(base, match, (1000, 700), "similarity")
+    rows = np.column_stack([match, np.ones(300)]) @ similarity_h.T
+    assert np.abs(rows[:, 1] / rows[:, 2] - base[:, 1]).max() > 1.0, "needs the keystone"

@@ -25,21 +25,25 @@ def unfilled():
 
 
 @pytest.mark.parametrize("name", DAYLIGHT)
-def test_filled_depth_keeps_the_depth_order_under_hand_held_poses(filled, name):
+def test_filled_depth_meets_the_depth_targets_under_hand_held_poses(filled, name):
+    """The depth issue's targets: filled everywhere, in order, and accurate after the affine
+    fit (the least-squares fit is pulled by every gross error, filled ones included)."""
     result = depth.evaluate(CASES[name], filled)
-    assert result.coverage > 0.93 and result.spearman > 0.915, result
+    assert result.coverage >= 0.97 and result.spearman >= 0.93 and result.bad_2 <= 0.20, result
 
 
 @pytest.mark.parametrize("name", DAYLIGHT)
 def test_trusted_depth_is_accurate_before_filling(unfilled, name):
-    """The left-right checked, smoothed map: about 3/4 of the pixels, 9 in 10 within 2 px."""
+    """The left-right checked, smoothed map: over 4/5 of the pixels, 9 in 10 within 2 px."""
     result = depth.evaluate(CASES[name], unfilled)
-    assert result.coverage > 0.7 and result.spearman > 0.95 and result.bad_2 < 0.15, result
+    assert result.coverage > 0.8 and result.spearman > 0.96 and result.bad_2 < 0.1, result
 
 
 def test_a_pair_darkened_to_night_levels(filled):
+    """Below the daylight targets (Spearman 0.89, bad-2.0 0.42 measured): the open part of
+    the depth issue. This keeps what is reached from sliding back."""
     result = depth.evaluate(CASES["motorcycle night"], filled)
-    assert result.coverage > 0.95 and result.spearman > 0.87, result
+    assert result.coverage >= 0.97 and result.spearman > 0.87 and result.bad_2 < 0.5, result
 
 
 def test_the_match_camera_on_the_left_keeps_larger_equals_nearer(filled):

@@ -22,10 +22,16 @@ def to_gray8(image: np.ndarray) -> np.ndarray:
     return np.clip(gray * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
-def stretch_contrast(gray: np.ndarray, low_percent: float, high_percent: float) -> np.ndarray:
+def stretch_contrast(
+    gray: np.ndarray, low_percent: float, high_percent: float, levels_of: np.ndarray | None = None
+) -> np.ndarray:
     """Map the ``low``-``high`` percentile range of a dark night image linearly onto 0-255, so
-    FAST's fixed threshold sees the same contrast as in a daylight image."""
-    low, high = np.percentile(gray, [low_percent, high_percent])
+    FAST's fixed threshold sees the same contrast as in a daylight image.
+
+    With ``levels_of``, the percentiles are that image's: matching a pair assumes both views
+    go through one map, and a black border in one of them must not change its stretch.
+    """
+    low, high = np.percentile(gray if levels_of is None else levels_of, [low_percent, high_percent])
     if high - low < 1:
         return gray
     scaled = (gray.astype(np.float32) - low) * (255.0 / (high - low))

@@ -23,10 +23,13 @@ import numpy as np
 
 from starfx.engine.registry import implementation
 from starfx.errors import InputError
-from starfx.stages._pixels import to_gray8, to_preview
-from starfx.stages.features import preview_of
+from starfx.stages._pixels import stretch_contrast, to_gray8, to_preview
+from starfx.stages.features import preview_of, shrunk_gray8
 
 MIN_MATCHES = 8  # the eight-point algorithm's minimum
+REFINE_MAX_SIDE_PX = 1600  # matches are refined on the pair shrunk to this (as ORB sees it)
+REFINE_WINDOW_PX = 21
+REFINE_MAX_MOVE_PX = 4.0  # at the refining size; coarse ORB levels are off by up to 1.2^7 / 2
 
 
 def knn_ratio_matches(
@@ -167,6 +170,14 @@ class FilteredMatches:
     fundamental: np.ndarray  # (3, 3) F by RANSAC on ``filtered``
     inliers: np.ndarray  # (M,) bool: RANSAC inliers of ``filtered``
 
+    def with_refined_inliers(self, base: np.ndarray, match: np.ndarray) -> FilteredMatches:
+        """The same matches, the inliers' match points moved by ``refined_match_points``."""
+        filtered = self.filtered.copy()
+        filtered[self.inliers, 2:] = refined_match_points(
+            base, match, self.base_inliers, self.match_inliers
+        )
+        return FilteredMatches(self.matches, filtered, self.fundamental, self.inliers)
+
     @property
     def base_inliers(self) -> np.ndarray:
         return self.filtered[self.inliers, :2]
@@ -174,6 +185,46 @@ class FilteredMatches:
     @property
     def match_inliers(self) -> np.ndarray:
         return self.filtered[self.inliers, 2:]
+
+
+def refined_match_points(
+    base: np.ndarray, match: np.ndarray, base_points: np.ndarray, match_points: np.ndarray
+) -> np.ndarray:
+    """The match points moved to where their base points' neighbourhoods lie in the match
+    image, to a fraction of a pixel, by pyramidal Lucas-Kanade flow started at the ORB match.
+
+    ORB places a keypoint of pyramid level L on that level's grid, 1.2^L px apart: enough to
+    bias the row alignment's zoom by a few tenths of a percent, which is a disparity error
+    growing to a pixel or two at the image sides. Points the flow loses, or moves farther than
+    ``REFINE_MAX_MOVE_PX``, keep their ORB position.
+    """
+    height, width = base.shape[:2]
+    scale = min(1.0, REFINE_MAX_SIDE_PX / max(width, height))
+    small = (max(1, round(width * scale)), max(1, round(height * scale)))
+    base_gray, match_gray = (shrunk_gray8(image, small) for image in (base, match))
+    base_gray, match_gray = (
+        stretch_contrast(gray, 0.5, 99.5, levels_of=base_gray) for gray in (base_gray, match_gray)
+    )
+    factors = np.array([small[0] / width, small[1] / height])
+
+    def to_small(points: np.ndarray) -> np.ndarray:
+        return ((points + 0.5) * factors - 0.5).astype(np.float32).reshape(-1, 1, 2)
+
+    start = to_small(match_points)
+    flowed, status, _ = cv2.calcOpticalFlowPyrLK(
+        base_gray,
+        match_gray,
+        to_small(base_points),
+        start.copy(),
+        winSize=(REFINE_WINDOW_PX, REFINE_WINDOW_PX),
+        maxLevel=2,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01),
+        flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+    )
+    moved = np.linalg.norm((flowed - start)[:, 0], axis=1)
+    kept = (status[:, 0] == 1) & (moved <= REFINE_MAX_MOVE_PX)
+    refined = (flowed[:, 0].astype(np.float64) + 0.5) / factors - 0.5
+    return np.where(kept[:, None], refined, match_points)
 
 
 def filtered_matches(
@@ -220,18 +271,26 @@ def row_alignment(
     base_points: np.ndarray,
     match_points: np.ndarray,
     size: tuple[int, int],
+    model: str = "perspective",
     iterations: int = 5,
 ) -> np.ndarray:
-    """H_m, a similarity about the image centre, with y_b = (H_m p_m)_y by robust least squares.
+    """H_m with y_b = (H_m p_m)_y, by robust least squares on the vertical parallax alone.
 
-    Solves y_b - c_y = a (x_m - c_x) + b (y_m - c_y) + t for (a, b, t), trimming matches whose
-    residual exceeds 3 robust sigmas, then H_m rotates by atan2(a, b), scales by hypot(a, b)
-    and shifts by t. The horizontal shift is left at zero: it cannot be told from disparity.
+    In coordinates centred on the image, ``similarity`` solves
+    y_b = a x_m + b y_m + t for (a, b, t): H_m rotates by atan2(a, b), scales by hypot(a, b)
+    and shifts by t. ``perspective`` adds the keystone of a camera turned a little to a side
+    or up or down, y_b = (a x_m + b y_m + t) / (p x_m + q y_m + 1), solved linearised as
+    y_b = a x_m + b y_m + t - p x_m y_b - q y_m y_b; p and q divide x as well, as a camera
+    rotation's homography does. Matches whose residual exceeds 3 robust sigmas are trimmed.
+    The horizontal shift is left at zero: it cannot be told from disparity.
     """
     centre = np.array(size, np.float64) / 2.0
     base_centred, match_centred = base_points - centre, match_points - centre
-    design = np.column_stack([match_centred, np.ones(len(match_centred))])
     target = base_centred[:, 1]
+    columns = [match_centred, np.ones((len(target), 1))]
+    if model == "perspective":
+        columns.append(-match_centred * target[:, None])
+    design = np.column_stack(columns)
     used = np.ones(len(target), bool)
     for _ in range(iterations):
         solution, *_ = np.linalg.lstsq(design[used], target[used], rcond=None)
@@ -240,7 +299,8 @@ def row_alignment(
         used = residual < max(3.0 * sigma, 0.5)
         if used.sum() < MIN_MATCHES:
             raise InputError("too few matches agree on the vertical alignment")
-    return _similarity_about(centre, *solution)
+    a, b, shift_y, *keystone = solution
+    return _similarity_about(centre, a, b, shift_y, *keystone)
 
 
 def coarse_row_alignment(
@@ -272,9 +332,12 @@ def coarse_row_alignment(
     return _similarity_about(centre, *best)
 
 
-def _similarity_about(centre: np.ndarray, a: float, b: float, shift_y: float) -> np.ndarray:
-    """x' = b x - a y, y' = a x + b y + shift_y in coordinates centred on ``centre``."""
-    similarity = np.array([[b, -a, 0.0], [a, b, shift_y], [0.0, 0.0, 1.0]])
+def _similarity_about(
+    centre: np.ndarray, a: float, b: float, shift_y: float, p: float = 0.0, q: float = 0.0
+) -> np.ndarray:
+    """x' = (b x - a y) / w, y' = (a x + b y + shift_y) / w with w = p x + q y + 1, in
+    coordinates centred on ``centre``: a similarity, with a keystone when p or q is not 0."""
+    similarity = np.array([[b, -a, 0.0], [a, b, shift_y], [p, q, 1.0]])
     to_centre = np.array([[1, 0, -centre[0]], [0, 1, -centre[1]], [0, 0, 1]], np.float64)
     from_centre = np.array([[1, 0, centre[0]], [0, 1, centre[1]], [0, 0, 1]], np.float64)
     return from_centre @ similarity @ to_centre
@@ -391,6 +454,7 @@ class MatchFilter:
     min_inliers: int
     min_parallax_px: float
     pre_align_rows: bool
+    refine_inliers: bool
 
     def apply(self, features: Mapping, size: tuple[int, int]) -> FilteredMatches:
         return filtered_matches(
@@ -419,6 +483,8 @@ def self_calibrate(
 
     def calibrate() -> dict:
         found = match_filter.apply(features, size)
+        if match_filter.refine_inliers and found.inliers.any():
+            found = found.with_refined_inliers(base, match)
         if found.inliers.sum() < match_filter.min_inliers:
             raise InputError(
                 f"only {found.inliers.sum()} matches fit one geometry"
@@ -466,6 +532,7 @@ def hartley(
         min_inliers,
         min_parallax_px,
         pre_align_rows=False,
+        refine_inliers=False,
     )
 
     def rectify(found: FilteredMatches, size: tuple[int, int]) -> tuple:
@@ -478,7 +545,10 @@ def hartley(
 
 
 @implementation(
-    "calibration", "align-rows", outputs=CALIBRATION_OUTPUTS, choices=DEPTH_FAILURE_CHOICES
+    "calibration",
+    "align-rows",
+    outputs=CALIBRATION_OUTPUTS,
+    choices={**DEPTH_FAILURE_CHOICES, "row_model": ("perspective", "similarity")},
 )
 def align_rows(
     base: np.ndarray,
@@ -492,10 +562,13 @@ def align_rows(
     ransac_confidence: float = 0.999,
     min_inliers: int = 30,
     min_parallax_px: float = 1.0,
+    row_model: str = "perspective",
     on_depth_failure: str = "fallback",
 ) -> dict:
     """Eq. (3) after a coarse row alignment, RANSAC F as the paper, then H_b = I and H_m
-    from the vertical parallax of F's inliers; failures as for ``hartley``."""
+    from the vertical parallax of F's inliers, refined to a fraction of a pixel first
+    (``refined_match_points``; ``row_model``: see ``row_alignment``); failures as for
+    ``hartley``."""
     match_filter = MatchFilter(
         ratio,
         cross_x_fraction,
@@ -505,10 +578,11 @@ def align_rows(
         min_inliers,
         min_parallax_px,
         pre_align_rows=True,
+        refine_inliers=True,
     )
 
     def rectify(found: FilteredMatches, size: tuple[int, int]) -> tuple:
-        match_h = row_alignment(found.base_inliers, found.match_inliers, size)
+        match_h = row_alignment(found.base_inliers, found.match_inliers, size, row_model)
         return np.eye(3), match_h, size
 
     return self_calibrate(

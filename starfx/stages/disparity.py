@@ -3,10 +3,14 @@
 Disparity is reported with "larger = nearer": when the rectified matches say the match camera
 sits to the left (base x < match x), both views are mirrored for the matcher and back.
 
-A disparity is kept only where it is trusted: the matcher accepted it, a second matcher run
-from the match view agrees within ``lr_tolerance_px`` (the left-right check, which removes
-occlusions and false matches), and it points into the part of the rectified match image that
-holds pixels of the match photo. Unknown stays NaN: filling is the filtering stage's job.
+A disparity is kept only where it is trusted: the matcher accepted it, away from the ends of
+the search range, a second matcher run from the match view agrees within ``lr_tolerance_px``
+(the left-right check, which removes occlusions and false matches), and it points into the
+part of the rectified match image that holds pixels of the match photo. Unknown stays NaN:
+filling is the filtering stage's job.
+
+The search range is the inlier matches' spread with a margin, widened toward near by a
+coarse pass (``coarse_span``) for near content that has no features.
 
 Large pairs are matched at a working size (``working_max_side_px`` on the longer side): SGM's
 cost grows with the pixel count times the disparity range, about the cube of the scale, while
@@ -32,16 +36,25 @@ from starfx.stages.calibration import reduce_homography
 from starfx.stages.features import shrunk_gray8
 
 FIXED_POINT = 16.0  # OpenCV's matchers return disparities with 4 fractional bits
+COARSE_FACTOR = 4  # the search range's coarse pass matches at this fraction of the size
+COARSE_RANGE_FRACTION = 0.15  # and searches at least this share of the width (the paper's)
 
 
 def search_range(
-    match_disparities_px: tuple[float, float, float], width: int, margin: float, floor_px: int
+    match_disparities_px: tuple[float, float, float],
+    width: int,
+    margin: float,
+    floor_px: int,
+    nearest_px: float | None = None,
 ) -> tuple[int, int]:
-    """(min_disparity, num_disparities) covering the matches' 1st-99th percentile plus a margin."""
+    """(min_disparity, num_disparities) covering the matches' 1st-99th percentile plus a margin
+    of their spread, and up to ``nearest_px`` (plus one coarse pixel) when that is nearer."""
     low, _, high = match_disparities_px
     span = max(high - low, floor_px)
     low -= margin * span
     high += margin * span
+    if nearest_px is not None:
+        high = max(high, nearest_px + COARSE_FACTOR)
     minimum = int(np.floor(low))
     count = int(np.ceil((high - minimum) / 16.0)) * 16
     return minimum, int(min(max(count, 16), 16 * max(1, width // 32)))
@@ -85,9 +98,26 @@ def checked_disparity(
     match_valid: np.ndarray,
     lr_tolerance_px: float,
 ) -> np.ndarray:
-    """float32 disparity of the rectified pair, NaN where not trusted (see the module doc)."""
-    raw = matcher.compute(base_gray, match_gray).astype(np.float32) / FIXED_POINT
-    unknown = raw < matcher.getMinDisparity()
+    """float32 disparity of the rectified pair, NaN where not trusted (see the module doc).
+
+    OpenCV's matchers give up on the columns nearer the side than the largest disparity (for
+    the right matcher, on the other side); both views are padded there by that width, so a
+    pixel is lost only where its match truly falls outside the match view.
+    """
+    pad = max(0, matcher.getMinDisparity() + matcher.getNumDisparities())
+    width = base_gray.shape[1]
+
+    def padded(gray: np.ndarray) -> np.ndarray:
+        return cv2.copyMakeBorder(gray, 0, 0, pad, pad, cv2.BORDER_REPLICATE)
+
+    def compute(stereo: cv2.StereoMatcher, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        disparity = stereo.compute(padded(left), padded(right))[:, pad : pad + width]
+        return disparity.astype(np.float32) / FIXED_POINT
+
+    raw = compute(matcher, base_gray, match_gray)
+    # A disparity at either end of the range is where the search stopped, not a match.
+    lowest = matcher.getMinDisparity()
+    unknown = (raw <= lowest) | (raw >= lowest + matcher.getNumDisparities() - 1)
     columns = np.arange(raw.shape[1], dtype=np.float32)[None, :]
     match_columns = np.round(columns - np.where(unknown, 0, raw)).astype(np.int64)
     inside = (match_columns >= 0) & (match_columns < raw.shape[1])
@@ -95,11 +125,44 @@ def checked_disparity(
     clipped = np.clip(match_columns, 0, raw.shape[1] - 1)
     trusted = ~unknown & inside & match_valid[rows, clipped]
     if lr_tolerance_px > 0:
-        right = cv2.ximgproc.createRightMatcher(matcher)
-        from_match = right.compute(match_gray, base_gray).astype(np.float32) / FIXED_POINT
+        from_match = compute(cv2.ximgproc.createRightMatcher(matcher), match_gray, base_gray)
         # The right matcher reports negative disparities in the match view's frame.
         trusted &= np.abs(raw + from_match[rows, clipped]) <= lr_tolerance_px
     return np.where(trusted, raw, np.nan).astype(np.float32)
+
+
+def coarse_span(
+    base_gray: np.ndarray,
+    match_gray: np.ndarray,
+    match_valid: np.ndarray,
+    low: float,
+    high: float,
+    uniqueness: int,
+) -> tuple[float, float] | None:
+    """The 1st and 99th percentile of the disparity the rectified pair shows when matched at
+    1 / ``COARSE_FACTOR`` size over a wide range: from ``low`` (and 0) to ``high`` or the
+    paper's 0.15 x width, whichever is more. Features gather on textured, mostly far content;
+    this lets a near road or wall without features fall inside the fine search. The pass costs
+    about 1/64 of the fine one. None when the pair is too small for it or nothing matched.
+    """
+    height, width = base_gray.shape
+    size = (width // COARSE_FACTOR, height // COARSE_FACTOR)
+    if min(size) < 32:
+        return None
+    coarse_base, coarse_match = (
+        cv2.resize(gray, size, interpolation=cv2.INTER_AREA) for gray in (base_gray, match_gray)
+    )
+    coarse_valid = cv2.resize(match_valid.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+    minimum = int(np.floor(min(low, 0.0) / COARSE_FACTOR)) - 1
+    maximum = max(high, COARSE_RANGE_FRACTION * width) / COARSE_FACTOR
+    count = int(np.ceil((maximum - minimum) / 16.0)) * 16
+    matcher = make_matcher("sgbm", minimum, count, 5, uniqueness, speckle_window=25)
+    coarse = checked_disparity(matcher, coarse_base, coarse_match, coarse_valid > 0, 1.0)
+    known = coarse[np.isfinite(coarse)]
+    if known.size < 0.01 * coarse.size:
+        return None
+    span_low, span_high = np.percentile(known, [1, 99]) * COARSE_FACTOR
+    return float(span_low), float(span_high)
 
 
 def working_size(size: tuple[int, int], largest_scale: float, max_side_px: int) -> tuple[int, int]:
@@ -166,11 +229,20 @@ def rectified_disparity(
         rectified_base, rectified_match = rectified_base[:, ::-1], rectified_match[:, ::-1]
         match_valid = match_valid[:, ::-1]
         low, median, high = -high, -median, -low
+    span = coarse_span(
+        np.ascontiguousarray(rectified_base),
+        np.ascontiguousarray(rectified_match),
+        np.ascontiguousarray(match_valid),
+        low,
+        high,
+        uniqueness,
+    )
     min_disparity, num_disparities = search_range(
         (low, median, high),
         small_canvas[0],
         range_margin,
         max(16, round(range_floor_px * scale_x)),
+        None if span is None else span[1],
     )
     matcher = make_matcher(
         kind, min_disparity, num_disparities, block_size, uniqueness, speckle_window
@@ -192,6 +264,7 @@ def rectified_disparity(
         "working_scale": scale_x,
         "working_size": {"width": small[0], "height": small[1]},
         "camera_order": "match-left" if mirrored else "match-right",
+        "coarse_span_px": None if span is None else [v / scale_x for v in span],
     }
     return rectified, to_base_frame(rectified, base_h, small), info
 
@@ -233,7 +306,7 @@ def _register(kind: str, default_block_size: int) -> None:
         calibration: Mapping,
         *,
         block_size: int = default_block_size,
-        uniqueness: int = 10,
+        uniqueness: int = 15,
         speckle_window: int = 100,
         range_margin: float = 0.25,
         range_floor_px: int = 16,

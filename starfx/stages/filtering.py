@@ -6,8 +6,8 @@ filter(d * valid) / filter(valid), with the base image's edge-aware weights. Hol
 textureless areas, the strip the match view does not see) are then filled, so a lamp in an
 occlusion still gets a depth (the paper's Fig. 10 failure): ``fill`` is ``smooth`` (an
 edge-aware global interpolation, the fast global smoother [Min et al. 2014] as a normalized
-convolution), ``background`` (each hole takes the farther of its row neighbours, right for
-occlusions) or ``none``.
+convolution), ``occlusion`` (holes shaped like occlusions take their background, the others
+the smooth fill; see ``fill_occlusions``) or ``none``.
 
 Both happen at the size of the disparity map, the disparity stage's working size, guided by
 the base image shrunk to it; the result is then brought to the base image's size by guided
@@ -17,6 +17,7 @@ photo.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping
 
 import cv2
@@ -28,6 +29,8 @@ from starfx.stages.disparity import preview_size
 from starfx.stages.features import shrink
 
 MIN_WEIGHT = 1e-3  # share of the window's weight that must be known for a filtered value
+OCCLUSION_SLACK = (1.5, 2.0)  # an occlusion is at most this x the disparity step + px long
+MEDIAN_ROWS = 9  # rows of the median a background fill takes
 
 
 def joint_bilateral(
@@ -68,19 +71,56 @@ def fast_global_smoother(
         cv2.setNumThreads(threads)
 
 
-def fill_background(disparity: np.ndarray) -> np.ndarray:
-    """Each NaN takes the smaller (farther) of the nearest known values left and right on its
-    row: an occluded pixel belongs to the background beside its occluder."""
+def row_neighbours(disparity: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every pixel, the nearest known values left and right of it on its row (NaN where
+    there is none) and the length of the run of unknown pixels it lies in (0 when known)."""
     height, width = disparity.shape
     columns = np.broadcast_to(np.arange(width), (height, width))
     known = np.isfinite(disparity)
     left = np.maximum.accumulate(np.where(known, columns, -1), axis=1)
     right = np.minimum.accumulate(np.where(known, columns, width)[:, ::-1], axis=1)[:, ::-1]
     rows = np.arange(height)[:, None]
-    from_left = np.where(left >= 0, disparity[rows, np.clip(left, 0, width - 1)], np.inf)
-    from_right = np.where(right < width, disparity[rows, np.clip(right, 0, width - 1)], np.inf)
-    filled = np.where(known, disparity, np.minimum(from_left, from_right))
-    return np.where(np.isfinite(filled), filled, np.nan).astype(np.float32)
+    from_left = np.where(left >= 0, disparity[rows, np.clip(left, 0, width - 1)], np.nan)
+    from_right = np.where(right < width, disparity[rows, np.clip(right, 0, width - 1)], np.nan)
+    run = np.where(known, 0, right - left - 1)
+    return from_left, from_right, run
+
+
+def fill_occlusions(disparity: np.ndarray, smooth: np.ndarray, match_left: bool) -> np.ndarray:
+    """Holes that have the shape of an occlusion take the background beside them, the others
+    ``smooth`` (a fill of the whole map).
+
+    With the match camera on the right, the background a near object hides from the match
+    view is a strip just left of the object, as wide as the two disparities differ: a run of
+    unknown pixels whose left neighbour is farther than its right one, and not much longer
+    than they differ (``OCCLUSION_SLACK``: the left-right check and the matcher's block widen
+    it), takes the left value. The strip at the left border that the match view does not see
+    continues the nearest known value right of it. Both take the median of that value over
+    ``MEDIAN_ROWS`` rows, so that one stray match does not streak along its row. With the match
+    camera on the left, both sides swap. Everything else (textureless areas, a dark road, gaps
+    between near parts) takes ``smooth``: a stray far value must not spread along a row.
+    """
+    if match_left:
+        return fill_occlusions(disparity[:, ::-1], smooth[:, ::-1], False)[:, ::-1]
+    background, occluder, run = row_neighbours(disparity)
+    widening, extra_px = OCCLUSION_SLACK
+    occluded = (occluder > background) & (run <= widening * (occluder - background) + extra_px)
+    unseen = np.isnan(background) & np.isfinite(occluder)
+    values = smooth.copy()
+    for where, beside in ((occluded, background), (unseen, occluder)):
+        values[where] = vertical_median_at(beside, where, MEDIAN_ROWS)
+    return np.where(np.isfinite(disparity), disparity, values).astype(np.float32)
+
+
+def vertical_median_at(values: np.ndarray, where: np.ndarray, rows: int) -> np.ndarray:
+    """At the pixels ``where`` is true, the median of ``values`` over ``rows`` rows centred
+    on them (clipped at the edges, NaN left out)."""
+    row, column = np.nonzero(where)
+    offsets = np.arange(rows) - rows // 2
+    window = np.clip(row[:, None] + offsets, 0, values.shape[0] - 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # no value in the window: NaN
+        return np.nanmedian(values[window, column[:, None]], axis=1)
 
 
 def normalized_smoother(
@@ -108,15 +148,21 @@ def fill_smooth(
 
 
 def filled(
-    disparity: np.ndarray, base: np.ndarray, fill: str, smoothness: float, fill_sigma_color: float
+    disparity: np.ndarray,
+    base: np.ndarray,
+    fill: str,
+    smoothness: float,
+    fill_sigma_color: float,
+    match_left: bool,
 ) -> np.ndarray:
     """The map with its holes filled the way ``fill`` (one of ``FILL_CHOICES``) says."""
     if fill == "none":
         return disparity
-    if fill == "background":
-        return fill_background(disparity)
     guide_u8 = np.clip(to_unit(base) * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return fill_smooth(disparity, guide_u8, smoothness, fill_sigma_color)
+    smooth = fill_smooth(disparity, guide_u8, smoothness, fill_sigma_color)
+    if fill == "smooth":
+        return smooth
+    return fill_occlusions(disparity, smooth, match_left)
 
 
 def guided_upsample(
@@ -190,7 +236,7 @@ def filter_at_map_size(
 
 
 FILTERING_OUTPUTS = {"disparity": "map", "preview": "preview"}
-FILL_CHOICES = {"fill": ("smooth", "background", "none")}
+FILL_CHOICES = {"fill": ("occlusion", "smooth", "none")}
 
 
 @implementation("filtering", "joint-bilateral", outputs=FILTERING_OUTPUTS, choices=FILL_CHOICES)
@@ -201,8 +247,8 @@ def joint_bilateral_node(
     diameter_px: int = 9,
     sigma_color: float = 25.0,
     sigma_space_px: float = 9.0,
-    fill: str = "smooth",
-    fill_smoothness: float = 500.0,
+    fill: str = "occlusion",
+    fill_smoothness: float = 2000.0,
     fill_sigma_color: float = 8.0,
     upsample_radius_px: int = 1,
     upsample_epsilon: float = 1e-4,
@@ -210,6 +256,8 @@ def joint_bilateral_node(
     """The paper's joint bilateral filter, then hole filling, at the disparity's size (the
     window and ``sigma_space_px`` are full-size px), then guided upsampling; larger = nearer,
     NaN only where nothing is known at all."""
+
+    match_left = disparity["summary"].get("camera_order") == "match-left"
 
     def smooth(known: np.ndarray, guide: np.ndarray) -> np.ndarray:
         scale = known.shape[1] / base.shape[1]
@@ -220,7 +268,7 @@ def joint_bilateral_node(
             sigma_color,
             sigma_space_px * scale,
         )
-        return filled(smoothed, guide, fill, fill_smoothness, fill_sigma_color)
+        return filled(smoothed, guide, fill, fill_smoothness, fill_sigma_color, match_left)
 
     return filter_at_map_size(
         base, disparity["disparity"], smooth, upsample_radius_px, upsample_epsilon
@@ -232,10 +280,10 @@ def wls_node(
     base: np.ndarray,
     disparity: Mapping,
     *,
-    smoothness: float = 8000.0,
+    smoothness: float = 500.0,
     sigma_color: float = 1.5,
-    fill: str = "smooth",
-    fill_smoothness: float = 500.0,
+    fill: str = "occlusion",
+    fill_smoothness: float = 2000.0,
     fill_sigma_color: float = 8.0,
     upsample_radius_px: int = 1,
     upsample_epsilon: float = 1e-4,
@@ -249,12 +297,14 @@ def wls_node(
     fill's lambda is used as is: holes are filled at least as far as at full size.
     """
 
+    match_left = disparity["summary"].get("camera_order") == "match-left"
+
     def smooth(known: np.ndarray, guide: np.ndarray) -> np.ndarray:
         guide_u8 = np.clip(to_unit(guide) * 255.0 + 0.5, 0, 255).astype(np.uint8)
         working_smoothness = smoothness * (known.shape[1] / base.shape[1]) ** 2
         smoothed = normalized_smoother(known, guide_u8, working_smoothness, sigma_color)
         smoothed[~np.isfinite(known)] = np.nan
-        return filled(smoothed, guide, fill, fill_smoothness, fill_sigma_color)
+        return filled(smoothed, guide, fill, fill_smoothness, fill_sigma_color, match_left)
 
     return filter_at_map_size(
         base, disparity["disparity"], smooth, upsample_radius_px, upsample_epsilon
