@@ -32,7 +32,7 @@ nodes:
       uniqueness: 15            # % the best cost must beat the second best by
       lr_tolerance_px: 1.0      # left-right check; 0 turns it off
       working_scale: 1.0        # match at this share of full size at most,
-      working_max_side_px: 1280 #   and at most this long a side (0: no limit)
+      working_max_side_px: 1024 #   and at most this long a side (0: no limit)
   filtering:
     stage: filtering
     # Edge-aware weighted-least-squares smoothing guided by the base image; the paper's joint

@@ -71,12 +71,15 @@ def test_the_papers_hartley_calibration_still_runs(demo_scene, demo_outputs):
 
 
 def test_disparity_matches_the_truth_in_the_base_frame(demo_scene, demo_outputs):
-    truth = demo_scene.disparity
+    """The disparity node's map is at the working size (in full-size px), the filtered one at
+    the base image's size."""
     for estimate, min_coverage in (
         (demo_outputs["disparity"]["disparity"], 0.75),
         (demo_outputs["filtering"]["disparity"], 0.85),
     ):
-        assert estimate.shape == truth.shape and estimate.dtype == np.float32
+        size = (estimate.shape[1], estimate.shape[0])
+        truth = cv2.resize(demo_scene.disparity, size, interpolation=cv2.INTER_NEAREST)
+        assert estimate.dtype == np.float32
         known = np.isfinite(estimate) & np.isfinite(truth)
         assert known.mean() > min_coverage
         rho = spearmanr(estimate[known], truth[known]).statistic

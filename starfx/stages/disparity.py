@@ -21,6 +21,7 @@ pixels; the filtering stage brings the disparity to the base image's size.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -114,7 +115,14 @@ def checked_disparity(
         disparity = stereo.compute(padded(left), padded(right))[:, pad : pad + width]
         return disparity.astype(np.float32) / FIXED_POINT
 
-    raw = compute(matcher, base_gray, match_gray)
+    # The second matcher of the left-right check runs beside the first when OpenCV may use
+    # more than one thread (each releases the GIL): about twice as fast on two cores.
+    with ThreadPoolExecutor(2 if cv2.getNumThreads() > 1 else 1) as threads:
+        from_base = threads.submit(compute, matcher, base_gray, match_gray)
+        if lr_tolerance_px > 0:
+            right = cv2.ximgproc.createRightMatcher(matcher)
+            from_match = threads.submit(compute, right, match_gray, base_gray)
+        raw = from_base.result()
     # A disparity at either end of the range is where the search stopped, not a match.
     lowest = matcher.getMinDisparity()
     unknown = (raw <= lowest) | (raw >= lowest + matcher.getNumDisparities() - 1)
@@ -125,9 +133,8 @@ def checked_disparity(
     clipped = np.clip(match_columns, 0, raw.shape[1] - 1)
     trusted = ~unknown & inside & match_valid[rows, clipped]
     if lr_tolerance_px > 0:
-        from_match = compute(cv2.ximgproc.createRightMatcher(matcher), match_gray, base_gray)
         # The right matcher reports negative disparities in the match view's frame.
-        trusted &= np.abs(raw + from_match[rows, clipped]) <= lr_tolerance_px
+        trusted &= np.abs(raw + from_match.result()[rows, clipped]) <= lr_tolerance_px
     return np.where(trusted, raw, np.nan).astype(np.float32)
 
 
@@ -313,7 +320,7 @@ def _register(kind: str, default_block_size: int) -> None:
         stretch_percentiles: list = [0.5, 99.5],
         lr_tolerance_px: float = 1.0,
         working_scale: float = 1.0,
-        working_max_side_px: int = 1280,
+        working_max_side_px: int = 1024,
     ) -> dict:
         """Disparity of the rectified pair over the range its matches span, with the left-right
         check (``lr_tolerance_px`` 0 turns it off); all unknown when self-calibration failed.
