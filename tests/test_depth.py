@@ -40,7 +40,7 @@ def test_synthetic_depth_across_hand_held_poses(roll_deg, shift_y_px, zoom):
     scene = night_scene(**SIZE, roll_deg=roll_deg, shift_y_px=shift_y_px, zoom=zoom)
     result, outputs = _depth_score(scene.base, scene.match, scene.disparity)
     assert outputs["calibration"]["summary"]["ok"]
-    assert result.coverage > 0.97 and result.spearman > 0.9, result
+    assert result.coverage > 0.99 and result.spearman > 0.97 and result.bad_2 < 0.15, result
 
 
 def test_match_camera_on_the_left_still_gives_larger_for_nearer():
