@@ -12,6 +12,7 @@ import os
 import time
 import traceback
 from collections.abc import Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -245,6 +246,15 @@ def execute_pair(
     repairs: list[str] = []
     try:
         sources = _PairSources(pair, max_megapixels)
+        sources.prefetch(
+            {
+                source
+                for name, node in pipeline.nodes.items()
+                if not plan.cached[name]
+                for source in node.inputs.values()
+                if source in registry.PAIR_SOURCES
+            }
+        )
         for attempt in range(_REPAIR_ATTEMPTS + 1):
             try:
                 entries = _run_nodes(plan, pipeline, cache, sources, manifest["nodes"])
@@ -322,15 +332,27 @@ class _PairSources:
     def pixels(self, side: str) -> Any:
         return self._read(side).pixels
 
+    def prefetch(self, sides: set[str]) -> None:
+        """Decode ``sides`` now, both at once when both are needed (decoding releases the
+        GIL): the first node that needs the pair then finds it ready."""
+        if len(sides) < 2:
+            return
+        with ThreadPoolExecutor(len(sides)) as threads:
+            decoded = list(threads.map(self._decode, sorted(sides)))  # base first: its error
+        self._images.update(zip(sorted(sides), decoded, strict=True))
+        self._check_sizes()
+
     def _read(self, side: str) -> ImageFile:
         if side not in self._images:
-            path = getattr(self.pair, side)
-            image = read_image(path, self.max_megapixels)
-            pixels = upright(_as_rgb(image.pixels), image.orientation)
-            self._images[side] = ImageFile(pixels, image.attributes, image.attribute_types)
+            self._images[side] = self._decode(side)
             if len(self._images) == 2:
                 self._check_sizes()
         return self._images[side]
+
+    def _decode(self, side: str) -> ImageFile:
+        image = read_image(getattr(self.pair, side), self.max_megapixels)
+        pixels = upright(_as_rgb(image.pixels), image.orientation)
+        return ImageFile(pixels, image.attributes, image.attribute_types)
 
     def _check_sizes(self) -> None:
         base, match = (self._images[side].pixels.shape[:2] for side in ("base", "match"))
