@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 
 PREVIEW_MAX_SIDE = 960
+_BLOCK_ROWS = 256  # rows converted at a time by _to_uint8
 
 
 def full_scale(dtype: np.dtype) -> float:
@@ -22,20 +23,40 @@ def to_gray8(image: np.ndarray) -> np.ndarray:
     return np.clip(gray * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
+def percentiles_u8(levels: np.ndarray, percents: list[float]) -> np.ndarray:
+    """``np.percentile(levels, percents)`` (linear interpolation) of a uint8 image, from its
+    histogram: exact, and without sorting millions of pixels.
+
+    The k-th smallest level is the first whose cumulative count exceeds k; between the two
+    ranks around (n - 1) p / 100, numpy's own interpolation formula, from the nearer side.
+    """
+    cumulative = np.cumsum(np.bincount(levels.ravel(), minlength=256))
+    rank = (levels.size - 1) * (np.asarray(percents, np.float64) / 100)
+    below = np.floor(rank)
+    fraction = rank - below
+    low = np.searchsorted(cumulative, below, side="right")
+    high = np.searchsorted(cumulative, np.minimum(below + 1, levels.size - 1), side="right")
+    span = high - low
+    return np.where(fraction < 0.5, low + span * fraction, high - span * (1 - fraction))
+
+
 def stretch_contrast(
     gray: np.ndarray, low_percent: float, high_percent: float, levels_of: np.ndarray | None = None
 ) -> np.ndarray:
-    """Map the ``low``-``high`` percentile range of a dark night image linearly onto 0-255, so
-    FAST's fixed threshold sees the same contrast as in a daylight image.
+    """Map the ``low``-``high`` percentile range of a dark night uint8 image linearly onto
+    0-255, so FAST's fixed threshold sees the same contrast as in a daylight image.
 
     With ``levels_of``, the percentiles are that image's: matching a pair assumes both views
     go through one map, and a black border in one of them must not change its stretch.
     """
-    low, high = np.percentile(gray if levels_of is None else levels_of, [low_percent, high_percent])
+    low, high = percentiles_u8(
+        gray if levels_of is None else levels_of, [low_percent, high_percent]
+    )
     if high - low < 1:
         return gray
-    scaled = (gray.astype(np.float32) - low) * (255.0 / (high - low))
-    return np.clip(scaled + 0.5, 0, 255).astype(np.uint8)
+    # Computed once per level and looked up: per pixel, the same numbers.
+    scaled = (np.arange(256, dtype=np.float32) - low) * (255.0 / (high - low))
+    return cv2.LUT(gray, np.clip(scaled + 0.5, 0, 255).astype(np.uint8))
 
 
 def to_unit(image: np.ndarray) -> np.ndarray:
@@ -43,19 +64,32 @@ def to_unit(image: np.ndarray) -> np.ndarray:
     return image.astype(np.float32) / np.float32(full_scale(image.dtype))
 
 
+def _to_uint8(image: np.ndarray) -> np.ndarray:
+    """uint8 of an image of any pixel type, full scale at 255, rounded. A block of rows at a
+    time: a float copy of a whole 24 MP photo would cost more than the arithmetic."""
+    result = np.empty(image.shape, np.uint8)
+    for top in range(0, len(image), _BLOCK_ROWS):
+        unit = to_unit(image[top : top + _BLOCK_ROWS])
+        result[top : top + _BLOCK_ROWS] = np.clip(unit * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return result
+
+
 def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarray:
     """(h, w, 3) uint8 picture no larger than ``max_side`` for a person to look at.
 
     Always a new array: previews are drawn on, and a stage never changes its inputs.
     """
-    if image.ndim == 2:
-        image = image[:, :, np.newaxis].repeat(3, axis=2)
-    if image.dtype != np.uint8:
-        image = np.clip(to_unit(image) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    is_gray = image.ndim == 2  # repeated to RGB last: the resize treats each channel on its own
+    if image.dtype == np.uint16:  # each level converted once and looked up: the same numbers
+        image = _to_uint8(np.arange(65536, dtype=np.uint16))[image]
+    elif image.dtype != np.uint8:
+        image = _to_uint8(image)
     scale = min(1.0, max_side / max(image.shape[:2]))
     if scale < 1.0:
         size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
         image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    if is_gray:
+        return image[:, :, np.newaxis].repeat(3, axis=2)
     return image.copy()
 
 

@@ -27,19 +27,21 @@ def rgb_to_hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def most_saturated_nearby(
-    image_unit: np.ndarray, x: float, y: float, radius_px: float
+    image: np.ndarray, x: float, y: float, radius_px: float
 ) -> tuple[float, float, int, int]:
-    """Eq. (8): (H, S, column, row) of the most saturated pixel within ``radius_px`` of (x, y).
+    """Eq. (8): (H, S, column, row) of the most saturated pixel within ``radius_px`` of (x, y)
+    in an RGB image of any pixel type.
 
-    Ties in saturation go to the brighter pixel, so dark noise never beats the glow.
+    Ties in saturation go to the brighter pixel, so dark noise never beats the glow. Only the
+    window around the disc is brought to [0, 1], never the whole photo.
     """
-    height, width = image_unit.shape[:2]
+    height, width = image.shape[:2]
     reach = int(np.ceil(radius_px))
     top, bottom = max(0, int(y) - reach), min(height, int(y) + reach + 2)
     left, right = max(0, int(x) - reach), min(width, int(x) + reach + 2)
     rows, cols = np.mgrid[top:bottom, left:right]
     inside = (cols - x) ** 2 + (rows - y) ** 2 <= radius_px**2
-    hue, saturation, value = rgb_to_hsv(image_unit[top:bottom, left:right])
+    hue, saturation, value = rgb_to_hsv(to_unit(image[top:bottom, left:right]))
     candidates = np.flatnonzero(inside)
     best = candidates[np.lexsort((value.ravel()[candidates], saturation.ravel()[candidates]))[-1]]
     return (
@@ -53,12 +55,11 @@ def most_saturated_nearby(
 @implementation("color", "paper", outputs={"records": "table"})
 def paper(base: np.ndarray, highlights: Mapping, *, neighbourhood_factor: float = 1.5) -> dict:
     """Per highlight: hue_deg and saturation from the disc of radius 1.5 * R_S (Eq. 8)."""
-    image_unit = to_unit(base)
     records = []
     for highlight in highlights["records"]:
         radius = neighbourhood_factor * highlight["radius_px"]
         hue, saturation, column, row = most_saturated_nearby(
-            image_unit, highlight["x"], highlight["y"], radius
+            base, highlight["x"], highlight["y"], radius
         )
         records.append({"hue_deg": hue, "saturation": saturation, "color_from": [column, row]})
     return {"records": records}

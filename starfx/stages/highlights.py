@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -16,7 +18,14 @@ def overexposed_mask(image: np.ndarray, clip_level: float) -> np.ndarray:
     highlights at 250-254 rather than 255: ``clip_level`` 250 / 255 = 0.98 counts them.
     """
     threshold = clip_level * full_scale(image.dtype)
-    return np.all(image >= threshold, axis=2)
+    if np.issubdtype(image.dtype, np.integer):
+        # An integer reaches the threshold when it reaches its ceiling.
+        low, high = math.ceil(threshold), np.iinfo(image.dtype).max
+    else:
+        # A float image meets the threshold in its own precision, as numpy compares them.
+        low, high = float(image.dtype.type(threshold)), np.inf
+    channels = image.shape[2]
+    return cv2.inRange(image, (low,) * channels, (high,) * channels) > 0
 
 
 def circumradius(points_xy: np.ndarray) -> float:
@@ -32,24 +41,39 @@ def overexposed_regions(mask: np.ndarray) -> tuple[np.ndarray, list[dict]]:
 
     A record's centroid is Eq. (6), (mu_10 / mu_00, mu_01 / mu_00), in pixel coordinates; its
     aspect is lambda_S, the longer over the shorter side of its bounding box.
+
+    No region crosses a row without overexposed pixels, so each run of rows with some is
+    labelled on its own and the dark rows of a night photo cost nothing. Labels (numbered in
+    raster order), boxes and centroids are those of labelling the whole mask at once.
     """
-    count, labels, stats, centroids = cv2.connectedComponentsWithStats(
-        mask.astype(np.uint8), connectivity=4, ltype=cv2.CV_32S
-    )
+    labels = np.zeros(mask.shape, np.int32)
     records = []
-    for label in range(1, count):
-        left, top, width, height, area = (int(v) for v in stats[label])
-        records.append(
-            {
-                "label": label,
-                "x": float(centroids[label][0]),
-                "y": float(centroids[label][1]),
-                "area_px": area,
-                "bbox": [left, top, width, height],
-                "aspect": max(width, height) / min(width, height),
-            }
+    occupied = np.concatenate([[0], mask.any(axis=1), [0]])
+    for top, bottom in np.flatnonzero(np.diff(occupied)).reshape(-1, 2).tolist():
+        count, band_labels, stats, centroids = cv2.connectedComponentsWithStats(
+            mask[top:bottom].astype(np.uint8), connectivity=4, ltype=cv2.CV_32S
         )
+        offset = len(records)
+        np.add(band_labels, offset, out=labels[top:bottom], where=band_labels > 0)
+        for label in range(1, count):
+            left, band_top, width, height, area = (int(v) for v in stats[label])
+            records.append(
+                {
+                    "label": offset + label,
+                    "x": float(centroids[label][0]),
+                    "y": _moved_mean(float(centroids[label][1]), area, top),
+                    "area_px": area,
+                    "bbox": [left, top + band_top, width, height],
+                    "aspect": max(width, height) / min(width, height),
+                }
+            )
     return labels, records
+
+
+def _moved_mean(mean: float, count: int, shift: int) -> float:
+    """``mean`` of ``count`` integers, each moved by ``shift``, rounded as OpenCV rounds it:
+    once, the exact integer sum over the count."""
+    return (round(mean * count) + shift * count) / count
 
 
 def region_circumradius(labels: np.ndarray, record: dict) -> float:

@@ -87,7 +87,7 @@ def ring_disparity(
 
 
 def halo_radius_px(
-    image_unit: np.ndarray,
+    image: np.ndarray,
     x: float,
     y: float,
     core_radius_px: float,
@@ -96,12 +96,13 @@ def halo_radius_px(
 ) -> float:
     """Monocular size of a light: the radius at which its glow's brightness falls below ``level``.
 
-    Brightness is V = max(R, G, B) (Eq. 7) averaged over 1-px rings around (x, y), starting at
-    the core's circumradius; a light that never falls below ``level`` within ``max_radius_px``
-    gets that.
+    Brightness is V = max(R, G, B) (Eq. 7), in units of full scale, averaged over 1-px rings
+    around (x, y), starting at the core's circumradius; a light that never falls below ``level``
+    within ``max_radius_px`` gets that. Only the window of the search is brought to [0, 1].
     """
-    window, distance = _disc_window(image_unit.shape, x, y, max_radius_px)
-    value = image_unit[window].max(axis=2)
+    window, distance = _disc_window(image.shape, x, y, max_radius_px)
+    rgb = to_unit(image[window])
+    value = np.maximum(np.maximum(rgb[:, :, 0], rgb[:, :, 1]), rgb[:, :, 2])  # fast max(axis=2)
     ring_index = np.floor(distance).astype(int).ravel()
     inside = ring_index <= int(max_radius_px)
     sums = np.bincount(ring_index[inside], value.ravel()[inside], minlength=int(max_radius_px) + 1)
@@ -111,6 +112,12 @@ def halo_radius_px(
     start = int(np.floor(core_radius_px))
     below = np.flatnonzero((ring_mean[start:] < level) & (counts[start:] > 0))
     return float(start + below[0]) if len(below) else float(max_radius_px)
+
+
+def known_median(disparity: np.ndarray) -> float | None:
+    """The median of the map's known (finite) disparities; None if it knows none."""
+    known = disparity[np.isfinite(disparity)]
+    return float(np.median(known)) if len(known) else None
 
 
 @implementation("luminance", "paper", outputs={"records": "table"})
@@ -141,29 +148,32 @@ def paper(
     """
     disparity = filtering["disparity"]
     width = disparity.shape[1]
-    known = disparity[np.isfinite(disparity)]
-    map_median = float(np.median(known)) if len(known) else None
-    image_unit = to_unit(base) if map_median is None else None
-    records = []
-    for highlight, colour in zip(highlights["records"], color["records"], strict=True):
-        x, y, radius = highlight["x"], highlight["y"], highlight["radius_px"]
-        sampled = ring_disparity(
+    sampled_per_highlight = [
+        ring_disparity(
             disparity,
-            x,
-            y,
-            ring_inner_factor * radius,
-            ring_outer_factor * radius,
+            h["x"],
+            h["y"],
+            ring_inner_factor * h["radius_px"],
+            ring_outer_factor * h["radius_px"],
             ring_percentile,
         )
+        for h in highlights["records"]
+    ]
+    # The map's median only when a ring knows nothing: over a 24 MP map it costs more than
+    # every ring together.
+    map_median = known_median(disparity) if any(s is None for s in sampled_per_highlight) else None
+    records = []
+    for highlight, colour, sampled in zip(
+        highlights["records"], color["records"], sampled_per_highlight, strict=True
+    ):
+        x, y, radius = highlight["x"], highlight["y"], highlight["radius_px"]
         record = {"disparity": sampled, "depth_fallback": sampled is None}
         if sampled is not None:
             used, record["depth_source"] = sampled, "ring"
         elif map_median is not None:
             used, record["depth_source"] = map_median, "map median"
         else:
-            halo = halo_radius_px(
-                image_unit, x, y, radius, halo_level, halo_max_radius_fraction * width
-            )
+            halo = halo_radius_px(base, x, y, radius, halo_level, halo_max_radius_fraction * width)
             used = monocular_disparity_per_halo_px * halo
             record.update(depth_source="monocular", halo_radius_px=halo)
         name = color_class(colour["hue_deg"], hue_classes)

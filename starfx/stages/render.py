@@ -12,7 +12,7 @@ overexposes, and encodes back. A texture is gray (N, N) or RGB (N, N, 3) (spectr
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 
 import cv2
 import numpy as np
@@ -74,39 +74,97 @@ def hsv_to_rgb(hue_deg: float, saturation: float, value: float) -> np.ndarray:
     return np.array([red + floor, green + floor, blue + floor], np.float32)
 
 
-def add_star(canvas: np.ndarray, alpha: np.ndarray, x: float, y: float, rgb: np.ndarray) -> None:
-    """Eq. (12) in place on a float (H, W, 3) canvas, with sub-pixel placement of the centre.
+def add_star(region: np.ndarray, patch: np.ndarray, rgb: np.ndarray) -> None:
+    """Eq. (12) in place on a window of a float (H, W, 3) canvas: region += alpha * rgb.
 
-    ``alpha`` is (N, N) or (N, N, C); an RGB alpha scales each channel of ``rgb`` on its own.
+    ``patch`` is the star's alpha over the window, (h, w, C); an RGB alpha scales each channel
+    of ``rgb`` on its own.
     """
-    region, patch = _star_window(canvas, alpha, x, y)
-    if region is not None:
-        region += patch * rgb
+    rgb = np.asarray(rgb)
+    # Channel by channel, then interleaved: numpy is slow over a last axis of length 3.
+    channels = patch.shape[2]
+    region += np.stack([patch[:, :, k % channels] * rgb[k] for k in range(3)], axis=2)
 
 
-def _star_window(
-    canvas: np.ndarray, alpha: np.ndarray, x: float, y: float
-) -> tuple[np.ndarray | None, np.ndarray]:
-    """The canvas window under a star centred at (x, y), and the shifted alpha over it, (h, w, C).
-
-    The window is a view: adding to it draws on the canvas. None when the star is off the image.
-    """
+def place_star(alpha: np.ndarray, x: float, y: float) -> tuple[int, int, np.ndarray]:
+    """The (N, N) or (N, N, C) alpha moved to a sub-pixel centre (x, y): the image row and
+    column of its top-left pixel, and the shifted (N + 1, N + 1, C) alpha."""
     if alpha.ndim == 2:
         alpha = alpha[:, :, np.newaxis]
     size = alpha.shape[0]
     column, row = int(np.floor(x)), int(np.floor(y))
     shift = np.float32([[1, 0, x - column], [0, 1, y - row]])
     patch = cv2.warpAffine(alpha, shift, (size + 1, size + 1), flags=cv2.INTER_LINEAR)
-    patch = patch.reshape(size + 1, size + 1, alpha.shape[2])
-    top, left = row - size // 2, column - size // 2
-    height, width = canvas.shape[:2]
-    crop_top, crop_left = max(0, -top), max(0, -left)
-    crop_bottom = min(size + 1, height - top)
-    crop_right = min(size + 1, width - left)
-    if crop_bottom <= crop_top or crop_right <= crop_left:
-        return None, patch
-    region = canvas[top + crop_top : top + crop_bottom, left + crop_left : left + crop_right]
-    return region, patch[crop_top:crop_bottom, crop_left:crop_right]
+    return row - size // 2, column - size // 2, patch.reshape(size + 1, size + 1, alpha.shape[2])
+
+
+# Rows and columns of the canvas decoded at a time: tiles follow the stars' outline closely, and
+# a star of 0.3 times the shorter side still covers only a few dozen of them.
+TILE_SHAPE = (128, 1024)
+
+
+class _TiledCanvas:
+    """An image decoded to a float canvas only where stars land, a tile at a time: decoding a
+    24 MP photo whole, and encoding it back, took most of a render's time.
+
+    ``encoded`` is ``encode(decode(image))`` with the stars added, pixel for pixel what the
+    whole image decoded would give. Outside the tiles it is ``np.maximum(image, 0)``, which is
+    ``encode(decode(v))`` for every pixel v of the types images are read as (uint8, uint16 and
+    float32; tests/test_stage_equivalence.py checks every integer value).
+    """
+
+    def __init__(self, image: np.ndarray, decode: Callable[[np.ndarray], np.ndarray]) -> None:
+        self.image, self.decode = image, decode
+        self.tiles: dict[tuple[int, int], np.ndarray] = {}
+
+    def under(
+        self, top: int, left: int, patch: np.ndarray
+    ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """The canvas under a patch whose top-left pixel is at (top, left), as pairs of a canvas
+        view and the part of the patch over it, one pair per tile the patch covers."""
+        height, width = self.image.shape[:2]
+        tile_rows, tile_cols = TILE_SHAPE
+        bottom, right = top + patch.shape[0], left + patch.shape[1]
+        rows, cols = range(max(0, top), min(bottom, height)), range(max(0, left), min(right, width))
+        if not rows or not cols:
+            return  # off the image
+        for tile_top in range(rows.start // tile_rows * tile_rows, rows.stop, tile_rows):
+            for tile_left in range(cols.start // tile_cols * tile_cols, cols.stop, tile_cols):
+                tile = self._tile(tile_top, tile_left)
+                r0, r1 = max(top, tile_top), min(bottom, tile_top + tile.shape[0])
+                c0, c1 = max(left, tile_left), min(right, tile_left + tile.shape[1])
+                yield (
+                    tile[r0 - tile_top : r1 - tile_top, c0 - tile_left : c1 - tile_left],
+                    patch[r0 - top : r1 - top, c0 - left : c1 - left],
+                )
+
+    def _tile(self, tile_top: int, tile_left: int) -> np.ndarray:
+        """The decoded tile at (tile_top, tile_left), decoded when first asked for."""
+        if (tile_top, tile_left) not in self.tiles:
+            tile_rows, tile_cols = TILE_SHAPE
+            pixels = self.image[tile_top : tile_top + tile_rows, tile_left : tile_left + tile_cols]
+            self.tiles[tile_top, tile_left] = self.decode(pixels)
+        return self.tiles[tile_top, tile_left]
+
+    def encoded(self, encode: Callable[[np.ndarray, np.dtype], np.ndarray]) -> np.ndarray:
+        """The canvas in the image's pixel type."""
+        image = self.image
+        # np.maximum(image, 0); for unsigned pixels a copy, which is several times faster
+        result = image.copy() if image.dtype.kind == "u" else np.maximum(image, 0)
+        for (tile_top, tile_left), tile in self.tiles.items():
+            rows, cols = tile.shape[:2]
+            result[tile_top : tile_top + rows, tile_left : tile_left + cols] = encode(
+                tile, image.dtype
+            )
+        return result
+
+
+def from_unit(canvas: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """The inverse of ``to_unit``: integers rounded and clipped to full scale, floats kept >= 0."""
+    scale = full_scale(dtype)
+    if np.issubdtype(dtype, np.integer):
+        return np.clip(canvas * scale + 0.5, 0, scale).astype(dtype)
+    return np.maximum(canvas, 0).astype(dtype)
 
 
 def render_stars(
@@ -114,14 +172,12 @@ def render_stars(
     alpha: np.ndarray,
     stars: list[tuple[float, float, np.ndarray]],
 ) -> np.ndarray:
-    """The image with every (x, y, rgb) star added, in the image's own pixel type."""
-    canvas = to_unit(image)
+    """The image with every (x, y, rgb) star added by Eq. (12), in the image's own pixel type."""
+    canvas = _TiledCanvas(image, to_unit)
     for x, y, rgb in stars:
-        add_star(canvas, alpha, x, y, rgb)
-    scale = full_scale(image.dtype)
-    if np.issubdtype(image.dtype, np.integer):
-        return np.clip(canvas * scale + 0.5, 0, scale).astype(image.dtype)
-    return np.maximum(canvas, 0).astype(image.dtype)
+        for region, patch in canvas.under(*place_star(alpha, x, y)):
+            add_star(region, patch, rgb)
+    return canvas.encoded(from_unit)
 
 
 def texture_size(image_shape: tuple[int, ...], size_fraction: float) -> int:
@@ -177,19 +233,26 @@ def encode_linear(linear: np.ndarray, dtype: np.dtype) -> np.ndarray:
     return np.maximum(linear, 0).astype(dtype)
 
 
-def add_star_light(
-    canvas: np.ndarray, pattern: np.ndarray, x: float, y: float, rgb: np.ndarray, peak: float
-) -> None:
-    """Add a star's light, ``peak`` * pattern * rgb, in place on a linear (H, W, 3) canvas.
+def add_star_light(region: np.ndarray, patch: np.ndarray, rgb: np.ndarray, peak: float) -> None:
+    """Add a star's light, ``peak`` * pattern * rgb, in place on a window of a linear (H, W, 3)
+    canvas; ``patch`` is the pattern over the window.
 
     ``rgb`` is the light's colour with its largest channel 1. Where the star's own light L
     exceeds full scale, a sensor's channels would all clip: the excess L - 1 spills into every
     channel, L rgb + max(L - 1, 0) (1 - rgb), so the core turns white and the rays keep colour.
     """
-    region, patch = _star_window(canvas, pattern, x, y)
-    if region is not None:
-        light = peak * patch
-        region += light * rgb + np.maximum(light - 1.0, 0.0) * (1.0 - rgb)
+    rgb = np.asarray(rgb)
+    light = peak * patch
+    spill, rest = np.maximum(light - 1.0, 0.0), 1.0 - rgb
+    # Channel by channel, then interleaved, as in add_star.
+    channels = patch.shape[2]
+    region += np.stack(
+        [
+            light[:, :, k % channels] * rgb[k] + spill[:, :, k % channels] * rest[k]
+            for k in range(3)
+        ],
+        axis=2,
+    )
 
 
 def star_scale(luminance: float, reference_luminance: float, exponent: float) -> float:
@@ -237,7 +300,7 @@ def linear(
         raise ConfigError(f"render.sizing must be one of {', '.join(SIZINGS)}, got {sizing!r}")
     full_size = texture_size(base.shape, size_fraction)
     alpha = texture_alpha(texture, full_size)
-    canvas = decode_linear(base)
+    canvas = _TiledCanvas(base, decode_linear)
     decode_colour = srgb_to_linear if np.issubdtype(base.dtype, np.integer) else np.asarray
     for h, c, v in zip(highlights["records"], color["records"], luminance["records"], strict=True):
         rgb = decode_colour(hsv_to_rgb(c["hue_deg"], c["saturation"], 1.0))
@@ -250,6 +313,7 @@ def linear(
             pattern = texture_alpha(alpha, max(3, int(round(scale * full_size)) // 2 * 2 + 1))
             peak = exposure * reference_luminance
         light = diffraction.linear_intensity(pattern, texture_gamma)
-        add_star_light(canvas, light, h["x"], h["y"], rgb, peak)
-    image = encode_linear(canvas, base.dtype)
+        for region, patch in canvas.under(*place_star(light, h["x"], h["y"])):
+            add_star_light(region, patch, rgb, peak)
+    image = canvas.encoded(encode_linear)
     return {"image": image, "preview": to_preview(image)}
