@@ -88,7 +88,7 @@ def test_touching_an_input_recomputes_everything_downstream(demo_run, tmp_path: 
     first = run_starfx("--quiet", str(pair), out=tmp_path / "out", cache=cache)
     assert all(first.cached("street").values()), "same content as the demo: same entries"
     match = read_image(pair / "street_R.png").pixels.copy()
-    match[0, 0] ^= 1  # one pixel of the match image only
+    match[3, 5] ^= 2  # one pixel of the match image only (not the one test_inspect edits)
     write_image(pair / "street_R.png", match)
     second = run_starfx("--quiet", str(pair), out=tmp_path / "out", cache=cache)
     recomputed = {node for node, cached in second.cached("street").items() if not cached}

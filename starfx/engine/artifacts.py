@@ -4,11 +4,11 @@
 |---------|----------------------------------------|---------------------------------------|
 | image   | (H, W, C) uint8 / uint16 / float32     | TIFF for integers, EXR for float      |
 | map     | (H, W) float32, NaN = unknown          | single-channel float32 EXR            |
-| preview | (H, W, 3) uint8, for a person          | PNG                                   |
+| preview | (H, W, 3) uint8, for a person          | TIFF                                  |
 | table   | JSON-able dicts and lists              | JSON                                  |
 | array   | any numpy array                        | .npy                                  |
 
-Images and maps are written uncompressed.
+Images, maps and previews are written uncompressed.
 """
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ import numpy as np
 
 from starfx.engine.imageio import read_image, write_image
 
-# Images and maps are stored uncompressed: zlib would cost more time than some stages take,
-# and saves little on float maps (about 15 %).
+# Images, maps and previews are stored uncompressed: zlib would cost more time than some stages
+# take (a 960 px PNG preview takes 20 ms to write, the TIFF 4 ms), and saves little on float
+# maps (about 15 %). Reports encode what a browser shows.
 _UNCOMPRESSED = {"compression": "none"}
 
 
@@ -37,8 +38,8 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
         path = directory / f"{name}.exr"
         write_image(path, np.asarray(value, dtype=np.float32), _UNCOMPRESSED)
     elif kind == "preview":
-        path = directory / f"{name}.png"
-        write_image(path, np.asarray(value, dtype=np.uint8))
+        path = directory / f"{name}.tif"
+        write_image(path, np.asarray(value, dtype=np.uint8), _UNCOMPRESSED)
     elif kind == "table":
         path = directory / f"{name}.json"
         path.write_text(json.dumps(to_json(value), indent=1, sort_keys=True))

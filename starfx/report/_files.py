@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -13,10 +12,6 @@ from starfx.engine.imageio import UMASK
 
 def write_text_atomic(path: Path, text: str) -> None:
     _replace_with(path, lambda temporary: temporary.write_text(text, encoding="utf-8"))
-
-
-def copy_atomic(source: Path, target: Path) -> None:
-    _replace_with(target, lambda temporary: shutil.copyfile(source, temporary))
 
 
 def _replace_with(path: Path, write: Callable[[Path], object]) -> None:

@@ -35,7 +35,7 @@ from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
 from starfx.engine.runner import PairPlan, plan_pair, run_pairs, write_run_summary
-from starfx.report._files import copy_atomic, write_text_atomic
+from starfx.report._files import write_text_atomic
 from starfx.report.html import compare_page
 from starfx.report.previews import node_previews
 from starfx.report.sheet import sheet_path, write_contact_sheets
@@ -269,8 +269,8 @@ def _display_image(
 def _copied_previews(
     manifest: dict[str, Any], nodes: list[str], variant: str, out_dir: Path
 ) -> dict[str, list[dict[str, str]]]:
-    """The previews of ``nodes`` copied to ``OUT/previews/PAIR/VARIANT/``, so the page does not
-    depend on the cache folder (which may be cleared, or on another disk)."""
+    """The previews of ``nodes`` copied to ``OUT/previews/PAIR/VARIANT/`` as PNG, so the page
+    does not depend on the cache folder (which may be cleared, or on another disk)."""
     copied: dict[str, list[dict[str, str]]] = {}
     for node in nodes:
         if node not in manifest["nodes"]:
@@ -283,7 +283,7 @@ def _copied_previews(
                 / variant
                 / f"{node}.{preview.artifact}.png"
             )
-            copy_atomic(preview.path, target)
+            write_image(target, preview.pixels())
             copied.setdefault(node, []).append(
                 {
                     "artifact": preview.artifact,
