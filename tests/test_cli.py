@@ -42,9 +42,9 @@ def test_demo_writes_image_manifest_and_run_summary(demo_run):
     assert summary["pipeline"].endswith("default.yaml")
 
 
-def test_filtering_disparity_artifact_is_a_base_frame_float_exr(demo_run, demo_scene):
+def test_filtering_disparity_artifact_is_a_base_frame_float_map(demo_run, demo_scene):
     path = Path(demo_run.manifest()["nodes"]["filtering"]["artifacts"]["disparity"])
-    assert path.suffix == ".exr" and path.is_absolute()
+    assert path.suffix == ".tif" and path.is_absolute()
     raw = read_image(path).pixels
     assert raw.dtype == np.float32 and raw.shape == (*demo_scene.base.shape[:2], 1)
 

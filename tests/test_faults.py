@@ -201,7 +201,7 @@ def test_a_damaged_cache_file_is_reported_and_recomputed_never_used(tmp_path: Pa
         text=True,
     )
     assert verify.returncode == 1
-    assert "disparity.exr does not match its checksum" in verify.stdout
+    assert "disparity.tif does not match its checksum" in verify.stdout
     assert "base_keypoints.npy is missing" in verify.stdout
     second = run_starfx(
         str(pairs),
@@ -213,7 +213,7 @@ def test_a_damaged_cache_file_is_reported_and_recomputed_never_used(tmp_path: Pa
     )
     manifest = second.manifest("street")
     assert manifest["status"] == "ok"
-    assert any("disparity.exr is damaged" in warning for warning in manifest["warnings"])
+    assert any("disparity.tif is damaged" in warning for warning in manifest["warnings"])
     assert not second.cached("street")["filtering"], "recomputed, not used"
     third = run_starfx(
         str(pairs),

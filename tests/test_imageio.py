@@ -40,11 +40,11 @@ def test_artifact_round_trips_exactly(tmp_path: Path, kind, value):
         assert np.array_equal(loaded, value)
 
 
-def test_map_keeps_nan_and_is_single_channel_float_exr(tmp_path: Path):
+def test_map_keeps_nan_and_is_single_channel_float_tiff(tmp_path: Path):
     disparity = np.arange(12 * 17, dtype=np.float32).reshape(12, 17)
     disparity[3, 4] = np.nan
     path = write_artifact(tmp_path, "disparity", "map", disparity)
-    assert path.suffix == ".exr"
+    assert path.suffix == ".tif"
     raw = read_image(path).pixels
     assert raw.shape == (12, 17, 1) and raw.dtype == np.float32
     # A 2-D array handed straight to OpenImageIO comes out scrambled; rows must stay rows.

@@ -3,7 +3,7 @@
 | kind    | value                                  | file                                  |
 |---------|----------------------------------------|---------------------------------------|
 | image   | (H, W, C) uint8 / uint16 / float32     | TIFF for integers, EXR for float      |
-| map     | (H, W) float32, NaN = unknown          | single-channel float32 EXR            |
+| map     | (H, W) float32, NaN = unknown          | single-channel float32 TIFF           |
 | preview | (H, W, 3) uint8, for a person          | TIFF                                  |
 | table   | JSON-able dicts and lists              | JSON                                  |
 | array   | any numpy array                        | .npy                                  |
@@ -24,7 +24,8 @@ from starfx.engine.imageio import read_image, write_image
 
 # Images, maps and previews are stored uncompressed: zlib would cost more time than some stages
 # take (a 960 px PNG preview takes 20 ms to write, the TIFF 4 ms), and saves little on float
-# maps (about 15 %). Reports encode what a browser shows.
+# maps (about 15 %). Maps are float TIFF: OpenImageIO writes a 24 MP one in 0.05 s, an
+# uncompressed EXR in 0.33 s. Reports encode what a browser shows.
 _UNCOMPRESSED = {"compression": "none"}
 
 
@@ -35,7 +36,7 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
         path = directory / f"{name}{'.exr' if value.dtype == np.float32 else '.tif'}"
         write_image(path, value, _UNCOMPRESSED)
     elif kind == "map":
-        path = directory / f"{name}.exr"
+        path = directory / f"{name}.tif"
         write_image(path, np.asarray(value, dtype=np.float32), _UNCOMPRESSED)
     elif kind == "preview":
         path = directory / f"{name}.tif"
