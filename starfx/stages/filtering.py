@@ -217,16 +217,23 @@ def luma(image: np.ndarray) -> np.ndarray:
 
 def filter_at_map_size(
     base: np.ndarray,
-    disparity: np.ndarray,
+    disparity_outputs: Mapping,
     smooth: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    fill: str,
+    fill_smoothness: float,
+    fill_sigma_color: float,
     upsample_radius_px: int,
     upsample_epsilon: float,
 ) -> dict:
-    """The node's outputs: ``smooth(disparity, guide)`` at the disparity map's size (the
-    disparity stage's working size), guided by the base image shrunk to it, then brought to
-    the base image's size by ``guided_upsample``."""
+    """The node's outputs: ``smooth(disparity, guide)`` and its holes ``filled`` at the
+    disparity map's size (the disparity stage's working size), guided by the base image shrunk
+    to it, then brought to the base image's size by ``guided_upsample``."""
+    disparity = disparity_outputs["disparity"]
+    match_left = disparity_outputs["summary"].get("camera_order") == "match-left"
     guide = shrink(base, (disparity.shape[1], disparity.shape[0]))
-    smoothed = smooth(disparity, guide)
+    smoothed = filled(
+        smooth(disparity, guide), guide, fill, fill_smoothness, fill_sigma_color, match_left
+    )
     result = smoothed
     if guide is not base:
         result = guided_upsample(
@@ -257,21 +264,25 @@ def joint_bilateral_node(
     window and ``sigma_space_px`` are full-size px), then guided upsampling; larger = nearer,
     NaN only where nothing is known at all."""
 
-    match_left = disparity["summary"].get("camera_order") == "match-left"
-
     def smooth(known: np.ndarray, guide: np.ndarray) -> np.ndarray:
         scale = known.shape[1] / base.shape[1]
-        smoothed = joint_bilateral(
+        return joint_bilateral(
             known,
             to_unit(guide) * np.float32(255.0),
             max(3, round(diameter_px * scale) | 1),
             sigma_color,
             sigma_space_px * scale,
         )
-        return filled(smoothed, guide, fill, fill_smoothness, fill_sigma_color, match_left)
 
     return filter_at_map_size(
-        base, disparity["disparity"], smooth, upsample_radius_px, upsample_epsilon
+        base,
+        disparity,
+        smooth,
+        fill,
+        fill_smoothness,
+        fill_sigma_color,
+        upsample_radius_px,
+        upsample_epsilon,
     )
 
 
@@ -297,15 +308,20 @@ def wls_node(
     fill's lambda is used as is: holes are filled at least as far as at full size.
     """
 
-    match_left = disparity["summary"].get("camera_order") == "match-left"
-
     def smooth(known: np.ndarray, guide: np.ndarray) -> np.ndarray:
         guide_u8 = np.clip(to_unit(guide) * 255.0 + 0.5, 0, 255).astype(np.uint8)
         working_smoothness = smoothness * (known.shape[1] / base.shape[1]) ** 2
         smoothed = normalized_smoother(known, guide_u8, working_smoothness, sigma_color)
         smoothed[~np.isfinite(known)] = np.nan
-        return filled(smoothed, guide, fill, fill_smoothness, fill_sigma_color, match_left)
+        return smoothed
 
     return filter_at_map_size(
-        base, disparity["disparity"], smooth, upsample_radius_px, upsample_epsilon
+        base,
+        disparity,
+        smooth,
+        fill,
+        fill_smoothness,
+        fill_sigma_color,
+        upsample_radius_px,
+        upsample_epsilon,
     )
