@@ -57,8 +57,12 @@ def search_range(
     if nearest_px is not None:
         high = max(high, nearest_px + COARSE_FACTOR)
     minimum = int(np.floor(low))
-    count = int(np.ceil((high - minimum) / 16.0)) * 16
-    return minimum, int(min(max(count, 16), 16 * max(1, width // 32)))
+    return minimum, int(min(max(disparity_count(minimum, high), 16), 16 * max(1, width // 32)))
+
+
+def disparity_count(minimum: int, highest: float) -> int:
+    """OpenCV's num_disparities reaching from ``minimum`` to ``highest``: a multiple of 16."""
+    return int(np.ceil((highest - minimum) / 16.0)) * 16
 
 
 def make_matcher(
@@ -162,7 +166,7 @@ def coarse_span(
     coarse_valid = cv2.resize(match_valid.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
     minimum = int(np.floor(min(low, 0.0) / COARSE_FACTOR)) - 1
     maximum = max(high, COARSE_RANGE_FRACTION * width) / COARSE_FACTOR
-    count = int(np.ceil((maximum - minimum) / 16.0)) * 16
+    count = disparity_count(minimum, maximum)
     matcher = make_matcher("sgbm", minimum, count, 5, uniqueness, speckle_window=25)
     coarse = checked_disparity(matcher, coarse_base, coarse_match, coarse_valid > 0, 1.0)
     known = coarse[np.isfinite(coarse)]
@@ -233,17 +237,12 @@ def rectified_disparity(
     low, median, high = (scale_x * v for v in summary["match_disparity_px"])
     mirrored = median < 0
     if mirrored:  # match camera on the left: mirror both so the matcher searches positive shifts
-        rectified_base, rectified_match = rectified_base[:, ::-1], rectified_match[:, ::-1]
-        match_valid = match_valid[:, ::-1]
+        rectified_base, rectified_match, match_valid = (
+            np.ascontiguousarray(view[:, ::-1])
+            for view in (rectified_base, rectified_match, match_valid)
+        )
         low, median, high = -high, -median, -low
-    span = coarse_span(
-        np.ascontiguousarray(rectified_base),
-        np.ascontiguousarray(rectified_match),
-        np.ascontiguousarray(match_valid),
-        low,
-        high,
-        uniqueness,
-    )
+    span = coarse_span(rectified_base, rectified_match, match_valid, low, high, uniqueness)
     min_disparity, num_disparities = search_range(
         (low, median, high),
         small_canvas[0],
@@ -255,11 +254,7 @@ def rectified_disparity(
         kind, min_disparity, num_disparities, block_size, uniqueness, speckle_window
     )
     disparity = checked_disparity(
-        matcher,
-        np.ascontiguousarray(rectified_base),
-        np.ascontiguousarray(rectified_match),
-        np.ascontiguousarray(match_valid),
-        lr_tolerance_px,
+        matcher, rectified_base, rectified_match, match_valid, lr_tolerance_px
     )
     if mirrored:
         disparity = disparity[:, ::-1]
