@@ -227,10 +227,7 @@ def decode_linear(image: np.ndarray) -> np.ndarray:
 
 def encode_linear(linear: np.ndarray, dtype: np.dtype) -> np.ndarray:
     """The inverse of ``decode_linear``: integers clip at full scale, floats keep the overshoot."""
-    if np.issubdtype(dtype, np.integer):
-        scale = full_scale(dtype)
-        return np.clip(linear_to_srgb(linear) * scale + 0.5, 0, scale).astype(dtype)
-    return np.maximum(linear, 0).astype(dtype)
+    return from_unit(linear_to_srgb(linear) if np.issubdtype(dtype, np.integer) else linear, dtype)
 
 
 def add_star_light(region: np.ndarray, patch: np.ndarray, rgb: np.ndarray, peak: float) -> None:
