@@ -34,12 +34,17 @@ class Run:
         return {node: record["cached"] for node, record in self.manifest(name)["nodes"].items()}
 
 
+def starfx_run_command(*args: str, out: Path, cache: Path) -> list[str]:
+    """``python -m starfx run ... -o OUT --cache CACHE`` as a command line."""
+    return [sys.executable, "-m", "starfx", "run", *args, "-o", str(out), "--cache", str(cache)]
+
+
 def run_starfx(*args: str, out: Path, cache: Path, env: dict | None = None, cwd=None) -> Run:
-    """``python -m starfx run ... -o OUT --cache CACHE`` in a real subprocess.
+    """``starfx_run_command`` in a real subprocess.
 
     It runs outside the checkout, so it is the installed package that runs.
     """
-    command = [sys.executable, "-m", "starfx", "run", *args, "-o", str(out), "--cache", str(cache)]
+    command = starfx_run_command(*args, out=out, cache=cache)
     environment = {**os.environ, **(env or {})}
     cwd = cwd or Path(out).parent
     done = subprocess.run(command, capture_output=True, text=True, env=environment, cwd=cwd)

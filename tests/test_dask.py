@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import run_starfx
+from conftest import run_starfx, starfx_run_command
 from test_faults import _outputs, _write_pair
 
 DASK = Path(sys.executable).parent / "dask"
@@ -109,22 +109,16 @@ def test_a_dask_run_gives_the_same_outputs_as_loky(cluster, tmp_path: Path):
 def test_a_worker_killed_mid_batch_costs_only_time(cluster, tmp_path: Path):
     address, workers = cluster
     pairs = _shoot(tmp_path, 4)
-    command = [
-        sys.executable,
-        "-m",
-        "starfx",
-        "run",
+    command = starfx_run_command(
         str(pairs),
         "--quiet",
         "--backend",
         "dask",
         "--scheduler",
         address,
-        "-o",
-        str(tmp_path / "out"),
-        "--cache",
-        str(tmp_path / "cache"),
-    ]
+        out=tmp_path / "out",
+        cache=tmp_path / "cache",
+    )
     run = subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not list((tmp_path / "cache" / "entries").glob("*/*/entry.json")):

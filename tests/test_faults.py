@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_starfx
+from conftest import run_starfx, starfx_run_command
 
 from starfx.engine.imageio import read_image, upright, write_image
 from starfx.synthetic import night_scene
@@ -143,20 +143,9 @@ def test_sigkill_at_any_moment_then_rerun_gives_the_same_outputs(tmp_path: Path)
     )
     full_seconds = time.perf_counter() - started
     assert reference.returncode == 0
-    command = [
-        sys.executable,
-        "-m",
-        "starfx",
-        "run",
-        str(pairs),
-        "-j",
-        "1",
-        "--quiet",
-        "-o",
-        str(tmp_path / "out"),
-        "--cache",
-        str(tmp_path / "cache"),
-    ]
+    command = starfx_run_command(
+        str(pairs), "-j", "1", "--quiet", out=tmp_path / "out", cache=tmp_path / "cache"
+    )
     # Kills spread over the run: while computing, while writing cache entries, while writing
     # the results. Each rerun starts from what the killed ones left.
     kills = 0
@@ -232,20 +221,9 @@ def test_two_processes_on_one_cache_compute_each_entry_once(tmp_path: Path):
     for seed in range(2):
         _write_pair(pairs, f"q{seed}", 50 + seed)
     commands = [
-        [
-            sys.executable,
-            "-m",
-            "starfx",
-            "run",
-            str(pairs),
-            "-j",
-            "1",
-            "--quiet",
-            "-o",
-            str(tmp_path / out),
-            "--cache",
-            str(tmp_path / "cache"),
-        ]
+        starfx_run_command(
+            str(pairs), "-j", "1", "--quiet", out=tmp_path / out, cache=tmp_path / "cache"
+        )
         for out in ("one", "two")
     ]
     processes = [subprocess.Popen(command, cwd=tmp_path) for command in commands]
