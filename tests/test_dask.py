@@ -77,14 +77,9 @@ def _shoot(folder: Path, count: int) -> Path:
 def test_a_dask_run_gives_the_same_outputs_as_loky(cluster, tmp_path: Path):
     address, _ = cluster
     pairs = _shoot(tmp_path, 3)
+    on_cluster = ("--backend", "dask", "--scheduler", address)
     on_dask = run_starfx(
-        str(pairs),
-        "--backend",
-        "dask",
-        "--scheduler",
-        address,
-        out=tmp_path / "dask",
-        cache=tmp_path / "dask-cache",
+        str(pairs), *on_cluster, out=tmp_path / "dask", cache=tmp_path / "dask-cache"
     )
     assert on_dask.returncode == 0, on_dask.stderr
     assert "3/3" in on_dask.stderr, "progress comes back from the cluster"
@@ -94,14 +89,7 @@ def test_a_dask_run_gives_the_same_outputs_as_loky(cluster, tmp_path: Path):
     assert local.returncode == 0
     assert _outputs(tmp_path / "dask") == _outputs(tmp_path / "loky")
     rerun = run_starfx(
-        str(pairs),
-        "--quiet",
-        "--backend",
-        "dask",
-        "--scheduler",
-        address,
-        out=tmp_path / "dask",
-        cache=tmp_path / "dask-cache",
+        str(pairs), "--quiet", *on_cluster, out=tmp_path / "dask", cache=tmp_path / "dask-cache"
     )
     assert all(rerun.cached("n0").values()), "cached pairs are not sent to the cluster"
 

@@ -192,26 +192,23 @@ def test_a_damaged_cache_file_is_reported_and_recomputed_never_used(tmp_path: Pa
     assert verify.returncode == 1
     assert "disparity.tif does not match its checksum" in verify.stdout
     assert "base_keypoints.npy is missing" in verify.stdout
-    second = run_starfx(
-        str(pairs),
-        "--quiet",
-        "--set",
-        "luminance.c_intensity=2.0",
-        out=tmp_path / "out",
-        cache=tmp_path / "cache",
-    )
+
+    def run_with_new_luminance():
+        return run_starfx(
+            str(pairs),
+            "--quiet",
+            "--set",
+            "luminance.c_intensity=2.0",
+            out=tmp_path / "out",
+            cache=tmp_path / "cache",
+        )
+
+    second = run_with_new_luminance()
     manifest = second.manifest("street")
     assert manifest["status"] == "ok"
     assert any("disparity.tif is damaged" in warning for warning in manifest["warnings"])
     assert not second.cached("street")["filtering"], "recomputed, not used"
-    third = run_starfx(
-        str(pairs),
-        "--quiet",
-        "--set",
-        "luminance.c_intensity=2.0",
-        out=tmp_path / "out",
-        cache=tmp_path / "cache",
-    )
+    third = run_with_new_luminance()
     assert all(third.cached("street").values()) and third.manifest("street")["warnings"] == []
 
 
