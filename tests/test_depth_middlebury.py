@@ -21,7 +21,8 @@ def filled():
 
 @pytest.fixture(scope="module")
 def unfilled():
-    return load_pipeline("default", ["filtering.fill=none"])
+    """The left-right checked map alone: no fill, no smaller match in its holes."""
+    return load_pipeline("default", ["filtering.fill=none", "disparity.hole_pass_factor=0"])
 
 
 @pytest.mark.parametrize("name", DAYLIGHT)
@@ -40,10 +41,22 @@ def test_trusted_depth_is_accurate_before_filling(unfilled, name):
 
 
 def test_a_pair_darkened_to_night_levels(filled):
-    """Below the daylight targets (Spearman 0.89, bad-2.0 0.42 measured): the open part of
+    """Below the daylight targets (Spearman 0.905, bad-2.0 0.37 measured): the open part of
     the depth issue. This keeps what is reached from sliding back."""
     result = depth.evaluate(CASES["motorcycle night"], filled)
-    assert result.coverage >= 0.97 and result.spearman > 0.87 and result.bad_2 < 0.5, result
+    assert result.coverage >= 0.97 and result.spearman > 0.895 and result.bad_2 < 0.40, result
+
+
+def test_the_smaller_match_fills_night_holes_and_the_result_improves(filled, unfilled):
+    """At night the full-size match loses the floor; the 1/3-size match in its holes brings
+    the unfilled map's coverage up by over a tenth, and the filled map gets better."""
+    night = CASES["motorcycle night"]
+    checked = depth.evaluate(night, unfilled)
+    with_pass = depth.evaluate(night, load_pipeline("default", ["filtering.fill=none"]))
+    assert with_pass.coverage > checked.coverage + 0.1, (checked, with_pass)
+    without = depth.evaluate(night, load_pipeline("default", ["disparity.hole_pass_factor=0"]))
+    result = depth.evaluate(night, filled)
+    assert result.spearman > without.spearman and result.bad_2 < without.bad_2, (without, result)
 
 
 def test_the_match_camera_on_the_left_keeps_larger_equals_nearer(filled):

@@ -62,7 +62,7 @@ def test_inspect_one_node_shows_it_in_full(demo_run):
         assert name in text and path in text
     assert "float32 800x1200" in text, "the map's summary"
     for param, value in record["params"].items():
-        assert any(line.split() == [param, str(value)] for line in text.splitlines())
+        assert any(line.split(None, 1) == [param, str(value)] for line in text.splitlines())
 
 
 def test_explain_names_the_param_changed_with_set(demo_run, tmp_path: Path):

@@ -108,6 +108,36 @@ def test_joint_bilateral_keeps_edges_and_ignores_holes():
     )
 
 
+def test_a_dark_guide_stops_the_fill_at_its_edges_as_a_bright_one_does():
+    """A night photo's levels 0-40 are stretched before the colour sigmas apply: the smooth
+    fill of a hole across an edge of the guide takes each side's value in both."""
+    from starfx.stages.filtering import wls_node
+
+    rng = np.random.default_rng(3)
+    bright = np.full((60, 80, 3), 60.0)
+    bright[:, 40:] = 200
+    bright = np.clip(bright + rng.normal(0, 1, bright.shape), 0, 255).astype(np.uint8)
+    dark = (bright * np.float32(0.15) + 0.5).astype(np.uint8)
+    disparity = np.where(np.arange(80)[None, :] < 40, 10.0, 30.0).repeat(60, 0)
+    disparity[:, 24:56] = np.nan
+    outputs = {"disparity": disparity.astype(np.float32), "summary": {}}
+    for guide in (bright, dark):
+        filled = wls_node(guide, outputs, fill="smooth")["disparity"]
+        assert np.allclose(filled[:, 24:39], 10, atol=0.5), filled[30, 24:56]
+        assert np.allclose(filled[:, 41:56], 30, atol=0.5), filled[30, 24:56]
+
+
+def test_noise_level_reads_the_noise_not_the_picture():
+    from starfx.stages.filtering import noise_level
+
+    rng = np.random.default_rng(4)
+    picture = np.add.outer(np.linspace(20, 200, 300), np.linspace(0, 30, 400))
+    picture[100:200, 150:250] += 25  # an edge: the median leaves it out
+    for sigma in (0.0, 3.0):
+        noisy = np.clip(picture + rng.normal(0, sigma, picture.shape) + 0.5, 0, 255)
+        assert noise_level(noisy.astype(np.uint8)) == pytest.approx(sigma, abs=0.35)
+
+
 # --- highlights, colour, luminance -------------------------------------------------------
 
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 PREVIEW_MAX_SIDE = 960
-_BLOCK_ROWS = 256  # rows converted at a time by _to_uint8
+_BLOCK_ROWS = 256  # rows converted at a time by to_uint8
 
 
 def full_scale(dtype: np.dtype) -> float:
@@ -52,11 +52,16 @@ def stretch_contrast(
     low, high = percentiles_u8(
         gray if levels_of is None else levels_of, [low_percent, high_percent]
     )
+    return stretch_levels(gray, low, high)
+
+
+def stretch_levels(image: np.ndarray, low: float, high: float) -> np.ndarray:
+    """A uint8 image with levels ``low``-``high`` mapped linearly onto 0-255 (clipped)."""
     if high - low < 1:
-        return gray
+        return image
     # Computed once per level and looked up: per pixel, the same numbers.
     scaled = (np.arange(256, dtype=np.float32) - low) * (255.0 / (high - low))
-    return cv2.LUT(gray, np.clip(scaled + 0.5, 0, 255).astype(np.uint8))
+    return cv2.LUT(image, np.clip(scaled + 0.5, 0, 255).astype(np.uint8))
 
 
 def to_unit(image: np.ndarray) -> np.ndarray:
@@ -64,7 +69,7 @@ def to_unit(image: np.ndarray) -> np.ndarray:
     return image.astype(np.float32) / np.float32(full_scale(image.dtype))
 
 
-def _to_uint8(image: np.ndarray) -> np.ndarray:
+def to_uint8(image: np.ndarray) -> np.ndarray:
     """uint8 of an image of any pixel type, full scale at 255, rounded. A block of rows at a
     time: a float copy of a whole 24 MP photo would cost more than the arithmetic."""
     result = np.empty(image.shape, np.uint8)
@@ -81,9 +86,9 @@ def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarra
     """
     is_gray = image.ndim == 2  # repeated to RGB last: the resize treats each channel on its own
     if image.dtype == np.uint16:  # each level converted once and looked up: the same numbers
-        image = _to_uint8(np.arange(65536, dtype=np.uint16))[image]
+        image = to_uint8(np.arange(65536, dtype=np.uint16))[image]
     elif image.dtype != np.uint8:
-        image = _to_uint8(image)
+        image = to_uint8(image)
     scale = min(1.0, max_side / max(image.shape[:2]))
     if scale < 1.0:
         size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))

@@ -20,7 +20,7 @@ pixels; the filtering stage brings the disparity to the base image's size.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -39,6 +39,7 @@ from starfx.stages.features import shrunk_gray8
 FIXED_POINT = 16.0  # OpenCV's matchers return disparities with 4 fractional bits
 COARSE_FACTOR = 4  # the search range's coarse pass matches at this fraction of the size
 COARSE_RANGE_FRACTION = 0.15  # and searches at least this share of the width (the paper's)
+HOLE_PASS_SLACK_PX = 2.0  # a hole takes the smaller match's value this close to its row's
 
 
 def search_range(
@@ -142,6 +143,17 @@ def checked_disparity(
     return np.where(trusted, raw, np.nan).astype(np.float32)
 
 
+def shrunk_pair(
+    base_gray: np.ndarray, match_gray: np.ndarray, match_valid: np.ndarray, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rectified pair (area averaged) and the match view's valid mask at ``size``."""
+    base_small, match_small = (
+        cv2.resize(gray, size, interpolation=cv2.INTER_AREA) for gray in (base_gray, match_gray)
+    )
+    valid = cv2.resize(match_valid.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+    return base_small, match_small, valid
+
+
 def coarse_span(
     base_gray: np.ndarray,
     match_gray: np.ndarray,
@@ -160,20 +172,71 @@ def coarse_span(
     size = (width // COARSE_FACTOR, height // COARSE_FACTOR)
     if min(size) < 32:
         return None
-    coarse_base, coarse_match = (
-        cv2.resize(gray, size, interpolation=cv2.INTER_AREA) for gray in (base_gray, match_gray)
-    )
-    coarse_valid = cv2.resize(match_valid.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+    coarse_base, coarse_match, coarse_valid = shrunk_pair(base_gray, match_gray, match_valid, size)
     minimum = int(np.floor(min(low, 0.0) / COARSE_FACTOR)) - 1
     maximum = max(high, COARSE_RANGE_FRACTION * width) / COARSE_FACTOR
     count = disparity_count(minimum, maximum)
     matcher = make_matcher("sgbm", minimum, count, 5, uniqueness, speckle_window=25)
-    coarse = checked_disparity(matcher, coarse_base, coarse_match, coarse_valid > 0, 1.0)
+    coarse = checked_disparity(matcher, coarse_base, coarse_match, coarse_valid, 1.0)
     known = coarse[np.isfinite(coarse)]
     if known.size < 0.01 * coarse.size:
         return None
     span_low, span_high = np.percentile(known, [1, 99]) * COARSE_FACTOR
     return float(span_low), float(span_high)
+
+
+def row_neighbours(disparity: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every pixel, the nearest known values left and right of it on its row (NaN where
+    there is none) and the length of the run of unknown pixels it lies in (0 when known)."""
+    height, width = disparity.shape
+    columns = np.broadcast_to(np.arange(width), (height, width))
+    known = np.isfinite(disparity)
+    left = np.maximum.accumulate(np.where(known, columns, -1), axis=1)
+    right = np.minimum.accumulate(np.where(known, columns, width)[:, ::-1], axis=1)[:, ::-1]
+    rows = np.arange(height)[:, None]
+    from_left = np.where(left >= 0, disparity[rows, np.clip(left, 0, width - 1)], np.nan)
+    from_right = np.where(right < width, disparity[rows, np.clip(right, 0, width - 1)], np.nan)
+    run = np.where(known, 0, right - left - 1)
+    return from_left, from_right, run
+
+
+def holes_from_smaller(
+    disparity: np.ndarray,
+    base_gray: np.ndarray,
+    match_gray: np.ndarray,
+    match_valid: np.ndarray,
+    search: tuple[int, int],
+    matcher_for: Callable[[int, int], cv2.StereoMatcher],
+    lr_tolerance_px: float,
+    factor: int,
+) -> np.ndarray:
+    """The rectified map with its holes filled from the pair matched at 1 / ``factor`` size.
+
+    Area averaging halves the noise per halving of the size: in a dark, noisy night image the
+    smaller match finds textureless floors and walls that the full one loses. It also fattens
+    near objects by a few pixels and finds stray values in a textureless sky, so a hole takes
+    its value only within ``HOLE_PASS_SLACK_PX`` of the farther of the known values beside it
+    on its row: the surface around the hole continued. An occlusion keeps its hole for the
+    filtering stage's background fill. The pass costs about
+    1 / factor^3 of the full one. ``search`` is the full match's (min_disparity,
+    num_disparities); ``matcher_for(min_disparity, num_disparities)`` makes a matcher.
+    """
+    height, width = disparity.shape
+    size = (width // factor, height // factor)
+    if min(size) < 16 or np.isfinite(disparity).all():
+        return disparity
+    small_base, small_match, small_valid = shrunk_pair(base_gray, match_gray, match_valid, size)
+    minimum = int(np.floor(search[0] / factor))
+    count = max(16, disparity_count(minimum, sum(search) / factor))
+    small = checked_disparity(
+        matcher_for(minimum, count), small_base, small_match, small_valid, lr_tolerance_px
+    )
+    smaller = cv2.resize(small, (width, height), interpolation=cv2.INTER_NEAREST) * factor
+    from_left, from_right, _ = row_neighbours(disparity)
+    farther_beside = np.fmin(from_left, from_right)
+    with np.errstate(invalid="ignore"):
+        takes = np.isnan(disparity) & (np.abs(smaller - farther_beside) <= HOLE_PASS_SLACK_PX)
+    return np.where(takes, smaller, disparity).astype(np.float32)
 
 
 def working_size(size: tuple[int, int], largest_scale: float, max_side_px: int) -> tuple[int, int]:
@@ -211,6 +274,7 @@ def rectified_disparity(
     range_floor_px: int,
     stretch_percentiles: list,
     lr_tolerance_px: float,
+    hole_pass_factor: int,
     small: tuple[int, int],
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """The pair shrunk to ``small`` (width, height), rectified and matched: the rectified map
@@ -250,12 +314,28 @@ def rectified_disparity(
         max(16, round(range_floor_px * scale_x)),
         None if span is None else span[1],
     )
-    matcher = make_matcher(
-        kind, min_disparity, num_disparities, block_size, uniqueness, speckle_window
-    )
+
+    def matcher_for(minimum: int, count: int) -> cv2.StereoMatcher:
+        return make_matcher(kind, minimum, count, block_size, uniqueness, speckle_window)
+
     disparity = checked_disparity(
-        matcher, rectified_base, rectified_match, match_valid, lr_tolerance_px
+        matcher_for(min_disparity, num_disparities),
+        rectified_base,
+        rectified_match,
+        match_valid,
+        lr_tolerance_px,
     )
+    if hole_pass_factor > 1:
+        disparity = holes_from_smaller(
+            disparity,
+            rectified_base,
+            rectified_match,
+            match_valid,
+            (min_disparity, num_disparities),
+            matcher_for,
+            lr_tolerance_px,
+            hole_pass_factor,
+        )
     if mirrored:
         disparity = disparity[:, ::-1]
     rectified = np.ascontiguousarray(disparity / np.float32(scale_x), dtype=np.float32)
@@ -314,11 +394,13 @@ def _register(kind: str, default_block_size: int) -> None:
         range_floor_px: int = 16,
         stretch_percentiles: list = [0.5, 99.5],
         lr_tolerance_px: float = 1.0,
+        hole_pass_factor: int = 3,
         working_scale: float = 1.0,
         working_max_side_px: int = 1024,
     ) -> dict:
         """Disparity of the rectified pair over the range its matches span, with the left-right
-        check (``lr_tolerance_px`` 0 turns it off); all unknown when self-calibration failed.
+        check (``lr_tolerance_px`` 0 turns it off) and its holes looked up in a match at
+        1 / ``hole_pass_factor`` size (0: not); all unknown when self-calibration failed.
 
         The pair is matched at ``working_scale`` of full size, or less so that the longer side
         is at most ``working_max_side_px`` (0: no limit). Both maps stay at that size, in
@@ -342,6 +424,7 @@ def _register(kind: str, default_block_size: int) -> None:
                 range_floor_px,
                 stretch_percentiles,
                 lr_tolerance_px,
+                hole_pass_factor,
                 small,
             )
         )

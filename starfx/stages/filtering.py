@@ -24,11 +24,22 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation
-from starfx.stages._pixels import colorize_disparity, full_scale, to_preview, to_unit
-from starfx.stages.disparity import preview_size
+from starfx.stages._pixels import (
+    colorize_disparity,
+    full_scale,
+    percentiles_u8,
+    stretch_levels,
+    to_gray8,
+    to_preview,
+    to_uint8,
+)
+from starfx.stages.disparity import preview_size, row_neighbours
 from starfx.stages.features import shrink
 
 MIN_WEIGHT = 1e-3  # share of the window's weight that must be known for a filtered value
+NOISE_REFERENCE = 2.0  # guide noise (levels) the colour sigmas hold for; above, they grow
+# Immerkaer's kernel: zero on planes and ramps; on white noise of sigma, a response of 6 sigma.
+NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32) / 6
 OCCLUSION_SLACK = (1.5, 2.0)  # an occlusion is at most this x the disparity step + px long
 MEDIAN_ROWS = 9  # rows of the median a background fill takes
 
@@ -69,21 +80,6 @@ def fast_global_smoother(
         return cv2.ximgproc.fastGlobalSmootherFilter(guide_u8, values, smoothness, sigma_color)
     finally:
         cv2.setNumThreads(threads)
-
-
-def row_neighbours(disparity: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For every pixel, the nearest known values left and right of it on its row (NaN where
-    there is none) and the length of the run of unknown pixels it lies in (0 when known)."""
-    height, width = disparity.shape
-    columns = np.broadcast_to(np.arange(width), (height, width))
-    known = np.isfinite(disparity)
-    left = np.maximum.accumulate(np.where(known, columns, -1), axis=1)
-    right = np.minimum.accumulate(np.where(known, columns, width)[:, ::-1], axis=1)[:, ::-1]
-    rows = np.arange(height)[:, None]
-    from_left = np.where(left >= 0, disparity[rows, np.clip(left, 0, width - 1)], np.nan)
-    from_right = np.where(right < width, disparity[rows, np.clip(right, 0, width - 1)], np.nan)
-    run = np.where(known, 0, right - left - 1)
-    return from_left, from_right, run
 
 
 def fill_occlusions(disparity: np.ndarray, smooth: np.ndarray, match_left: bool) -> np.ndarray:
@@ -149,7 +145,7 @@ def fill_smooth(
 
 def filled(
     disparity: np.ndarray,
-    base: np.ndarray,
+    guide_u8: np.ndarray,
     fill: str,
     smoothness: float,
     fill_sigma_color: float,
@@ -158,7 +154,6 @@ def filled(
     """The map with its holes filled the way ``fill`` (one of ``FILL_CHOICES``) says."""
     if fill == "none":
         return disparity
-    guide_u8 = np.clip(to_unit(base) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     smooth = fill_smooth(disparity, guide_u8, smoothness, fill_sigma_color)
     if fill == "smooth":
         return smooth
@@ -209,6 +204,13 @@ def guided_upsample(
     return result
 
 
+def noise_level(gray: np.ndarray) -> float:
+    """The standard deviation of the noise of a uint8 image, in levels: the median absolute
+    response to ``NOISE_KERNEL`` [Immerkaer 1996] (the median, so edges do not count)."""
+    response = cv2.filter2D(gray.astype(np.float32), -1, NOISE_KERNEL)
+    return 1.4826 * float(np.median(np.abs(response)))
+
+
 def luma(image: np.ndarray) -> np.ndarray:
     """(H, W) float32 luma in [0, 1] of an RGB image of any pixel type."""
     gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
@@ -218,26 +220,45 @@ def luma(image: np.ndarray) -> np.ndarray:
 def filter_at_map_size(
     base: np.ndarray,
     disparity_outputs: Mapping,
-    smooth: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    smooth: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
     fill: str,
     fill_smoothness: float,
     fill_sigma_color: float,
     upsample_radius_px: int,
     upsample_epsilon: float,
+    stretch_percentiles: list,
 ) -> dict:
-    """The node's outputs: ``smooth(disparity, guide)`` and its holes ``filled`` at the
-    disparity map's size (the disparity stage's working size), guided by the base image shrunk
-    to it, then brought to the base image's size by ``guided_upsample``."""
+    """The node's outputs: ``smooth(disparity, guide_u8, sigma_gain)`` and its holes
+    ``filled`` at the disparity map's size (the disparity stage's working size), guided by the
+    base image shrunk to it, then brought to the base image's size by ``guided_upsample``.
+
+    The guide's ``stretch_percentiles`` range is stretched to 0-255, as for the matcher: the
+    colour sigmas are in levels of a full-range image, and a dark night image (levels 0-40)
+    would otherwise show no edge to stop at. Stretching a noisy night image amplifies its
+    noise too, so the colour sigmas are multiplied by ``sigma_gain``, the stretched guide's
+    noise over ``NOISE_REFERENCE`` (at least 1): an edge must stand out of the noise. Guided
+    upsampling is invariant to the stretch but for its epsilon, divided by the squared gain.
+    """
     disparity = disparity_outputs["disparity"]
     match_left = disparity_outputs["summary"].get("camera_order") == "match-left"
     guide = shrink(base, (disparity.shape[1], disparity.shape[0]))
+    gray = to_gray8(guide)
+    low, high = percentiles_u8(gray, stretch_percentiles)
+    guide_u8 = stretch_levels(to_uint8(guide), low, high)
+    sigma_gain = max(1.0, noise_level(stretch_levels(gray, low, high)) / NOISE_REFERENCE)
     smoothed = filled(
-        smooth(disparity, guide), guide, fill, fill_smoothness, fill_sigma_color, match_left
+        smooth(disparity, guide_u8, sigma_gain),
+        guide_u8,
+        fill,
+        fill_smoothness,
+        fill_sigma_color * sigma_gain,
+        match_left,
     )
     result = smoothed
     if guide is not base:
+        gain = 255.0 / max(high - low, 1.0)
         result = guided_upsample(
-            smoothed, luma(guide), luma(base), upsample_radius_px, upsample_epsilon
+            smoothed, luma(guide), luma(base), upsample_radius_px, upsample_epsilon / gain**2
         )
     return {"disparity": result, "preview": to_preview(colorize_disparity(preview_size(smoothed)))}
 
@@ -259,18 +280,19 @@ def joint_bilateral_node(
     fill_sigma_color: float = 8.0,
     upsample_radius_px: int = 1,
     upsample_epsilon: float = 1e-4,
+    stretch_percentiles: list = [0.5, 99.5],
 ) -> dict:
     """The paper's joint bilateral filter, then hole filling, at the disparity's size (the
     window and ``sigma_space_px`` are full-size px), then guided upsampling; larger = nearer,
     NaN only where nothing is known at all."""
 
-    def smooth(known: np.ndarray, guide: np.ndarray) -> np.ndarray:
+    def smooth(known: np.ndarray, guide_u8: np.ndarray, sigma_gain: float) -> np.ndarray:
         scale = known.shape[1] / base.shape[1]
         return joint_bilateral(
             known,
-            to_unit(guide) * np.float32(255.0),
+            guide_u8.astype(np.float32),
             max(3, round(diameter_px * scale) | 1),
-            sigma_color,
+            sigma_color * sigma_gain,
             sigma_space_px * scale,
         )
 
@@ -283,6 +305,7 @@ def joint_bilateral_node(
         fill_sigma_color,
         upsample_radius_px,
         upsample_epsilon,
+        stretch_percentiles,
     )
 
 
@@ -298,6 +321,7 @@ def wls_node(
     fill_sigma_color: float = 8.0,
     upsample_radius_px: int = 1,
     upsample_epsilon: float = 1e-4,
+    stretch_percentiles: list = [0.5, 99.5],
 ) -> dict:
     """Weighted-least-squares smoothing (the fast global smoother of ximgproc, the solver behind
     its DisparityWLSFilter) of the known values, then hole filling, at the disparity's size,
@@ -308,10 +332,11 @@ def wls_node(
     fill's lambda is used as is: holes are filled at least as far as at full size.
     """
 
-    def smooth(known: np.ndarray, guide: np.ndarray) -> np.ndarray:
-        guide_u8 = np.clip(to_unit(guide) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    def smooth(known: np.ndarray, guide_u8: np.ndarray, sigma_gain: float) -> np.ndarray:
         working_smoothness = smoothness * (known.shape[1] / base.shape[1]) ** 2
-        smoothed = normalized_smoother(known, guide_u8, working_smoothness, sigma_color)
+        smoothed = normalized_smoother(
+            known, guide_u8, working_smoothness, sigma_color * sigma_gain
+        )
         smoothed[~np.isfinite(known)] = np.nan
         return smoothed
 
@@ -324,4 +349,5 @@ def wls_node(
         fill_sigma_color,
         upsample_radius_px,
         upsample_epsilon,
+        stretch_percentiles,
     )
