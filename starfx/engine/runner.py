@@ -53,7 +53,9 @@ class PairPlan:
 
 
 def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
-    keys = {"base": file_key(pair.base), "match": file_key(pair.match)}
+    with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
+        base_key, match_key = threads.map(file_key, (pair.base, pair.match))
+    keys = {"base": base_key, "match": match_key}
     for node in pipeline.nodes.values():
         _key_node(node, keys)
     cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
@@ -257,7 +259,7 @@ def execute_pair(
         )
         for attempt in range(_REPAIR_ATTEMPTS + 1):
             try:
-                entries = _run_nodes(plan, pipeline, cache, sources, manifest["nodes"])
+                entries, computed = _run_nodes(plan, pipeline, cache, sources, manifest["nodes"])
                 manifest["highlights"] = _highlight_records(pipeline, entries)
                 manifest["warnings"] = repairs + [
                     f"{name}: {warning}"
@@ -269,9 +271,14 @@ def execute_pair(
                     manifest["warnings"].append(
                         "no star-capable highlight in the base image: the result is unchanged"
                     )
-                final_entry = entries[final_image_node(pipeline)]
+                final = final_image_node(pipeline)
                 manifest["output"] = _write_output(
-                    out_dir, pair, final_entry, sources, previous.get("output")
+                    out_dir,
+                    pair,
+                    entries[final],
+                    computed.get(final, {}).get("image"),
+                    sources,
+                    previous.get("output"),
                 )
                 break
             except DamagedEntry as damaged:
@@ -302,9 +309,15 @@ def _previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
 
 
 def _write_output(
-    out_dir: Path, pair: Pair, entry: Entry, sources: _PairSources, previous: dict | None
+    out_dir: Path,
+    pair: Pair,
+    entry: Entry,
+    image: Any,
+    sources: _PairSources,
+    previous: dict | None,
 ) -> dict:
-    """Write the pair's final image, unless the one there already is this very result."""
+    """Write the pair's final image, unless the one there already is this very result.
+    ``image`` is the entry's image when this run computed it (None: read from the entry)."""
     path = final_image_path(out_dir, pair)
     try:
         unchanged = previous["key"] == entry.key and file_key(path) == previous["sha256"]
@@ -312,7 +325,8 @@ def _write_output(
         unchanged = False
     if not unchanged:
         base = sources.base
-        stored = from_upright(entry.load("image"), base.orientation)
+        image = entry.load("image") if image is None else image
+        stored = from_upright(image, base.orientation)
         write_image(path, stored, base.attributes, base.attribute_types)
     return {"path": str(path), "key": entry.key, "sha256": file_key(path)}
 
@@ -378,7 +392,9 @@ def _run_nodes(
     cache: Cache,
     sources: _PairSources,
     node_records: dict[str, Any],
-) -> dict[str, Entry]:
+) -> tuple[dict[str, Entry], dict[str, dict[str, Any]]]:
+    """Every node's cache entry, computing the missing ones; and the outputs of those, still
+    in memory."""
     entries: dict[str, Entry] = {}
     in_memory: dict[str, dict[str, Any]] = {}
     for name, node in pipeline.nodes.items():
@@ -414,7 +430,7 @@ def _run_nodes(
             "code": node.implementation.code_version,
             "artifacts": entry.artifact_paths,
         }
-    return entries
+    return entries, in_memory
 
 
 def _store(cache: Cache, key: str, node: Node, outputs: dict, seconds: float) -> Entry:
