@@ -82,8 +82,10 @@ def test_occlusion_shaped_holes_take_the_background_and_others_the_smooth_fill()
 
     row = np.array(
         [
-            hole(2)
-            + [7, 5]  # left border strip: the match view does not see it
+            hole(2)  # left border strip: the match view does not see it
+            + [40]  # a stray near match at its edge
+            + [7] * 14
+            + [5]
             + hole(3)
             + [20, 20]  # beside a nearer object (20 vs 5): occluded background
             + hole(2)
@@ -95,9 +97,9 @@ def test_occlusion_shaped_holes_take_the_background_and_others_the_smooth_fill()
     )
     smooth = np.full_like(row, 99.0)
     filled = fill_occlusions(row, smooth, match_left=False)
-    assert filled[0, :2].tolist() == [7, 7]
-    assert filled[0, 4:7].tolist() == [5, 5, 5]
-    assert filled[0, 9:11].tolist() == [99, 99] and (filled[0, 13:21] == 99).all()
+    assert filled[0, :2].tolist() == [7, 7], "the median of the first known values"
+    assert filled[0, 18:21].tolist() == [5, 5, 5]
+    assert filled[0, 23:25].tolist() == [99, 99] and (filled[0, 27:35] == 99).all()
     # With the match camera on the left the occluded strip lies right of the nearer object.
     mirrored = fill_occlusions(row[:, ::-1], smooth, match_left=True)[:, ::-1]
     assert mirrored.tolist() == filled.tolist()

@@ -41,7 +41,7 @@ def test_trusted_depth_is_accurate_before_filling(unfilled, name):
 
 
 def test_a_pair_darkened_to_night_levels(filled):
-    """Below the daylight targets (Spearman 0.905, bad-2.0 0.37 measured): the open part of
+    """Below the daylight targets (Spearman 0.91, bad-2.0 0.38 measured): the open part of
     the depth issue. This keeps what is reached from sliding back."""
     result = depth.evaluate(CASES["motorcycle night"], filled)
     assert result.coverage >= 0.97 and result.spearman > 0.895 and result.bad_2 < 0.40, result

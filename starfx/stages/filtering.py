@@ -42,6 +42,7 @@ NOISE_REFERENCE = 2.0  # guide noise (levels) the colour sigmas hold for; above,
 NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32) / 6
 OCCLUSION_SLACK = (1.5, 2.0)  # an occlusion is at most this x the disparity step + px long
 MEDIAN_ROWS = 9  # rows of the median a background fill takes
+EDGE_VALUES = 15  # the unseen strip at the border continues the median of this many known px
 
 
 def joint_bilateral(
@@ -91,8 +92,9 @@ def fill_occlusions(disparity: np.ndarray, smooth: np.ndarray, match_left: bool)
     unknown pixels whose left neighbour is farther than its right one, and not much longer
     than they differ (``OCCLUSION_SLACK``: the left-right check and the matcher's block widen
     it), takes the left value. The strip at the left border that the match view does not see
-    continues the nearest known value right of it. Both take the median of that value over
-    ``MEDIAN_ROWS`` rows, so that one stray match does not streak along its row. With the match
+    continues the known values right of it: the median of the first ``EDGE_VALUES`` of them,
+    as a stray match often sits right at the strip's edge. Both take the median of that value
+    over ``MEDIAN_ROWS`` rows, so that one stray match does not streak along its row. With the match
     camera on the left, both sides swap. Everything else (textureless areas, a dark road, gaps
     between near parts) takes ``smooth``: a stray far value must not spread along a row.
     """
@@ -102,10 +104,22 @@ def fill_occlusions(disparity: np.ndarray, smooth: np.ndarray, match_left: bool)
     widening, extra_px = OCCLUSION_SLACK
     occluded = (occluder > background) & (run <= widening * (occluder - background) + extra_px)
     unseen = np.isnan(background) & np.isfinite(occluder)
+    edge = np.broadcast_to(first_known_median(disparity, EDGE_VALUES)[:, None], disparity.shape)
     values = smooth.copy()
-    for where, beside in ((occluded, background), (unseen, occluder)):
+    for where, beside in ((occluded, background), (unseen, edge)):
         values[where] = vertical_median_at(beside, where, MEDIAN_ROWS)
     return np.where(np.isfinite(disparity), disparity, values).astype(np.float32)
+
+
+def first_known_median(disparity: np.ndarray, count: int) -> np.ndarray:
+    """Per row, the median of its first ``count`` known values from the left (NaN if none)."""
+    known = np.isfinite(disparity)
+    first = np.where(known & (np.cumsum(known, axis=1) <= count), disparity, np.nan)
+    ordered = np.sort(first, axis=1)  # NaN sorts last
+    taken = np.minimum(known.sum(axis=1), count)
+    rows = np.arange(len(disparity))
+    low, high = (ordered[rows, np.maximum(index, 0)] for index in ((taken - 1) // 2, taken // 2))
+    return np.where(taken > 0, (low + high) / 2, np.nan).astype(np.float32)
 
 
 def vertical_median_at(values: np.ndarray, where: np.ndarray, rows: int) -> np.ndarray:
