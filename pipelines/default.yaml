@@ -32,6 +32,7 @@ nodes:
       uniqueness: 15            # % the best cost must beat the second best by
       lr_tolerance_px: 1.0      # left-right check; 0 turns it off
       hole_pass_factor: 3       # holes looked up in a match at 1/3 size (0: not)
+      colour: auto              # match on rgb, or on luma when the photo is noisy; or rgb, luma
       working_scale: 1.0        # match at this share of full size at most,
       working_max_side_px: 1024 #   and at most this long a side (0: no limit)
   filtering:

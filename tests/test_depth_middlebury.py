@@ -59,6 +59,17 @@ def test_the_smaller_match_fills_night_holes_and_the_result_improves(filled, unf
     assert result.spearman > without.spearman and result.bad_2 < without.bad_2, (without, result)
 
 
+def test_colour_matches_better_by_day_and_auto_takes_luma_on_the_noisy_night(filled):
+    combined = CASES["motorcycle combined"]
+    rgb = depth.evaluate(combined, filled)
+    luma = depth.evaluate(combined, load_pipeline("default", ["disparity.colour=luma"]))
+    assert rgb.bad_2 < luma.bad_2 - 0.02 and rgb.spearman > luma.spearman, (rgb, luma)
+    for name, expected in (("motorcycle combined", "rgb"), ("motorcycle night", "luma")):
+        case = CASES[name]
+        outputs = depth.run_in_memory(filled, case.base, case.match, depth.DEPTH_NODES)
+        assert outputs["disparity"]["summary"]["matched_on"] == expected
+
+
 def test_the_match_camera_on_the_left_keeps_larger_equals_nearer(filled):
     outputs = depth.run_in_memory(
         filled,

@@ -64,6 +64,17 @@ def stretch_levels(image: np.ndarray, low: float, high: float) -> np.ndarray:
     return cv2.LUT(image, np.clip(scaled + 0.5, 0, 255).astype(np.uint8))
 
 
+# Immerkaer's kernel: zero on planes and ramps; on white noise of sigma, a response of 6 sigma.
+NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32) / 6
+
+
+def noise_level(gray: np.ndarray) -> float:
+    """The standard deviation of the noise of a uint8 image, in levels: the median absolute
+    response to ``NOISE_KERNEL`` [Immerkaer 1996] (the median, so edges do not count)."""
+    response = cv2.filter2D(gray.astype(np.float32), -1, NOISE_KERNEL)
+    return 1.4826 * float(np.median(np.abs(response)))
+
+
 def to_unit(image: np.ndarray) -> np.ndarray:
     """float32 copy with full scale mapped to 1.0."""
     return image.astype(np.float32) / np.float32(full_scale(image.dtype))

@@ -30,15 +30,19 @@ from starfx.engine.registry import implementation
 from starfx.stages._pixels import (
     PREVIEW_MAX_SIDE,
     colorize_disparity,
-    stretch_contrast,
+    noise_level,
+    percentiles_u8,
+    stretch_levels,
     to_preview,
+    to_uint8,
 )
 from starfx.stages.calibration import reduce_homography
-from starfx.stages.features import shrunk_gray8
+from starfx.stages.features import shrink, shrunk_gray8
 
 FIXED_POINT = 16.0  # OpenCV's matchers return disparities with 4 fractional bits
 COARSE_FACTOR = 4  # the search range's coarse pass matches at this fraction of the size
 COARSE_RANGE_FRACTION = 0.15  # and searches at least this share of the width (the paper's)
+COLOUR_NOISE_LIMIT = 4.0  # base view noise (levels, stretched) above which luma matches better
 HOLE_PASS_SLACK_PX = 2.0  # a hole takes the smaller match's value this close to its row's
 
 
@@ -99,8 +103,8 @@ def make_matcher(
 
 def checked_disparity(
     matcher: cv2.StereoMatcher,
-    base_gray: np.ndarray,
-    match_gray: np.ndarray,
+    base_view: np.ndarray,
+    match_view: np.ndarray,
     match_valid: np.ndarray,
     lr_tolerance_px: float,
 ) -> np.ndarray:
@@ -111,7 +115,7 @@ def checked_disparity(
     pixel is lost only where its match truly falls outside the match view.
     """
     pad = max(0, matcher.getMinDisparity() + matcher.getNumDisparities())
-    width = base_gray.shape[1]
+    width = base_view.shape[1]
 
     def padded(gray: np.ndarray) -> np.ndarray:
         return cv2.copyMakeBorder(gray, 0, 0, pad, pad, cv2.BORDER_REPLICATE)
@@ -123,10 +127,10 @@ def checked_disparity(
     # The second matcher of the left-right check runs beside the first when OpenCV may use
     # more than one thread (each releases the GIL): about twice as fast on two cores.
     with ThreadPoolExecutor(2 if cv2.getNumThreads() > 1 else 1) as threads:
-        from_base = threads.submit(compute, matcher, base_gray, match_gray)
+        from_base = threads.submit(compute, matcher, base_view, match_view)
         if lr_tolerance_px > 0:
             right = cv2.ximgproc.createRightMatcher(matcher)
-            from_match = threads.submit(compute, right, match_gray, base_gray)
+            from_match = threads.submit(compute, right, match_view, base_view)
         raw = from_base.result()
     # A disparity at either end of the range is where the search stopped, not a match.
     lowest = matcher.getMinDisparity()
@@ -144,19 +148,19 @@ def checked_disparity(
 
 
 def shrunk_pair(
-    base_gray: np.ndarray, match_gray: np.ndarray, match_valid: np.ndarray, size: tuple[int, int]
+    base_view: np.ndarray, match_view: np.ndarray, match_valid: np.ndarray, size: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rectified pair (area averaged) and the match view's valid mask at ``size``."""
     base_small, match_small = (
-        cv2.resize(gray, size, interpolation=cv2.INTER_AREA) for gray in (base_gray, match_gray)
+        cv2.resize(view, size, interpolation=cv2.INTER_AREA) for view in (base_view, match_view)
     )
     valid = cv2.resize(match_valid.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
     return base_small, match_small, valid
 
 
 def coarse_span(
-    base_gray: np.ndarray,
-    match_gray: np.ndarray,
+    base_view: np.ndarray,
+    match_view: np.ndarray,
     match_valid: np.ndarray,
     low: float,
     high: float,
@@ -168,11 +172,11 @@ def coarse_span(
     this lets a near road or wall without features fall inside the fine search. The pass costs
     about 1/64 of the fine one. None when the pair is too small for it or nothing matched.
     """
-    height, width = base_gray.shape
+    height, width = base_view.shape[:2]
     size = (width // COARSE_FACTOR, height // COARSE_FACTOR)
     if min(size) < 32:
         return None
-    coarse_base, coarse_match, coarse_valid = shrunk_pair(base_gray, match_gray, match_valid, size)
+    coarse_base, coarse_match, coarse_valid = shrunk_pair(base_view, match_view, match_valid, size)
     minimum = int(np.floor(min(low, 0.0) / COARSE_FACTOR)) - 1
     maximum = max(high, COARSE_RANGE_FRACTION * width) / COARSE_FACTOR
     count = disparity_count(minimum, maximum)
@@ -202,8 +206,8 @@ def row_neighbours(disparity: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def holes_from_smaller(
     disparity: np.ndarray,
-    base_gray: np.ndarray,
-    match_gray: np.ndarray,
+    base_view: np.ndarray,
+    match_view: np.ndarray,
     match_valid: np.ndarray,
     search: tuple[int, int],
     matcher_for: Callable[[int, int], cv2.StereoMatcher],
@@ -225,7 +229,7 @@ def holes_from_smaller(
     size = (width // factor, height // factor)
     if min(size) < 16 or np.isfinite(disparity).all():
         return disparity
-    small_base, small_match, small_valid = shrunk_pair(base_gray, match_gray, match_valid, size)
+    small_base, small_match, small_valid = shrunk_pair(base_view, match_view, match_valid, size)
     minimum = int(np.floor(search[0] / factor))
     count = max(16, disparity_count(minimum, sum(search) / factor))
     small = checked_disparity(
@@ -262,6 +266,39 @@ def to_base_frame(rectified: np.ndarray, base_h: np.ndarray, size: tuple[int, in
     )
 
 
+def matcher_views(
+    base: np.ndarray,
+    match: np.ndarray,
+    small: tuple[int, int],
+    stretch_percentiles: list,
+    colour: str,
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """The pair at (width, height) ``small`` as the matcher sees it, uint8, and what it holds:
+    ``rgb`` or ``luma``, as ``colour`` says; ``auto`` is RGB unless the base view's noise is
+    over ``COLOUR_NOISE_LIMIT``.
+
+    Colour adds the chroma texture that luma averages away (the motorcycle's worst bad-2.0
+    0.16 -> 0.12), but each channel carries about sqrt(3) x the noise of luma: on the noisy
+    night pair luma alone matches better (bad-2.0 0.38 against 0.43). Shrunk by area
+    averaging before the rectifying warp, so the matcher sees no aliasing; each view's
+    ``stretch_percentiles`` range (of all its channels' values) is stretched to 0-255, as
+    SGM's penalties assume a full intensity range.
+    """
+    if colour == "auto":
+        gray = shrunk_gray8(base, small)
+        stretched = stretch_levels(gray, *percentiles_u8(gray, stretch_percentiles))
+        colour = "luma" if noise_level(stretched) > COLOUR_NOISE_LIMIT else "rgb"
+    views = []
+    for image in (base, match):
+        if colour == "luma":
+            pixels = shrunk_gray8(image, small)
+        else:
+            pixels = shrink(image, small)[:, :, :3]
+            pixels = np.ascontiguousarray(pixels) if pixels.dtype == np.uint8 else to_uint8(pixels)
+        views.append(stretch_levels(pixels, *percentiles_u8(pixels, stretch_percentiles)))
+    return views[0], views[1], colour
+
+
 def rectified_disparity(
     base: np.ndarray,
     match: np.ndarray,
@@ -275,6 +312,7 @@ def rectified_disparity(
     stretch_percentiles: list,
     lr_tolerance_px: float,
     hole_pass_factor: int,
+    colour: str,
     small: tuple[int, int],
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """The pair shrunk to ``small`` (width, height), rectified and matched: the rectified map
@@ -286,16 +324,10 @@ def rectified_disparity(
     small_canvas = (max(16, round(canvas[0] * scale_x)), max(16, round(canvas[1] * scale_y)))
     base_h = reduce_homography(calibration["base_homography"], scale_x, scale_y)
     match_h = reduce_homography(calibration["match_homography"], scale_x, scale_y)
-    # Shrunk by area averaging before the warp, so the matcher sees no aliasing; dark night
-    # images are stretched: SGM's penalties assume a full intensity range.
-    low_percent, high_percent = stretch_percentiles
+    base_view, match_view, colour = matcher_views(base, match, small, stretch_percentiles, colour)
     rectified_base, rectified_match = (
-        cv2.warpPerspective(
-            stretch_contrast(shrunk_gray8(image, small), low_percent, high_percent),
-            h,
-            small_canvas,
-        )
-        for image, h in ((base, base_h), (match, match_h))
+        cv2.warpPerspective(view, h, small_canvas)
+        for view, h in ((base_view, base_h), (match_view, match_h))
     )
     match_valid = cv2.warpPerspective(np.ones(small[::-1], np.uint8), match_h, small_canvas) > 0
     low, median, high = (scale_x * v for v in summary["match_disparity_px"])
@@ -341,6 +373,7 @@ def rectified_disparity(
     rectified = np.ascontiguousarray(disparity / np.float32(scale_x), dtype=np.float32)
     info = {
         "matcher": kind,
+        "matched_on": colour,
         "min_disparity_px": min_disparity / scale_x,
         "num_disparities": num_disparities,
         "working_scale": scale_x,
@@ -380,8 +413,11 @@ def preview_size(disparity: np.ndarray) -> np.ndarray:
     return cv2.resize(disparity, size, interpolation=cv2.INTER_NEAREST)
 
 
+COLOUR_CHOICES = {"colour": ("auto", "rgb", "luma")}
+
+
 def _register(kind: str, default_block_size: int) -> None:
-    @implementation("disparity", kind, outputs=DISPARITY_OUTPUTS)
+    @implementation("disparity", kind, outputs=DISPARITY_OUTPUTS, choices=COLOUR_CHOICES)
     def node(
         base: np.ndarray,
         match: np.ndarray,
@@ -395,6 +431,7 @@ def _register(kind: str, default_block_size: int) -> None:
         stretch_percentiles: list = [0.5, 99.5],
         lr_tolerance_px: float = 1.0,
         hole_pass_factor: int = 3,
+        colour: str = "auto",
         working_scale: float = 1.0,
         working_max_side_px: int = 1024,
     ) -> dict:
@@ -425,6 +462,7 @@ def _register(kind: str, default_block_size: int) -> None:
                 stretch_percentiles,
                 lr_tolerance_px,
                 hole_pass_factor,
+                "luma" if kind == "bm" else colour,
                 small,
             )
         )

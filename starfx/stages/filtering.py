@@ -27,6 +27,7 @@ from starfx.engine.registry import implementation
 from starfx.stages._pixels import (
     colorize_disparity,
     full_scale,
+    noise_level,
     percentiles_u8,
     stretch_levels,
     to_gray8,
@@ -38,8 +39,6 @@ from starfx.stages.features import shrink
 
 MIN_WEIGHT = 1e-3  # share of the window's weight that must be known for a filtered value
 NOISE_REFERENCE = 2.0  # guide noise (levels) the colour sigmas hold for; above, they grow
-# Immerkaer's kernel: zero on planes and ramps; on white noise of sigma, a response of 6 sigma.
-NOISE_KERNEL = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32) / 6
 OCCLUSION_SLACK = (1.5, 2.0)  # an occlusion is at most this x the disparity step + px long
 MEDIAN_ROWS = 9  # rows of the median a background fill takes
 EDGE_VALUES = 15  # the unseen strip at the border continues the median of this many known px
@@ -216,13 +215,6 @@ def guided_upsample(
         unknown = cv2.resize((~known).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
         result[unknown > 0] = np.nan
     return result
-
-
-def noise_level(gray: np.ndarray) -> float:
-    """The standard deviation of the noise of a uint8 image, in levels: the median absolute
-    response to ``NOISE_KERNEL`` [Immerkaer 1996] (the median, so edges do not count)."""
-    response = cv2.filter2D(gray.astype(np.float32), -1, NOISE_KERNEL)
-    return 1.4826 * float(np.median(np.abs(response)))
 
 
 def luma(image: np.ndarray) -> np.ndarray:
