@@ -42,6 +42,14 @@ def test_histogram_percentiles_are_numpys(seed):
         )
 
 
+def test_histogram_counts_stay_exact_past_float32s_integers():
+    """OpenCV counts in float32, which stops at 2^24: a night sky of 18 M black pixels."""
+    levels = np.zeros((4500, 4000), np.uint8)
+    levels[:10] = 200
+    counts = _pixels.histogram_u8(levels)
+    assert counts[0] == 4490 * 4000 and counts[200] == 40_000 and counts.sum() == levels.size
+
+
 @pytest.mark.parametrize("seed", RNG_SEEDS)
 def test_contrast_stretch_by_lookup_table_is_per_pixel(seed):
     rng = np.random.default_rng(seed)

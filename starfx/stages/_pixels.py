@@ -23,6 +23,21 @@ def to_gray8(image: np.ndarray) -> np.ndarray:
     return np.clip(gray * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
+_EXACT_FLOAT_COUNT = 1 << 24  # calcHist counts in float32: exact up to here
+
+
+def histogram_u8(levels: np.ndarray) -> np.ndarray:
+    """int64 counts of the 256 levels of a uint8 array of any shape. OpenCV's histogram is
+    several times faster than ``np.bincount`` (which widens every value to int64 first); it
+    counts in float32, so a block of at most 2^24 values at a time keeps the counts exact."""
+    flat = levels.reshape(-1, 1)
+    counts = np.zeros(256, np.int64)
+    for start in range(0, len(flat), _EXACT_FLOAT_COUNT):
+        block = flat[start : start + _EXACT_FLOAT_COUNT]
+        counts += cv2.calcHist([block], [0], None, [256], [0, 256]).ravel().astype(np.int64)
+    return counts
+
+
 def percentiles_u8(levels: np.ndarray, percents: list[float]) -> np.ndarray:
     """``np.percentile(levels, percents)`` (linear interpolation) of a uint8 image, from its
     histogram: exact, and without sorting millions of pixels.
@@ -30,7 +45,7 @@ def percentiles_u8(levels: np.ndarray, percents: list[float]) -> np.ndarray:
     The k-th smallest level is the first whose cumulative count exceeds k; between the two
     ranks around (n - 1) p / 100, numpy's own interpolation formula, from the nearer side.
     """
-    cumulative = np.cumsum(np.bincount(levels.ravel(), minlength=256))
+    cumulative = np.cumsum(histogram_u8(levels))
     rank = (levels.size - 1) * (np.asarray(percents, np.float64) / 100)
     below = np.floor(rank)
     fraction = rank - below

@@ -193,7 +193,7 @@ def row_neighbours(disparity: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     """For every pixel, the nearest known values left and right of it on its row (NaN where
     there is none) and the length of the run of unknown pixels it lies in (0 when known)."""
     height, width = disparity.shape
-    columns = np.broadcast_to(np.arange(width), (height, width))
+    columns = np.broadcast_to(np.arange(width, dtype=np.int32), (height, width))
     known = np.isfinite(disparity)
     left = np.maximum.accumulate(np.where(known, columns, -1), axis=1)
     right = np.minimum.accumulate(np.where(known, columns, width)[:, ::-1], axis=1)[:, ::-1]
