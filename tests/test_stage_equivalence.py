@@ -133,7 +133,8 @@ def test_regions_labelled_by_bands_of_rows_are_the_whole_masks(seed):
         mask[rng.random(height) < rng.uniform(0, 0.7)] = False  # empty rows between bands
         labels, records = highlights.overexposed_regions(mask)
         expected_labels, expected_records = _regions_reference(mask)
-        assert labels.dtype == np.int32 and np.array_equal(labels, expected_labels)
+        assert labels.dtype == np.min_scalar_type(len(expected_records))
+        assert np.array_equal(labels, expected_labels)
         assert records == expected_records
 
 

@@ -44,7 +44,9 @@ def overexposed_regions(mask: np.ndarray) -> tuple[np.ndarray, list[dict]]:
 
     No region crosses a row without overexposed pixels, so each run of rows with some is
     labelled on its own and the dark rows of a night photo cost nothing. Labels (numbered in
-    raster order), boxes and centroids are those of labelling the whole mask at once.
+    raster order), boxes and centroids are those of labelling the whole mask at once. The
+    labels come in the smallest unsigned type that holds their count: at 24 MP, int32 labels
+    are 96 MB to cache for a few hundred lamps.
     """
     labels = np.zeros(mask.shape, np.int32)
     records = []
@@ -67,7 +69,7 @@ def overexposed_regions(mask: np.ndarray) -> tuple[np.ndarray, list[dict]]:
                     "aspect": max(width, height) / min(width, height),
                 }
             )
-    return labels, records
+    return labels.astype(np.min_scalar_type(len(records))), records
 
 
 def _moved_mean(mean: float, count: int, shift: int) -> float:
