@@ -149,7 +149,7 @@ def write_image(
     os.close(fd)
     try:
         if path.suffix.lower() == ".png" and pixels.dtype != np.float32 and channels in (1, 3):
-            _write_png(temp_name, pixels, spec)
+            _write_png(temp_name, pixels, spec, path)
         else:
             _write_with_oiio(temp_name, pixels, spec, path)
         os.chmod(temp_name, 0o666 & ~UMASK)
@@ -170,7 +170,7 @@ def _write_with_oiio(name: str, pixels: np.ndarray, spec: oiio.ImageSpec, path: 
         image_output.close()
 
 
-def _write_png(name: str, pixels: np.ndarray, spec: oiio.ImageSpec) -> None:
+def _write_png(name: str, pixels: np.ndarray, spec: oiio.ImageSpec, path: Path) -> None:
     """Gray or RGB, 8 or 16-bit ``pixels`` as a PNG whose rows are deflated on all cores.
 
     libpng deflates on one core: at 24 MP that was a third of a cold run. OpenImageIO still
@@ -182,7 +182,7 @@ def _write_png(name: str, pixels: np.ndarray, spec: oiio.ImageSpec) -> None:
     """
     tiny = oiio.ImageSpec(spec)
     tiny.width = tiny.height = tiny.full_width = tiny.full_height = 1
-    _write_with_oiio(name, np.ascontiguousarray(pixels[:1, :1]), tiny, Path(name))
+    _write_with_oiio(name, np.ascontiguousarray(pixels[:1, :1]), tiny, path)
     chunks = _png_chunks(Path(name).read_bytes())
     kinds = [kind for kind, _ in chunks]
     first, last = kinds.index(b"IDAT"), len(kinds) - 1 - kinds[::-1].index(b"IDAT")

@@ -96,8 +96,11 @@ def to_unit(image: np.ndarray) -> np.ndarray:
 
 
 def to_uint8(image: np.ndarray) -> np.ndarray:
-    """uint8 of an image of any pixel type, full scale at 255, rounded. A block of rows at a
-    time: a float copy of a whole 24 MP photo would cost more than the arithmetic."""
+    """uint8 of an image of any pixel type, full scale at 255, rounded (a uint8 image: a copy).
+    A block of rows at a time: a float copy of a whole 24 MP photo would cost more than the
+    arithmetic."""
+    if image.dtype == np.uint8:
+        return image.copy()
     result = np.empty(image.shape, np.uint8)
     for top in range(0, len(image), _BLOCK_ROWS):
         unit = to_unit(image[top : top + _BLOCK_ROWS])

@@ -221,9 +221,9 @@ def holes_from_smaller(
     near objects by a few pixels and finds stray values in a textureless sky, so a hole takes
     its value only within ``HOLE_PASS_SLACK_PX`` of the farther of the known values beside it
     on its row: the surface around the hole continued. An occlusion keeps its hole for the
-    filtering stage's background fill. The pass costs about
-    1 / factor^3 of the full one. ``search`` is the full match's (min_disparity,
-    num_disparities); ``matcher_for(min_disparity, num_disparities)`` makes a matcher.
+    filtering stage's background fill. The pass costs about 1 / factor^3 of the full one.
+    ``search`` is the full match's (min_disparity, num_disparities);
+    ``matcher_for(min_disparity, num_disparities)`` makes a matcher.
     """
     height, width = disparity.shape
     size = (width // factor, height // factor)
@@ -284,19 +284,19 @@ def matcher_views(
     ``stretch_percentiles`` range (of all its channels' values) is stretched to 0-255, as
     SGM's penalties assume a full intensity range.
     """
+
+    def stretched(pixels: np.ndarray) -> np.ndarray:
+        return stretch_levels(pixels, *percentiles_u8(pixels, stretch_percentiles))
+
+    base_luma = stretched(shrunk_gray8(base, small)) if colour != "rgb" else None
     if colour == "auto":
-        gray = shrunk_gray8(base, small)
-        stretched = stretch_levels(gray, *percentiles_u8(gray, stretch_percentiles))
-        colour = "luma" if noise_level(stretched) > COLOUR_NOISE_LIMIT else "rgb"
-    views = []
-    for image in (base, match):
-        if colour == "luma":
-            pixels = shrunk_gray8(image, small)
-        else:
-            pixels = shrink(image, small)[:, :, :3]
-            pixels = np.ascontiguousarray(pixels) if pixels.dtype == np.uint8 else to_uint8(pixels)
-        views.append(stretch_levels(pixels, *percentiles_u8(pixels, stretch_percentiles)))
-    return views[0], views[1], colour
+        colour = "luma" if noise_level(base_luma) > COLOUR_NOISE_LIMIT else "rgb"
+    if colour == "luma":
+        return base_luma, stretched(shrunk_gray8(match, small)), colour
+    base_rgb, match_rgb = (
+        stretched(to_uint8(shrink(image, small)[:, :, :3])) for image in (base, match)
+    )
+    return base_rgb, match_rgb, colour
 
 
 def rectified_disparity(

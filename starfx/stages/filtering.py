@@ -93,9 +93,10 @@ def fill_occlusions(disparity: np.ndarray, smooth: np.ndarray, match_left: bool)
     it), takes the left value. The strip at the left border that the match view does not see
     continues the known values right of it: the median of the first ``EDGE_VALUES`` of them,
     as a stray match often sits right at the strip's edge. Both take the median of that value
-    over ``MEDIAN_ROWS`` rows, so that one stray match does not streak along its row. With the match
-    camera on the left, both sides swap. Everything else (textureless areas, a dark road, gaps
-    between near parts) takes ``smooth``: a stray far value must not spread along a row.
+    over ``MEDIAN_ROWS`` rows, so that one stray match does not streak along its row. With the
+    match camera on the left, both sides swap. Everything else (textureless areas, a dark
+    road, gaps between near parts) takes ``smooth``: a stray far value must not spread along a
+    row.
     """
     if match_left:
         return fill_occlusions(disparity[:, ::-1], smooth[:, ::-1], False)[:, ::-1]
