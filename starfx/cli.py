@@ -19,7 +19,7 @@ from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.resources import shipped_names
-from starfx.engine.runner import plan_pair, run_pairs, write_run_summary
+from starfx.engine.runner import ALL_CORES, plan_pair, run_pairs, write_run_summary
 from starfx.errors import ConfigError, StarfxError
 from starfx.report import compare, graph, inspection
 from starfx.report.sheet import write_contact_sheets
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
     )
-    run.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1, help="parallel pairs")
+    _add_jobs(run)
     run.add_argument(
         "--set",
         dest="overrides",
@@ -118,6 +118,17 @@ def build_parser() -> argparse.ArgumentParser:
     make.add_argument("-o", "--out", type=Path, required=True, help="file to write")
     make.add_argument("--preview", type=Path, help="also write an 8-bit PNG preview here")
     return parser
+
+
+def _add_jobs(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "-j",
+        "--jobs",
+        type=int,
+        default=ALL_CORES,
+        help=f"cores to use, one pair on each (default {ALL_CORES}: all; a single pair uses"
+        " them all)",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -338,9 +349,7 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     comparing.add_argument(
         "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
     )
-    comparing.add_argument(
-        "-j", "--jobs", type=int, default=os.cpu_count() or 1, help="parallel pairs"
-    )
+    _add_jobs(comparing)
     comparing.add_argument("--set", **overrides)
     comparing.add_argument("--quiet", action="store_true", help="no progress bars")
     comparing.add_argument(

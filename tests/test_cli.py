@@ -13,7 +13,10 @@ import numpy as np
 import pytest
 from conftest import PAPER_NODES, copy_demo_pair, run_starfx
 
+from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
+from starfx.engine.pairs import discover_pairs
+from starfx.engine.pipeline import load_pipeline
 
 
 def test_demo_writes_image_manifest_and_run_summary(demo_run):
@@ -70,6 +73,26 @@ def test_render_param_recomputes_only_render(demo_run, tmp_path: Path):
     assert run.returncode == 0, run.stderr
     assert [node for node, cached in run.cached().items() if not cached] == ["render"]
     assert run.manifest()["nodes"]["render"]["params"]["strength"] == 2.5
+
+
+def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
+    """-j 1 keeps a pair on one core; the default -j gives a lone pair every core."""
+    from starfx.engine import runner
+
+    threads = []
+
+    def execute_pair(plan, pipeline, cache_root, out_dir, cv_threads, max_megapixels):
+        threads.append(cv_threads)
+        return {"pair": plan.pair.name}
+
+    monkeypatch.setattr(runner, "execute_pair", execute_pair)
+    pair = discover_pairs([copy_demo_pair(demo_run, tmp_path / "in", "one")]).pairs[0]
+    pipeline = load_pipeline("default", [])
+    cache = Cache(tmp_path / "cache")
+    for jobs in (1, runner.ALL_CORES):
+        plans = [runner.plan_pair(pair, pipeline, cache)]
+        runner.run_pairs(plans, pipeline, cache, tmp_path / "out", jobs, False)
+    assert threads == [1, runner.ALL_CORES]
 
 
 def test_highlight_threshold_recomputes_highlights_and_its_descendants(demo_run, tmp_path: Path):

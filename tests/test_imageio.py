@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -99,12 +100,16 @@ def test_png_rows_deflated_in_pieces_open_in_libpng_and_oiio(tmp_path: Path, cha
     assert read_image(path).attributes["DateTime"] == "2024:01:02 03:04:05"
 
 
-def test_png_bytes_do_not_depend_on_the_number_of_cores(tmp_path: Path, monkeypatch):
+def test_png_bytes_do_not_depend_on_the_number_of_threads(tmp_path: Path):
     pixels = _random((900, 1000, 3), np.uint8)
-    write_image(tmp_path / "all.png", pixels)
-    monkeypatch.setattr("os.cpu_count", lambda: 1)
-    write_image(tmp_path / "one.png", pixels)
-    assert (tmp_path / "all.png").read_bytes() == (tmp_path / "one.png").read_bytes()
+    before = cv2.getNumThreads()  # the engine's core budget, which the PNG writer follows
+    try:
+        for threads in (1, 4):
+            cv2.setNumThreads(threads)
+            write_image(tmp_path / f"{threads}.png", pixels)
+    finally:
+        cv2.setNumThreads(before)
+    assert (tmp_path / "1.png").read_bytes() == (tmp_path / "4.png").read_bytes()
 
 
 def test_adler32_combine_is_the_checksum_of_the_joined_bytes():

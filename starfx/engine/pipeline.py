@@ -80,8 +80,9 @@ def resolve_pipeline(name_or_path: str | Path, relative_to: Path) -> Path:
     raise ConfigError(f"pipeline {text!r}: no such file, and no shipped pipeline of that name")
 
 
-class _LineLoader(yaml.SafeLoader):
-    """Safe YAML that remembers the line of every mapping key and refuses duplicate keys."""
+class _LineLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """Safe YAML (libyaml's parser when PyYAML has it: 10 x faster) that remembers the line
+    of every mapping key and refuses duplicate keys."""
 
 
 class _LinedDict(dict):

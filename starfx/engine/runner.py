@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import OpenImageIO as oiio
 from joblib import Parallel, delayed, parallel_config
 from tqdm import tqdm
 
@@ -36,6 +37,8 @@ from starfx.engine.imageio import (
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.errors import ConfigError, InputError, StarfxError
+
+ALL_CORES = os.cpu_count() or 1  # the default -j
 
 # The stages whose per-highlight records, merged by index, form the manifest's "highlights".
 _RECORD_STAGES = ("highlights", "color", "luminance")
@@ -172,13 +175,14 @@ def _computed(
     if scheduler is not None:
         yield from _on_dask(plans, pipeline, cache, out_dir, max_megapixels, scheduler)
         return
+    # -j N is the run's core budget: up to N pairs at once, each worker's threads (OpenCV's,
+    # the pair's decoding, the PNG deflate) sharing what the pairs leave.
     workers = max(1, min(n_jobs, len(plans)))
+    threads = max(1, min(n_jobs, ALL_CORES) // workers)
     if workers == 1:
         for plan in plans:
-            yield execute_pair(plan, pipeline, cache.root, out_dir, 0, max_megapixels)
+            yield execute_pair(plan, pipeline, cache.root, out_dir, threads, max_megapixels)
         return
-    # OpenCV's own threads share the cores with the other workers.
-    threads = max(1, (os.cpu_count() or 1) // workers)
     yield from Parallel(n_jobs=workers, return_as="generator_unordered")(
         delayed(execute_pair)(p, pipeline, cache.root, out_dir, threads, max_megapixels)
         for p in plans
@@ -222,6 +226,7 @@ def execute_pair(
     """Compute the pair's missing nodes, write its final image and manifest; never raises."""
     if cv_threads:
         cv2.setNumThreads(cv_threads)
+        oiio.attribute("threads", cv_threads)
     pair = plan.pair
     started = time.perf_counter()
     previous = _previous_manifest(out_dir, pair)
@@ -347,9 +352,9 @@ class _PairSources:
         return self._read(side).pixels
 
     def prefetch(self, sides: set[str]) -> None:
-        """Decode ``sides`` now, both at once when both are needed (decoding releases the
-        GIL): the first node that needs the pair then finds it ready."""
-        if len(sides) < 2:
+        """Decode ``sides`` now, both at once when both are needed and the core budget allows
+        (decoding releases the GIL): the first node that needs the pair then finds it ready."""
+        if len(sides) < 2 or cv2.getNumThreads() < 2:
             return
         with ThreadPoolExecutor(len(sides)) as threads:
             decoded = list(threads.map(self._decode, sorted(sides)))  # base first: its error

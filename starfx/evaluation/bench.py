@@ -10,10 +10,11 @@ its peak RSS is that of the largest process, worker processes included.
   brute-force kNN with Eq. 3, RANSAC F, Hartley's rectification, SGBM over 0.15 x width,
   inverse warp, joint bilateral filter of diameter 9), on decoded pixels: no file IO;
 - cold: the default pipeline through the engine (``plan_pair``, ``run_pairs``) into an empty
-  cache and output folder: hashing, decoding, every node, the cache, the result and manifest;
+  cache and output folder, with ``starfx run``'s default ``-j`` (all cores): hashing,
+  decoding, every node, the cache, the result and manifest;
 - cached: the same run again: every node cached, the result already in place;
 - warm: then again with one render param changed (only ``render`` recomputes);
-- batch: ``--batch`` pairs into an empty cache with ``-j 1`` and with ``-j 2``.
+- batch: ``--batch`` pairs into an empty cache with ``-j 1`` (one core) and ``-j 2``.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.runner import plan_pair, run_pairs, write_run_summary
+from starfx.engine.runner import ALL_CORES, plan_pair, run_pairs, write_run_summary
 from starfx.evaluation import add_pipeline_options
 from starfx.synthetic import night_scene
 
@@ -296,7 +297,7 @@ def measure(
                 record(REFERENCE, size, reference_figure, workspace, size)
             folder = f"{size[0]}x{size[1]}-single-{run}"
             for name, changes in ((COLD, []), (CACHED, []), (WARM, [WARM_CHANGE])):
-                args = (workspace, size, 1, folder, 1, overrides + changes)
+                args = (workspace, size, 1, folder, ALL_CORES, overrides + changes)
                 record(name, size, engine_figure, *args)
         for jobs in (1, 2):
             args = (workspace, sizes[0], batch, f"batch-j{jobs}-{run}", jobs, overrides)
