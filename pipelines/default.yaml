@@ -1,7 +1,7 @@
 # The paper's method, stage by stage, with the paper's values as defaults
 # (Sect. 3: features and self-calibrated stereo; Sect. 4: highlights, colour, luminance;
 # Sect. 5: rendering). Every param a node does not list keeps its implementation's default;
-# `starfx list` names the implementations.
+# `starfx list` names the implementations; `starfx list STAGE` gives their params.
 description: Star-effect simulation after the paper, depth-aware star sizes
 nodes:
   features:

@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from starfx import __version__
 from starfx.api import read_manifest
 from starfx.engine import registry
+from starfx.engine.artifacts import to_json
 from starfx.engine.cache import Cache, default_cache_root
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
@@ -76,7 +79,15 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g}: what 2 jobs fit in 24 GB)",
     )
 
-    commands.add_parser("list", help="stages, implementations, shipped pipelines and textures")
+    listing = commands.add_parser(
+        "list", help="stages, implementations, shipped pipelines and textures"
+    )
+    listing.add_argument(
+        "target",
+        nargs="?",
+        metavar="STAGE[/IMPL]",
+        help="also each implementation's inputs, params with their defaults, and outputs",
+    )
     _add_report_commands(commands)
 
     cache = commands.add_parser("cache", help="look after the cache of node outputs")
@@ -135,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command == "list":
-            return _list()
+            return _list(args.target)
         if args.command == "texture":
             return _make_texture(args)
         if args.command == "cache":
@@ -304,12 +315,39 @@ def _cache(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _list() -> int:
+def _list(target: str | None) -> int:
+    if target is not None:
+        stage, _, name = target.partition("/")
+        # An unknown stage has no names; looking up "" in it is the error that lists the known.
+        names = [name] if name else registry.stages().get(stage, [""])
+        for implementation in [registry.lookup(stage, name) for name in names]:
+            _describe(implementation)
+        return EXIT_OK
     for stage, names in registry.stages().items():
         print(f"stage {stage}: {', '.join(names)}")
     print(f"pipelines: {', '.join(shipped_names('pipelines'))}")
     print(f"textures: {', '.join(shipped_names('textures'))}")
     return EXIT_OK
+
+
+def _describe(implementation: registry.Implementation) -> None:
+    """An implementation as a pipeline names it: its inputs, params (YAML values, as in a
+    pipeline file) and outputs."""
+    summary = (inspect.getdoc(implementation.function) or "").split("\n\n")[0]
+    print(f"{implementation.ident}: {' '.join(summary.split())}")
+    print(f"  inputs: {', '.join(implementation.inputs) or '-'}")
+    print("  params:" if implementation.defaults else "  params: -")
+    for param, default in implementation.defaults.items():
+        value = yaml.safe_dump(to_json(default), default_flow_style=True).strip()
+        value = value.removesuffix("\n...").strip()
+        notes = []
+        if param in implementation.choices:
+            notes.append(f"one of {', '.join(map(str, implementation.choices[param]))}")
+        if param in implementation.files:
+            notes.append(f"a file, or a shipped {implementation.files[param][:-1]}")
+        print(f"    {param}: {value}" + (f"  # {'; '.join(notes)}" if notes else ""))
+    outputs = (f"{name} ({kind})" for name, kind in implementation.outputs.items())
+    print(f"  outputs: {', '.join(outputs)}")
 
 
 def _input_pairs(inputs: list[Path], out_dir: Path) -> list[Pair]:

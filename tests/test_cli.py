@@ -263,3 +263,23 @@ def test_an_inline_texture_generator_is_a_cached_node(demo_run, tmp_path: Path):
     bad.write_text(pipeline.read_text().replace("blades: 8", "blades: eight"))
     refused = run_starfx("-p", str(bad), out=tmp_path / "c", cache=cache)
     assert refused.returncode == 2 and "render.texture.blades must be an integer" in refused.stderr
+
+
+def test_list_names_each_implementations_params_with_their_defaults(capsys):
+    from starfx.cli import main
+
+    assert main(["list", "disparity/sgbm"]) == 0
+    described = capsys.readouterr().out
+    assert described.startswith("disparity/sgbm: ")
+    assert "  inputs: base, match, calibration\n" in described
+    assert "    block_size: 5\n" in described
+    assert "    colour: auto  # one of auto, rgb, luma\n" in described
+    assert "    stretch_percentiles: [0.5, 99.5]\n" in described
+    assert main(["list", "render"]) == 0
+    described = capsys.readouterr().out
+    assert "render/eq12: " in described and "render/linear: " in described
+    assert "    texture: aperture-6  # a file, or a shipped texture\n" in described
+    for target, words in (("nosuch", "unknown stage 'nosuch'"), ("render/nope", "'nope'")):
+        assert main(["list", target]) == 2
+        error = capsys.readouterr().err
+        assert words in error and error.count("\n") == 1
