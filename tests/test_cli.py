@@ -81,8 +81,8 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
 
     threads = []
 
-    def execute_pair(plan, pipeline, cache_root, out_dir, cv_threads, max_megapixels):
-        threads.append(cv_threads)
+    def execute_pair(plan, pipeline, cache_root, out_dir, cores, max_megapixels):
+        threads.append(cores)
         return {"pair": plan.pair.name}
 
     monkeypatch.setattr(runner, "execute_pair", execute_pair)

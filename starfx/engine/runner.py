@@ -151,7 +151,7 @@ def run_pairs(
         for plan in plans:
             if plan.complete:
                 manifests[plan.pair.name] = execute_pair(
-                    plan, pipeline, cache.root, out_dir, 0, max_megapixels
+                    plan, pipeline, cache.root, out_dir, min(n_jobs, ALL_CORES), max_megapixels
                 )
                 bar.update()
         for manifest in _computed(
@@ -220,13 +220,16 @@ def execute_pair(
     pipeline: Pipeline,
     cache_root: Path,
     out_dir: Path,
-    cv_threads: int,
+    cores: int,
     max_megapixels: float | None,
 ) -> dict[str, Any]:
-    """Compute the pair's missing nodes, write its final image and manifest; never raises."""
-    if cv_threads:
-        cv2.setNumThreads(cv_threads)
-        oiio.attribute("threads", cv_threads)
+    """Compute the pair's missing nodes, write its final image and manifest; never raises.
+
+    ``cores`` is how many threads OpenCV, OpenImageIO and the engine's own pools may use (0:
+    as they are)."""
+    if cores:
+        cv2.setNumThreads(cores)
+        oiio.attribute("threads", cores)
     pair = plan.pair
     started = time.perf_counter()
     previous = _previous_manifest(out_dir, pair)
