@@ -34,7 +34,7 @@ nodes:
       hole_pass_factor: 3       # holes looked up in a match at 1/3 size (0: not)
       colour: auto              # match on rgb, or on luma when the photo is noisy; or rgb, luma
       working_scale: 1.0        # match at this share of full size at most,
-      working_max_side_px: 1024 #   and at most this long a side (0: no limit)
+      working_max_side_px: 896  #   and at most this long a side (0: no limit)
   filtering:
     stage: filtering
     # Edge-aware weighted-least-squares smoothing guided by the base image; the paper's joint

@@ -374,7 +374,9 @@ def rectified_disparity(
     info = {
         "matcher": kind,
         "matched_on": colour,
+        # The search range in full-size pixels; num_disparities is OpenCV's, at the working size.
         "min_disparity_px": min_disparity / scale_x,
+        "max_disparity_px": (min_disparity + num_disparities) / scale_x,
         "num_disparities": num_disparities,
         "working_scale": scale_x,
         "working_size": {"width": small[0], "height": small[1]},
@@ -433,7 +435,7 @@ def _register(kind: str, default_block_size: int) -> None:
         hole_pass_factor: int = 3,
         colour: str = "auto",
         working_scale: float = 1.0,
-        working_max_side_px: int = 1024,
+        working_max_side_px: int = 896,
     ) -> dict:
         """Disparity of the rectified pair over the range its matches span, with the left-right
         check (``lr_tolerance_px`` 0 turns it off) and its holes looked up in a match at
