@@ -47,10 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("inputs", nargs="*", type=Path, help="folders or images; none: the demo")
     run.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
     run.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
-    run.add_argument(
-        "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
-    )
-    _add_jobs(run)
+    _add_batch_options(run)
     run.add_argument(
         "--set",
         dest="overrides",
@@ -71,12 +68,6 @@ def build_parser() -> argparse.ArgumentParser:
         default=os.environ.get("STARFX_SCHEDULER"),
         metavar="tcp://HOST:PORT",
         help="dask scheduler (else $STARFX_SCHEDULER); cache and -o must be on shared storage",
-    )
-    run.add_argument(
-        "--max-megapixels",
-        type=float,
-        default=DEFAULT_MAX_MEGAPIXELS,
-        help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g}: what 2 jobs fit in 24 GB)",
     )
 
     listing = commands.add_parser(
@@ -131,7 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_jobs(parser: argparse.ArgumentParser) -> None:
+def _add_batch_options(parser: argparse.ArgumentParser) -> None:
+    """The cache, core budget and size limit of a command that runs pairs (run, compare)."""
+    parser.add_argument(
+        "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
+    )
     parser.add_argument(
         "-j",
         "--jobs",
@@ -139,6 +134,12 @@ def _add_jobs(parser: argparse.ArgumentParser) -> None:
         default=ALL_CORES,
         help=f"cores to use, one pair on each (default {ALL_CORES}: all; a single pair uses"
         " them all)",
+    )
+    parser.add_argument(
+        "--max-megapixels",
+        type=float,
+        default=DEFAULT_MAX_MEGAPIXELS,
+        help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g}: what 2 jobs fit in 24 GB)",
     )
 
 
@@ -384,18 +385,9 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     comparing.add_argument(
         "-o", "--out", type=Path, default=Path("starfx-compare"), help="output folder"
     )
-    comparing.add_argument(
-        "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
-    )
-    _add_jobs(comparing)
+    _add_batch_options(comparing)
     comparing.add_argument("--set", **overrides)
     comparing.add_argument("--quiet", action="store_true", help="no progress bars")
-    comparing.add_argument(
-        "--max-megapixels",
-        type=float,
-        default=DEFAULT_MAX_MEGAPIXELS,
-        help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g})",
-    )
 
     inspecting = commands.add_parser(
         "inspect", help="a run's nodes: keys, cache hits, params, artifacts; --explain: why"
