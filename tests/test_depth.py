@@ -177,6 +177,38 @@ def test_two_shots_from_one_spot_have_no_parallax():
     assert "no parallax" in outputs["calibration"]["summary"]["fallback"]
 
 
+def test_a_rectification_that_tears_the_image_is_a_failure_of_self_calibration():
+    """Hartley's homographies on a pair that is nearly rectified can pass the shape test and
+    still spread the matches' disparities far past what Eq. (3) let through (on Oxford 00001,
+    over 543 px of a 1280 px image); the matcher then finds nothing, so it must say so."""
+    scene = night_scene(**SIZE)
+    features = run_in_memory(scene.base, scene.match, ["features"])["features"]
+    match_filter = calibration.MatchFilter(
+        ratio=0.8,
+        cross_x_fraction=0.15,
+        cross_y_fraction=0.01,
+        ransac_threshold_px=1.0,
+        ransac_confidence=0.999,
+        min_inliers=30,
+        min_parallax_px=1.0,
+        pre_align_rows=True,
+        refine_inliers=False,
+    )
+    stretch = np.array([[2.0, 0, -SIZE["width"] / 2], [0, 1, 0], [0, 0, 1]])
+
+    def calibrated(match_h: np.ndarray) -> dict:
+        def rectify(found, size):
+            return np.eye(3), match_h, size
+
+        return calibration.self_calibrate(
+            scene.base, scene.match, features, "test", match_filter, rectify, "fallback"
+        )["summary"]
+
+    assert calibrated(np.eye(3))["fallback"] is None
+    torn = calibrated(stretch)
+    assert not torn["ok"] and "spreads the matches' disparities" in torn["fallback"]
+
+
 def test_row_alignment_recovers_a_known_similarity():
     rng = np.random.default_rng(3)
     base = rng.uniform([0, 0], [1000, 700], size=(200, 2))

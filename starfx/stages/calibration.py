@@ -495,6 +495,15 @@ def self_calibrate(
         low, _, high = outputs["summary"]["match_disparity_px"]
         if high - low < match_filter.min_parallax_px:
             raise InputError(f"the shots show no parallax ({high - low:.2f} px): no depth in them")
+        # Eq. (3) let through matches within +/- T_cross,x; rows made straight by a sane warp
+        # keep them about there. Wider means the warp tore the image (Hartley's homographies on
+        # a pair that is nearly rectified already): no disparity would come out of it.
+        widest = 2 * match_filter.cross_x_fraction * size[0]
+        if high - low > widest:
+            raise InputError(
+                f"rectification spreads the matches' disparities over {high - low:.0f} px, more"
+                f" than the {widest:.0f} px the matches had (degenerate geometry)"
+            )
         return outputs
 
     return with_depth_fallback(calibrate, on_depth_failure, base, match, method)
