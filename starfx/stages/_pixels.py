@@ -56,18 +56,19 @@ def percentiles_u8(levels: np.ndarray, percents: list[float]) -> np.ndarray:
 
 
 def stretch_contrast(
-    gray: np.ndarray, low_percent: float, high_percent: float, levels_of: np.ndarray | None = None
+    image: np.ndarray, low_percent: float, high_percent: float, levels_of: np.ndarray | None = None
 ) -> np.ndarray:
-    """Map the ``low``-``high`` percentile range of a dark night uint8 image linearly onto
-    0-255, so FAST's fixed threshold sees the same contrast as in a daylight image.
+    """Map the ``low``-``high`` percentile range of a dark night uint8 image (gray, or RGB with
+    the percentiles of all its values) linearly onto 0-255, so FAST's fixed threshold and SGM's
+    penalties see the same contrast as in a daylight image.
 
     With ``levels_of``, the percentiles are that image's: matching a pair assumes both views
     go through one map, and a black border in one of them must not change its stretch.
     """
     low, high = percentiles_u8(
-        gray if levels_of is None else levels_of, [low_percent, high_percent]
+        image if levels_of is None else levels_of, [low_percent, high_percent]
     )
-    return stretch_levels(gray, low, high)
+    return stretch_levels(image, low, high)
 
 
 def stretch_levels(image: np.ndarray, low: float, high: float) -> np.ndarray:

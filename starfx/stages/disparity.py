@@ -31,8 +31,7 @@ from starfx.stages._pixels import (
     PREVIEW_MAX_SIDE,
     colorize_disparity,
     noise_level,
-    percentiles_u8,
-    stretch_levels,
+    stretch_contrast,
     to_preview,
     to_uint8,
 )
@@ -285,16 +284,15 @@ def matcher_views(
     SGM's penalties assume a full intensity range.
     """
 
-    def stretched(pixels: np.ndarray) -> np.ndarray:
-        return stretch_levels(pixels, *percentiles_u8(pixels, stretch_percentiles))
-
-    base_luma = stretched(shrunk_gray8(base, small)) if colour != "rgb" else None
+    low, high = stretch_percentiles
+    base_luma = stretch_contrast(shrunk_gray8(base, small), low, high) if colour != "rgb" else None
     if colour == "auto":
         colour = "luma" if noise_level(base_luma) > COLOUR_NOISE_LIMIT else "rgb"
     if colour == "luma":
-        return base_luma, stretched(shrunk_gray8(match, small)), colour
+        return base_luma, stretch_contrast(shrunk_gray8(match, small), low, high), colour
     base_rgb, match_rgb = (
-        stretched(to_uint8(shrink(image, small)[:, :, :3])) for image in (base, match)
+        stretch_contrast(to_uint8(shrink(image, small)[:, :, :3]), low, high)
+        for image in (base, match)
     )
     return base_rgb, match_rgb, colour
 
