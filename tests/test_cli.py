@@ -75,6 +75,53 @@ def test_render_param_recomputes_only_render(demo_run, tmp_path: Path):
     assert run.manifest()["nodes"]["render"]["params"]["strength"] == 2.5
 
 
+def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
+    demo_run, tmp_path: Path, monkeypatch
+):
+    """Rerunning the render does not decode the base image again, and writes the very bytes a
+    run that decodes it writes; a damaged cached copy is decoded afresh; the megapixel limit
+    still holds."""
+    from starfx.engine import runner
+
+    pair = discover_pairs([copy_demo_pair(demo_run, tmp_path / "in", "one")]).pairs[0]
+    decoded: list[str] = []
+    read_file = runner.read_image
+
+    def counting_read(path, *limit):
+        if Path(path).parent == pair.base.parent:  # the pair's images, not the texture
+            decoded.append(Path(path).name)
+        return read_file(path, *limit)
+
+    monkeypatch.setattr(runner, "read_image", counting_read)
+
+    def run(cache: Path, strength: float, max_megapixels: float | None = None) -> dict:
+        decoded.clear()
+        pipeline = load_pipeline("default", [f"render.strength={strength}"])
+        plan = runner.plan_pair(pair, pipeline, Cache(cache))
+        out = tmp_path / f"out-{cache.name}-{strength}"
+        out.mkdir()
+        return runner.execute_pair(plan, pipeline, cache, out, 1, max_megapixels)
+
+    first = run(tmp_path / "warm", 1.5)
+    assert first["status"] == "ok" and sorted(decoded) == ["one_L.png", "one_R.png"]
+    rerun = run(tmp_path / "warm", 2.0)
+    assert rerun["status"] == "ok" and decoded == []
+    fresh = run(tmp_path / "fresh", 2.0)
+    assert fresh["status"] == "ok" and "one_L.png" in decoded
+    assert Path(rerun["output"]["path"]).read_bytes() == Path(fresh["output"]["path"]).read_bytes()
+
+    copy = next(Path(tmp_path / "warm").glob("entries/*/*/pixels.tif"))
+    damaged = bytearray(copy.read_bytes())
+    damaged[-7] ^= 0xFF
+    copy.write_bytes(bytes(damaged))
+    repaired = run(tmp_path / "warm", 2.5)
+    assert repaired["status"] == "ok" and decoded == ["one_L.png"], "damaged copy: decoded"
+    assert run(tmp_path / "warm", 3.0)["status"] == "ok" and decoded == [], "and stored again"
+
+    refused = run(tmp_path / "warm", 3.5, max_megapixels=0.01)
+    assert refused["status"] == "failed" and "--max-megapixels" in refused["error"]
+
+
 def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     """-j 1 keeps a pair on one core; the default -j gives a lone pair every core."""
     from starfx.engine import runner

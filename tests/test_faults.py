@@ -317,11 +317,13 @@ def test_cache_ls_and_gc_least_recently_used_first(tmp_path: Path):
         return subprocess.run(command, capture_output=True, text=True)
 
     listing = starfx_cache("ls")
-    assert listing.returncode == 0 and f"{len(old_keys) + 1} entries" in listing.stdout
+    # The nodes of both runs (the render twice) and the decoded base image both runs read.
+    assert listing.returncode == 0 and f"{len(old_keys) + 2} entries" in listing.stdout
     assert listing.stdout.splitlines()[-2].startswith(new_render[:16]), "most recent last"
+    assert "base (decoded)" in listing.stdout
     entry_sizes = [line.split() for line in listing.stdout.splitlines()[:-1]]
-    assert len(entry_sizes) == len(old_keys) + 1
+    assert len(entry_sizes) == len(old_keys) + 2
     gc = starfx_cache("gc", "--max-size", "1")
-    assert gc.returncode == 0 and "removed 9 entries" in gc.stderr
+    assert gc.returncode == 0 and f"removed {len(old_keys) + 2} entries" in gc.stderr
     assert "0 entries" in starfx_cache("ls").stdout
     assert starfx_cache("gc", "--max-size", "lots").returncode == 2

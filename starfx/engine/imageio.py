@@ -12,7 +12,9 @@ import shutil
 import struct
 import tempfile
 import zlib
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -76,12 +78,11 @@ def from_upright(pixels: np.ndarray, orientation: int) -> np.ndarray:
     return np.ascontiguousarray(_FROM_UPRIGHT[orientation](pixels))
 
 
-def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
-    """Read any format OpenImageIO knows; 8/16-bit stay integer, everything else becomes float32.
-
-    An image over ``max_megapixels`` is refused before its pixels are decoded, so a photo that
-    would not fit in memory is a clear error and not the kernel's out-of-memory killer.
-    """
+@contextmanager
+def _opened(
+    path: Path, max_megapixels: float | None
+) -> Iterator[tuple[oiio.ImageInput, oiio.ImageSpec]]:
+    """The file opened for reading, its header checked; an ``InputError`` naming it if not."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
@@ -98,18 +99,42 @@ def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
                 f"{path}: {spec.width}x{spec.height} is {megapixels:.0f} megapixels, over the"
                 f" {max_megapixels:g} this run allows (--max-megapixels)"
             )
+        yield image_input, spec
+    finally:
+        image_input.close()
+
+
+def _metadata(spec: oiio.ImageSpec) -> tuple[dict[str, object], dict[str, str]]:
+    return {a.name: a.value for a in spec.extra_attribs}, {
+        a.name: str(a.type) for a in spec.extra_attribs
+    }
+
+
+def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
+    """Read any format OpenImageIO knows; 8/16-bit stay integer, everything else becomes float32.
+
+    An image over ``max_megapixels`` is refused before its pixels are decoded, so a photo that
+    would not fit in memory is a clear error and not the kernel's out-of-memory killer.
+    """
+    with _opened(path, max_megapixels) as (image_input, spec):
         dtype = _NATIVE_DTYPES.get(str(spec.format), np.float32)
         pixels = image_input.read_image(0, 0, 0, spec.nchannels, _TYPEDESCS[np.dtype(dtype)])
         if pixels is None or image_input.has_error:
             raise InputError(f"{path}: image data is damaged ({_last_oiio_error(image_input)})")
-        attributes = {a.name: a.value for a in spec.extra_attribs}
-        attribute_types = {a.name: str(a.type) for a in spec.extra_attribs}
-    finally:
-        image_input.close()
+        attributes, attribute_types = _metadata(spec)
     pixels = np.asarray(pixels, dtype=dtype)
     if pixels.ndim == 2:
         pixels = pixels[:, :, np.newaxis]
     return ImageFile(pixels, attributes, attribute_types)
+
+
+def read_metadata(
+    path: Path, max_megapixels: float | None = None
+) -> tuple[dict[str, object], dict[str, str]]:
+    """The attributes and attribute types ``read_image`` gives, from the header alone, with the
+    same checks."""
+    with _opened(path, max_megapixels) as (_, spec):
+        return _metadata(spec)
 
 
 def write_image(

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 import OpenImageIO as oiio
 from joblib import Parallel, delayed, parallel_config
 from tqdm import tqdm
@@ -29,6 +30,7 @@ from starfx.engine.imageio import (
     ImageFile,
     from_upright,
     read_image,
+    read_metadata,
     remove_orphans,
     temporary_prefix,
     upright,
@@ -39,6 +41,7 @@ from starfx.engine.pipeline import Node, Pipeline
 from starfx.errors import ConfigError, InputError, StarfxError
 
 ALL_CORES = os.cpu_count() or 1  # the default -j
+_DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image
 
 # The stages whose per-highlight records, merged by index, form the manifest's "highlights".
 _RECORD_STAGES = ("highlights", "color", "luminance")
@@ -255,7 +258,7 @@ def execute_pair(
     cache = Cache(cache_root)
     repairs: list[str] = []
     try:
-        sources = _PairSources(pair, max_megapixels)
+        sources = _PairSources(pair, max_megapixels, cache, plan.keys["base"])
         sources.prefetch(
             {
                 source
@@ -340,11 +343,22 @@ def _write_output(
 
 
 class _PairSources:
-    """The pair's two images, decoded on first use as upright 3-channel RGB."""
+    """The pair's two images, decoded on first use as upright 3-channel RGB.
 
-    def __init__(self, pair: Pair, max_megapixels: float | None):
+    The base image's decoded pixels are kept in the cache too (an integer image, as an
+    uncompressed TIFF): every image stage and the render read it, and when only they rerun
+    (a render or highlight param changed) reading that back is about 10 x faster than decoding
+    a PNG or JPEG again. Its metadata is always read from the file. The match image is read
+    only by the depth stages, which cost far more than its decoding, so it is not kept.
+    """
+
+    def __init__(
+        self, pair: Pair, max_megapixels: float | None, cache: Cache, base_key: str
+    ) -> None:
         self.pair = pair
         self.max_megapixels = max_megapixels
+        self.cache = cache
+        self.decoded_base_key = node_key("engine/decode", _DECODER, {}, {"file": base_key})
         self._images: dict[str, ImageFile] = {}
 
     @property
@@ -372,9 +386,27 @@ class _PairSources:
         return self._images[side]
 
     def _decode(self, side: str) -> ImageFile:
-        image = read_image(getattr(self.pair, side), self.max_megapixels)
+        path = getattr(self.pair, side)
+        image = self._base_file() if side == "base" else read_image(path, self.max_megapixels)
         pixels = upright(_as_rgb(image.pixels), image.orientation)
         return ImageFile(pixels, image.attributes, image.attribute_types)
+
+    def _base_file(self) -> ImageFile:
+        """The base image as read from its file, its pixels from the cache when they are there
+        (and stored there when not)."""
+        path, key = self.pair.base, self.decoded_base_key
+        attributes, attribute_types = read_metadata(path, self.max_megapixels)
+        entry = self.cache.get(key)
+        if entry is not None:
+            try:
+                return ImageFile(entry.load("pixels"), attributes, attribute_types)
+            except DamagedEntry:
+                self.cache.discard(key)
+        image = read_image(path, self.max_megapixels)
+        if image.pixels.dtype != np.float32:  # the cache keeps float images as EXR: slow
+            meta = {"node": "base (decoded)", "impl": "engine/decode", "file": str(path)}
+            self.cache.put(key, {"pixels": image.pixels}, {"pixels": "image"}, meta)
+        return image
 
     def _check_sizes(self) -> None:
         base, match = (self._images[side].pixels.shape[:2] for side in ("base", "match"))
