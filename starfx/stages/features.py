@@ -94,8 +94,8 @@ def to_full_size(keypoints: np.ndarray, scale_x: float, scale_y: float) -> np.nd
 def keypoint_preview(image: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
     preview = preview_of(image)
     scale = preview.shape[1] / image.shape[1]
-    for x, y in keypoints[:, :2] * scale:
-        cv2.circle(preview, (round(x), round(y)), 2, (0, 255, 0), 1, cv2.LINE_AA)
+    for x, y in np.rint(keypoints[:, :2] * scale).astype(int).tolist():
+        cv2.circle(preview, (x, y), 2, (0, 255, 0), 1, cv2.LINE_AA)
     return preview
 
 

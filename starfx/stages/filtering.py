@@ -137,11 +137,12 @@ def normalized_smoother(
     disparity: np.ndarray, guide_u8: np.ndarray, smoothness: float, sigma_color: float
 ) -> np.ndarray:
     """The fast global smoother [Min et al. 2014] of the known values as a normalized
-    convolution, FGS(d * valid) / FGS(valid), NaN where almost nothing known reaches."""
+    convolution, FGS(d * valid) / FGS(valid), NaN where almost nothing known reaches. Both are
+    one call on two channels, which shares the guide's weights (the same values as two)."""
     valid = np.isfinite(disparity).astype(np.float32)
     known = np.where(valid > 0, disparity, 0).astype(np.float32)
-    smooth = fast_global_smoother(guide_u8, known, smoothness, sigma_color)
-    weight = fast_global_smoother(guide_u8, valid, smoothness, sigma_color)
+    both = fast_global_smoother(guide_u8, cv2.merge([known, valid]), smoothness, sigma_color)
+    smooth, weight = both[:, :, 0], both[:, :, 1]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(weight > MIN_WEIGHT, smooth / weight, np.nan).astype(np.float32)
 
