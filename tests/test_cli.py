@@ -142,6 +142,26 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     assert threads == [1, runner.ALL_CORES]
 
 
+def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
+    """Each core of the budget is a worker of OpenImageIO's pool (which has one fewer than its
+    ``threads``): with fewer than two it deflates a zip TIFF's strips on one core."""
+    import cv2
+    import OpenImageIO as oiio
+
+    from starfx.engine import runner
+
+    pair = discover_pairs([copy_demo_pair(demo_run, tmp_path / "in", "one")]).pairs[0]
+    pipeline = load_pipeline("default", [])
+    cache = demo_run.out.parent / "cache"
+    (tmp_path / "out").mkdir()
+    for cores, expected in ((1, 1), (2, 3), (4, 5)):
+        plan = runner.plan_pair(pair, pipeline, Cache(cache))
+        runner.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, None)
+        assert (cv2.getNumThreads(), oiio.get_int_attribute("threads")) == (cores, expected)
+    cv2.setNumThreads(runner.ALL_CORES)
+    oiio.attribute("threads", runner.openimageio_threads(runner.ALL_CORES))
+
+
 def test_highlight_threshold_recomputes_highlights_and_its_descendants(demo_run, tmp_path: Path):
     cache = demo_run.out.parent / "cache"
     run = run_starfx(

@@ -218,6 +218,14 @@ def _on_dask(
         )
 
 
+def openimageio_threads(cores: int) -> int:
+    """OpenImageIO's ``threads`` for a budget of ``cores``. Its pool has one worker fewer than
+    ``threads``, the calling thread waiting beside them, and it deflates or inflates a zip
+    TIFF's strips in parallel only with two workers or more: on two cores, ``threads`` 2 wrote
+    a 2400 x 1600 zip TIFF in 0.73 s on one core, 3 in 0.43 s on both (reading: 0.13, 0.07 s)."""
+    return cores + 1 if cores > 1 else 1
+
+
 def execute_pair(
     plan: PairPlan,
     pipeline: Pipeline,
@@ -232,7 +240,7 @@ def execute_pair(
     as they are)."""
     if cores:
         cv2.setNumThreads(cores)
-        oiio.attribute("threads", cores)
+        oiio.attribute("threads", openimageio_threads(cores))
     pair = plan.pair
     started = time.perf_counter()
     previous = _previous_manifest(out_dir, pair)
