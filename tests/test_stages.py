@@ -274,6 +274,29 @@ def _luminance_of(disparity: np.ndarray, base: np.ndarray, records: list[dict]) 
     )["records"]
 
 
+def test_faint_stars_are_warned_of_with_the_c_intensity_that_brightens_them():
+    """Far lights (0.1 % of the width in disparity: V_S 0.01) get the warning, and the
+    C_intensity it names brings the strongest star to V_S 1.0, without the warning."""
+    base = np.zeros((100, 200, 3), np.uint8)
+    records = [{"x": 40.0, "y": 50.0, "radius_px": 3.0}, {"x": 150.0, "y": 50.0, "radius_px": 3.0}]
+    disparity = np.full((100, 200), 0.2, np.float32)
+    colours = {"records": [{"hue_deg": 45.0, "saturation": 0.8} for _ in records]}
+
+    def outputs(c_intensity: float) -> dict:
+        return luminance.paper(
+            base, {"records": records}, colours, {"disparity": disparity}, c_intensity=c_intensity
+        )
+
+    (warning,) = outputs(1.0)["warnings"]
+    assert "V_S 0.01" in warning and "faint" in warning
+    suggested = float(warning.split("luminance.c_intensity=")[1].split()[0])
+    brightened = outputs(suggested)
+    assert max(r["luminance"] for r in brightened["records"]) == pytest.approx(1.0, rel=1e-3)
+    assert brightened["warnings"] == []
+    disparity[:] = 20.0  # near: 10 % of the width, V_S 100
+    assert outputs(1.0)["warnings"] == []
+
+
 def test_depth_fallbacks_are_flagged_with_what_was_used():
     base = np.zeros((100, 200, 3), np.uint8)
     records = [{"x": 40.0, "y": 50.0, "radius_px": 3.0}, {"x": 150.0, "y": 50.0, "radius_px": 3.0}]

@@ -31,6 +31,9 @@ PAPER_HUE_CLASSES = [
 ]
 # Eq. (9).
 PAPER_COLOR_WEIGHTS = {"red": 0.3, "yellow": 1.0, "green": 0.4, "others": 0.2}
+# A strongest V_S under this share of full scale makes stars whose rays hardly show (Oxford
+# 00001: V_S 0.23, its nearest lamp's star adds at most 30 levels, on a few hundred pixels).
+FAINT_LUMINANCE = 0.3
 
 
 def color_class(hue_deg: float, hue_classes: list[list]) -> str:
@@ -120,7 +123,20 @@ def known_median(disparity: np.ndarray) -> float | None:
     return float(np.median(known)) if len(known) else None
 
 
-@implementation("luminance", "paper", outputs={"records": "table"})
+def faint_star_warnings(values: list[float], c_intensity: float) -> list[str]:
+    """A warning when even the strongest V_S is under ``FAINT_LUMINANCE``, with the
+    C_intensity that would make it 1.0 (V_S grows in proportion to it)."""
+    strongest = max(values, default=0.0)
+    if not 0.0 < strongest < FAINT_LUMINANCE:
+        return []
+    return [
+        f"the strongest star has V_S {strongest:.2f} of full scale (its lights are far, or the"
+        " camera moved little between the shots), so the stars will be faint;"
+        f" --set luminance.c_intensity={c_intensity / strongest:.3g} makes it 1.0"
+    ]
+
+
+@implementation("luminance", "paper", outputs={"records": "table", "warnings": "table"})
 def paper(
     base: np.ndarray,
     highlights: Mapping,
@@ -138,7 +154,7 @@ def paper(
     monocular_disparity_per_halo_px: float = 2.0,
 ) -> dict:
     """Per highlight: color_class, disparity (px in the ring, None if unknown), the disparity
-    used, where it came from, and V_S (Eq. 11).
+    used, where it came from, and V_S (Eq. 11); a warning when every star will be faint.
 
     The ring around a region of circumradius R_S spans ``ring_inner_factor`` R_S to
     ``ring_outer_factor`` R_S. The monocular guess is d = ``monocular_disparity_per_halo_px``
@@ -181,7 +197,8 @@ def paper(
             c_intensity, color_weight(name, color_weights), 100.0 * max(used, 0.0) / width
         )
         records.append({"color_class": name, **record, "disparity_used": used, "luminance": value})
-    return {"records": records}
+    values = [record["luminance"] for record in records]
+    return {"records": records, "warnings": faint_star_warnings(values, c_intensity)}
 
 
 @implementation("luminance", "uniform", outputs={"records": "table"})
