@@ -289,7 +289,7 @@ def test_faint_stars_are_warned_of_with_the_c_intensity_that_brightens_them():
 
     (warning,) = outputs(1.0)["warnings"]
     assert "V_S 0.01" in warning and "faint" in warning
-    suggested = float(warning.split("luminance.c_intensity=")[1].split()[0])
+    suggested = float(warning.split("c_intensity at ")[1].split()[0])
     brightened = outputs(suggested)
     assert max(r["luminance"] for r in brightened["records"]) == pytest.approx(1.0, rel=1e-3)
     assert brightened["warnings"] == []

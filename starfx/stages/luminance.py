@@ -132,7 +132,7 @@ def faint_star_warnings(values: list[float], c_intensity: float) -> list[str]:
     return [
         f"the strongest star has V_S {strongest:.2f} of full scale (its lights are far, or the"
         " camera moved little between the shots), so the stars will be faint;"
-        f" --set luminance.c_intensity={c_intensity / strongest:.3g} makes it 1.0"
+        f" this node's c_intensity at {c_intensity / strongest:.3g} makes it 1.0"
     ]
 
 
