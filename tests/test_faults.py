@@ -268,6 +268,23 @@ def test_exif_orientation_is_processed_upright_and_written_back_the_same_way(tmp
     result = read_image(tmp_path / "out" / "phone.jpg")
     assert result.attributes["Orientation"] == 6
     assert result.pixels.shape == stored["L"].shape, "stored the way the tag expects"
+    # A render rerun takes the base's decoded pixels from the cache: turned the same way.
+    rerun = run_starfx(
+        str(pairs),
+        "--quiet",
+        "--set",
+        "highlights.clip_level=0.97",
+        "--set",
+        "render.strength=1.5",
+        out=tmp_path / "rerun",
+        cache=tmp_path / "cache",
+    )
+    assert rerun.returncode == 0, rerun.stderr
+    assert [n for n, cached in rerun.cached("phone").items() if not cached] == ["render"]
+    assert rerun.manifest("phone")["highlights"] == run.manifest("phone")["highlights"]
+    rerendered = read_image(tmp_path / "rerun" / "phone.jpg")
+    assert rerendered.attributes["Orientation"] == 6
+    assert rerendered.pixels.shape == stored["L"].shape
 
 
 def test_rgba_no_highlight_and_textureless_pairs_render_and_say_what_happened(tmp_path: Path):
