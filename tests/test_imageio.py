@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from starfx.engine.artifacts import read_artifact, write_artifact
-from starfx.engine.imageio import read_image, write_image
+from starfx.engine.imageio import read_image, read_metadata, write_image
 from starfx.errors import InputError
 
 
@@ -56,6 +56,20 @@ def test_metadata_survives_a_write(tmp_path: Path):
     path = tmp_path / "meta.png"
     write_image(path, _random((8, 9, 3), np.uint8), {"DateTime": "2024:01:02 03:04:05"})
     assert read_image(path).attributes["DateTime"] == "2024:01:02 03:04:05"
+
+
+@pytest.mark.parametrize("suffix", [".jpg", ".tif"])
+def test_metadata_alone_is_what_read_image_gives(tmp_path: Path, suffix):
+    path = tmp_path / f"shot{suffix}"
+    exif = {"Orientation": 6, "DateTime": "2024:01:02 03:04:05", "Make": "starfx"}
+    write_image(path, _random((40, 60, 3), np.uint8), exif)
+    image = read_image(path)
+    assert read_metadata(path) == (image.attributes, image.attribute_types)
+    assert read_metadata(path)[0]["Orientation"] == 6
+    with pytest.raises(InputError, match="--max-megapixels"):
+        read_metadata(path, max_megapixels=0.001)
+    with pytest.raises(InputError, match="no such file"):
+        read_metadata(tmp_path / "gone.jpg")
 
 
 def test_write_leaves_no_temporary_files(tmp_path: Path):
