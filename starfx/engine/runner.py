@@ -403,9 +403,9 @@ class _PairSources:
         """The base image as read from its file, its pixels from the cache when they are there
         (and stored there when not)."""
         path, key = self.pair.base, self.decoded_base_key
-        attributes, attribute_types = read_metadata(path, self.max_megapixels)
         entry = self.cache.get(key)
         if entry is not None:
+            attributes, attribute_types = read_metadata(path, self.max_megapixels)
             try:
                 return ImageFile(entry.load("pixels"), attributes, attribute_types)
             except DamagedEntry:

@@ -283,7 +283,6 @@ def matcher_views(
     ``stretch_percentiles`` range (of all its channels' values) is stretched to 0-255, as
     SGM's penalties assume a full intensity range.
     """
-
     low, high = stretch_percentiles
     base_luma = stretch_contrast(shrunk_gray8(base, small), low, high) if colour != "rgb" else None
     if colour == "auto":
