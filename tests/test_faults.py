@@ -251,40 +251,34 @@ def test_exif_orientation_is_processed_upright_and_written_back_the_same_way(tmp
         meta = {"Orientation": 6, "jpeg:subsampling": "4:4:4", "CompressionQuality": 100}
         write_image(pairs / f"phone_{side}.jpg", pixels, meta)
     assert upright(read_image(pairs / "phone_L.jpg").pixels, 6).shape == scene.base.shape
-    run = run_starfx(
-        str(pairs),
-        "--quiet",
-        "--set",
-        "highlights.clip_level=0.97",
-        out=tmp_path / "out",
-        cache=tmp_path / "cache",
-    )
-    assert run.returncode == 0, run.stderr
+
+    def phone_run(out: str, *settings: str):
+        """The pair rendered into ``out``, its result checked: turned as the tag expects."""
+        done = run_starfx(
+            str(pairs),
+            "--quiet",
+            "--set",
+            "highlights.clip_level=0.97",
+            *settings,
+            out=tmp_path / out,
+            cache=tmp_path / "cache",
+        )
+        assert done.returncode == 0, done.stderr
+        result = read_image(tmp_path / out / "phone.jpg")
+        assert result.attributes["Orientation"] == 6
+        assert result.pixels.shape == stored["L"].shape, "stored the way the tag expects"
+        return done
+
+    run = phone_run("out")
     found = run.manifest("phone")["highlights"]
     assert len(found) == len(scene.lamps)
     for lamp in scene.lamps:
         nearest = min(found, key=lambda h: np.hypot(h["x"] - lamp.x, h["y"] - lamp.y))
         assert np.hypot(nearest["x"] - lamp.x, nearest["y"] - lamp.y) < 2.0
-    result = read_image(tmp_path / "out" / "phone.jpg")
-    assert result.attributes["Orientation"] == 6
-    assert result.pixels.shape == stored["L"].shape, "stored the way the tag expects"
     # A render rerun takes the base's decoded pixels from the cache: turned the same way.
-    rerun = run_starfx(
-        str(pairs),
-        "--quiet",
-        "--set",
-        "highlights.clip_level=0.97",
-        "--set",
-        "render.strength=1.5",
-        out=tmp_path / "rerun",
-        cache=tmp_path / "cache",
-    )
-    assert rerun.returncode == 0, rerun.stderr
+    rerun = phone_run("rerun", "--set", "render.strength=1.5")
     assert [n for n, cached in rerun.cached("phone").items() if not cached] == ["render"]
-    assert rerun.manifest("phone")["highlights"] == run.manifest("phone")["highlights"]
-    rerendered = read_image(tmp_path / "rerun" / "phone.jpg")
-    assert rerendered.attributes["Orientation"] == 6
-    assert rerendered.pixels.shape == stored["L"].shape
+    assert rerun.manifest("phone")["highlights"] == found
 
 
 def test_rgba_no_highlight_and_textureless_pairs_render_and_say_what_happened(tmp_path: Path):
