@@ -9,10 +9,13 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
+import OpenImageIO as oiio
 import pytest
 from conftest import PAPER_NODES, copy_demo_pair, run_starfx
 
+from starfx.engine import runner
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import discover_pairs
@@ -75,15 +78,18 @@ def test_render_param_recomputes_only_render(demo_run, tmp_path: Path):
     assert run.manifest()["nodes"]["render"]["params"]["strength"] == 2.5
 
 
+def _demo_pair(demo_run, tmp_path: Path):
+    """The demo's pair, copied as ``one`` into ``tmp_path / "in"``, discovered."""
+    return discover_pairs([copy_demo_pair(demo_run, tmp_path / "in", "one")]).pairs[0]
+
+
 def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
     demo_run, tmp_path: Path, monkeypatch
 ):
     """Rerunning the render does not decode the base image again, and writes the very bytes a
     run that decodes it writes; a damaged cached copy is decoded afresh; the megapixel limit
     still holds."""
-    from starfx.engine import runner
-
-    pair = discover_pairs([copy_demo_pair(demo_run, tmp_path / "in", "one")]).pairs[0]
+    pair = _demo_pair(demo_run, tmp_path)
     decoded: list[str] = []
     read_file = runner.read_image
 
@@ -124,8 +130,6 @@ def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
 
 def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     """-j 1 keeps a pair on one core; the default -j gives a lone pair every core."""
-    from starfx.engine import runner
-
     threads = []
 
     def execute_pair(plan, pipeline, cache_root, out_dir, cores, max_megapixels):
@@ -133,7 +137,7 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
         return {"pair": plan.pair.name}
 
     monkeypatch.setattr(runner, "execute_pair", execute_pair)
-    pair = discover_pairs([copy_demo_pair(demo_run, tmp_path / "in", "one")]).pairs[0]
+    pair = _demo_pair(demo_run, tmp_path)
     pipeline = load_pipeline("default", [])
     cache = Cache(tmp_path / "cache")
     for jobs in (1, runner.ALL_CORES):
@@ -145,12 +149,7 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
 def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
     """Each core of the budget is a worker of OpenImageIO's pool (which has one fewer than its
     ``threads``): with fewer than two it deflates a zip TIFF's strips on one core."""
-    import cv2
-    import OpenImageIO as oiio
-
-    from starfx.engine import runner
-
-    pair = discover_pairs([copy_demo_pair(demo_run, tmp_path / "in", "one")]).pairs[0]
+    pair = _demo_pair(demo_run, tmp_path)
     pipeline = load_pipeline("default", [])
     cache = demo_run.out.parent / "cache"
     (tmp_path / "out").mkdir()
