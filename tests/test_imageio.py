@@ -90,6 +90,19 @@ def test_bad_files_give_one_line_errors_naming_the_file(tmp_path: Path, content,
     assert str(path) in message and words in message and "\n" not in message
 
 
+def test_a_truncated_png_is_named_damaged_with_its_cause_said_once(tmp_path: Path):
+    """libpng's error text repeats the cause over three lines; the message keeps the first."""
+    whole = tmp_path / "whole.png"
+    write_image(whole, _random((300, 400, 3), np.uint8))
+    path = tmp_path / "cut.png"
+    path.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])
+    with pytest.raises(InputError) as raised:
+        read_image(path)
+    message = str(raised.value)
+    assert message.startswith(f"{path}: image data is damaged (") and "\n" not in message
+    assert message.count("end of file") == 1, message
+
+
 @pytest.mark.parametrize("channels", [1, 3])
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 def test_png_rows_deflated_in_pieces_open_in_libpng_and_oiio(tmp_path: Path, channels, dtype):

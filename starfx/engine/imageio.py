@@ -312,5 +312,7 @@ def _running(pid: int) -> bool:
 
 
 def _last_oiio_error(handle: object | None = None) -> str:
+    """OpenImageIO's error, its first line: libpng, for one, repeats the cause in later lines."""
     message = (handle.geterror() if handle is not None else "") or oiio.geterror()
-    return " ".join(message.split()) or "unknown error"
+    lines = [line for line in message.splitlines() if line.strip()]
+    return " ".join(lines[0].split()) if lines else "unknown error"
