@@ -148,12 +148,13 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
 
 def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
     """Each core of the budget is a worker of OpenImageIO's pool (which has one fewer than its
-    ``threads``): with fewer than two it deflates a zip TIFF's strips on one core."""
+    ``threads``), and there are two at least: with fewer it leaves a zip TIFF's deflating to
+    libtiff, which ignores the level asked for."""
     pair = _demo_pair(demo_run, tmp_path)
     pipeline = load_pipeline("default", [])
     cache = demo_run.out.parent / "cache"
     (tmp_path / "out").mkdir()
-    for cores, expected in ((1, 1), (2, 3), (4, 5)):
+    for cores, expected in ((1, 3), (2, 3), (4, 5)):
         plan = runner.plan_pair(pair, pipeline, Cache(cache))
         runner.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, None)
         assert (cv2.getNumThreads(), oiio.get_int_attribute("threads")) == (cores, expected)
@@ -285,6 +286,27 @@ def test_16_bit_float_and_gray_pairs_in_parallel_keep_their_format(demo_scene, t
     for name in expected:
         parallel_bytes = (tmp_path / "out" / name).read_bytes()
         assert (tmp_path / "serial" / name).read_bytes() == parallel_bytes
+    assert read_image(tmp_path / "out" / "deep.tif").attributes["compression"] == "zip"
+    assert _zlib_levels_of_strips(tmp_path / "serial" / "deep.tif") == {0}, "level 1 at -j 1 too"
+
+
+def _zlib_levels_of_strips(path: Path) -> set[int]:
+    """The FLEVEL field of each strip's zlib header in a little-endian deflate TIFF: 0 for
+    zlib level 1, 2 for its default level 6."""
+    import struct
+
+    data = path.read_bytes()
+    assert data[:4] == b"II*\0", "a little-endian classic TIFF"
+    ifd = struct.unpack_from("<I", data, 4)[0]
+    entries = {}
+    for index in range(struct.unpack_from("<H", data, ifd)[0]):
+        tag, kind, count, value = struct.unpack_from("<HHII", data, ifd + 2 + 12 * index)
+        entries[tag] = (kind, count, value)
+    assert entries[259][2] == 8, "Adobe deflate"
+    kind, count, value = entries[273]  # StripOffsets, SHORT or LONG
+    code = "H" if kind == 3 else "I"
+    offsets = struct.unpack_from(f"<{count}{code}", data, value) if count > 1 else (value,)
+    return {data[offset + 1] >> 6 for offset in offsets}
 
 
 def test_an_inline_texture_generator_is_a_cached_node(demo_run, tmp_path: Path):

@@ -163,6 +163,13 @@ def write_image(
             spec.attribute(name, oiio.TypeDesc(types[name]), value)
     if path.suffix.lower() == ".exr" and "compression" not in (attributes or {}):
         spec.attribute("compression", "zip")
+    if path.suffix.lower() in (".tif", ".tiff") and spec.get_string_attribute(
+        "compression", "zip"
+    ).lower() in ("zip", "deflate"):
+        # zlib level 1, as for PNG: on a photo 3.6 x (16-bit: 7.8 x) faster to write than
+        # level 6 for files 4 to 11 % larger. The engine's core budget gives OpenImageIO the
+        # two workers it needs to apply the level (see runner.openimageio_threads).
+        spec.attribute("compression", "zip:1")
     if path.suffix.lower() == ".png":
         # zlib level 1 with the Sub filter: about 6 x faster to write than libpng's default
         # (level 6, adaptive filters) for files about 10 % larger; PNG stays lossless.

@@ -219,11 +219,13 @@ def _on_dask(
 
 
 def openimageio_threads(cores: int) -> int:
-    """OpenImageIO's ``threads`` for a budget of ``cores``. Its pool has one worker fewer than
-    ``threads``, the calling thread waiting beside them, and it deflates or inflates a zip
-    TIFF's strips in parallel only with two workers or more: on two cores, ``threads`` 2 wrote
-    a 2400 x 1600 zip TIFF in 0.73 s on one core, 3 in 0.43 s on both (reading: 0.13, 0.07 s)."""
-    return cores + 1 if cores > 1 else 1
+    """OpenImageIO's ``threads`` for a budget of ``cores``: a worker of its pool per core (the
+    pool has one worker fewer than ``threads``, the calling thread waiting beside them), and
+    two at least. Only with two workers does it deflate a zip TIFF's strips itself, at the
+    level ``write_image`` asks for; below, libtiff deflates them at its own level 6. On one
+    core the two take turns: a 2400 x 1600 zip TIFF result took 0.62 s to write (16-bit:
+    1.97 s) through libtiff, 0.17 s (0.25 s) at level 1 this way."""
+    return max(cores, 2) + 1
 
 
 def execute_pair(
