@@ -286,7 +286,8 @@ def test_16_bit_float_and_gray_pairs_in_parallel_keep_their_format(demo_scene, t
     for name in expected:
         parallel_bytes = (tmp_path / "out" / name).read_bytes()
         assert (tmp_path / "serial" / name).read_bytes() == parallel_bytes
-    assert read_image(tmp_path / "out" / "deep.tif").attributes["compression"] == "zip"
+    for name in ("deep.tif", "hdr.exr"):
+        assert read_image(tmp_path / "out" / name).attributes["compression"] == "zip"
     assert _zlib_levels_of_strips(tmp_path / "serial" / "deep.tif") == {0}, "level 1 at -j 1 too"
 
 

@@ -29,6 +29,8 @@ UMASK = os.umask(0)
 os.umask(UMASK)
 _NATIVE_DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float": np.float32}
 _PNG_FILTER_SUB = 0x10  # libpng's PNG_FILTER_SUB
+# Formats written with zip compression unless the attributes ask for another (or a level).
+_ZIP_DEFAULT = (".tif", ".tiff", ".exr")
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_PIECE_BYTES = 2 << 20  # pixel rows deflated as one piece; the pieces run in threads
 _ADLER_MODULUS = 65521
@@ -161,16 +163,14 @@ def write_image(
             spec.attribute(name, value)
         elif name in types:
             spec.attribute(name, oiio.TypeDesc(types[name]), value)
-    if path.suffix.lower() == ".exr" and "compression" not in (attributes or {}):
-        spec.attribute("compression", "zip")
-    if path.suffix.lower() in (".tif", ".tiff") and spec.get_string_attribute(
-        "compression", "zip"
-    ).lower() in ("zip", "deflate"):
-        # zlib level 1, as for PNG: on a photo 3.6 x (16-bit: 7.8 x) faster to write than
-        # level 6 for files 4 to 11 % larger. The engine's core budget gives OpenImageIO the
-        # two workers it needs to apply the level (see runner.openimageio_threads).
+    suffix = path.suffix.lower()
+    if suffix in _ZIP_DEFAULT and spec.get_string_attribute("compression", "zip") == "zip":
+        # zlib level 1, as for PNG. TIFF: on a photo 3.6 x (16-bit: 7.8 x) faster to write than
+        # level 6 for files 4 to 11 % larger; the engine's core budget gives OpenImageIO the
+        # two workers it needs to apply the level (see runner.openimageio_threads). EXR, float:
+        # 2 x faster for 4.5 % more.
         spec.attribute("compression", "zip:1")
-    if path.suffix.lower() == ".png":
+    if suffix == ".png":
         # zlib level 1 with the Sub filter: about 6 x faster to write than libpng's default
         # (level 6, adaptive filters) for files about 10 % larger; PNG stays lossless.
         spec.attribute("png:compressionLevel", 1)
@@ -181,7 +181,7 @@ def write_image(
     )
     os.close(fd)
     try:
-        if path.suffix.lower() == ".png" and pixels.dtype != np.float32 and channels in (1, 3):
+        if suffix == ".png" and pixels.dtype != np.float32 and channels in (1, 3):
             _write_png(temp_name, pixels, spec, path)
         else:
             _write_with_oiio(temp_name, pixels, spec, path)
