@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from starfx.engine import registry
-from starfx.engine.imageio import read_image, write_image
+from starfx.engine.imageio import read_metadata, write_image
 from starfx.errors import InputError
 from starfx.report.previews import Preview, run_previews
 
@@ -42,13 +42,13 @@ def write_contact_sheets(manifests: list[dict[str, Any]], out_dir: Path) -> None
     """A sheet for every pair whose nodes left previews, failed pairs included (what ran).
 
     A sheet already made of the same previews by the same code is left alone, so a cached
-    rerun costs one small read per pair.
+    rerun costs reading one PNG header per pair.
     """
     for manifest in manifests:
         path = sheet_path(out_dir, manifest["pair"])
         signature = _signature(manifest, run_previews(manifest))
         try:
-            if read_image(path).attributes.get(_SIGNATURE_ATTRIBUTE) == signature:
+            if read_metadata(path)[0].get(_SIGNATURE_ATTRIBUTE) == signature:
                 continue
         except InputError:
             pass  # no sheet yet, or an unreadable one: make it
