@@ -11,7 +11,7 @@ from conftest import run_in_memory
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.runner import run_in_memory as run_pipeline
 from starfx.errors import InputError
-from starfx.evaluation.depth import DEPTH_NODES, score
+from starfx.evaluation.depth import DEPTH_NODES, DepthScore, score, targets
 from starfx.stages import calibration
 from starfx.stages import disparity as disparity_stage
 from starfx.stages.filtering import fill_occlusions
@@ -245,3 +245,26 @@ def test_row_alignment_recovers_a_keystone():
     similarity_h = calibration.row_alignment(base, match, (1000, 700), "similarity")
     rows = np.column_stack([match, np.ones(300)]) @ similarity_h.T
     assert np.abs(rows[:, 1] / rows[:, 2] - base[:, 1]).max() > 1.0, "needs the keystone"
+
+
+def test_depth_targets_name_the_pairs_that_miss_them():
+    """`starfx eval depth`'s summary: the worst figures per target and who misses; a NaN
+    Spearman (too few pixels) misses; a target whose pairs were not scored is left out."""
+    scores = {
+        "motorcycle": DepthScore(1.0, 0.96, 0.08, ""),
+        "motorcycle night": DepthScore(1.0, 0.91, 0.38, ""),
+        "motorcycle roll +4": DepthScore(0.96, 0.95, 0.11, ""),
+        "motorcycle zoom +2%": DepthScore(1.0, float("nan"), 1.0, ""),
+    }
+    (motorcycle,) = targets(scores)
+    assert motorcycle["missed_by"] == [
+        "motorcycle night",
+        "motorcycle roll +4",
+        "motorcycle zoom +2%",
+    ]
+    assert motorcycle["worst"]["coverage"] == 0.96 and motorcycle["worst"]["bad_2"] == 1.0
+    assert np.isnan(motorcycle["worst"]["spearman"])
+    oxford = targets(
+        {"motorcycle": scores["motorcycle"], "oxford 00001": DepthScore(0.99, 0.86, 0.6, "")}
+    )
+    assert [row["missed_by"] for row in oxford] == [[], []], "Oxford's target has no bad-2.0 limit"

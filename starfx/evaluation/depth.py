@@ -133,6 +133,61 @@ def evaluate(case: DepthCase, pipeline) -> DepthScore:
     return score(outputs["filtering"]["disparity"], case.truth, method)
 
 
+@dataclass(frozen=True)
+class DepthTarget:
+    """A must-show of the depth issue: the pairs it covers (by name prefix) and its limits."""
+
+    pairs: str
+    min_coverage: float
+    min_spearman: float
+    max_bad_2: float | None = None
+
+    def misses(self, score: DepthScore) -> bool:
+        return (
+            not score.coverage >= self.min_coverage  # NaN scores miss
+            or not score.spearman >= self.min_spearman
+            or (self.max_bad_2 is not None and not score.bad_2 <= self.max_bad_2)
+        )
+
+    def __str__(self) -> str:
+        limits = f"coverage >= {self.min_coverage}, Spearman >= {self.min_spearman}"
+        if self.max_bad_2 is not None:
+            limits += f", bad-2.0 <= {self.max_bad_2}"
+        return f"{self.pairs}: {limits}"
+
+
+# Must-shows 1 (every motorcycle case) and 2 (Oxford 00001).
+TARGETS = (
+    DepthTarget("motorcycle", 0.97, 0.93, 0.20),
+    DepthTarget(f"oxford {OXFORD_PAIR}", 0.95, 0.85),
+)
+
+
+def targets(scores: dict[str, DepthScore]) -> list[dict]:
+    """Each target against the scores of the pairs it covers (pair name -> score): the worst
+    value of each figure, and the pairs that miss it. A target with no pair scored is left out
+    (the Oxford pair without its folder)."""
+    checked = []
+    for target in TARGETS:
+        covered = {name: s for name, s in scores.items() if name.startswith(target.pairs)}
+        if not covered:
+            continue
+        values = list(covered.values())
+        checked.append(
+            {
+                "target": str(target),
+                "worst": {
+                    "coverage": min(s.coverage for s in values),
+                    # NaN (too few pixels to rank) is the worst
+                    "spearman": min((s.spearman for s in values), key=lambda r: (r == r, r)),
+                    "bad_2": max(s.bad_2 for s in values),
+                },
+                "missed_by": [name for name, s in covered.items() if target.misses(s)],
+            }
+        )
+    return checked
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_pipeline_options(parser)
     parser.add_argument("--oxford", type=Path, help="the oxford-night folder (skipped if absent)")
@@ -154,6 +209,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"starfx: {args.oxford}: no oxford-night data there, skipped", file=sys.stderr)
     rows = []
+    scores: dict[str, DepthScore] = {}
     print(f"{'pair':28} {'variant':9} {'coverage':>8} {'spearman':>8} {'bad-2.0':>8}  calibration")
     for case in cases:
         for variant, pipeline in variants.items():
@@ -168,6 +224,16 @@ def run(args: argparse.Namespace) -> int:
                 f" {result.bad_2:8.3f}  {result.calibration}"
             )
             rows.append({"pair": case.name, "variant": variant, **result.__dict__})
+            if variant == "pipeline":
+                scores[case.name] = result
+    checked = targets(scores)
+    print(f"\n{'target (the pipeline variant)':66} {'worst cov/rho/bad':18} met")
+    for row in checked:
+        worst = "/".join(
+            f"{row['worst'][figure]:.3f}" for figure in ("coverage", "spearman", "bad_2")
+        )
+        met = f"NO: {', '.join(row['missed_by'])}" if row["missed_by"] else "yes"
+        print(f"{row['target']:66} {worst:18} {met}")
     if args.json is not None:
-        args.json.write_text(json.dumps(rows, indent=1))
+        args.json.write_text(json.dumps({"rows": rows, "targets": checked}, indent=1))
     return 0
