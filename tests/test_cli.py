@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import struct
 import subprocess
 import sys
 import time
@@ -294,8 +295,6 @@ def test_16_bit_float_and_gray_pairs_in_parallel_keep_their_format(demo_scene, t
 def _zlib_levels_of_strips(path: Path) -> set[int]:
     """The FLEVEL field of each strip's zlib header in a little-endian deflate TIFF: 0 for
     zlib level 1, 2 for its default level 6."""
-    import struct
-
     data = path.read_bytes()
     assert data[:4] == b"II*\0", "a little-endian classic TIFF"
     ifd = struct.unpack_from("<I", data, 4)[0]
