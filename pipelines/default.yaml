@@ -1,8 +1,9 @@
-# The paper's method, stage by stage, with the paper's values as defaults
-# (Sect. 3: features and self-calibrated stereo; Sect. 4: highlights, colour, luminance;
-# Sect. 5: rendering). Every param a node does not list keeps its implementation's default;
+# The paper's method, stage by stage (Sect. 3: features and self-calibrated stereo; Sect. 4:
+# highlights, colour, luminance; Sect. 5: rendering), made for real photos: highlights found
+# where a PNG or JPEG actually clips, with shape tests lamps pass, and star sizes from depth
+# checked against each light's own photometric evidence. `-p paper` is the method as published. Every param a node does not list keeps its implementation's default;
 # `starfx list` names the implementations; `starfx list STAGE` gives their params.
-description: Star-effect simulation after the paper, depth-aware star sizes
+description: Star effects for real night photos, depth-aware star sizes
 nodes:
   features:
     stage: features
@@ -49,13 +50,15 @@ nodes:
       fill_smoothness: 2000.0   # how far the smooth fill reaches (FGS lambda)
   highlights:
     stage: highlights
-    impl: paper
+    impl: lights              # the paper's Eq. 4-5 as published: impl: paper
     inputs: [base]
     params:
-      clip_level: 1.0           # Eq. 4: R = G = B = G_max (JPEG clipping at 250: 0.98)
-      max_aspect: 1.5           # Eq. 5: lambda_S < 1.5
-      min_radius_px: 2.0        # Eq. 5: 2 < R_S
-      max_radius_fraction: 0.03 # Eq. 5: R_S < 0.03 * N_cols
+      clip_level: auto          # Eq. 4 where the image clips: 0.96 x its white level (or a number)
+      min_glow: 0.15            # glare 2-4 px beyond the core under 15 % of the clip: no source
+      max_elongation: 4.0       # Eq. 5 by second moments: oval and motion-blurred lamps pass
+      max_rectangularity: 0.9   # boxes (lit windows, plates, signs) are no lamps
+      min_radius_px: 1.5        # Eq. 5: 2 < R_S; a JPEG's small lamp cores shrink
+      max_radius_fraction: 0.04 # Eq. 5: R_S < 0.04 * N_cols
   color:
     stage: color
     impl: paper
@@ -64,16 +67,21 @@ nodes:
       neighbourhood_factor: 1.5 # Eq. 8: disc of radius 1.5 * R_S
   luminance:
     stage: luminance
-    impl: paper
+    impl: photometric         # Eq. 11 alone: impl: paper
     inputs: [base, highlights, color, filtering]
     params:
-      c_intensity: 1.0          # Eq. 11: C_intensity
+      normalise: pair           # strongest star of each pair at strongest_luminance; or none
+      strongest_luminance: 1.5
+      compression: 0.4          # the others as (V / V_max)^0.4: far lamps stay visible
+      c_intensity: 1.0          # Eq. 11: C_intensity, a strength on top of the normalisation
       color_weights: {red: 0.3, yellow: 1.0, green: 0.4, others: 0.2}   # Eq. 9
-      hue_classes:              # Eq. 10: [class, from_deg, to_deg)
-        - [red, 0.0, 30.0]
-        - [yellow, 30.0, 75.0]
+      hue_classes:              # Eq. 10 with sodium lamps (25-40 deg) as yellow
+        - [red, 0.0, 25.0]
+        - [yellow, 25.0, 75.0]
         - [green, 75.0, 165.0]
         - [red, 330.0, 360.0]
+      min_evidence: 0.05        # clipped area per d^2 under 5 % of the pair's median: a glint
+      depth_trust: 4.0          # depth rules within 4 x of the photometric estimate
       ring_inner_factor: 1.0    # d: a percentile of the filtered disparity in the ring
       ring_outer_factor: 3.0    #   from 1 x to 3 x R_S around the region,
       ring_percentile: 75.0     #   high, as what lies behind a lamp is farther

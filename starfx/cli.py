@@ -20,7 +20,7 @@ from starfx.engine.artifacts import to_json
 from starfx.engine.cache import Cache, default_cache_root
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.pipeline import choice_name, load_pipeline
 from starfx.engine.resources import shipped_names
 from starfx.engine.runner import ALL_CORES, plan_pair, run_pairs, write_run_summary
 from starfx.errors import ConfigError, StarfxError
@@ -30,7 +30,7 @@ from starfx.report.sheet import write_contact_sheets
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
 DEFAULT_MAX_MEGAPIXELS = 100.0
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
-EVALUATIONS = ("depth", "highlights", "bench")
+EVALUATIONS = ("depth", "highlights", "real", "bench")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -343,7 +343,8 @@ def _describe(implementation: registry.Implementation) -> None:
         value = value.removesuffix("\n...").strip()
         notes = []
         if param in implementation.choices:
-            notes.append(f"one of {', '.join(map(str, implementation.choices[param]))}")
+            choices = implementation.choices[param]
+            notes.append(f"one of {', '.join(map(choice_name, choices))}")
         if param in implementation.files:
             notes.append(f"a file, or a shipped {implementation.files[param][:-1]}")
         print(f"    {param}: {value}" + (f"  # {'; '.join(notes)}" if notes else ""))

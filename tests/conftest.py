@@ -10,6 +10,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 from starfx.synthetic import Scene, night_scene
@@ -92,3 +94,13 @@ def run_in_memory(base, match, names=None, pipeline: str = "default") -> dict[st
 def demo_outputs(demo_scene) -> dict[str, dict]:
     """The default pipeline's node functions run in memory on the demo scene."""
     return run_in_memory(demo_scene.base, demo_scene.match)
+
+
+def flat_lamp_image() -> np.ndarray:
+    """A textureless 450 x 300 frame with one lamp: a clipped 7 x 7 core in a soft glare."""
+    glare = np.zeros((300, 450), np.float32)
+    glare[150:157, 220:227] = 1.0
+    glare = cv2.GaussianBlur(glare, (0, 0), 3.0)
+    image = 40 + 215 * np.clip(glare / glare.max() * 1.6, 0, 1)
+    image[150:157, 220:227] = 255
+    return np.repeat(image[:, :, None], 3, axis=2).astype(np.uint8)

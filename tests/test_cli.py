@@ -166,7 +166,7 @@ def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
 def test_highlight_threshold_recomputes_highlights_and_its_descendants(demo_run, tmp_path: Path):
     cache = demo_run.out.parent / "cache"
     run = run_starfx(
-        "--quiet", "--set", "highlights.max_aspect=1.4", out=tmp_path / "out", cache=cache
+        "--quiet", "--set", "highlights.max_elongation=1.4", out=tmp_path / "out", cache=cache
     )
     assert run.returncode == 0, run.stderr
     recomputed = {node for node, cached in run.cached().items() if not cached}

@@ -6,7 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from conftest import run_in_memory
+from conftest import flat_lamp_image, run_in_memory
 
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.runner import run_in_memory as run_pipeline
@@ -148,9 +148,7 @@ def test_refined_matches_undo_orbs_pyramid_grid():
 
 
 def _flat_pair():
-    image = np.full((300, 450, 3), 40, np.uint8)
-    image[150:157, 220:227] = 255  # one lamp, nothing else to match
-    return image, image.copy()
+    return flat_lamp_image(), flat_lamp_image()
 
 
 def test_a_pair_without_texture_falls_back_and_says_so():
@@ -174,7 +172,7 @@ def test_on_depth_failure_error_fails_the_pair():
 def test_two_shots_from_one_spot_have_no_parallax():
     scene = night_scene(**SIZE, roll_deg=0.0, shift_y_px=0.0, zoom=1.0)
     outputs = run_in_memory(scene.base, scene.base.copy(), DEPTH_NODES)
-    assert "no parallax" in outputs["calibration"]["summary"]["fallback"]
+    assert "not by a sideways step" in outputs["calibration"]["summary"]["fallback"]
 
 
 def test_a_rectification_that_tears_the_image_is_a_failure_of_self_calibration():

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_starfx, starfx_run_command
+from conftest import flat_lamp_image, run_starfx, starfx_run_command
 
 from starfx.engine.imageio import read_image, upright, write_image
 from starfx.synthetic import night_scene
@@ -291,8 +291,7 @@ def test_rgba_no_highlight_and_textureless_pairs_render_and_say_what_happened(tm
     dim = (scene.base * 0.5).astype(np.uint8)  # nothing is blown out any more
     write_image(pairs / "dim_L.png", dim)
     write_image(pairs / "dim_R.png", (scene.match * 0.5).astype(np.uint8))
-    flat = np.full((300, 450, 3), 40, np.uint8)
-    flat[150:157, 220:227] = 255
+    flat = flat_lamp_image()
     write_image(pairs / "flat_L.png", flat)
     write_image(pairs / "flat_R.png", flat)
     run = run_starfx(str(pairs), "--quiet", out=tmp_path / "out", cache=tmp_path / "cache")

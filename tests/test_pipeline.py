@@ -27,7 +27,7 @@ def test_default_pipeline_has_the_papers_eight_nodes_in_data_flow_order():
     calibration = pipeline.nodes["calibration"].params
     assert (calibration["ratio"], calibration["cross_x_fraction"]) == (0.8, 0.15)
     assert calibration["cross_y_fraction"] == 0.01
-    highlights = pipeline.nodes["highlights"].params
+    highlights = load_pipeline("paper").nodes["highlights"].params
     assert (highlights["max_aspect"], highlights["max_radius_fraction"]) == (1.5, 0.03)
     weights = pipeline.nodes["luminance"].params["color_weights"]
     assert weights == {"red": 0.3, "yellow": 1.0, "green": 0.4, "others": 0.2}

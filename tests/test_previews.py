@@ -58,7 +58,7 @@ def test_run_writes_a_labelled_contact_sheet_of_every_preview(demo_run):
         if stored["kind"] == "preview"
     ]
     assert sorted((t.preview.node, t.preview.artifact) for t in tiles) == sorted(previews)
-    assert len(previews) == 9
+    assert len(previews) == 10
     for tile in tiles:
         shown = sheet[tile.top : tile.top + tile.height, tile.left : tile.left + tile.width]
         resized = cv2.resize(

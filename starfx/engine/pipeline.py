@@ -229,10 +229,13 @@ def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Pat
             params[param] = to_json(value)  # a name, a path, or an inline generator node
         else:
             default = implementation.defaults[param]
-            params[param] = _checked(value, default, f"{name}.{param}", where)
             allowed = implementation.choices.get(param)
+            if allowed is not None and float in allowed and _is_number(value):
+                params[param] = float(value)  # a word param that also takes any number
+                continue
+            params[param] = _checked(value, default, f"{name}.{param}", where)
             if allowed is not None and params[param] not in allowed:
-                shown = ", ".join(str(choice) for choice in allowed)
+                shown = ", ".join(choice_name(choice) for choice in allowed)
                 raise ConfigError(
                     f"{where}: param {name}.{param} must be one of {shown}, got {value!r}"
                 )
@@ -297,6 +300,15 @@ def _inputs(
             f"{where}: node {name!r}: {problem} ({implementation.ident} takes {wanted})"
         )
     return dict(declared)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def choice_name(choice: Any) -> str:
+    """A choice as a user reads it: ``float`` in a param's choices stands for any number."""
+    return "a number" if choice is float else str(choice)
 
 
 def _checked(value: Any, default: Any, name: str, where: str) -> Any:

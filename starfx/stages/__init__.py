@@ -9,6 +9,7 @@ from starfx.stages import (  # noqa: F401
     filtering,
     highlights,
     luminance,
+    photometric,
     render,
     texture,
 )

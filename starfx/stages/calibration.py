@@ -469,6 +469,52 @@ class MatchFilter:
         )
 
 
+def base_epipole(fundamental: np.ndarray) -> np.ndarray | None:
+    """The epipole e_b (F e_b = 0) in base-image pixels, or None when it lies at infinity."""
+    homogeneous = np.linalg.svd(fundamental)[2][-1]
+    if abs(homogeneous[2]) < 1e-12 * np.abs(homogeneous[:2]).max():
+        return None
+    return homogeneous[:2] / homogeneous[2]
+
+
+def homography_parallax_px(base_points: np.ndarray, match_points: np.ndarray) -> float:
+    """The 90th percentile of how far the matches stray from the homography that fits most of
+    them: what a camera that only turned, or shots of one plane, leave is noise alone."""
+    homography, _ = cv2.findHomography(
+        match_points.astype(np.float32), base_points.astype(np.float32), cv2.RANSAC, 1.0
+    )
+    if homography is None:
+        return float("inf")
+    moved = cv2.perspectiveTransform(match_points[:, None].astype(np.float64), homography)[:, 0]
+    return float(np.percentile(np.hypot(*(moved - base_points).T), 90))
+
+
+def check_sideways_baseline(
+    base_points: np.ndarray,
+    match_points: np.ndarray,
+    fundamental: np.ndarray,
+    size: tuple[int, int],
+    match_filter: MatchFilter,
+) -> None:
+    """An InputError when the shots cannot give depth by disparity: the camera only turned
+    (every match within ``2 * min_parallax_px`` of one homography, identical shots included;
+    F is then meaningless, so this is tested first), or it moved along its axis (the epipole
+    inside the frame: a car's consecutive frames)."""
+    parallax = homography_parallax_px(base_points, match_points)
+    if parallax < 2 * match_filter.min_parallax_px:
+        raise InputError(
+            f"the shots differ by one homography (parallax {parallax:.2f} px beyond it: the"
+            " camera turned, zoomed or stayed put), not by a sideways step"
+        )
+    epipole = base_epipole(fundamental)
+    width, height = size
+    if epipole is not None and 0 <= epipole[0] < width and 0 <= epipole[1] < height:
+        raise InputError(
+            f"the camera moved forward or back between the shots (epipole inside the frame at"
+            f" {epipole[0]:.0f}, {epipole[1]:.0f}), not sideways"
+        )
+
+
 def self_calibrate(
     base: np.ndarray,
     match: np.ndarray,
@@ -490,6 +536,9 @@ def self_calibrate(
                 f"only {found.inliers.sum()} matches fit one geometry"
                 f" (need {match_filter.min_inliers})"
             )
+        check_sideways_baseline(
+            found.base_inliers, found.match_inliers, found.fundamental, size, match_filter
+        )
         base_h, match_h, canvas = rectify(found, size)
         outputs = calibration_outputs(base, match, found, base_h, match_h, canvas, method)
         low, _, high = outputs["summary"]["match_disparity_px"]

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation
-from starfx.stages._pixels import full_scale, to_preview
+from starfx.stages._pixels import full_scale, percentiles_u8, to_preview
 
 
 def overexposed_mask(image: np.ndarray, clip_level: float) -> np.ndarray:
@@ -185,4 +185,179 @@ def all_overexposed(base: np.ndarray, *, clip_level: float = 1.0) -> dict:
         "rejected": [],
         "labels": labels,
         "preview": regions_preview(base, mask, records, []),
+    }
+
+
+# A JPEG keeps a blown-out core at 245-255 in the mean of its channels (its chroma is subsampled,
+# so one channel of a coloured core dips further), where a lossless photo has exactly G_max.
+AUTO_CLIP_FRACTION = 0.96
+_WHITE_PERCENTILE = 99.99  # the white level: what the brightest 0.01 % of pixels reach
+_MIN_WHITE = 0.9  # in units of full scale: a darker image has no highlight worth a star
+_RECTANGLE_MIN_AREA_PX = 60  # smaller regions are too pixelated to tell a disc from a box
+_GLOW_RING_PX = (2.0, 4.0)  # the ring, in px beyond the core's edge, where glare shows
+_SIGN_MIN_AREA_PX = 100  # a sharp-edged region this large is a sign or reflector, not a glint
+
+
+def channel_mean(image: np.ndarray) -> np.ndarray:
+    """(H, W) float32 mean of the R, G and B channels, full scale 1.0."""
+    weights = np.full((1, 3), 1.0 / 3.0)
+    mean = cv2.transform(np.ascontiguousarray(image[:, :, :3]).astype(np.float32), weights)
+    return mean.reshape(image.shape[:2]) / np.float32(full_scale(image.dtype))
+
+
+def white_level(mean_unit: np.ndarray) -> float:
+    """Where the image clips, in units of full scale: the channel mean its brightest 0.01 % of
+    pixels reach, at least ``_MIN_WHITE``."""
+    levels = np.clip(mean_unit * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return max(float(percentiles_u8(levels, [_WHITE_PERCENTILE])[0]) / 255.0, _MIN_WHITE)
+
+
+def clipped_mask(mean_unit: np.ndarray, clip_level: float | str) -> tuple[np.ndarray, float]:
+    """Eq. (4) for lossy and noisy encodings: the pixels whose channel mean (``channel_mean``)
+    reaches the clip threshold, and that threshold in units of full scale.
+
+    ``clip_level`` ``auto`` reads the threshold from the image: ``AUTO_CLIP_FRACTION`` of its
+    ``white_level``. A number sets it. The mean of the channels rather than every channel: a
+    JPEG rarely keeps R = G = B = G_max, and a lit yellow facade (255, 255, 150) stays below.
+    """
+    if clip_level == "auto":
+        threshold = AUTO_CLIP_FRACTION * white_level(mean_unit)
+    else:
+        threshold = float(clip_level)
+    return mean_unit >= np.float32(threshold), threshold
+
+
+def region_shape(labels: np.ndarray, record: dict) -> dict:
+    """Second-moment shape of a region: ``elongation`` (the ratio of its ellipse's axes, 1 for a
+    disc, motion blur and tilt included), ``orientation_deg`` of the long axis (0 = along x,
+    90 = vertical) and ``rectangularity`` (its area over that of its smallest rotated box: 1 for
+    a box, pi / 4 for a disc)."""
+    left, top, width, height = record["bbox"]
+    window = (labels[top : top + height, left : left + width] == record["label"]).astype(np.uint8)
+    moments = cv2.moments(window, binaryImage=True)
+    spread_x, spread_y = moments["mu20"], moments["mu02"]
+    shear = moments["mu11"]
+    half_difference = np.hypot((spread_x - spread_y) / 2.0, shear)
+    major = (spread_x + spread_y) / 2.0 + half_difference
+    minor = (spread_x + spread_y) / 2.0 - half_difference
+    # A pixel is a unit square: its own spread (1/12) keeps a one-pixel-wide line finite.
+    area = moments["m00"]
+    elongation = float(np.sqrt((major + area / 12.0) / (minor + area / 12.0)))
+    orientation = float(np.degrees(0.5 * np.arctan2(2.0 * shear, spread_x - spread_y)) % 180.0)
+    rows, cols = np.nonzero(window)
+    (_, _), (box_w, box_h), _ = cv2.minAreaRect(np.column_stack([cols, rows]).astype(np.float32))
+    rectangularity = float(area / ((box_w + 1.0) * (box_h + 1.0)))
+    return {
+        "elongation": elongation,
+        "orientation_deg": orientation,
+        "rectangularity": rectangularity,
+    }
+
+
+def glow_level(mean_unit: np.ndarray, labels: np.ndarray, record: dict, threshold: float) -> float:
+    """The glare around a region: the mean channel mean ``_GLOW_RING_PX`` beyond its edge, as a
+    share of the clip threshold. A light source scatters a glow around its clipped core (the
+    lens's veiling glare); a glint, a sign or a reflector ends at a sharp edge."""
+    left, top, width, height = record["bbox"]
+    pad = int(np.ceil(_GLOW_RING_PX[1])) + 1
+    rows = slice(max(0, top - pad), min(labels.shape[0], top + height + pad))
+    cols = slice(max(0, left - pad), min(labels.shape[1], left + width + pad))
+    outside = (labels[rows, cols] != record["label"]).astype(np.uint8)
+    distance = cv2.distanceTransform(outside, cv2.DIST_L2, 3)
+    ring = (distance > _GLOW_RING_PX[0]) & (distance <= _GLOW_RING_PX[1])
+    return float(mean_unit[rows, cols][ring].mean()) / threshold if ring.any() else 0.0
+
+
+def classify_light_regions(
+    mask: np.ndarray,
+    mean_unit: np.ndarray,
+    threshold: float,
+    min_glow: float,
+    max_elongation: float,
+    max_rectangularity: float,
+    min_radius_px: float,
+    max_radius_px: float,
+) -> tuple[np.ndarray, list[dict], list[dict]]:
+    """Eq. (5) with a shape test that real lamps pass: the regions of ``mask`` split into kept
+    and rejected records (label map, kept, rejected).
+
+    A region is rejected when ``min_radius_px < R_S < max_radius_px`` fails (``too small``,
+    ``too large``), when its second-moment ``elongation`` reaches ``max_elongation``
+    (``elongated``: a bounding box's aspect would also reject a lamp blurred by a shaky hand
+    or seen at a tilt), or when it is a box (``rectangularity`` above ``max_rectangularity``
+    and large enough to tell): a lit ``window``, or when also at least twice as long as wide a
+    licence ``plate`` or sign. Lamp cores are discs and ellipses. Last, a region whose
+    ``glow_level`` is under ``min_glow`` has no glare: a ``glint``, or when large a ``sign``.
+    """
+    labels, records = overexposed_regions(mask)
+    kept, rejected = [], []
+    for record in records:
+        _, _, width, height = record["bbox"]
+        if np.hypot(width - 1, height - 1) / 2 <= min_radius_px:
+            rejected.append({**record, "reason": "too small"})
+            continue
+        record.update(region_shape(labels, record), radius_px=region_circumradius(labels, record))
+        if record["radius_px"] <= min_radius_px:
+            reason = "too small"
+        elif record["radius_px"] >= max_radius_px:
+            reason = "too large"
+        elif record["elongation"] >= max_elongation:
+            reason = "elongated"
+        elif (
+            record["area_px"] >= _RECTANGLE_MIN_AREA_PX
+            and record["rectangularity"] > max_rectangularity
+        ):
+            reason = "plate" if record["elongation"] >= 2.0 else "window"
+        else:
+            record["glow"] = glow_level(mean_unit, labels, record, threshold)
+            if record["glow"] >= min_glow:
+                reason = None
+            else:
+                reason = "sign" if record["area_px"] >= _SIGN_MIN_AREA_PX else "glint"
+        (kept if reason is None else rejected).append(
+            record if reason is None else {**record, "reason": reason}
+        )
+    return labels, kept, rejected
+
+
+@implementation(
+    "highlights",
+    "lights",
+    outputs={"records": "table", "rejected": "table", "labels": "array", "preview": "preview"},
+    choices={"clip_level": ("auto", float)},
+)
+def lights(
+    base: np.ndarray,
+    *,
+    clip_level: float | str = "auto",
+    min_glow: float = 0.15,
+    max_elongation: float = 4.0,
+    max_rectangularity: float = 0.9,
+    min_radius_px: float = 1.5,
+    max_radius_fraction: float = 0.04,
+) -> dict:
+    """Highlights of real photos, PNG or JPEG: Eq. (4) at the level where the image clips
+    (``clipped_mask``), Eq. (5) with second-moment shape and glare tests
+    (``classify_light_regions``), Eq. (6) centroids. Each record holds the ``clip_threshold``
+    used."""
+    mean_unit = channel_mean(base)
+    mask, threshold = clipped_mask(mean_unit, clip_level)
+    max_radius_px = max_radius_fraction * base.shape[1]
+    labels, kept, rejected = classify_light_regions(
+        mask,
+        mean_unit,
+        threshold,
+        min_glow,
+        max_elongation,
+        max_rectangularity,
+        min_radius_px,
+        max_radius_px,
+    )
+    for record in kept:
+        record["clip_threshold"] = threshold
+    return {
+        "records": kept,
+        "rejected": rejected,
+        "labels": labels,
+        "preview": regions_preview(base, mask, kept, rejected),
     }

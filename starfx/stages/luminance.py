@@ -16,6 +16,7 @@ Where d comes from, in order (each record says which, in ``depth_source``):
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -123,6 +124,72 @@ def known_median(disparity: np.ndarray) -> float | None:
     return float(np.median(known)) if len(known) else None
 
 
+@dataclass(frozen=True)
+class RingSampling:
+    """Where d is read around a region of circumradius R_S: ``inner_factor`` R_S to
+    ``outer_factor`` R_S, at ``percentile`` of the known disparities there."""
+
+    inner_factor: float
+    outer_factor: float
+    percentile: float
+
+
+@dataclass(frozen=True)
+class MonocularGuess:
+    """d without a depth map: ``disparity_per_halo_px`` times the halo radius at ``level`` of
+    full scale, searched up to ``max_radius_fraction`` of the width."""
+
+    level: float
+    max_radius_fraction: float
+    disparity_per_halo_px: float
+
+
+def highlight_depths(
+    base: np.ndarray,
+    highlights: list[dict],
+    disparity: np.ndarray,
+    ring: RingSampling,
+    monocular: MonocularGuess,
+) -> list[dict]:
+    """Per highlight: the ring disparity (None if unknown), the disparity used, where it came
+    from (``depth_source``) and whether that is a fallback (see the module docstring)."""
+    width = disparity.shape[1]
+    sampled_per_highlight = [
+        ring_disparity(
+            disparity,
+            h["x"],
+            h["y"],
+            ring.inner_factor * h["radius_px"],
+            ring.outer_factor * h["radius_px"],
+            ring.percentile,
+        )
+        for h in highlights
+    ]
+    # The map's median only when a ring knows nothing: over a 24 MP map it costs more than
+    # every ring together.
+    map_median = known_median(disparity) if any(s is None for s in sampled_per_highlight) else None
+    depths = []
+    for highlight, sampled in zip(highlights, sampled_per_highlight, strict=True):
+        depth = {"disparity": sampled, "depth_fallback": sampled is None}
+        if sampled is not None:
+            used, depth["depth_source"] = sampled, "ring"
+        elif map_median is not None:
+            used, depth["depth_source"] = map_median, "map median"
+        else:
+            halo = halo_radius_px(
+                base,
+                highlight["x"],
+                highlight["y"],
+                highlight["radius_px"],
+                monocular.level,
+                monocular.max_radius_fraction * width,
+            )
+            used = monocular.disparity_per_halo_px * halo
+            depth.update(depth_source="monocular", halo_radius_px=halo)
+        depths.append({**depth, "disparity_used": used})
+    return depths
+
+
 def faint_star_warnings(values: list[float], c_intensity: float) -> list[str]:
     """A warning when even the strongest V_S is under ``FAINT_LUMINANCE``, with the
     C_intensity that would make it 1.0 (V_S grows in proportion to it)."""
@@ -162,41 +229,22 @@ def paper(
     ``halo_max_radius_fraction`` of the width): the lamps of the built-in demo street have d
     about 2 x their halo radius.
     """
-    disparity = filtering["disparity"]
-    width = disparity.shape[1]
-    sampled_per_highlight = [
-        ring_disparity(
-            disparity,
-            h["x"],
-            h["y"],
-            ring_inner_factor * h["radius_px"],
-            ring_outer_factor * h["radius_px"],
-            ring_percentile,
-        )
-        for h in highlights["records"]
-    ]
-    # The map's median only when a ring knows nothing: over a 24 MP map it costs more than
-    # every ring together.
-    map_median = known_median(disparity) if any(s is None for s in sampled_per_highlight) else None
+    depths = highlight_depths(
+        base,
+        highlights["records"],
+        filtering["disparity"],
+        RingSampling(ring_inner_factor, ring_outer_factor, ring_percentile),
+        MonocularGuess(halo_level, halo_max_radius_fraction, monocular_disparity_per_halo_px),
+    )
+    width = base.shape[1]
     records = []
-    for highlight, colour, sampled in zip(
-        highlights["records"], color["records"], sampled_per_highlight, strict=True
-    ):
-        x, y, radius = highlight["x"], highlight["y"], highlight["radius_px"]
-        record = {"disparity": sampled, "depth_fallback": sampled is None}
-        if sampled is not None:
-            used, record["depth_source"] = sampled, "ring"
-        elif map_median is not None:
-            used, record["depth_source"] = map_median, "map median"
-        else:
-            halo = halo_radius_px(base, x, y, radius, halo_level, halo_max_radius_fraction * width)
-            used = monocular_disparity_per_halo_px * halo
-            record.update(depth_source="monocular", halo_radius_px=halo)
+    for depth, colour in zip(depths, color["records"], strict=True):
         name = color_class(colour["hue_deg"], hue_classes)
+        used = depth["disparity_used"]
         value = luminance(
             c_intensity, color_weight(name, color_weights), 100.0 * max(used, 0.0) / width
         )
-        records.append({"color_class": name, **record, "disparity_used": used, "luminance": value})
+        records.append({"color_class": name, **depth, "luminance": value})
     values = [record["luminance"] for record in records]
     return {"records": records, "warnings": faint_star_warnings(values, c_intensity)}
 

@@ -1,0 +1,601 @@
+"""Star reach on labelled night photos: do the lights get a visible star, the non-sources none?
+
+Real stereo pairs (``DIR/left/NAME.png`` + ``DIR/right/NAME.png``, or anything ``starfx run``
+finds) with a label file, and the labelled synthetic scenes of ``starfx.evaluation.distractors``,
+each run through the whole pipeline twice: on the images as read (png) and after a JPEG round
+trip at quality 90 (jpeg), as a camera JPEG would arrive. Per star the pipeline placed, its
+reach: how far from its centre the star, rendered alone on the base image, still raises a pixel
+by 16 levels of 8 (counting only what is connected to the centre, through the star's own light
+or the base's clipped core). A label is matched to the nearest star within its radius_px.
+Measured per pair and encoding, against three targets:
+
+- the share of the principal lights whose reach is at least 0.015 W (W: the image width);
+- the largest reach of a non-source against the lights' median reach;
+- the reach of the strongest star of the image.
+
+``docs/evaluation-real.md`` explains the definitions and the label format.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from starfx.engine.imageio import read_image, upright
+from starfx.engine.pairs import Pair, discover_pairs, is_image
+from starfx.engine.pipeline import Node, Pipeline, load_pipeline
+from starfx.engine.runner import compute_node, final_image_node, run_in_memory
+from starfx.errors import ConfigError, InputError, StarfxError
+from starfx.evaluation import add_pipeline_options
+from starfx.evaluation.labels import LABEL_DIR, Label, LabelledPair, PairLabels, load_labels
+from starfx.stages._pixels import full_scale, to_uint8
+
+ENCODINGS = ("png", "jpeg")
+JPEG_QUALITY = 90
+DEFAULT_LABELS = LABEL_DIR / "oxford-night.yaml"
+RAISE_LEVELS = 16.0  # a pixel the star raises by this many 8-bit levels shows the star
+CLIP_FRACTION = 250.0 / 255.0  # a base pixel with a channel this near full scale is clipped
+CENTRE_PX = 3.0  # the star's component is the one holding the pixels this near its centre
+VISIBLE_REACH = 0.015  # a principal light is visible with a star of this reach (of W) or more
+MIN_VISIBLE_SHARE = 0.90
+MAX_NON_SOURCE_RATIO = 0.5  # largest non-source reach / the lights' median reach
+MIN_STRONGEST_REACH = 0.04
+
+
+@dataclass(frozen=True)
+class Target:
+    key: str  # the row's figure it checks
+    text: str
+    worst: Callable[[list[float]], float]
+
+    def holds(self, value: float | None) -> bool | None:
+        """Whether the figure meets the target; None when the row has no such figure."""
+        if value is None or math.isnan(value):
+            return None
+        if self.key == "visible_share":
+            return value >= MIN_VISIBLE_SHARE
+        if self.key == "non_source_ratio":
+            return value <= MAX_NON_SOURCE_RATIO
+        return value >= MIN_STRONGEST_REACH
+
+
+TARGETS = (
+    Target(
+        "visible_share",
+        f"share of lights with reach >= {VISIBLE_REACH} W >= {MIN_VISIBLE_SHARE}",
+        min,
+    ),
+    Target(
+        "non_source_ratio",
+        f"largest non-source reach <= {MAX_NON_SOURCE_RATIO} x the lights' median reach",
+        max,
+    ),
+    Target("strongest_reach", f"strongest star reach >= {MIN_STRONGEST_REACH} W", min),
+)
+
+
+# --- pairs and encodings ---------------------------------------------------------------------
+
+
+def find_pairs(inputs: list[Path]) -> list[Pair]:
+    """The pairs of each input: the ``left/`` + ``right/`` layout (pair name: the file's stem),
+    else whatever ``discover_pairs`` finds there. A missing input is a ConfigError."""
+    pairs: list[Pair] = []
+    for given in inputs:
+        path = Path(given)
+        if not path.exists():
+            raise ConfigError(f"{path}: no such folder")
+        pairs.extend(side_folder_pairs(path) or discover_pairs([path]).pairs)
+    names = [pair.name for pair in pairs]
+    clashes = sorted({name for name in names if names.count(name) > 1})
+    if clashes:
+        raise ConfigError(f"two pairs share the name {clashes[0]!r}: their labels would collide")
+    return pairs
+
+
+def side_folder_pairs(folder: Path) -> list[Pair]:
+    """``folder/left/NAME.ext`` + ``folder/right/NAME.ext`` (the Oxford RobotCar layout)."""
+    left, right = folder / "left", folder / "right"
+    if not (left.is_dir() and right.is_dir()):
+        return []
+    matches = {path.stem: path for path in sorted(right.iterdir()) if is_image(path)}
+    return [
+        Pair(path.stem, path, matches[path.stem])
+        for path in sorted(left.iterdir())
+        if is_image(path) and path.stem in matches
+    ]
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """The image's pixels, upright, as 3-channel RGB (as ``starfx run`` hands them to stages)."""
+    image = read_image(path)
+    pixels = image.pixels
+    if pixels.shape[2] < 3:
+        pixels = pixels[:, :, :1].repeat(3, axis=2)
+    return upright(pixels[:, :, :3], image.orientation)
+
+
+def read_pair(pair: Pair, labels: PairLabels) -> LabelledPair:
+    base, match = read_rgb(pair.base), read_rgb(pair.match)
+    if base.shape != match.shape:
+        raise InputError(f"{pair.match}: its size differs from the base image {pair.base.name}")
+    return LabelledPair(pair.name, base, match, labels)
+
+
+def jpeg_round_trip(image: np.ndarray, quality: int = JPEG_QUALITY) -> np.ndarray:
+    """The RGB image as a camera JPEG would give it back: 8-bit, encoded, decoded (uint8)."""
+    bgr = cv2.cvtColor(to_uint8(image), cv2.COLOR_RGB2BGR)
+    ok, encoded = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise InputError("the image could not be encoded as JPEG")
+    return cv2.cvtColor(cv2.imdecode(encoded, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def encoded(image: np.ndarray, encoding: str) -> np.ndarray:
+    return jpeg_round_trip(image) if encoding == "jpeg" else image
+
+
+# --- reach ------------------------------------------------------------------------------------
+
+
+def levels(image: np.ndarray) -> np.ndarray:
+    """float32 pixel values in 8-bit levels (16-bit / 257, float x 255)."""
+    return image.astype(np.float32) * np.float32(255.0 / full_scale(image.dtype))
+
+
+def raise_levels(image: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """D: (H, W), how many 8-bit levels the image lies above the base, at the most raised
+    channel."""
+    raised = levels(image) - levels(base)
+    # channel by channel: numpy is slow over a last axis of length 3
+    return np.maximum(np.maximum(raised[:, :, 0], raised[:, :, 1]), raised[:, :, 2])
+
+
+def clipped(base: np.ndarray) -> np.ndarray:
+    """(H, W) bool: a channel of the base at 250/255 of full scale or more.
+
+    Any channel, not all: around a sodium lamp's white core lies a halo whose red and green are
+    clipped and whose blue is not; the lamp's own yellow star cannot raise it by 16 levels, and
+    with only all-channel clipping bridging, that halo cut the rays off from the centre (the
+    brightest lamps of the Oxford pairs measured a reach of 0). The bridge only decides which of
+    the star's own raised pixels count: a star rendered alone has no other light to pick up."""
+    return np.any(base >= CLIP_FRACTION * full_scale(base.dtype), axis=2)
+
+
+def reach_px(difference: np.ndarray, clipped_base: np.ndarray, x: float, y: float) -> float:
+    """The star's reach in px: the farthest pixel from (x, y) with D >= 16 in the 8-connected
+    component(s) of (D >= 16 or base clipped) holding the pixels within 3 px of (x, y); 0 when
+    there is none."""
+    strong = difference >= RAISE_LEVELS
+    return _reach(_components(strong | clipped_base), strong, x, y)
+
+
+def _components(mask: np.ndarray) -> np.ndarray:
+    _, labelled = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    return labelled
+
+
+def _reach(labelled: np.ndarray, strong: np.ndarray, x: float, y: float) -> float:
+    height, width = labelled.shape
+    r = int(math.ceil(CENTRE_PX))
+    top, left = max(0, int(math.floor(y)) - r), max(0, int(math.floor(x)) - r)
+    rows, cols = np.mgrid[top : min(height, int(y) + r + 2), left : min(width, int(x) + r + 2)]
+    near = (cols - x) ** 2 + (rows - y) ** 2 <= CENTRE_PX**2
+    seeds = np.unique(labelled[rows[near], cols[near]])
+    seeds = seeds[seeds > 0]
+    if not len(seeds):
+        return 0.0
+    found_rows, found_cols = np.nonzero(np.isin(labelled, seeds) & strong)
+    if not len(found_rows):
+        return 0.0
+    return float(np.sqrt(((found_cols - x) ** 2 + (found_rows - y) ** 2).max()))
+
+
+# --- the pipeline -----------------------------------------------------------------------------
+
+
+def render_node(pipeline: Pipeline) -> Node:
+    """The node that draws the stars: the last one of the render stage."""
+    renders = [node for node in pipeline.nodes.values() if node.stage == "render"]
+    if not renders:
+        raise ConfigError(f"{pipeline.path}: no render node to draw the stars with")
+    node = renders[-1]
+    if "highlights" not in node.inputs:
+        raise ConfigError(f"{pipeline.path}: node {node.name!r} has no highlights input")
+    return node
+
+
+def file_values(node: Node) -> dict[str, Any]:
+    """The pixels of the node's file params, as ``run_in_memory`` hands them to the node: the
+    file decoded, or its generator node's image."""
+    return {
+        param: read_image(target).pixels
+        if isinstance(target, Path)
+        else compute_node(target, {}, {})["image"]
+        for param, target in node.files.items()
+    }
+
+
+def node_inputs(node: Node, images: dict[str, Any], outputs: dict[str, dict]) -> dict[str, Any]:
+    return {slot: images.get(source, outputs.get(source)) for slot, source in node.inputs.items()}
+
+
+def render_alone(
+    node: Node, inputs: dict[str, Any], files: dict[str, Any], index: int
+) -> np.ndarray:
+    """The render node's image with only the ``index``-th star: every input holding records
+    (highlights, color, luminance) handed as a copy with that one record."""
+    alone = {
+        slot: {**value, "records": [value["records"][index]]}
+        if isinstance(value, Mapping) and "records" in value
+        else value
+        for slot, value in inputs.items()
+    }
+    return compute_node(node, alone, files)["image"]
+
+
+@dataclass(frozen=True)
+class Star:
+    x: float
+    y: float
+    luminance: float | None
+    reach: float  # of W, rendered alone
+    reach_composite: float  # of W, in the result with every star
+
+
+def measure_stars(
+    pipeline: Pipeline, files: dict[str, Any], base: np.ndarray, match: np.ndarray
+) -> tuple[list[Star], list[dict], np.ndarray]:
+    """Every star the pipeline places on the pair, the regions its highlights node rejected, and
+    the result image."""
+    outputs = run_in_memory(pipeline, base, match)
+    result = outputs[final_image_node(pipeline)]["image"]
+    node = render_node(pipeline)
+    highlights = outputs[node.inputs["highlights"]]
+    luminance = outputs.get(node.inputs.get("luminance", ""), {}).get("records")
+    inputs = node_inputs(node, {"base": base, "match": match}, outputs)
+    clipped_base = clipped(base)
+    width = base.shape[1]
+    composite = raise_levels(result, base) >= RAISE_LEVELS
+    composite_components = _components(composite | clipped_base)
+    stars = []
+    for index, record in enumerate(highlights["records"]):
+        x, y = float(record["x"]), float(record["y"])
+        alone = raise_levels(render_alone(node, inputs, files, index), base)
+        stars.append(
+            Star(
+                x,
+                y,
+                float(luminance[index]["luminance"]) if luminance else None,
+                reach_px(alone, clipped_base, x, y) / width,
+                _reach(composite_components, composite, x, y) / width,
+            )
+        )
+    return stars, list(highlights.get("rejected", [])), result
+
+
+# --- labels against stars ---------------------------------------------------------------------
+
+
+def match_labels(labels: list[Label], stars: list[tuple[float, float]]) -> dict[int, int]:
+    """Label index -> star index: nearest pairs first, a star's centre within the label's
+    radius_px, each star and each label used at most once."""
+    pairs = sorted(
+        (float(np.hypot(sx - label.x, sy - label.y)), label_index, star_index)
+        for label_index, label in enumerate(labels)
+        for star_index, (sx, sy) in enumerate(stars)
+    )
+    matches: dict[int, int] = {}
+    used: set[int] = set()
+    for distance, label_index, star_index in pairs:
+        if (
+            distance <= labels[label_index].radius_px
+            and label_index not in matches
+            and star_index not in used
+        ):
+            matches[label_index] = star_index
+            used.add(star_index)
+    return matches
+
+
+def rejection(label: Label, rejected: list[dict]) -> str | None:
+    """The reason the highlights node rejected the region the label lies on (its bounding box
+    holds the label, or its centroid is within radius_px), the nearest such region's; or None."""
+    best: tuple[float, str] | None = None
+    for region in rejected:
+        left, top, w, h = region["bbox"]
+        inside = left - 0.5 <= label.x <= left + w - 0.5 and top - 0.5 <= label.y <= top + h - 0.5
+        distance = float(np.hypot(region["x"] - label.x, region["y"] - label.y))
+        if (inside or distance <= label.radius_px) and (best is None or distance < best[0]):
+            best = (distance, str(region["reason"]))
+    return None if best is None else best[1]
+
+
+def score(
+    labels: PairLabels, stars: list[Star], rejected: list[dict], width: int
+) -> dict[str, Any]:
+    """A row's figures and per-label detail."""
+    every = [*labels.lights, *labels.non_sources]
+    matches = match_labels(every, [(s.x, s.y) for s in stars])
+    detail = []
+    for index, label in enumerate(every):
+        star = stars[matches[index]] if index in matches else None
+        detail.append(
+            {
+                "role": "light" if index < len(labels.lights) else "non-source",
+                "kind": label.kind,
+                "x": label.x,
+                "y": label.y,
+                "radius_px": label.radius_px,
+                "star_x": star.x if star else None,
+                "star_y": star.y if star else None,
+                "luminance": star.luminance if star else None,
+                "reach": star.reach if star else 0.0,
+                "reach_composite": star.reach_composite if star else 0.0,
+                "rejected": rejection(label, rejected),
+            }
+        )
+    lights = [d["reach"] for d in detail if d["role"] == "light"]
+    non_sources = [d for d in detail if d["role"] == "non-source"]
+    worst_non_source = max(non_sources, key=lambda d: d["reach"], default=None)
+    median = float(np.median(lights)) if lights else float("nan")
+    largest = worst_non_source["reach"] if worst_non_source else 0.0
+    visible = sum(reach >= VISIBLE_REACH for reach in lights)
+    if not lights:
+        ratio = float("nan")
+    elif median > 0:
+        ratio = largest / median
+    else:
+        ratio = 0.0 if largest == 0 else float("inf")
+    figures = {
+        "width": width,
+        "lights": len(lights),
+        "visible": visible,
+        "visible_share": visible / len(lights) if lights else float("nan"),
+        "median_light_reach": median,
+        "max_non_source_reach": largest,
+        "max_non_source_kind": worst_non_source["kind"] if worst_non_source else None,
+        "non_source_ratio": ratio,
+        "strongest_reach": max((s.reach for s in stars), default=0.0),
+        "stars": len(stars),
+    }
+    figures["met"] = {target.key: target.holds(figures[target.key]) for target in TARGETS}
+    return {
+        **figures,
+        "labels": detail,
+        "unlabelled_stars": [
+            {"x": s.x, "y": s.y, "luminance": s.luminance, "reach": s.reach}
+            for index, s in enumerate(stars)
+            if index not in matches.values()
+        ],
+    }
+
+
+def targets(rows: list[dict]) -> list[dict]:
+    """Each target: the worst figure over the rows that have it, and the rows that miss it (a
+    failed row misses every target)."""
+    summary = []
+    for target in TARGETS:
+        values = [
+            row[target.key]
+            for row in rows
+            if "error" not in row and row["met"][target.key] is not None
+        ]
+        summary.append(
+            {
+                "target": target.text,
+                "figure": target.key,
+                "worst": target.worst(values) if values else None,
+                "missed_by": [
+                    row_name(row)
+                    for row in rows
+                    if "error" in row or row["met"][target.key] is False
+                ],
+            }
+        )
+    return summary
+
+
+def row_name(row: dict) -> str:
+    return f"{row['name']} {row['encoding']}"
+
+
+# --- output -----------------------------------------------------------------------------------
+
+
+def draw_labels(result: np.ndarray, row: dict) -> np.ndarray:
+    """The result as 8-bit BGR with its labels: green circle a light, red a non-source, in white
+    the reach in % of W."""
+    picture = cv2.cvtColor(to_uint8(result), cv2.COLOR_RGB2BGR)
+    for label in row["labels"]:
+        centre = (int(round(label["x"])), int(round(label["y"])))
+        colour = (0, 255, 0) if label["role"] == "light" else (0, 0, 255)
+        radius = max(4, int(round(label["radius_px"])))
+        cv2.circle(picture, centre, radius, colour, 1, cv2.LINE_AA)
+        text = f"{100 * label['reach']:.1f}"
+        where = (centre[0] + radius + 2, centre[1] + 4)
+        cv2.putText(picture, text, where, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(
+            picture, text, where, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA
+        )
+    return picture
+
+
+def file_stem(name: str) -> str:
+    """The row's name as a file name: spaces and path separators as '-'."""
+    return "".join("-" if c in " /\\" else c for c in name)
+
+
+def _fixed(value: float | None, width: int = 6) -> str:
+    if value is None or math.isnan(value):
+        return f"{'-':>{width}}"
+    return f"{value:{width}.3f}"
+
+
+def _met(value: bool | None) -> str:
+    return {True: "yes", False: "NO", None: "-"}[value]
+
+
+def header(name_width: int = 16) -> str:
+    return (
+        f"{'pair':{name_width}} {'enc':4} {'lights':>6} {'visible':>7} {'share':>6} {'median':>6}"
+        f" {'non-src max':>18} {'strong':>6} {'stars':>5}  {'visible':7} {'non-src':7} strongest"
+    )
+
+
+def format_row(row: dict, name_width: int = 16) -> str:
+    start = f"{row['name']:{name_width}} {row['encoding']:4}"
+    if "error" in row:
+        return f"{start} failed: {row['error']}"
+    kind = row["max_non_source_kind"] or "-"
+    met = row["met"]
+    return (
+        f"{start} {row['lights']:6d} {row['visible']:7d} {_fixed(row['visible_share'])}"
+        f" {_fixed(row['median_light_reach'])} {_fixed(row['max_non_source_reach'])} {kind:11}"
+        f" {_fixed(row['strongest_reach'])} {row['stars']:5d}  {_met(met['visible_share']):7}"
+        f" {_met(met['non_source_ratio']):7} {_met(met['strongest_reach'])}"
+    )
+
+
+def _plain(value: Any) -> Any:
+    """JSON-safe: NaN and infinities as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(item) for item in value]
+    if isinstance(value, np.generic):
+        return _plain(value.item())
+    return value
+
+
+# --- the command ------------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "inputs",
+        nargs="*",
+        type=Path,
+        metavar="DIR",
+        help="folders of pairs (DIR/left/NAME + DIR/right/NAME, or NAME_L/NAME_R); none: only"
+        " the synthetic scenes",
+    )
+    parser.add_argument(
+        "--labels", type=Path, help=f"label file of the pairs (default: {DEFAULT_LABELS.name})"
+    )
+    add_pipeline_options(parser)
+    parser.add_argument(
+        "--encoding",
+        dest="encodings",
+        action="append",
+        choices=ENCODINGS,
+        help="png: as read; jpeg: after a quality-90 JPEG round trip (repeatable; default both)",
+    )
+    parser.add_argument(
+        "--no-synthetic", action="store_true", help="skip the labelled synthetic scenes"
+    )
+    parser.add_argument("--json", type=Path, help="also write the rows and targets as JSON")
+    parser.add_argument(
+        "--save", type=Path, metavar="DIR", help="write each result with its labels drawn"
+    )
+    parser.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
+
+
+def synthetic_cases() -> list[tuple[str, Callable[[], LabelledPair]]]:
+    try:
+        distractors = importlib.import_module("starfx.evaluation.distractors")
+    except ModuleNotFoundError as error:
+        if error.name != "starfx.evaluation.distractors":
+            raise
+        raise ConfigError(
+            "the synthetic scenes need starfx.evaluation.distractors, which is not installed:"
+            " pass --no-synthetic"
+        ) from error
+    return list(distractors.DISTRACTOR_SCENES.items())
+
+
+def cases(args: argparse.Namespace) -> list[tuple[str, Callable[[], LabelledPair]]]:
+    """(name, loader) of every labelled pair to evaluate."""
+    found: list[tuple[str, Callable[[], LabelledPair]]] = []
+    if args.inputs:
+        pairs = find_pairs(args.inputs)
+        labels_path = args.labels or DEFAULT_LABELS
+        labels = load_labels(labels_path)
+        for pair in pairs:
+            if pair.name not in labels:
+                print(
+                    f"eval real: {pair.base}: pair {pair.name!r} has no labels in {labels_path},"
+                    " skipped",
+                    file=sys.stderr,
+                )
+                continue
+            found.append((pair.name, lambda p=pair: read_pair(p, labels[p.name])))
+    if not args.no_synthetic:
+        found.extend(synthetic_cases())
+    if not found:
+        raise ConfigError("nothing to evaluate: no labelled pair (and --no-synthetic)")
+    return found
+
+
+def _message(error: Exception) -> str:
+    if isinstance(error, StarfxError):
+        return str(error)
+    return f"{type(error).__name__}: {error}".splitlines()[0]
+
+
+def run(args: argparse.Namespace) -> int:
+    pipeline = load_pipeline(args.pipeline, args.overrides)
+    files = file_values(render_node(pipeline))
+    encodings = list(dict.fromkeys(args.encodings or ENCODINGS))
+    todo = cases(args)
+    if args.save is not None:
+        args.save.mkdir(parents=True, exist_ok=True)
+    width = max([16, *(len(name) for name, _ in todo)])
+    print(header(width))
+    rows = []
+    for name, load in todo:
+        try:
+            pair = load()
+        except Exception as error:  # a scene that cannot be built must not stop the others
+            for encoding in encodings:
+                rows.append({"name": name, "encoding": encoding, "error": _message(error)})
+                print(format_row(rows[-1], width))
+            continue
+        for encoding in encodings:
+            print(f"eval real: {name} {encoding} ...", file=sys.stderr, flush=True)
+            base, match = encoded(pair.base, encoding), encoded(pair.match, encoding)
+            try:
+                stars, rejected, result = measure_stars(pipeline, files, base, match)
+            except Exception as error:  # as `starfx run`: a failing pair, the others go on
+                rows.append({"name": name, "encoding": encoding, "error": _message(error)})
+                print(format_row(rows[-1], width))
+                continue
+            row = {"name": name, "encoding": encoding}
+            row.update(score(pair.labels, stars, rejected, base.shape[1]))
+            rows.append(row)
+            print(format_row(row, width), flush=True)
+            if args.save is not None:
+                picture = draw_labels(result, row)
+                cv2.imwrite(str(args.save / f"{file_stem(name)}-{encoding}.png"), picture)
+    checked = targets(rows)
+    print(f"\n{'target':70} {'worst':>6}  met")
+    for target in checked:
+        met = f"NO: {', '.join(target['missed_by'])}" if target["missed_by"] else "yes"
+        print(f"{target['target']:70} {_fixed(target['worst'])}  {met}")
+    if args.json is not None:
+        document = {"pipeline": str(pipeline.path), "rows": rows, "targets": checked}
+        args.json.write_text(json.dumps(_plain(document), indent=1))
+    missed = any(target["missed_by"] for target in checked)
+    return 1 if args.check and missed else 0

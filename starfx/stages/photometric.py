@@ -1,0 +1,225 @@
+"""Stage 7 for real photos: V_S from depth checked against the light's own photometric evidence.
+
+Eq. (11) alone, V_S = C_intensity * C_color * d^2, gives the biggest star to whatever clipped
+speck is nearest the camera: a glint on a car's paint, the wet road under a headlight. A lens
+does not: a star's reach follows the light that reaches the sensor, and a glint carries a tiny
+share of a lamp's. That light also shows in the photo itself. A source's clipped core grows with
+the light it sends (its glare spreads over more pixels above the clip level), so for lights of
+one kind the core's area A_S grows as d^2 does, and
+
+    rho_S = A_S / (C_color(S) * d(p_S)^2)
+
+is about the same for all of them. A region far weaker than its depth predicts (rho_S a small
+share of the photo's median) is no source: a ``glint``, or a licence plate, a sign, a reflector
+lit by the camera's side. A region directly below a light of its own colour class, nearer than
+that light, on the same column, is that light's ``reflection`` on the road or on wet paint.
+
+What remains keeps Eq. (11)'s order by depth wherever depth and evidence agree within a factor
+``depth_trust``; beyond it, the photometric estimate bounds the depth term (a lamp whose ring
+sees the sky behind it, a light at the vanishing point). The result is
+normalised per pair (``normalise``): the strongest star gets ``strongest_luminance`` and the
+others follow as (V / V_max)^``compression``, so the far lamps of a street stay visible while
+nearer ones stay larger.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import cv2
+import numpy as np
+
+from starfx.engine.registry import implementation
+from starfx.stages._pixels import to_preview
+from starfx.stages.luminance import (
+    PAPER_COLOR_WEIGHTS,
+    MonocularGuess,
+    RingSampling,
+    color_class,
+    color_weight,
+    faint_star_warnings,
+    highlight_depths,
+    luminance,
+)
+
+# Eq. (10) with sodium lamps (hue 25-40 deg, high- and low-pressure alike) in the lamps' class:
+# tail lights and red signals sit below 25 deg.
+LIGHT_HUE_CLASSES = [
+    ["red", 0.0, 25.0],
+    ["yellow", 25.0, 75.0],
+    ["green", 75.0, 165.0],
+    ["red", 330.0, 360.0],
+]
+NORMALISATIONS = ("pair", "none")
+_REFLECTION_GAP_RADII = 4.0  # a reflection lies at least this many radii (both) below its light
+_REFLECTION_MIN_ELONGATION = 1.5  # wet surfaces stretch a reflection along the vertical
+_REFLECTION_MAX_TILT_DEG = 30.0
+_REFLECTION_DEPTH_SHARE = 0.8  # its disparity at least this share of its light's
+_PREVIEW_SIDE = 960
+
+
+def evidence_ratio(area_px: float, weight: float, disparity_percent: float) -> float:
+    """rho_S = A_S / (C_color * d^2): the clipped area per unit of Eq. (11)'s depth term."""
+    return area_px / max(weight * disparity_percent**2, 1e-9)
+
+
+def reflection_of(
+    index: int, records: list[dict], classes: list[str], depths: list[float | None], height: int
+) -> int | None:
+    """The light whose reflection region ``index`` is, or None.
+
+    A reflection is stretched along the vertical (second-moment elongation at least
+    ``_REFLECTION_MIN_ELONGATION``, within ``_REFLECTION_MAX_TILT_DEG`` of vertical) and lies
+    below its light, in the same column (within 1.5 times the larger radius, plus 2 px), at
+    least ``_REFLECTION_GAP_RADII`` radii of both below it and within a third of the image
+    height, in the same colour class; and where both depths are known, not farther than the
+    light (a mirror image keeps its light's depth, a matcher finds the wet road in front of it;
+    a farther light below is the next lamp down a street).
+    """
+    region = records[index]
+    upright = abs(region.get("orientation_deg", 0.0) - 90.0) <= _REFLECTION_MAX_TILT_DEG
+    if region.get("elongation", 1.0) < _REFLECTION_MIN_ELONGATION or not upright:
+        return None
+    for other_index, other in enumerate(records):
+        if other_index == index or classes[other_index] != classes[index]:
+            continue
+        radii = region["radius_px"] + other["radius_px"]
+        reach = 1.5 * max(region["radius_px"], other["radius_px"]) + 2.0
+        below = region["y"] - other["y"]
+        if abs(region["x"] - other["x"]) > reach or not (
+            _REFLECTION_GAP_RADII * radii <= below <= height / 3
+        ):
+            continue
+        unknown = depths[index] is None or depths[other_index] is None
+        if unknown or depths[index] >= _REFLECTION_DEPTH_SHARE * depths[other_index]:
+            return other_index
+    return None
+
+
+def trusted_share(evidence: float, depth_trust: float) -> float:
+    """The factor on the depth term: 1 while evidence is within ``depth_trust`` of 1, and the
+    excess beyond, so the term never strays further than that from the photometric estimate."""
+    return min(max(1.0, evidence / depth_trust), evidence * depth_trust)
+
+
+def normalised(values: list[float], strongest: float, compression: float) -> tuple[list, float]:
+    """Every V scaled so the largest is ``strongest``, compressed as (V / V_max)^compression;
+    and the scale that maps V_max to ``strongest``."""
+    largest = max(values, default=0.0)
+    if largest <= 0:
+        return [0.0 for _ in values], 0.0
+    return [strongest * (v / largest) ** compression for v in values], strongest / largest
+
+
+@implementation(
+    "luminance",
+    "photometric",
+    outputs={"records": "table", "warnings": "table", "preview": "preview"},
+    choices={"normalise": NORMALISATIONS},
+)
+def photometric(
+    base: np.ndarray,
+    highlights: Mapping,
+    color: Mapping,
+    filtering: Mapping,
+    *,
+    normalise: str = "pair",
+    strongest_luminance: float = 1.5,
+    compression: float = 0.4,
+    c_intensity: float = 1.0,
+    color_weights: dict = PAPER_COLOR_WEIGHTS,
+    hue_classes: list = LIGHT_HUE_CLASSES,
+    min_evidence: float = 0.05,
+    depth_trust: float = 4.0,
+    ring_inner_factor: float = 1.0,
+    ring_outer_factor: float = 3.0,
+    ring_percentile: float = 75.0,
+    halo_level: float = 0.5,
+    halo_max_radius_fraction: float = 0.05,
+    monocular_disparity_per_halo_px: float = 2.0,
+) -> dict:
+    """Per highlight: colour class, depth (as ``luminance/paper``), ``evidence`` (rho_S over the
+    pair's median rho), ``rejected`` (``glint``, ``reflection`` or None) and V_S.
+
+    Depth term: C_intensity * C_color * d^2 (Eq. 11, d in percent of the width). A region with
+    evidence under ``min_evidence`` is a ``glint`` (V_S 0). Evidence within a factor
+    ``depth_trust`` of 1 leaves the depth term as it is; beyond, the term is scaled by the
+    excess (evidence * ``depth_trust`` below, evidence / ``depth_trust`` above). Evidence needs
+    a measured depth: a region whose d is a fallback counts as 1. ``normalise``: ``pair``
+    (the strongest V_S of the pair is ``strongest_luminance`` times C_intensity, the rest
+    compressed by ``compression``), or
+    ``none`` (Eq. 11's V_S as it is, one C_intensity for a whole shoot). Each record holds
+    ``luminance_scale``, the factor the normalisation applied to the depth term.
+    """
+    records_in = highlights["records"]
+    depths = highlight_depths(
+        base,
+        records_in,
+        filtering["disparity"],
+        RingSampling(ring_inner_factor, ring_outer_factor, ring_percentile),
+        MonocularGuess(halo_level, halo_max_radius_fraction, monocular_disparity_per_halo_px),
+    )
+    width, height = base.shape[1], base.shape[0]
+    classes = [color_class(c["hue_deg"], hue_classes) for c in color["records"]]
+    weights = [color_weight(name, color_weights) for name in classes]
+    percents = [100.0 * max(d["disparity_used"], 0.0) / width for d in depths]
+    measured = [d["disparity"] if d["depth_source"] == "ring" else None for d in depths]
+    ratios = [
+        evidence_ratio(h["area_px"], w, p) if m is not None else None
+        for h, w, p, m in zip(records_in, weights, percents, measured, strict=True)
+    ]
+    known_ratios = [r for r in ratios if r is not None]
+    typical = float(np.median(known_ratios)) if known_ratios else None
+    records, depth_terms = [], []
+    for index, (depth, name, weight, percent, ratio) in enumerate(
+        zip(depths, classes, weights, percents, ratios, strict=True)
+    ):
+        evidence = 1.0 if ratio is None or not typical else ratio / typical
+        if evidence < min_evidence:
+            rejected = "glint"
+        elif reflection_of(index, records_in, classes, measured, height) is not None:
+            rejected = "reflection"
+        else:
+            rejected = None
+        term = luminance(c_intensity, weight, percent) * trusted_share(evidence, depth_trust)
+        depth_terms.append(0.0 if rejected else term)
+        records.append({"color_class": name, **depth, "evidence": evidence, "rejected": rejected})
+    if normalise == "pair":
+        values, scale = normalised(depth_terms, c_intensity * strongest_luminance, compression)
+        warnings = []
+    else:
+        values, scale = depth_terms, 1.0
+        warnings = faint_star_warnings(values, c_intensity)
+    for record, value in zip(records, values, strict=True):
+        record.update(luminance=value, luminance_scale=scale)
+    return {
+        "records": records,
+        "warnings": warnings,
+        "preview": decisions_preview(base, records_in, records),
+    }
+
+
+def decisions_preview(base: np.ndarray, highlights: list[dict], records: list[dict]) -> np.ndarray:
+    """The base with each highlight's verdict: a green ring sized by its V_S for a star, a red
+    cross with the reason for a region judged no source."""
+    picture = to_preview(base, _PREVIEW_SIDE)
+    scale = picture.shape[1] / base.shape[1]
+    strongest = max((r["luminance"] for r in records), default=0.0) or 1.0
+    for highlight, record in zip(highlights, records, strict=True):
+        centre = (round(highlight["x"] * scale), round(highlight["y"] * scale))
+        if record["rejected"]:
+            cv2.drawMarker(picture, centre, (255, 60, 60), cv2.MARKER_TILTED_CROSS, 12, 2)
+            cv2.putText(
+                picture,
+                record["rejected"],
+                (centre[0] + 8, centre[1] - 8),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.45,
+                (255, 60, 60),
+                1,
+                cv2.LINE_AA,
+            )
+        else:
+            radius = max(3, round(30 * np.sqrt(record["luminance"] / strongest)))
+            cv2.circle(picture, centre, radius, (60, 255, 60), 2, cv2.LINE_AA)
+    return picture

@@ -1,0 +1,422 @@
+"""``starfx eval real``: star reach, label matching, the JPEG round trip, the pair layouts, and a
+whole run on a small synthetic pair written as files with its labels."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from starfx.cli import main
+from starfx.engine.pipeline import load_pipeline
+from starfx.engine.runner import compute_node
+from starfx.errors import ConfigError
+from starfx.evaluation import real
+from starfx.evaluation.labels import Label, LabelledPair, PairLabels
+from starfx.synthetic import night_scene
+
+HEIGHT, WIDTH = 120, 160
+
+
+def cross(diff: np.ndarray, x: int, y: int, arm_x: int, arm_y: int, value: float = 40.0) -> None:
+    diff[y, x - arm_x : x + arm_x + 1] = value
+    diff[y - arm_y : y + arm_y + 1, x] = value
+
+
+def no_clipping() -> np.ndarray:
+    return np.zeros((HEIGHT, WIDTH), bool)
+
+
+# --- reach ------------------------------------------------------------------------------------
+
+
+def test_a_cross_reaches_as_far_as_its_longest_arm():
+    diff = np.zeros((HEIGHT, WIDTH), np.float32)
+    cross(diff, 80, 60, arm_x=30, arm_y=15)
+    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == pytest.approx(30.0)
+    # off the pixel grid: the farthest arm pixel from the sub-pixel centre
+    assert real.reach_px(diff, no_clipping(), 80.4, 60.0) == pytest.approx(30.4)
+
+
+def test_a_neighbouring_star_does_not_lend_its_reach():
+    diff = np.zeros((HEIGHT, WIDTH), np.float32)
+    cross(diff, 40, 60, arm_x=10, arm_y=10)
+    cross(diff, 110, 60, arm_x=25, arm_y=25)  # its left arm ends at 85, the first's right at 50
+    assert real.reach_px(diff, no_clipping(), 40.0, 60.0) == pytest.approx(10.0)
+    assert real.reach_px(diff, no_clipping(), 110.0, 60.0) == pytest.approx(25.0)
+    # rays that overlap join the stars into one component: what rendering alone avoids
+    diff[60, 50:86] = 40.0
+    assert real.reach_px(diff, no_clipping(), 40.0, 60.0) == pytest.approx(95.0)
+
+
+def test_a_diagonal_ray_is_one_8_connected_component():
+    diff = np.zeros((HEIGHT, WIDTH), np.float32)
+    for step in range(21):
+        diff[60 + step, 80 + step] = 40.0
+    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == pytest.approx(20 * np.sqrt(2))
+
+
+def test_nothing_16_levels_up_has_no_reach():
+    diff = np.full((HEIGHT, WIDTH), 15.9, np.float32)
+    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
+    cross(diff, 20, 20, arm_x=5, arm_y=5)  # a star elsewhere is not this one's
+    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
+    assert real.reach_px(diff, no_clipping(), 20.0, 20.0) == pytest.approx(5.0)
+
+
+def test_a_clipped_core_of_the_base_does_not_stop_the_component():
+    rows, cols = np.mgrid[:HEIGHT, :WIDTH]
+    radius = np.hypot(cols - 80, rows - 60)
+    diff = np.zeros((HEIGHT, WIDTH), np.float32)
+    cross(diff, 80, 60, arm_x=30, arm_y=30, value=50.0)
+    diff[radius <= 6] = 0.0  # the base is already at full scale there: the star adds nothing
+    core = radius <= 6.5
+    assert real.reach_px(diff, core, 80.0, 60.0) == pytest.approx(30.0)
+    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
+
+
+def test_a_halo_clipped_in_red_and_green_bridges_to_the_rays():
+    """A sodium lamp: white core, a halo with red and green clipped that the yellow star cannot
+    raise by 16 levels, the rays beyond it."""
+    rows, cols = np.mgrid[:HEIGHT, :WIDTH]
+    radius = np.hypot(cols - 80, rows - 60)
+    base = np.full((HEIGHT, WIDTH, 3), 30, np.uint8)
+    base[radius <= 12] = (255, 255, 90)
+    base[radius <= 5] = 255
+    diff = np.zeros((HEIGHT, WIDTH), np.float32)
+    cross(diff, 80, 60, arm_x=35, arm_y=20, value=30.0)
+    diff[radius <= 12] = 5.0  # only the blue channel has room, and the star adds little blue
+    assert real.reach_px(diff, real.clipped(base), 80.0, 60.0) == pytest.approx(35.0)
+
+
+def test_raised_levels_and_clipping_in_every_pixel_type():
+    base8 = np.full((4, 4, 3), 100, np.uint8)
+    star8 = base8.copy()
+    star8[1, 1] = (100, 130, 110)
+    assert real.raise_levels(star8, base8)[1, 1] == pytest.approx(30.0)
+    base16 = base8.astype(np.uint16) * 257
+    star16 = base16.copy()
+    star16[1, 1, 2] += 20 * 257
+    assert real.raise_levels(star16, base16)[1, 1] == pytest.approx(20.0)
+    assert real.raise_levels(star16, base16)[0, 0] == 0.0
+    base_float = np.full((4, 4, 3), 0.2, np.float32)
+    star_float = base_float.copy()
+    star_float[2, 2, 0] = 0.3
+    assert real.raise_levels(star_float, base_float)[2, 2] == pytest.approx(25.5, abs=1e-3)
+    base16[0, 0] = (64250, 0, 0)  # 250/255 of full scale is 64250.0
+    base16[0, 1] = (64249, 64249, 64249)
+    assert real.clipped(base16)[0, 0] and not real.clipped(base16)[0, 1]
+    base8[0, 0] = (255, 255, 60)  # a sodium halo: red and green clipped
+    base8[0, 1] = (249, 249, 249)
+    assert real.clipped(base8)[0, 0] and not real.clipped(base8)[0, 1]
+    assert not real.clipped(base8)[3, 3]
+
+
+# --- labels against stars ---------------------------------------------------------------------
+
+
+def test_a_label_takes_the_nearest_star_within_its_radius_once():
+    labels = [Label(10, 10, "street-lamp", 5), Label(13, 10, "glint", 5)]
+    stars = [(12.0, 10.0), (30.0, 30.0)]
+    # the star is 1 px from the second label, 2 px from the first: the second takes it
+    assert real.match_labels(labels, stars) == {1: 0}
+    stars = [(12.0, 10.0), (8.0, 10.0), (30.0, 30.0)]
+    assert real.match_labels(labels, stars) == {1: 0, 0: 1}
+    assert real.match_labels([Label(10, 10, "street-lamp", 3)], [(14.0, 10.0)]) == {}
+    assert real.match_labels([Label(10, 10, "street-lamp", 5)], [(14.0, 10.0)]) == {0: 0}
+
+
+def test_a_label_without_a_star_has_no_reach_and_its_rejection_is_named():
+    labels = PairLabels(
+        lights=(Label(50, 50, "street-lamp"), Label(100, 20, "signal")),
+        non_sources=(Label(200, 80, "glint", 4),),
+    )
+    stars = [real.Star(51, 50, 2.0, 0.05, 0.06), real.Star(150, 150, 1.0, 0.03, 0.03)]
+    # a long streak: its centroid far from the label, its bounding box over it
+    rejected = [
+        {"x": 180.0, "y": 80.0, "bbox": [150, 79, 60, 3], "reason": "elongated"},
+        {"x": 103.0, "y": 20.0, "bbox": [102, 19, 3, 3], "reason": "too small"},
+    ]
+    row = real.score(labels, stars, rejected, 320)
+    reaches = [label["reach"] for label in row["labels"]]
+    assert reaches == [0.05, 0.0, 0.0]
+    assert [label["rejected"] for label in row["labels"]] == [None, "too small", "elongated"]
+    assert row["visible"] == 1 and row["visible_share"] == 0.5
+    assert row["median_light_reach"] == pytest.approx(0.025)
+    assert row["strongest_reach"] == 0.05 and row["stars"] == 2
+    assert row["met"] == {"visible_share": False, "non_source_ratio": True, "strongest_reach": True}
+    assert [star["x"] for star in row["unlabelled_stars"]] == [150]
+
+
+def test_the_targets_name_the_rows_that_miss_them():
+    def row(name, share, ratio, strongest):
+        figures = {"visible_share": share, "non_source_ratio": ratio, "strongest_reach": strongest}
+        met = {target.key: target.holds(figures[target.key]) for target in real.TARGETS}
+        return {"name": name, "encoding": "png", **figures, "met": met}
+
+    rows = [row("a", 1.0, 0.2, 0.05), row("b", 0.8, 0.7, 0.03), row("c", float("nan"), 0, 0.1)]
+    rows.append({"name": "d", "encoding": "jpeg", "error": "damaged"})
+    summary = {target["figure"]: target for target in real.targets(rows)}
+    assert summary["visible_share"]["worst"] == 0.8
+    assert summary["visible_share"]["missed_by"] == ["b png", "d jpeg"]
+    assert summary["non_source_ratio"]["worst"] == 0.7
+    assert summary["strongest_reach"]["missed_by"] == ["b png", "d jpeg"]
+    assert summary["strongest_reach"]["worst"] == 0.03
+
+
+def test_a_star_rendered_alone_is_that_star_only():
+    pipeline = load_pipeline("default")
+    node = real.render_node(pipeline)
+    base = np.full((240, 320, 3), 20, np.uint8)
+    records = [{"x": 80.0, "y": 60.0}, {"x": 240.0, "y": 180.0}]
+    colour = [{"hue_deg": 40.0, "saturation": 0.6}] * 2
+    inputs = {
+        "base": base,
+        "highlights": {"records": records, "rejected": []},
+        "color": {"records": colour},
+        "luminance": {"records": [{"luminance": 1.0}, {"luminance": 1.0}]},
+    }
+    files = real.file_values(node)
+    first = real.raise_levels(real.render_alone(node, inputs, files, 0), base)
+    second = real.raise_levels(real.render_alone(node, inputs, files, 1), base)
+    assert first[60, 80] > 100 and first[180, 240] == 0
+    assert second[180, 240] > 100 and second[60, 80] == 0
+    assert len(inputs["highlights"]["records"]) == 2, "the inputs are not changed"
+    both = real.raise_levels(compute_node(node, inputs, files)["image"], base)
+    assert np.array_equal(both >= 16, (first >= 16) | (second >= 16))
+
+
+# --- images and pairs -------------------------------------------------------------------------
+
+
+def test_the_jpeg_round_trip_keeps_shape_colour_and_gives_uint8():
+    image = np.zeros((240, 320, 3), np.uint8)
+    image[:, :, 1] = np.linspace(0, 200, 320, dtype=np.uint8)[None, :]
+    image[100:140, 100:160] = (230, 20, 10)  # red
+    trip = real.jpeg_round_trip(image)
+    assert trip.shape == image.shape and trip.dtype == np.uint8
+    red = trip[110:130, 110:150].reshape(-1, 3).mean(axis=0)
+    assert red[0] > 200 and red[2] < 40, "RGB, not BGR"
+    assert np.abs(trip.astype(int) - image).mean() < 3
+    assert not np.array_equal(trip, image), "it was encoded"
+    trip16 = real.jpeg_round_trip(image.astype(np.uint16) * 257)
+    assert trip16.dtype == np.uint8 and trip16.shape == image.shape
+    assert np.abs(trip16.astype(int) - image).mean() < 3
+
+
+def write_rgb(path, image: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    assert cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+
+
+def test_the_left_right_layout_and_the_suffix_layout_are_found(tmp_path):
+    image = np.zeros((8, 8, 3), np.uint8)
+    oxford = tmp_path / "oxford"
+    for name in ("00001", "00094"):
+        write_rgb(oxford / "left" / f"{name}.png", image)
+        write_rgb(oxford / "right" / f"{name}.png", image)
+    write_rgb(oxford / "left" / "00500.png", image)  # no right image: no pair
+    (oxford / "disp_gt").mkdir()
+    suffixed = tmp_path / "suffixed"
+    write_rgb(suffixed / "street_L.png", image)
+    write_rgb(suffixed / "street_R.png", image)
+    pairs = real.find_pairs([oxford, suffixed])
+    assert [pair.name for pair in pairs] == ["00001", "00094", "street"]
+    assert pairs[1].base == oxford / "left" / "00094.png"
+    assert pairs[1].match == oxford / "right" / "00094.png"
+    assert pairs[2].base.name == "street_L.png" and pairs[2].match.name == "street_R.png"
+
+
+def test_a_missing_folder_is_a_one_line_config_error(tmp_path, capsys):
+    missing = tmp_path / "nowhere"
+    with pytest.raises(ConfigError, match="nowhere") as error:
+        real.find_pairs([missing])
+    assert "\n" not in str(error.value)
+    assert main(["eval", "real", "--no-synthetic", str(missing)]) == 2
+    message = capsys.readouterr().err.strip()
+    assert len(message.splitlines()) == 1 and str(missing) in message
+
+
+# --- whole runs -------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def street(tmp_path_factory):
+    """A small synthetic street written as street_L.png/street_R.png, with its lamps labelled
+    and a non-source on a hot pixel (which the highlights stage rejects as too small)."""
+    scene = night_scene(600, 400)  # the smallest size its lamp layout fits is about this
+    folder = tmp_path_factory.mktemp("street")
+    write_rgb(folder / "pairs" / "street_L.png", scene.base)
+    write_rgb(folder / "pairs" / "street_R.png", scene.match)
+    lights = [
+        {"x": float(lamp.x), "y": float(lamp.y), "kind": "street-lamp"} for lamp in scene.lamps
+    ]
+    hot_pixel = {"x": int(0.79 * 600), "y": int(0.04 * 400), "kind": "other", "radius_px": 3}
+    document = {
+        "description": "test",
+        "pairs": {"street": {"lights": lights, "non_sources": [hot_pixel]}},
+    }
+    (folder / "labels.yaml").write_text(yaml.safe_dump(document))
+    return scene, folder
+
+
+def test_a_run_on_a_labelled_pair_measures_every_label(street, tmp_path, capsys):
+    scene, folder = street
+    out, saved = tmp_path / "real.json", tmp_path / "saved"
+    argv = [
+        "eval",
+        "real",
+        "--no-synthetic",
+        str(folder / "pairs"),
+        "--labels",
+        str(folder / "labels.yaml"),
+        "--json",
+        str(out),
+        "--save",
+        str(saved),
+    ]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert "eval real: street png" in captured.err and "eval real: street jpeg" in captured.err
+    document = json.loads(out.read_text())
+    rows = {row["encoding"]: row for row in document["rows"]}
+    assert set(rows) == {"png", "jpeg"} and all(row["name"] == "street" for row in rows.values())
+    assert [target["figure"] for target in document["targets"]] == [
+        "visible_share",
+        "non_source_ratio",
+        "strongest_reach",
+    ]
+    for row in rows.values():
+        assert row["width"] == 600 and row["lights"] == len(scene.lamps)
+        assert 0 <= row["visible"] <= row["lights"]
+        assert set(row["met"]) == {"visible_share", "non_source_ratio", "strongest_reach"}
+        assert len(row["labels"]) == len(scene.lamps) + 1
+        for label in row["labels"]:
+            assert {
+                "role",
+                "kind",
+                "x",
+                "y",
+                "star_x",
+                "star_y",
+                "luminance",
+                "reach",
+                "reach_composite",
+                "rejected",
+            } <= set(label)
+            assert 0.0 <= label["reach"] <= 1.0 and 0.0 <= label["reach_composite"] <= 1.0
+            # the composite adds every other star's light to this one's
+            assert label["reach_composite"] >= label["reach"] - 1e-9
+        assert 0.0 <= row["strongest_reach"] <= 1.0
+        picture = cv2.imread(str(saved / f"street-{row['encoding']}.png"))
+        assert picture.shape == scene.base.shape
+    png = rows["png"]
+    lamps = [label for label in png["labels"] if label["role"] == "light"]
+    starred = [label for label in lamps if label["star_x"] is not None]
+    assert len(starred) >= 10, "the lamps of the png pair get their stars"
+    assert all(label["luminance"] > 0 for label in starred)
+    assert sum(label["reach"] > 0 for label in starred) >= 10
+    assert max(label["reach"] for label in starred) == png["strongest_reach"] > 0.02
+    hot = png["labels"][-1]
+    assert hot["role"] == "non-source" and hot["star_x"] is None and hot["reach"] == 0.0
+    assert hot["rejected"] == "too small"
+    assert "street           png" in captured.out and "met" in captured.out
+
+
+def test_check_fails_when_a_non_source_gets_a_light_s_star(street, tmp_path):
+    scene, folder = street
+    brightest = max(range(len(scene.lamps)), key=lambda i: scene.lamps[i].disparity)
+    lamps = [
+        {"x": float(lamp.x), "y": float(lamp.y), "kind": "street-lamp"} for lamp in scene.lamps
+    ]
+    lamp = scene.lamps[brightest]
+    wrong = {"x": float(lamp.x), "y": float(lamp.y), "kind": "glint"}
+    del lamps[brightest]
+    labels = tmp_path / "labels.yaml"
+    labels.write_text(
+        yaml.safe_dump({"pairs": {"street": {"lights": lamps, "non_sources": [wrong]}}})
+    )
+    out = tmp_path / "real.json"
+    argv = [
+        "eval",
+        "real",
+        "--no-synthetic",
+        str(folder / "pairs"),
+        "--labels",
+        str(labels),
+        "--encoding",
+        "png",
+        "--json",
+        str(out),
+    ]
+    assert main(argv) == 0, "a measurement"
+    assert main([*argv, "--check"]) == 1
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["max_non_source_kind"] == "glint" and row["met"]["non_source_ratio"] is False
+    assert row["max_non_source_reach"] > 0.5 * row["median_light_reach"]
+
+
+def tiny_pair() -> LabelledPair:
+    """320 x 240: two clipped lamps with a warm glow on a dark noisy street, the match view
+    shifted 6 px; and a dim patch labelled as a non-source."""
+    rng = np.random.default_rng(3)
+    rows, cols = np.mgrid[:240, :320]
+    views = []
+    for shift in (0, 6):
+        image = rng.normal(18, 3, (240, 320, 3)).clip(0, 255)
+        image[150:, :] += 15  # a road below the kerb
+        for x, y in ((80 - shift, 60), (230 - shift, 90)):
+            distance = np.hypot(cols - x, rows - y)
+            glow = 200 * np.exp(-np.maximum(distance - 4, 0) / 3)[:, :, None]
+            image += glow * np.array([1.0, 0.75, 0.3])
+            image[distance <= 4] = 255
+        image[200:204, 40:44] = 90
+        views.append(image.clip(0, 255).astype(np.uint8))
+    lamps = (Label(80, 60, "street-lamp"), Label(230, 90, "wall-lamp"))
+    return LabelledPair("tiny", views[0], views[1], PairLabels(lamps, (Label(41, 201, "sign"),)))
+
+
+def test_without_folders_the_synthetic_scenes_run(monkeypatch, tmp_path, capsys):
+    module = types.ModuleType("starfx.evaluation.distractors")
+    module.DISTRACTOR_SCENES = {"tiny": tiny_pair}
+    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", module)
+    out = tmp_path / "real.json"
+    assert main(["eval", "real", "--encoding", "png", "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    assert (row["name"], row["encoding"], row["lights"]) == ("tiny", "png", 2)
+    assert row["stars"] >= 2
+    assert all(label["reach"] > 0 for label in row["labels"][:2])
+    assert row["labels"][2]["reach"] == 0.0
+    assert main(["eval", "real", "--no-synthetic"]) == 2
+    assert "nothing to evaluate" in capsys.readouterr().err
+
+
+def test_a_scene_that_cannot_be_built_is_a_failed_row_that_misses_every_target(
+    monkeypatch, tmp_path, capsys
+):
+    def broken() -> LabelledPair:
+        raise ValueError("no room for the lamps\nsecond line")
+
+    module = types.ModuleType("starfx.evaluation.distractors")
+    module.DISTRACTOR_SCENES = {"broken": broken, "tiny": tiny_pair}
+    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", module)
+    out = tmp_path / "real.json"
+    argv = ["eval", "real", "--encoding", "png", "--json", str(out), "--check"]
+    assert main(argv) == 1
+    assert (
+        "broken           png  failed: ValueError: no room for the lamps" in capsys.readouterr().out
+    )
+    document = json.loads(out.read_text())
+    assert [row["name"] for row in document["rows"]] == ["broken", "tiny"]
+    assert all("broken png" in target["missed_by"] for target in document["targets"])
+
+
+def test_without_the_distractors_module_synthetic_scenes_are_a_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", None)
+    with pytest.raises(ConfigError, match="--no-synthetic"):
+        real.synthetic_cases()
