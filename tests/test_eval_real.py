@@ -14,7 +14,7 @@ import yaml
 
 from starfx.cli import main
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.runner import compute_node
+from starfx.engine.runner import compute_node, decoded_file_values
 from starfx.errors import ConfigError
 from starfx.evaluation import real
 from starfx.evaluation.labels import Label, LabelledPair, PairLabels
@@ -181,7 +181,7 @@ def test_a_star_rendered_alone_is_that_star_only():
         "color": {"records": colour},
         "luminance": {"records": [{"luminance": 1.0}, {"luminance": 1.0}]},
     }
-    files = real.file_values(node)
+    files = decoded_file_values(node)
     first = real.raise_levels(real.render_alone(node, inputs, files, 0), base)
     second = real.raise_levels(real.render_alone(node, inputs, files, 1), base)
     assert first[60, 80] > 100 and first[180, 240] == 0

@@ -107,14 +107,19 @@ def run_in_memory(
                 slot: images.get(source, outputs.get(source))
                 for slot, source in node.inputs.items()
             }
-            file_values = {
-                param: read_image(target).pixels
-                if isinstance(target, Path)
-                else compute_node(target, {}, {})["image"]
-                for param, target in node.files.items()
-            }
-            outputs[name] = compute_node(node, inputs, file_values)
+            outputs[name] = compute_node(node, inputs, decoded_file_values(node))
     return outputs
+
+
+def decoded_file_values(node: Node) -> dict[str, Any]:
+    """The pixels of the node's file params, without the cache: each file decoded, or its
+    generator node's image."""
+    return {
+        param: read_image(target).pixels
+        if isinstance(target, Path)
+        else compute_node(target, {}, {})["image"]
+        for param, target in node.files.items()
+    }
 
 
 def final_image_node(pipeline: Pipeline) -> str:
@@ -398,7 +403,7 @@ class _PairSources:
     def _decode(self, side: str) -> ImageFile:
         path = getattr(self.pair, side)
         image = self._base_file() if side == "base" else read_image(path, self.max_megapixels)
-        pixels = upright(_as_rgb(image.pixels), image.orientation)
+        pixels = upright(as_rgb(image.pixels), image.orientation)
         return ImageFile(pixels, image.attributes, image.attribute_types)
 
     def _base_file(self) -> ImageFile:
@@ -427,7 +432,8 @@ class _PairSources:
             )
 
 
-def _as_rgb(pixels: Any) -> Any:
+def as_rgb(pixels: Any) -> Any:
+    """Decoded pixels as 3-channel RGB: gray repeated, alpha dropped."""
     channels = pixels.shape[2]
     if channels == 1:
         return pixels.repeat(3, axis=2)

@@ -6,6 +6,8 @@ They need the ``eval`` extra (scikit-image, scipy): ``pip install "starfx[eval]"
 import argparse
 import importlib
 
+import numpy as np
+
 from starfx.errors import ConfigError
 
 
@@ -21,6 +23,29 @@ def add_pipeline_options(parser: argparse.ArgumentParser, pipeline: bool = True)
         metavar="NODE.PARAM=VALUE",
         help="override a param; repeatable",
     )
+
+
+def nearest_matches(
+    targets: list[tuple[float, float, float]], found: list[tuple[float, float]]
+) -> dict[int, int]:
+    """Target index -> found index, nearest pairs first: a found point within the target's
+    reach (its third value), each target and each found point used at most once."""
+    pairs = sorted(
+        (float(np.hypot(fx - tx, fy - ty)), target_index, found_index)
+        for target_index, (tx, ty, _) in enumerate(targets)
+        for found_index, (fx, fy) in enumerate(found)
+    )
+    matches: dict[int, int] = {}
+    used: set[int] = set()
+    for distance, target_index, found_index in pairs:
+        if (
+            distance <= targets[target_index][2]
+            and target_index not in matches
+            and found_index not in used
+        ):
+            matches[target_index] = found_index
+            used.add(found_index)
+    return matches
 
 
 def require(module_name: str):

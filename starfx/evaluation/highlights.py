@@ -26,7 +26,7 @@ import numpy as np
 from starfx.engine.pipeline import Pipeline, load_pipeline
 from starfx.engine.runner import compute_node, run_in_memory
 from starfx.errors import ConfigError
-from starfx.evaluation import add_pipeline_options, require
+from starfx.evaluation import add_pipeline_options, nearest_matches, require
 from starfx.evaluation.depth import DEPTH_NODES
 from starfx.evaluation.scenes import SCENES
 from starfx.stages.luminance import PAPER_COLOR_WEIGHTS, color_weight
@@ -67,19 +67,10 @@ def stage_outputs(pipeline: Pipeline, scene: Scene, depth: str) -> dict[str, dic
 
 def match_lamps(scene: Scene, records: list[dict]) -> dict[int, int]:
     """Lamp index -> highlight index, nearest first, each highlight used at most once."""
-    pairs = sorted(
-        (float(np.hypot(r["x"] - lamp.x, r["y"] - lamp.y)), lamp_index, record_index)
-        for lamp_index, lamp in enumerate(scene.lamps)
-        for record_index, r in enumerate(records)
+    return nearest_matches(
+        [(lamp.x, lamp.y, max(MATCH_MIN_DISTANCE_PX, lamp.radius_px)) for lamp in scene.lamps],
+        [(r["x"], r["y"]) for r in records],
     )
-    matches: dict[int, int] = {}
-    used: set[int] = set()
-    for distance, lamp_index, record_index in pairs:
-        reach = max(MATCH_MIN_DISTANCE_PX, scene.lamps[lamp_index].radius_px)
-        if distance <= reach and lamp_index not in matches and record_index not in used:
-            matches[lamp_index] = record_index
-            used.add(record_index)
-    return matches
 
 
 def truth_luminance(scene: Scene) -> np.ndarray:

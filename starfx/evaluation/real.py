@@ -31,12 +31,19 @@ from typing import Any
 import cv2
 import numpy as np
 
+from starfx.engine.artifacts import to_json
 from starfx.engine.imageio import read_image, upright
 from starfx.engine.pairs import Pair, discover_pairs, is_image
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
-from starfx.engine.runner import compute_node, final_image_node, run_in_memory
+from starfx.engine.runner import (
+    as_rgb,
+    compute_node,
+    decoded_file_values,
+    final_image_node,
+    run_in_memory,
+)
 from starfx.errors import ConfigError, InputError, StarfxError
-from starfx.evaluation import add_pipeline_options
+from starfx.evaluation import add_pipeline_options, nearest_matches
 from starfx.evaluation.labels import LABEL_DIR, Label, LabelledPair, PairLabels, load_labels
 from starfx.stages._pixels import full_scale, to_uint8
 
@@ -56,31 +63,38 @@ MIN_STRONGEST_REACH = 0.04
 class Target:
     key: str  # the row's figure it checks
     text: str
-    worst: Callable[[list[float]], float]
+    bound: float
+    at_most: bool  # the figure must stay at or under ``bound`` (else reach at least it)
 
     def holds(self, value: float | None) -> bool | None:
         """Whether the figure meets the target; None when the row has no such figure."""
         if value is None or math.isnan(value):
             return None
-        if self.key == "visible_share":
-            return value >= MIN_VISIBLE_SHARE
-        if self.key == "non_source_ratio":
-            return value <= MAX_NON_SOURCE_RATIO
-        return value >= MIN_STRONGEST_REACH
+        return value <= self.bound if self.at_most else value >= self.bound
+
+    def worst(self, values: list[float]) -> float:
+        return max(values) if self.at_most else min(values)
 
 
 TARGETS = (
     Target(
         "visible_share",
         f"share of lights with reach >= {VISIBLE_REACH} W >= {MIN_VISIBLE_SHARE}",
-        min,
+        MIN_VISIBLE_SHARE,
+        at_most=False,
     ),
     Target(
         "non_source_ratio",
         f"largest non-source reach <= {MAX_NON_SOURCE_RATIO} x the lights' median reach",
-        max,
+        MAX_NON_SOURCE_RATIO,
+        at_most=True,
     ),
-    Target("strongest_reach", f"strongest star reach >= {MIN_STRONGEST_REACH} W", min),
+    Target(
+        "strongest_reach",
+        f"strongest star reach >= {MIN_STRONGEST_REACH} W",
+        MIN_STRONGEST_REACH,
+        at_most=False,
+    ),
 )
 
 
@@ -119,10 +133,7 @@ def side_folder_pairs(folder: Path) -> list[Pair]:
 def read_rgb(path: Path) -> np.ndarray:
     """The image's pixels, upright, as 3-channel RGB (as ``starfx run`` hands them to stages)."""
     image = read_image(path)
-    pixels = image.pixels
-    if pixels.shape[2] < 3:
-        pixels = pixels[:, :, :1].repeat(3, axis=2)
-    return upright(pixels[:, :, :3], image.orientation)
+    return upright(as_rgb(image.pixels), image.orientation)
 
 
 def read_pair(pair: Pair, labels: PairLabels) -> LabelledPair:
@@ -215,17 +226,6 @@ def render_node(pipeline: Pipeline) -> Node:
     return node
 
 
-def file_values(node: Node) -> dict[str, Any]:
-    """The pixels of the node's file params, as ``run_in_memory`` hands them to the node: the
-    file decoded, or its generator node's image."""
-    return {
-        param: read_image(target).pixels
-        if isinstance(target, Path)
-        else compute_node(target, {}, {})["image"]
-        for param, target in node.files.items()
-    }
-
-
 def node_inputs(node: Node, images: dict[str, Any], outputs: dict[str, dict]) -> dict[str, Any]:
     return {slot: images.get(source, outputs.get(source)) for slot, source in node.inputs.items()}
 
@@ -290,22 +290,7 @@ def measure_stars(
 def match_labels(labels: list[Label], stars: list[tuple[float, float]]) -> dict[int, int]:
     """Label index -> star index: nearest pairs first, a star's centre within the label's
     radius_px, each star and each label used at most once."""
-    pairs = sorted(
-        (float(np.hypot(sx - label.x, sy - label.y)), label_index, star_index)
-        for label_index, label in enumerate(labels)
-        for star_index, (sx, sy) in enumerate(stars)
-    )
-    matches: dict[int, int] = {}
-    used: set[int] = set()
-    for distance, label_index, star_index in pairs:
-        if (
-            distance <= labels[label_index].radius_px
-            and label_index not in matches
-            and star_index not in used
-        ):
-            matches[label_index] = star_index
-            used.add(star_index)
-    return matches
+    return nearest_matches([(label.x, label.y, label.radius_px) for label in labels], stars)
 
 
 def rejection(label: Label, rejected: list[dict]) -> str | None:
@@ -467,19 +452,6 @@ def format_row(row: dict, name_width: int = 16) -> str:
     )
 
 
-def _plain(value: Any) -> Any:
-    """JSON-safe: NaN and infinities as null."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {key: _plain(item) for key, item in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(item) for item in value]
-    if isinstance(value, np.generic):
-        return _plain(value.item())
-    return value
-
-
 # --- the command ------------------------------------------------------------------------------
 
 
@@ -557,7 +529,7 @@ def _message(error: Exception) -> str:
 
 def run(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
-    files = file_values(render_node(pipeline))
+    files = decoded_file_values(render_node(pipeline))
     encodings = list(dict.fromkeys(args.encodings or ENCODINGS))
     todo = cases(args)
     if args.save is not None:
@@ -596,6 +568,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"{target['target']:70} {_fixed(target['worst'])}  {met}")
     if args.json is not None:
         document = {"pipeline": str(pipeline.path), "rows": rows, "targets": checked}
-        args.json.write_text(json.dumps(_plain(document), indent=1))
+        args.json.write_text(json.dumps(to_json(document), indent=1))
     missed = any(target["missed_by"] for target in checked)
     return 1 if args.check and missed else 0

@@ -494,14 +494,14 @@ def check_sideways_baseline(
     match_points: np.ndarray,
     fundamental: np.ndarray,
     size: tuple[int, int],
-    match_filter: MatchFilter,
+    min_parallax_px: float,
 ) -> None:
     """An InputError when the shots cannot give depth by disparity: the camera only turned
     (every match within ``2 * min_parallax_px`` of one homography, identical shots included;
     F is then meaningless, so this is tested first), or it moved along its axis (the epipole
     inside the frame: a car's consecutive frames)."""
     parallax = homography_parallax_px(base_points, match_points)
-    if parallax < 2 * match_filter.min_parallax_px:
+    if parallax < 2 * min_parallax_px:
         raise InputError(
             f"the shots differ by one homography (parallax {parallax:.2f} px beyond it: the"
             " camera turned, zoomed or stayed put), not by a sideways step"
@@ -537,7 +537,11 @@ def self_calibrate(
                 f" (need {match_filter.min_inliers})"
             )
         check_sideways_baseline(
-            found.base_inliers, found.match_inliers, found.fundamental, size, match_filter
+            found.base_inliers,
+            found.match_inliers,
+            found.fundamental,
+            size,
+            match_filter.min_parallax_px,
         )
         base_h, match_h, canvas = rectify(found, size)
         outputs = calibration_outputs(base, match, found, base_h, match_h, canvas, method)

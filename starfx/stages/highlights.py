@@ -314,9 +314,10 @@ def classify_light_regions(
                 reason = None
             else:
                 reason = "sign" if record["area_px"] >= _SIGN_MIN_AREA_PX else "glint"
-        (kept if reason is None else rejected).append(
-            record if reason is None else {**record, "reason": reason}
-        )
+        if reason is None:
+            kept.append(record)
+        else:
+            rejected.append({**record, "reason": reason})
     return labels, kept, rejected
 
 

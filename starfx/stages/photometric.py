@@ -11,15 +11,16 @@ one kind the core's area A_S grows as d^2 does, and
 
 is about the same for all of them. A region far weaker than its depth predicts (rho_S a small
 share of the photo's median) is no source: a ``glint``, or a licence plate, a sign, a reflector
-lit by the camera's side. A region directly below a light of its own colour class, nearer than
-that light, on the same column, is that light's ``reflection`` on the road or on wet paint.
+lit by the camera's side. A vertical streak directly below a light of its own colour class, on
+the same column and not farther than it, is that light's ``reflection`` on the road or on wet
+paint.
 
 What remains keeps Eq. (11)'s order by depth wherever depth and evidence agree within a factor
 ``depth_trust``; beyond it, the photometric estimate bounds the depth term (a lamp whose ring
-sees the sky behind it, a light at the vanishing point). The result is
-normalised per pair (``normalise``): the strongest star gets ``strongest_luminance`` and the
-others follow as (V / V_max)^``compression``, so the far lamps of a street stay visible while
-nearer ones stay larger.
+sees the sky behind it, a light at the vanishing point). The result is normalised per pair
+(``normalise``): the strongest star gets ``strongest_luminance`` and the others follow as
+(V / V_max)^``compression``, so the far lamps of a street stay visible while nearer ones stay
+larger.
 """
 
 from __future__ import annotations
@@ -55,7 +56,6 @@ _REFLECTION_GAP_RADII = 4.0  # a reflection lies at least this many radii (both)
 _REFLECTION_MIN_ELONGATION = 1.5  # wet surfaces stretch a reflection along the vertical
 _REFLECTION_MAX_TILT_DEG = 30.0
 _REFLECTION_DEPTH_SHARE = 0.8  # its disparity at least this share of its light's
-_PREVIEW_SIDE = 960
 
 
 def evidence_ratio(area_px: float, weight: float, disparity_percent: float) -> float:
@@ -147,9 +147,9 @@ def photometric(
     excess (evidence * ``depth_trust`` below, evidence / ``depth_trust`` above). Evidence needs
     a measured depth: a region whose d is a fallback counts as 1. ``normalise``: ``pair``
     (the strongest V_S of the pair is ``strongest_luminance`` times C_intensity, the rest
-    compressed by ``compression``), or
-    ``none`` (Eq. 11's V_S as it is, one C_intensity for a whole shoot). Each record holds
-    ``luminance_scale``, the factor the normalisation applied to the depth term.
+    compressed by ``compression``), or ``none`` (Eq. 11's V_S as it is, one C_intensity for a
+    whole shoot). Each record holds ``luminance_scale``, the factor the normalisation applied
+    to the depth term.
     """
     records_in = highlights["records"]
     depths = highlight_depths(
@@ -202,7 +202,7 @@ def photometric(
 def decisions_preview(base: np.ndarray, highlights: list[dict], records: list[dict]) -> np.ndarray:
     """The base with each highlight's verdict: a green ring sized by its V_S for a star, a red
     cross with the reason for a region judged no source."""
-    picture = to_preview(base, _PREVIEW_SIDE)
+    picture = to_preview(base)
     scale = picture.shape[1] / base.shape[1]
     strongest = max((r["luminance"] for r in records), default=0.0) or 1.0
     for highlight, record in zip(highlights, records, strict=True):
