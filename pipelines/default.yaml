@@ -54,7 +54,7 @@ nodes:
     inputs: [base]
     params:
       clip_level: auto          # Eq. 4 where the image clips: 0.96 x its white level (or a number)
-      min_glow: 0.15            # glare 2-4 px beyond the core under 15 % of the clip: no source
+      min_glow: 0.1             # glare 2-4 px out under 10 % of the way from background to clip
       max_elongation: 4.0       # Eq. 5 by second moments: oval and motion-blurred lamps pass
       max_rectangularity: 0.9   # boxes (lit windows, plates, signs) are no lamps
       min_radius_px: 1.5        # Eq. 5: 2 < R_S; a JPEG's small lamp cores shrink

@@ -95,9 +95,25 @@ def test_clip_level_takes_auto_or_a_number(tmp_path):
 
 def _records(xs_ys_areas_radii: list[tuple]) -> list[dict]:
     return [
-        {"x": x, "y": y, "area_px": area, "radius_px": radius, "elongation": 1.1}
+        {
+            "x": x,
+            "y": y,
+            "area_px": area,
+            "radius_px": radius,
+            "elongation": 1.1,
+            "bbox": [round(x - radius), round(y - radius), round(2 * radius), round(2 * radius)],
+        }
         for x, y, area, radius in xs_ys_areas_radii
     ]
+
+
+def test_a_speck_on_a_lit_surface_has_no_glare():
+    image = np.full((120, 240, 3), 120, np.uint8)  # a lit car body or facade
+    image[56:63, 56:63] = 255  # a reflector: a sharp-edged clipped dot on it
+    _lamp(image, 180, 60, (4, 4), 6.0)
+    outputs = highlights.lights(image)
+    assert [round(r["x"]) for r in outputs["records"]] == [180]
+    assert [r["reason"] for r in outputs["rejected"] if round(r["x"]) == 59] == ["glint"]
 
 
 def test_a_near_speck_is_a_glint_and_depth_orders_the_lamps():
@@ -127,13 +143,29 @@ def test_a_near_speck_is_a_glint_and_depth_orders_the_lamps():
 def test_a_streak_below_a_light_and_nearer_is_its_reflection():
     found = _records([(300, 100, 200, 8), (302, 260, 150, 9)])
     found[1].update(elongation=2.2, orientation_deg=88.0)
-    classes = ["yellow", "yellow"]
-    assert photometric.reflection_of(1, found, classes, [6.0, 14.0], 800) == 0
-    assert photometric.reflection_of(0, found, classes, [6.0, 14.0], 800) is None
-    assert photometric.reflection_of(1, found, ["yellow", "red"], [6.0, 14.0], 800) is None
-    assert photometric.reflection_of(1, found, classes, [6.0, 2.0], 800) is None, "farther"
+    kinds = [("yellow", False), ("yellow", False)]
+    assert photometric.reflection_of(1, found, kinds, [6.0, 14.0], 800) == 0
+    assert photometric.reflection_of(0, found, kinds, [6.0, 14.0], 800) is None
+    assert photometric.reflection_of(1, found, [kinds[0], ("red", False)], [6.0, 14.0], 800) is None
+    assert (
+        photometric.reflection_of(1, found, [("others", True), ("yellow", True)], [6.0, 14.0], 800)
+        == 0
+    ), "white"
+    assert photometric.reflection_of(1, found, kinds, [6.0, 2.0], 800) is None, "farther"
     found[1]["elongation"] = 1.1
-    assert photometric.reflection_of(1, found, classes, [6.0, 14.0], 800) is None, "round"
+    assert photometric.reflection_of(1, found, kinds, [6.0, 14.0], 800) is None, "round, far below"
+
+
+def test_the_road_a_headlight_lights_is_no_light():
+    # A wide pool just below a headlight, clearly nearer: the road in front of the car.
+    found = _records([(300, 100, 250, 9), (310, 130, 900, 30)])
+    found[1].update(elongation=3.5, orientation_deg=178.0, bbox=[280, 112, 60, 36])
+    kinds = [("yellow", False)] * 2
+    assert photometric.reflection_of(1, found, kinds, [6.0, 15.0], 800) == 0
+    assert photometric.reflection_of(1, found, kinds, [6.0, 7.0], 800) is None, "as far"
+    speck = _records([(300, 100, 8, 1.8), (310, 130, 900, 30)])
+    speck[1].update(found[1])
+    assert photometric.reflection_of(1, speck, kinds, [6.0, 15.0], 800) is None, "a speck above"
 
 
 def test_trust_in_depth_is_bounded_by_the_evidence():

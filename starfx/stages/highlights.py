@@ -195,6 +195,7 @@ _WHITE_PERCENTILE = 99.99  # the white level: what the brightest 0.01 % of pixel
 _MIN_WHITE = 0.9  # in units of full scale: a darker image has no highlight worth a star
 _RECTANGLE_MIN_AREA_PX = 60  # smaller regions are too pixelated to tell a disc from a box
 _GLOW_RING_PX = (2.0, 4.0)  # the ring, in px beyond the core's edge, where glare shows
+_BACKGROUND_RINGS_PX = ((4.0, 8.0), (8.0, 16.0), (16.0, 32.0))  # where the background may show
 _SIGN_MIN_AREA_PX = 100  # a sharp-edged region this large is a sign or reflector, not a glint
 
 
@@ -255,17 +256,31 @@ def region_shape(labels: np.ndarray, record: dict) -> dict:
 
 
 def glow_level(mean_unit: np.ndarray, labels: np.ndarray, record: dict, threshold: float) -> float:
-    """The glare around a region: the mean channel mean ``_GLOW_RING_PX`` beyond its edge, as a
-    share of the clip threshold. A light source scatters a glow around its clipped core (the
-    lens's veiling glare); a glint, a sign or a reflector ends at a sharp edge."""
+    """The glare around a region, above what surrounds it: the mean channel mean
+    ``_GLOW_RING_PX`` beyond its edge less the local background, as a share of the clip threshold
+    less that background. 1 is glare as bright as the core, 0 none. A light source scatters a
+    glow around its clipped core (the lens's veiling glare); a glint, a sign or a reflector ends
+    at a sharp edge, also on a lit car body or facade. The background is the darkest of the rings
+    ``_BACKGROUND_RINGS_PX`` beyond the edge (each a median): nearer rings hold the glare, the
+    farther ones the neighbours' light."""
     left, top, width, height = record["bbox"]
-    pad = int(np.ceil(_GLOW_RING_PX[1])) + 1
+    pad = int(np.ceil(_BACKGROUND_RINGS_PX[-1][1])) + 1
     rows = slice(max(0, top - pad), min(labels.shape[0], top + height + pad))
     cols = slice(max(0, left - pad), min(labels.shape[1], left + width + pad))
     outside = (labels[rows, cols] != record["label"]).astype(np.uint8)
     distance = cv2.distanceTransform(outside, cv2.DIST_L2, 3)
-    ring = (distance > _GLOW_RING_PX[0]) & (distance <= _GLOW_RING_PX[1])
-    return float(mean_unit[rows, cols][ring].mean()) / threshold if ring.any() else 0.0
+    around = mean_unit[rows, cols]
+    glare = _ring_values(around, distance, _GLOW_RING_PX)
+    if glare.size == 0:
+        return 0.0
+    rings = [_ring_values(around, distance, ring) for ring in _BACKGROUND_RINGS_PX]
+    background = min((float(np.median(ring)) for ring in rings if ring.size), default=0.0)
+    background = min(background, 0.99 * threshold)
+    return max(0.0, (float(glare.mean()) - background) / (threshold - background))
+
+
+def _ring_values(values: np.ndarray, distance: np.ndarray, ring: tuple[float, float]) -> np.ndarray:
+    return values[(distance > ring[0]) & (distance <= ring[1])]
 
 
 def classify_light_regions(
@@ -331,7 +346,7 @@ def lights(
     base: np.ndarray,
     *,
     clip_level: float | str = "auto",
-    min_glow: float = 0.15,
+    min_glow: float = 0.1,
     max_elongation: float = 4.0,
     max_rectangularity: float = 0.9,
     min_radius_px: float = 1.5,

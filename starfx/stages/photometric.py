@@ -52,10 +52,15 @@ LIGHT_HUE_CLASSES = [
     ["red", 330.0, 360.0],
 ]
 NORMALISATIONS = ("pair", "none")
-_REFLECTION_GAP_RADII = 4.0  # a reflection lies at least this many radii (both) below its light
 _REFLECTION_MIN_ELONGATION = 1.5  # wet surfaces stretch a reflection along the vertical
 _REFLECTION_MAX_TILT_DEG = 30.0
 _REFLECTION_DEPTH_SHARE = 0.8  # its disparity at least this share of its light's
+_REFLECTION_GAP_RADII = 2.0  # a mirror image lies at least this many radii (both) below its light
+_LIT_ROAD_DEPTH_FACTOR = 1.5  # the road a light lights lies clearly in front of it:
+_LIT_ROAD_MIN_STEP_PX = 2.0  # this many times its disparity, and this many px more
+_LIT_ROAD_REACH_RADII = 4.0  # and lies within this many radii (both) below it
+_LIT_ROAD_MIN_LIGHT_RADIUS_PX = 4.0  # a speck lights no road
+_WHITE_SATURATION = 0.35  # under it a hue says little: white lights and their reflections match
 
 
 def evidence_ratio(area_px: float, weight: float, disparity_percent: float) -> float:
@@ -64,36 +69,55 @@ def evidence_ratio(area_px: float, weight: float, disparity_percent: float) -> f
 
 
 def reflection_of(
-    index: int, records: list[dict], classes: list[str], depths: list[float | None], height: int
+    index: int,
+    records: list[dict],
+    kinds: list[tuple[str, bool]],
+    depths: list[float | None],
+    height: int,
 ) -> int | None:
     """The light whose reflection region ``index`` is, or None.
 
-    A reflection is stretched along the vertical (second-moment elongation at least
-    ``_REFLECTION_MIN_ELONGATION``, within ``_REFLECTION_MAX_TILT_DEG`` of vertical) and lies
-    below its light, in the same column (within 1.5 times the larger radius, plus 2 px), at
-    least ``_REFLECTION_GAP_RADII`` radii of both below it and within a third of the image
-    height, in the same colour class; and where both depths are known, not farther than the
-    light (a mirror image keeps its light's depth, a matcher finds the wet road in front of it;
-    a farther light below is the next lamp down a street).
+    A reflection lies below its light, in the same column (within 1.5 times the larger radius,
+    plus 2 px) and within a third of the image height, of the same kind (``kinds``: colour class
+    and whether near white; two near-white regions match whatever their hue). It is either
+
+    - a mirror image: stretched along the vertical (second-moment elongation at least
+      ``_REFLECTION_MIN_ELONGATION``, within ``_REFLECTION_MAX_TILT_DEG`` of vertical), at least
+      ``_REFLECTION_GAP_RADII`` radii of both below the light and, where both depths are known,
+      not farther (a mirror image keeps its light's depth, a matcher finds the wet road in front
+      of it; a farther light below is the next lamp down a street); or
+    - the road the light lights: below its bottom row, within ``_LIT_ROAD_REACH_RADII`` radii
+      of both, the light no speck (``_LIT_ROAD_MIN_LIGHT_RADIUS_PX``), and clearly nearer
+      (disparity at least ``_LIT_ROAD_DEPTH_FACTOR`` times the
+      light's and ``_LIT_ROAD_MIN_STEP_PX`` more), as the road in front of a car's headlights.
     """
     region = records[index]
     upright = abs(region.get("orientation_deg", 0.0) - 90.0) <= _REFLECTION_MAX_TILT_DEG
-    if region.get("elongation", 1.0) < _REFLECTION_MIN_ELONGATION or not upright:
-        return None
+    streak = region.get("elongation", 1.0) >= _REFLECTION_MIN_ELONGATION and upright
     for other_index, other in enumerate(records):
-        if other_index == index or classes[other_index] != classes[index]:
+        if other_index == index or not _same_kind(kinds[index], kinds[other_index]):
             continue
-        radii = region["radius_px"] + other["radius_px"]
         reach = 1.5 * max(region["radius_px"], other["radius_px"]) + 2.0
         below = region["y"] - other["y"]
-        if abs(region["x"] - other["x"]) > reach or not (
-            _REFLECTION_GAP_RADII * radii <= below <= height / 3
-        ):
+        if abs(region["x"] - other["x"]) > reach or not 0 < below <= height / 3:
             continue
-        unknown = depths[index] is None or depths[other_index] is None
-        if unknown or depths[index] >= _REFLECTION_DEPTH_SHARE * depths[other_index]:
+        depth, light_depth = depths[index], depths[other_index]
+        unknown = depth is None or light_depth is None
+        gap = below >= _REFLECTION_GAP_RADII * (region["radius_px"] + other["radius_px"])
+        if streak and gap and (unknown or depth >= _REFLECTION_DEPTH_SHARE * light_depth):
+            return other_index
+        lit_road = not unknown and depth >= max(
+            _LIT_ROAD_DEPTH_FACTOR * light_depth, light_depth + _LIT_ROAD_MIN_STEP_PX
+        )
+        close = below <= _LIT_ROAD_REACH_RADII * (region["radius_px"] + other["radius_px"])
+        lamp = other["radius_px"] >= _LIT_ROAD_MIN_LIGHT_RADIUS_PX
+        if lit_road and close and lamp and region["bbox"][1] >= sum(other["bbox"][1::2]):
             return other_index
     return None
+
+
+def _same_kind(a: tuple[str, bool], b: tuple[str, bool]) -> bool:
+    return a == b or (a[1] and b[1])
 
 
 def trusted_share(evidence: float, depth_trust: float) -> float:
@@ -168,6 +192,10 @@ def photometric(
         evidence_ratio(h["area_px"], w, p) if m is not None else None
         for h, w, p, m in zip(records_in, weights, percents, measured, strict=True)
     ]
+    kinds = [
+        (name, c["saturation"] < _WHITE_SATURATION)
+        for c, name in zip(color["records"], classes, strict=True)
+    ]
     known_ratios = [r for r in ratios if r is not None]
     typical = float(np.median(known_ratios)) if known_ratios else None
     records, depth_terms = [], []
@@ -177,7 +205,7 @@ def photometric(
         evidence = 1.0 if ratio is None or not typical else ratio / typical
         if evidence < min_evidence:
             rejected = "glint"
-        elif reflection_of(index, records_in, classes, measured, height) is not None:
+        elif reflection_of(index, records_in, kinds, measured, height) is not None:
             rejected = "reflection"
         else:
             rejected = None
