@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import inspect
+import json
 import os
 import sys
 import time
@@ -57,6 +58,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a param (or NODE.impl=NAME); repeatable",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "-n",
+        "--dry-run",
+        action="store_true",
+        help="say per pair and node whether it would be computed or cached, and why; run nothing",
+    )
+    run.add_argument(
+        "--json", action="store_true", help="with --dry-run: print the verdicts as JSON"
+    )
     run.add_argument(
         "--backend",
         choices=("loky", "dask"),
@@ -175,10 +185,18 @@ def _run(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
     scheduler = _scheduler(args)
     out_dir = args.out.resolve()
-    pairs = _input_pairs(args.inputs, out_dir)
+    pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     _refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
     plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
+    if args.dry_run:
+        from starfx.report.dryrun import dry_run, format_dry_run
+
+        document = dry_run(plans, pipeline, cache, out_dir)
+        print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
+        return EXIT_OK
+    if args.json:
+        raise ConfigError("--json goes with --dry-run")
     manifests = run_pairs(
         plans, pipeline, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels, scheduler
     )
@@ -352,8 +370,15 @@ def _describe(implementation: registry.Implementation) -> None:
     print(f"  outputs: {', '.join(outputs)}")
 
 
-def _input_pairs(inputs: list[Path], out_dir: Path) -> list[Pair]:
+def _input_pairs(inputs: list[Path], out_dir: Path, make_demo: bool = True) -> list[Pair]:
     """The pairs in the folders and images named, or the demo pair (written into OUT)."""
+    if not inputs and not make_demo:
+        demo = Pair(
+            "demo", out_dir / "demo-pair" / "demo_L.png", out_dir / "demo-pair" / "demo_R.png"
+        )
+        if not (demo.base.is_file() and demo.match.is_file()):
+            raise ConfigError(f"{demo.base.parent}: no demo pair yet; a run without -n makes it")
+        return [demo]
     if not inputs:
         return [_write_demo_pair(out_dir / "demo-pair")]
     discovery = discover_pairs(inputs)

@@ -29,7 +29,7 @@ from starfx.engine.artifacts import read_artifact, to_json, write_artifact
 from starfx.engine.imageio import UMASK, remove_orphans, temporary_prefix
 
 ENTRY_FILE = "entry.json"
-_FORMAT_VERSION = 2
+_FORMAT_VERSION = 3
 
 
 class DamagedEntry(Exception):
@@ -47,12 +47,20 @@ def default_cache_root(explicit: str | Path | None) -> Path:
     return Path(chosen).expanduser().resolve()
 
 
-def node_key(impl_ident: str, code_version: str, params: dict[str, Any], input_keys: dict) -> str:
-    """Hash of the implementation, its code, its canonical params and its inputs' keys."""
+def node_key(
+    impl_ident: str,
+    code_version: str,
+    params: dict[str, Any],
+    input_keys: dict,
+    libraries: dict[str, str] | None = None,
+) -> str:
+    """Hash of the implementation, its code, its canonical params, its inputs' keys and the
+    versions of the libraries that compute it."""
     document = {
         "format": _FORMAT_VERSION,
         "impl": impl_ident,
         "code": code_version,
+        "libraries": libraries or {},
         "params": to_json(params),
         "inputs": input_keys,
     }

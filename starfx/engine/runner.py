@@ -42,6 +42,7 @@ from starfx.errors import ConfigError, InputError, StarfxError
 
 ALL_CORES = os.cpu_count() or 1  # the default -j
 _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image
+ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image and file param
 
 # The stages whose per-highlight records, merged by index, form the manifest's "highlights".
 _RECORD_STAGES = ("highlights", "color", "luminance")
@@ -76,9 +77,18 @@ def _key_node(node: Node, keys: dict[str, str]) -> str:
         target_key = file_key(target) if isinstance(target, Path) else _key_node(target, keys)
         input_keys[f"file:{param}"] = target_key
     keys[node.name] = node_key(
-        implementation.ident, implementation.code_version, node.params, input_keys
+        implementation.ident,
+        implementation.code_version,
+        node.params,
+        input_keys,
+        node_libraries(node),
     )
     return keys[node.name]
+
+
+def node_libraries(node: Node) -> dict[str, str]:
+    """The library versions in a node's key: its code's, and the decoder every input passed."""
+    return {**node.implementation.libraries, **ENGINE_LIBRARIES}
 
 
 def compute_node(node: Node, inputs: dict[str, Any], file_values: dict[str, Any]) -> dict:
@@ -250,7 +260,7 @@ def execute_pair(
         oiio.attribute("threads", openimageio_threads(cores))
     pair = plan.pair
     started = time.perf_counter()
-    previous = _previous_manifest(out_dir, pair)
+    previous = previous_manifest(out_dir, pair)
     manifest: dict[str, Any] = {
         "pair": pair.name,
         "status": "ok",
@@ -322,11 +332,12 @@ def execute_pair(
     return manifest
 
 
-_REMEMBERED_FIELDS = ("impl", "key", "params", "inputs", "code")
+_REMEMBERED_FIELDS = ("impl", "key", "params", "inputs", "code", "libraries")
 _REPAIR_ATTEMPTS = 3  # damaged cache entries replaced in one pair before it counts as failed
 
 
-def _previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
+def previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
+    """The manifest the last run of the pair into ``out_dir`` left, or {}."""
     try:
         previous = json.loads((out_dir / f"{pair.name}.json").read_text())
     except (OSError, ValueError):
@@ -345,16 +356,31 @@ def _write_output(
     """Write the pair's final image, unless the one there already is this very result.
     ``image`` is the entry's image when this run computed it (None: read from the entry)."""
     path = final_image_path(out_dir, pair)
-    try:
-        unchanged = previous["key"] == entry.key and file_key(path) == previous["sha256"]
-    except (OSError, KeyError, TypeError):
-        unchanged = False
-    if not unchanged:
+    if not output_is_current(path, entry.key, previous):
         base = sources.base
         image = entry.load("image") if image is None else image
         stored = from_upright(image, base.orientation)
         write_image(path, stored, base.attributes, base.attribute_types)
     return {"path": str(path), "key": entry.key, "sha256": file_key(path)}
+
+
+def output_is_current(path: Path, key: str, previous: dict | None) -> bool:
+    """Whether the result file at ``path`` is the one the previous run wrote from entry ``key``."""
+    try:
+        return previous["key"] == key and file_key(path) == previous["sha256"]
+    except (OSError, KeyError, TypeError):
+        return False
+
+
+def read_nodes(pipeline: Pipeline) -> set[str]:
+    """The nodes whose entries every run of a pair reads, cached or not: the highlight records
+    and warnings of the manifest (the final image is read when its file is written)."""
+    return {
+        name
+        for name, node in pipeline.nodes.items()
+        if "warnings" in node.implementation.outputs
+        or (node.stage in _RECORD_STAGES and "records" in node.implementation.outputs)
+    }
 
 
 class _PairSources:
@@ -476,17 +502,26 @@ def _run_nodes(
         cached = name not in in_memory
         entries[name] = entry
         node_records[name] = {
-            "stage": node.stage,
-            "impl": node.impl,
-            "key": key,
+            **node_identity(node, plan.keys),
             "cached": cached,
             "seconds": round(time.perf_counter() - started, 4),
-            "params": to_json(node.params),
-            "inputs": {slot: plan.keys[source] for slot, source in node.inputs.items()},
-            "code": node.implementation.code_version,
             "artifacts": entry.artifact_paths,
         }
     return entries, in_memory
+
+
+def node_identity(node: Node, keys: dict[str, str]) -> dict[str, Any]:
+    """What a manifest records of a node to say what it was computed from: its key and what
+    went into the key."""
+    return {
+        "stage": node.stage,
+        "impl": node.impl,
+        "key": keys[node.name],
+        "params": to_json(node.params),
+        "inputs": {slot: keys[source] for slot, source in node.inputs.items()},
+        "code": node.implementation.code_version,
+        "libraries": node_libraries(node),
+    }
 
 
 def _store(cache: Cache, key: str, node: Node, outputs: dict, seconds: float) -> Entry:

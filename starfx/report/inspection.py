@@ -125,9 +125,14 @@ def _what_changed(manifest: dict[str, Any], record: dict, before: dict) -> list[
         changes.append(f"impl: {before.get('impl')} -> {record['impl']}")
     elif before.get("code") != record["code"]:
         changes.append(
-            f"code of the {record['stage']}/{record['impl']} module (or a starfx module it"
-            f" uses) changed: {_short(before.get('code'))} -> {_short(record['code'])}"
+            f"code of the {record['stage']}/{record['impl']} module (or a module it uses)"
+            f" changed: {_short(before.get('code'))} -> {_short(record['code'])}"
         )
+    old_libraries, new_libraries = before.get("libraries") or {}, record.get("libraries") or {}
+    for library in sorted({*old_libraries, *new_libraries}):
+        if old_libraries.get(library) != new_libraries.get(library):
+            old, new = (v.get(library, "(none)") for v in (old_libraries, new_libraries))
+            changes.append(f"library {library}: {old} -> {new}")
     old_params, new_params = before.get("params") or {}, record["params"]
     for param in [*new_params, *(p for p in old_params if p not in new_params)]:
         if old_params.get(param, "(none)") != new_params.get(param, "(none)"):

@@ -1,0 +1,105 @@
+"""``starfx run -n``: per pair and node, whether a run would take it from the cache or compute
+it, and why, before anything is computed or written."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from starfx.engine.cache import Cache
+from starfx.engine.pipeline import Pipeline
+from starfx.engine.runner import (
+    PairPlan,
+    final_image_node,
+    final_image_path,
+    node_identity,
+    output_is_current,
+    previous_manifest,
+    read_nodes,
+)
+from starfx.report.inspection import change_reasons
+
+CACHED, COMPUTE = "cached", "would compute"
+
+
+def dry_run_pair(plan: PairPlan, pipeline: Pipeline, cache: Cache, out_dir: Path) -> dict:
+    """The verdict of every node of the pair's run, as ``run_pairs`` would reach it.
+
+    A node is computed when its key has no cache entry, or when its entry is damaged and the
+    run reads it: its records or warnings (``read_nodes``), the final image when the result
+    file is not the one already written, and the inputs of every node computed.
+    """
+    entries = {name: cache.get(plan.keys[name]) for name in pipeline.nodes}
+    damaged = {
+        name: problems
+        for name, entry in entries.items()
+        if entry is not None and (problems := entry.problems())
+    }
+    previous = previous_manifest(out_dir, plan.pair)
+    final = final_image_node(pipeline)
+    read = set(read_nodes(pipeline))
+    if not output_is_current(
+        final_image_path(out_dir, plan.pair), plan.keys[final], previous.get("output")
+    ):
+        read.add(final)
+    computed = {name for name, entry in entries.items() if entry is None}
+    while True:
+        feeding = {
+            source
+            for name in computed
+            for source in pipeline.nodes[name].inputs.values()
+            if source in pipeline.nodes
+        }
+        more = (set(damaged) & (read | feeding)) - computed
+        if not more:
+            break
+        computed |= more
+    manifest = {
+        "pair": plan.pair.name,
+        "nodes": {
+            name: {**node_identity(node, plan.keys), "cached": name not in computed}
+            for name, node in pipeline.nodes.items()
+        },
+        "previous": {"nodes": previous.get("nodes") or {}},
+    }
+    reasons = change_reasons(manifest)
+    nodes = {}
+    for name in pipeline.nodes:
+        if name not in computed:
+            nodes[name] = {"verdict": CACHED, "reasons": []}
+        elif name in damaged:
+            nodes[name] = {"verdict": COMPUTE, "reasons": [f"damaged: {'; '.join(damaged[name])}"]}
+        else:
+            nodes[name] = {"verdict": COMPUTE, "reasons": reasons.get(name, ["missing"])}
+    return {"pair": plan.pair.name, "nodes": nodes}
+
+
+def dry_run(plans: list[PairPlan], pipeline: Pipeline, cache: Cache, out_dir: Path) -> dict:
+    """Every pair's verdicts and the totals."""
+    pairs = [dry_run_pair(plan, pipeline, cache, out_dir) for plan in plans]
+    verdicts = [node["verdict"] for pair in pairs for node in pair["nodes"].values()]
+    return {
+        "pipeline": str(pipeline.path),
+        "out": str(out_dir),
+        "pairs": pairs,
+        "total": {
+            "pairs": len(pairs),
+            "would_compute": verdicts.count(COMPUTE),
+            "cached": verdicts.count(CACHED),
+        },
+    }
+
+
+def format_dry_run(document: dict[str, Any]) -> str:
+    """One line per pair and node, the reasons indented below, and a total."""
+    lines = []
+    for pair in document["pairs"]:
+        for name, node in pair["nodes"].items():
+            lines.append(f"{pair['pair']}  {name:<12} {node['verdict']}")
+            lines.extend(f"    {reason}" for reason in node["reasons"])
+    total = document["total"]
+    lines.append(
+        f"dry run: {total['pairs']} pairs, {total['would_compute']} nodes would compute,"
+        f" {total['cached']} cached; nothing computed or written"
+    )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,97 @@
+"""``starfx run -n``: its verdicts are what the real run then does, with the right reasons."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+from conftest import copy_demo_pair, run_starfx
+
+from starfx.engine.imageio import read_image, write_image
+
+
+def _dry(pairs: Path, out: Path, cache: Path, *args: str) -> dict:
+    done = run_starfx("-n", "--json", *args, str(pairs), out=out, cache=cache)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def _verdicts(document: dict) -> dict[tuple[str, str], bool]:
+    return {
+        (pair["pair"], name): node["verdict"] == "would compute"
+        for pair in document["pairs"]
+        for name, node in pair["nodes"].items()
+    }
+
+
+def _computed(out: Path, names: list[str]) -> dict[tuple[str, str], bool]:
+    found = {}
+    for name in names:
+        manifest = json.loads((out / f"{name}.json").read_text())
+        found.update({(name, node): not r["cached"] for node, r in manifest["nodes"].items()})
+    return found
+
+
+def test_a_dry_run_of_a_half_cached_shoot_names_what_the_run_computes(demo_run, tmp_path: Path):
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    first = run_starfx("--quiet", str(pairs), out=out, cache=cache)
+    assert first.returncode == 0, first.stderr
+    # A second pair with an edited base (a different photo), and a new render param.
+    base = read_image(pairs / "a_L.png").pixels.copy()
+    base[:40, :40] = 0
+    write_image(pairs / "b_L.png", base)
+    shutil.copy(pairs / "a_R.png", pairs / "b_R.png")
+    before = sorted(p.name for p in out.rglob("*"))
+
+    document = _dry(pairs, out, cache, "--set", "render.strength=0.7")
+    assert sorted(p.name for p in out.rglob("*")) == before, "a dry run writes nothing"
+    nodes = {pair["pair"]: pair["nodes"] for pair in document["pairs"]}
+    assert [n for n, v in nodes["a"].items() if v["verdict"] != "cached"] == ["render"]
+    assert nodes["a"]["render"]["reasons"] == ["param strength: 1.0 -> 0.7"]
+    assert all(v["verdict"] == "would compute" for v in nodes["b"].values())
+    assert document["total"] == {"pairs": 2, "would_compute": 1 + len(nodes["b"]), "cached": 7}
+
+    run = run_starfx("--quiet", "--set", "render.strength=0.7", str(pairs), out=out, cache=cache)
+    assert run.returncode == 0, run.stderr
+    assert _computed(out, ["a", "b"]) == _verdicts(document)
+
+    # Pair b again, its base edited once more: every node that reads the base, and what
+    # follows, is recomputed because its input changed.
+    base[:40, :40] = 255
+    write_image(pairs / "b_L.png", base)
+    edited = _dry(pairs, out, cache, "--set", "render.strength=0.7")
+    b_nodes = next(p["nodes"] for p in edited["pairs"] if p["pair"] == "b")
+    assert any(
+        "input base: base image content changed" in r for r in b_nodes["features"]["reasons"]
+    )
+    assert all(
+        v["verdict"] == "cached"
+        for p in edited["pairs"]
+        if p["pair"] == "a"
+        for v in p["nodes"].values()
+    )
+    again = run_starfx("--quiet", "--set", "render.strength=0.7", str(pairs), out=out, cache=cache)
+    assert again.returncode == 0, again.stderr
+    assert _computed(out, ["a", "b"]) == _verdicts(edited)
+
+
+def test_a_damaged_entry_the_run_reads_is_named_and_recomputed(demo_run, tmp_path: Path):
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    assert run_starfx("--quiet", str(pairs), out=out, cache=cache).returncode == 0
+    manifest = json.loads((out / "a.json").read_text())
+    records = Path(manifest["nodes"]["highlights"]["artifacts"]["records"])
+    records.write_text(records.read_text().replace("1", "2", 1))  # same size, other bytes
+
+    document = _dry(pairs, out, cache)
+    highlights = document["pairs"][0]["nodes"]["highlights"]
+    assert highlights["verdict"] == "would compute"
+    assert highlights["reasons"][0].startswith("damaged:")
+    assert run_starfx("--quiet", str(pairs), out=out, cache=cache).returncode == 0
+    assert _computed(out, ["a"]) == _verdicts(document)
+    assert np.array_equal(
+        read_image(out / "a.png").pixels, read_image(demo_run.out / "demo.png").pixels
+    )
