@@ -18,6 +18,7 @@ from starfx import __version__
 from starfx.api import read_manifest
 from starfx.engine import registry
 from starfx.engine.artifacts import to_json
+from starfx.engine.atomic import write_text
 from starfx.engine.cache import Cache, default_cache_root
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
@@ -238,7 +239,7 @@ def _write_demo_pair(folder: Path) -> Pair:
         scene = synthetic.night_scene()
         write_image(pair.base, scene.base)
         write_image(pair.match, scene.match)
-        stamp.write_text(version)
+        write_text(stamp, version)
     return pair
 
 

@@ -16,6 +16,8 @@ import pytest
 from starfx.cli import main
 from starfx.evaluation import bench
 
+pytestmark = pytest.mark.slow  # deselected by default; CI runs them
+
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory) -> tuple[dict, str]:

@@ -213,6 +213,7 @@ def in_browser(page: Path, check: str, profile: Path) -> dict:
     return json.loads(found.group(1))
 
 
+@pytest.mark.slow
 def test_every_image_loads_in_headless_chromium(compared, tmp_path):
     page = compared.out / "compare.html"
     report = in_browser(page, IMAGE_CHECK, tmp_path / "profile")
@@ -220,6 +221,7 @@ def test_every_image_loads_in_headless_chromium(compared, tmp_path):
     assert report["broken"] == []
 
 
+@pytest.mark.slow
 def test_the_image_check_sees_a_broken_image(compared, tmp_path):
     page = tmp_path / "out" / "compare.html"
     shutil.copytree(compared.out, page.parent)
@@ -229,6 +231,7 @@ def test_the_image_check_sees_a_broken_image(compared, tmp_path):
     assert report["broken"] == ["default/missing.png"]
 
 
+@pytest.mark.slow
 def test_flip_slide_and_pickers_work_in_chromium(compared, tmp_path):
     seen = in_browser(compared.out / "compare.html", COMPARER_CHECK, tmp_path / "profile")
     assert seen["start"] == "50%" and seen["slid"] == "30%"
@@ -240,6 +243,7 @@ def test_flip_slide_and_pickers_work_in_chromium(compared, tmp_path):
     assert seen["fit_width"] < 1400, "fitted to the window"
 
 
+@pytest.mark.slow
 def test_a_screenshot_of_the_page_is_not_blank(compared, tmp_path):
     screenshot = tmp_path / "compare.png"
     chromium(

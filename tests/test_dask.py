@@ -17,6 +17,8 @@ import pytest
 from conftest import run_starfx, starfx_run_command
 from test_faults import _outputs, _write_pair
 
+pytestmark = pytest.mark.slow  # deselected by default; CI runs them
+
 DASK = Path(sys.executable).parent / "dask"
 
 

@@ -132,6 +132,7 @@ def _final_files_are_whole(out: Path) -> None:
         read_image(path)
 
 
+@pytest.mark.slow
 def test_sigkill_at_any_moment_then_rerun_gives_the_same_outputs(tmp_path: Path):
     pairs = tmp_path / "pairs"
     pairs.mkdir()

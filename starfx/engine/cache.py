@@ -17,7 +17,6 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
@@ -26,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from starfx.engine.artifacts import read_artifact, to_json, write_artifact
-from starfx.engine.imageio import UMASK, remove_orphans, temporary_prefix
+from starfx.engine.atomic import remove_orphans, temporary_folder
 
 ENTRY_FILE = "entry.json"
 _FORMAT_VERSION = 3
@@ -152,9 +151,7 @@ class Cache:
 
     def put(self, key: str, outputs: dict[str, Any], kinds: dict[str, str], meta: dict) -> Entry:
         """Store ``outputs`` (artifact name -> value) atomically; return the entry."""
-        staging_root = self.root / "staging"
-        staging_root.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=temporary_prefix(key[:16]), dir=staging_root))
+        staging = temporary_folder(self.root / "staging", key[:16])
         try:
             artifacts = {}
             for name, kind in kinds.items():
@@ -167,7 +164,6 @@ class Cache:
                 }
             record = {"key": key, "created": time.time(), **to_json(meta), "artifacts": artifacts}
             (staging / ENTRY_FILE).write_text(json.dumps(record, indent=1, sort_keys=True))
-            staging.chmod(0o777 & ~UMASK)  # mkdtemp makes it owner-only
             final = self._entry_dir(key)
             final.parent.mkdir(parents=True, exist_ok=True)
             if final.exists() and self.get(key) is None:
@@ -186,9 +182,7 @@ class Cache:
     def discard(self, key: str) -> None:
         """Remove an entry: renamed away first, so no reader sees it half deleted."""
         directory = self._entry_dir(key)
-        staging_root = self.root / "staging"
-        staging_root.mkdir(parents=True, exist_ok=True)
-        doomed = Path(tempfile.mkdtemp(prefix=temporary_prefix("discarded"), dir=staging_root))
+        doomed = temporary_folder(self.root / "staging", "discarded")
         with suppress(FileNotFoundError):
             os.rename(directory, doomed / key)
         shutil.rmtree(doomed, ignore_errors=True)

@@ -7,10 +7,7 @@ given a channel axis before it is written.
 
 from __future__ import annotations
 
-import os
-import shutil
 import struct
-import tempfile
 import zlib
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -22,11 +19,10 @@ import cv2
 import numpy as np
 import OpenImageIO as oiio
 
+from starfx.engine.atomic import write_with
 from starfx.errors import InputError
 
 # mkstemp makes owner-only files; a finished image gets the permissions the user's umask asks for.
-UMASK = os.umask(0)
-os.umask(UMASK)
 _NATIVE_DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float": np.float32}
 _PNG_FILTER_SUB = 0x10  # libpng's PNG_FILTER_SUB
 # Formats written with zip compression unless the attributes ask for another (or a level).
@@ -145,7 +141,7 @@ def write_image(
     attributes: dict[str, object] | None = None,
     attribute_types: dict[str, str] | None = None,
 ) -> None:
-    """Write (H, W), (H, W, C) pixels atomically: a temp file beside ``path``, then a rename."""
+    """Write (H, W), (H, W, C) pixels atomically (``atomic.write_with``)."""
     path = Path(path)
     if pixels.ndim == 2:
         pixels = pixels[:, :, np.newaxis]
@@ -175,21 +171,14 @@ def write_image(
         # (level 6, adaptive filters) for files about 10 % larger; PNG stays lossless.
         spec.attribute("png:compressionLevel", 1)
         spec.attribute("png:filter", _PNG_FILTER_SUB)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temp_name = tempfile.mkstemp(
-        dir=path.parent, prefix=f"{temporary_prefix(path.stem)}", suffix=path.suffix
-    )
-    os.close(fd)
-    try:
+
+    def write(temporary: Path) -> None:
         if suffix == ".png" and pixels.dtype != np.float32 and channels in (1, 3):
-            _write_png(temp_name, pixels, spec, path)
+            _write_png(str(temporary), pixels, spec, path)
         else:
-            _write_with_oiio(temp_name, pixels, spec, path)
-        os.chmod(temp_name, 0o666 & ~UMASK)
-        os.replace(temp_name, path)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
+            _write_with_oiio(str(temporary), pixels, spec, path)
+
+    write_with(path, write, suffix=path.suffix)
 
 
 def _write_with_oiio(name: str, pixels: np.ndarray, spec: oiio.ImageSpec, path: Path) -> None:
@@ -286,36 +275,6 @@ def _adler32_combine(first: int, second: int, second_length: int) -> int:
         (first >> 16) + (second >> 16) + second_length * ((first & 0xFFFF) - 1)
     ) % _ADLER_MODULUS
     return low | (high << 16)
-
-
-def temporary_prefix(name: str) -> str:
-    """Prefix of a file being written: hidden, and naming the writer's process."""
-    return f".{name}.pid{os.getpid()}."
-
-
-def remove_orphans(folder: Path) -> list[Path]:
-    """Delete the temporary files and folders of writers that are no longer running (a run
-    killed mid-write leaves them; they never carry a final name)."""
-    removed = []
-    for path in folder.glob(".*.pid*.*") if folder.is_dir() else ():
-        pid_part = path.name.rsplit(".pid", 1)[-1].split(".", 1)[0]
-        if pid_part.isdigit() and not _running(int(pid_part)):
-            if path.is_dir():
-                shutil.rmtree(path, ignore_errors=True)
-            else:
-                path.unlink(missing_ok=True)
-            removed.append(path)
-    return removed
-
-
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _last_oiio_error(handle: object | None = None) -> str:

@@ -25,14 +25,13 @@ from tqdm import tqdm
 
 from starfx.engine import registry
 from starfx.engine.artifacts import to_json
+from starfx.engine.atomic import remove_orphans, write_json
 from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key, node_key
 from starfx.engine.imageio import (
     ImageFile,
     from_upright,
     read_image,
     read_metadata,
-    remove_orphans,
-    temporary_prefix,
     upright,
     write_image,
 )
@@ -583,9 +582,7 @@ def _highlight_records(pipeline: Pipeline, entries: dict[str, Entry]) -> list[di
 
 
 def _write_json(path: Path, document: dict[str, Any]) -> None:
-    temporary = path.with_name(f"{temporary_prefix(path.name)}tmp")
-    temporary.write_text(json.dumps(to_json(document), indent=1))
-    os.replace(temporary, path)
+    write_json(path, to_json(document))
 
 
 def write_run_summary(out_dir: Path, pipeline: Pipeline, manifests: list[dict[str, Any]]) -> Path:

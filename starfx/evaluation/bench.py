@@ -20,7 +20,6 @@ its peak RSS is that of the largest process, worker processes included.
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import os
 import resource
@@ -40,6 +39,7 @@ import cv2
 import numpy as np
 from joblib.externals.loky import get_reusable_executor
 
+from starfx.engine.atomic import write_json
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import Pair, discover_pairs
@@ -451,5 +451,5 @@ def run(args: argparse.Namespace) -> int:
             "figures": [{**asdict(f), "per_pair": f.per_pair} for f in figures],
             "targets": checked,
         }
-        args.json.write_text(json.dumps(document, indent=1))
+        write_json(args.json, document)
     return 0

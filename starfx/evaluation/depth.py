@@ -11,7 +11,6 @@ least-squares affine fit of the estimate to the truth.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from starfx.engine.atomic import write_json
 from starfx.engine.imageio import read_image
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.runner import run_in_memory
@@ -235,5 +235,5 @@ def run(args: argparse.Namespace) -> int:
         met = f"NO: {', '.join(row['missed_by'])}" if row["missed_by"] else "yes"
         print(f"{row['target']:66} {worst:18} {met}")
     if args.json is not None:
-        args.json.write_text(json.dumps({"rows": rows, "targets": checked}, indent=1))
+        write_json(args.json, {"rows": rows, "targets": checked})
     return 0

@@ -16,13 +16,13 @@ of the lamp's; every other highlight is a false one. Measured:
 from __future__ import annotations
 
 import argparse
-import json
 from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from starfx.engine.atomic import write_json
 from starfx.engine.pipeline import Pipeline, load_pipeline
 from starfx.engine.runner import compute_node, run_in_memory
 from starfx.errors import ConfigError
@@ -183,5 +183,5 @@ def run(args: argparse.Namespace) -> int:
         f" colour {total['colour_accuracy']:.3f}, lowest spearman {total['spearman_min']:.3f}"
     )
     if args.json is not None:
-        args.json.write_text(json.dumps({"scenes": rows, "all": total}, indent=1))
+        write_json(args.json, {"scenes": rows, "all": total})
     return 0

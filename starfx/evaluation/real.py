@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import math
 import sys
 from collections.abc import Callable, Mapping
@@ -32,7 +31,8 @@ import cv2
 import numpy as np
 
 from starfx.engine.artifacts import to_json
-from starfx.engine.imageio import read_image, upright
+from starfx.engine.atomic import write_json
+from starfx.engine.imageio import read_image, upright, write_image
 from starfx.engine.pairs import Pair, discover_pairs, is_image
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
 from starfx.engine.runner import (
@@ -399,12 +399,12 @@ def row_name(row: dict) -> str:
 
 
 def draw_labels(result: np.ndarray, row: dict) -> np.ndarray:
-    """The result as 8-bit BGR with its labels: green circle a light, red a non-source, in white
+    """The result as 8-bit RGB with its labels: green circle a light, red a non-source, in white
     the reach in % of W."""
-    picture = cv2.cvtColor(to_uint8(result), cv2.COLOR_RGB2BGR)
+    picture = np.ascontiguousarray(to_uint8(result))
     for label in row["labels"]:
         centre = (int(round(label["x"])), int(round(label["y"])))
-        colour = (0, 255, 0) if label["role"] == "light" else (0, 0, 255)
+        colour = (0, 255, 0) if label["role"] == "light" else (255, 0, 0)
         radius = max(4, int(round(label["radius_px"])))
         cv2.circle(picture, centre, radius, colour, 1, cv2.LINE_AA)
         text = f"{100 * label['reach']:.1f}"
@@ -560,7 +560,7 @@ def run(args: argparse.Namespace) -> int:
             print(format_row(row, width), flush=True)
             if args.save is not None:
                 picture = draw_labels(result, row)
-                cv2.imwrite(str(args.save / f"{file_stem(name)}-{encoding}.png"), picture)
+                write_image(args.save / f"{file_stem(name)}-{encoding}.png", picture)
     checked = targets(rows)
     print(f"\n{'target':70} {'worst':>6}  met")
     for target in checked:
@@ -568,6 +568,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"{target['target']:70} {_fixed(target['worst'])}  {met}")
     if args.json is not None:
         document = {"pipeline": str(pipeline.path), "rows": rows, "targets": checked}
-        args.json.write_text(json.dumps(to_json(document), indent=1))
+        write_json(args.json, to_json(document))
     missed = any(target["missed_by"] for target in checked)
     return 1 if args.check and missed else 0

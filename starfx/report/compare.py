@@ -30,12 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from starfx.engine.atomic import write_text
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
 from starfx.engine.runner import PairPlan, plan_pair, run_pairs, write_run_summary
-from starfx.report._files import write_text_atomic
 from starfx.report.html import compare_page
 from starfx.report.previews import node_previews
 from starfx.report.sheet import sheet_path, write_contact_sheets
@@ -117,8 +117,8 @@ def write_comparison(runs: list[VariantRun], cache: Cache, out_dir: Path) -> dic
             for index, plan in enumerate(runs[0].plans)
         },
     }
-    write_text_atomic(out_dir / "compare.json", json.dumps(comparison, indent=1) + "\n")
-    write_text_atomic(out_dir / "compare.html", compare_page(comparison))
+    write_text(out_dir / "compare.json", json.dumps(comparison, indent=1) + "\n")
+    write_text(out_dir / "compare.html", compare_page(comparison))
     return comparison
 
 
