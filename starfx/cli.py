@@ -1,35 +1,24 @@
-"""The ``starfx`` command line. Exit: 0 all pairs ok, 1 a pair failed, 2 usage or config error."""
+"""The ``starfx`` command line. Exit: 0 all pairs ok, 1 a pair failed, 2 usage or config error.
+
+Building the parser imports nothing heavy; each command's module (``starfx.commands``, an
+evaluation) is imported when that command runs, so ``starfx --version`` and ``--help`` are quick.
+"""
 
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
-import inspect
-import json
+import importlib.util
 import os
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
-import yaml
-
 from starfx import __version__
-from starfx.api import read_manifest
-from starfx.engine import registry
-from starfx.engine.artifacts import to_json
-from starfx.engine.atomic import write_text
-from starfx.engine.cache import Cache, default_cache_root
-from starfx.engine.imageio import write_image
-from starfx.engine.pairs import Pair, discover_pairs
-from starfx.engine.pipeline import choice_name, load_pipeline
-from starfx.engine.resources import shipped_names
-from starfx.engine.runner import ALL_CORES, plan_pair, run_pairs, write_run_summary
-from starfx.errors import ConfigError, StarfxError
-from starfx.report import compare, graph, inspection
-from starfx.report.sheet import write_contact_sheets
+from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE, ConfigError, StarfxError
 
-EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
+__all__ = ["EXIT_OK", "EXIT_PAIR_FAILED", "EXIT_USAGE", "build_parser", "main"]
+
 DEFAULT_MAX_MEGAPIXELS = 100.0
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
 EVALUATIONS = ("depth", "highlights", "real", "bench")
@@ -111,8 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("eval", help="measure stages against scenes with known truth")
     evaluations = evaluate.add_subparsers(dest="evaluation", required=True, parser_class=_Parser)
     for name in EVALUATIONS:
-        module = importlib.import_module(f"starfx.evaluation.{name}")
-        module.add_arguments(evaluations.add_parser(name, help=module.__doc__.splitlines()[0]))
+        # Listed for --help; ``main`` hands its arguments to its module's own parser.
+        evaluations.add_parser(name, help=_evaluation_summary(name))
 
     texture = commands.add_parser("texture", help="make star textures")
     texture_commands = texture.add_subparsers(dest="texture_command", required=True)
@@ -142,9 +131,8 @@ def _add_batch_options(parser: argparse.ArgumentParser) -> None:
         "-j",
         "--jobs",
         type=int,
-        default=ALL_CORES,
-        help=f"cores to use, one pair on each (default {ALL_CORES}: all; a single pair uses"
-        " them all)",
+        help=f"cores to use, one pair on each (default: all {os.cpu_count() or 1}; a single pair"
+        " uses them all)",
     )
     parser.add_argument(
         "--max-megapixels",
@@ -156,22 +144,35 @@ def _add_batch_options(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     try:
+        argv = sys.argv[1:] if argv is None else list(argv)
+        if argv[:1] == ["eval"] and argv[1:2] and argv[1] in EVALUATIONS:
+            try:
+                module = importlib.import_module(f"starfx.evaluation.{argv[1]}")
+            except ModuleNotFoundError as error:
+                raise ConfigError(
+                    f"starfx eval {argv[1]} needs {error.name}: pip install 'starfx[eval]'"
+                ) from error
+            return module.run(_evaluation_parser(argv[1], module).parse_args(argv[2:]))
         args = build_parser().parse_args(argv)
         if args.command == "list":
-            return _list(args.target)
+            from starfx.commands.listing import list_shipped
+
+            return list_shipped(args.target)
         if args.command == "texture":
-            return _make_texture(args)
+            from starfx.commands.texture import make
+
+            return make(args)
         if args.command == "cache":
-            return _cache(args)
-        if args.command == "eval":
-            return importlib.import_module(f"starfx.evaluation.{args.evaluation}").run(args)
-        if args.command == "compare":
-            return _compare(args)
-        if args.command == "inspect":
-            return _inspect(args)
-        if args.command == "graph":
-            return _graph(args)
-        return _run(args)
+            from starfx.commands.cache import cache
+
+            return cache(args)
+        if args.command in ("inspect", "graph"):
+            from starfx.commands import report
+
+            return getattr(report, args.command)(args)
+        from starfx.commands import run
+
+        return run.compare(args) if args.command == "compare" else run.run(args)
     except StarfxError as error:
         print(f"starfx: error: {error}", file=sys.stderr)
         return EXIT_USAGE
@@ -180,107 +181,17 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def _run(args: argparse.Namespace) -> int:
-    if args.jobs < 1:
-        raise ConfigError(f"-j {args.jobs}: needs at least 1 job")
-    pipeline = load_pipeline(args.pipeline, args.overrides)
-    scheduler = _scheduler(args)
-    out_dir = args.out.resolve()
-    pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
-    _refuse_overwriting_inputs(pairs, out_dir)
-    cache = Cache(default_cache_root(args.cache))
-    plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
-    if args.dry_run:
-        from starfx.report.dryrun import dry_run, format_dry_run
-
-        document = dry_run(plans, pipeline, cache, out_dir)
-        print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
-        return EXIT_OK
-    if args.json:
-        raise ConfigError("--json goes with --dry-run")
-    manifests = run_pairs(
-        plans, pipeline, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels, scheduler
-    )
-    write_run_summary(out_dir, pipeline, manifests)
-    write_contact_sheets(manifests, out_dir)
-    for manifest in manifests:
-        for warning in manifest["warnings"]:
-            print(f"starfx: {manifest['pair']}: warning: {warning}", file=sys.stderr)
-    failed = [m for m in manifests if m["status"] != "ok"]
-    for manifest in failed:
-        print(f"starfx: {manifest['pair']} failed: {manifest['error']}", file=sys.stderr)
-    if not args.quiet:
-        done = len(manifests) - len(failed)
-        print(f"starfx: {done} of {len(manifests)} pairs rendered into {out_dir}", file=sys.stderr)
-    return EXIT_PAIR_FAILED if failed else EXIT_OK
+def _evaluation_summary(name: str) -> str:
+    """The first line of the evaluation module's docstring, read without importing it."""
+    spec = importlib.util.find_spec(f"starfx.evaluation.{name}")
+    source = Path(spec.origin).read_text(encoding="utf-8") if spec and spec.origin else ""
+    return (ast.get_docstring(ast.parse(source)) or name).splitlines()[0]
 
 
-def _scheduler(args: argparse.Namespace) -> str | None:
-    """The dask scheduler's address for ``--backend dask``, else None (local loky workers)."""
-    if args.backend == "loky":
-        return None
-    if not args.scheduler:
-        raise ConfigError("--backend dask needs --scheduler tcp://HOST:PORT (or $STARFX_SCHEDULER)")
-    return args.scheduler
-
-
-def _write_demo_pair(folder: Path) -> Pair:
-    """The built-in demo: the synthetic night scene, written as a pair of PNG images.
-
-    The pair is made again only when the generator's code changed since it was written.
-    """
-    from starfx import synthetic
-
-    pair = Pair("demo", folder / "demo_L.png", folder / "demo_R.png")
-    stamp = folder / "generator.sha256"
-    version = registry.module_code_hash(synthetic.__name__)
-    fresh = pair.base.is_file() and pair.match.is_file() and stamp.is_file()
-    if not fresh or stamp.read_text() != version:
-        scene = synthetic.night_scene()
-        write_image(pair.base, scene.base)
-        write_image(pair.match, scene.match)
-        write_text(stamp, version)
-    return pair
-
-
-def _make_texture(args: argparse.Namespace) -> int:
-    import cv2
-
-    from starfx import diffraction
-
-    try:
-        if args.star_filter is not None:
-            alpha = diffraction.star_filter(
-                args.star_filter, args.rotation, args.size, args.gamma, args.dispersion
-            )
-        else:
-            alpha = diffraction.aperture_star(
-                args.blades, args.roundness, args.rotation, args.size, args.gamma, args.dispersion
-            )
-    except ValueError as error:
-        raise ConfigError(str(error)) from error
-    if args.out.suffix.lower() in (".exr", ".hdr"):
-        pixels = alpha
-    else:
-        pixels = np.round(alpha * 65535.0).astype(np.uint16)
-    write_image(args.out, pixels)
-    print(f"starfx: wrote {args.out}", file=sys.stderr)
-    if args.preview is not None:
-        side = min(args.size, 256)  # a thumbnail: textures/previews/ is for looking at
-        small = cv2.resize(alpha, (side, side), interpolation=cv2.INTER_AREA)
-        write_image(args.preview, np.round(np.clip(small, 0, 1) * 255.0).astype(np.uint8))
-        print(f"starfx: wrote {args.preview}", file=sys.stderr)
-    return EXIT_OK
-
-
-def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
-    """Outputs never land in a folder that holds input images: nothing there is overwritten."""
-    for pair in pairs:
-        for image in (pair.base, pair.match):
-            if image.resolve().parent == out_dir:
-                raise ConfigError(
-                    f"{out_dir}: the output folder holds input images; choose another -o"
-                )
+def _evaluation_parser(name: str, module) -> argparse.ArgumentParser:
+    parser = _Parser(prog=f"starfx eval {name}", description=_evaluation_summary(name))
+    module.add_arguments(parser)
+    return parser
 
 
 def _size_bytes(text: str) -> int:
@@ -292,100 +203,6 @@ def _size_bytes(text: str) -> int:
         return int(float(number[: len(number) - len(unit)]) * units[unit])
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a size like 500M or 20G") from None
-
-
-def _human(size_bytes: float) -> str:
-    for unit in ("B", "KB", "MB", "GB"):
-        if size_bytes < 1024 or unit == "GB":
-            return f"{size_bytes:.0f} {unit}" if unit == "B" else f"{size_bytes:.1f} {unit}"
-        size_bytes /= 1024
-    return ""
-
-
-def _cache(args: argparse.Namespace) -> int:
-    cache = Cache(default_cache_root(args.cache))
-    if args.cache_command == "ls":
-        entries = sorted(cache.entries(), key=lambda entry: entry.directory.stat().st_mtime)
-        for entry in entries:
-            used = time.strftime("%Y-%m-%d %H:%M", time.localtime(entry.directory.stat().st_mtime))
-            node = f"{entry.record.get('node', '?')} ({entry.record.get('impl', '?')})"
-            print(f"{entry.key[:16]}  {used}  {_human(entry.size_bytes):>9}  {node}")
-        total = sum(entry.size_bytes for entry in entries)
-        print(f"{len(entries)} entries, {_human(total)} in {cache.root}")
-        return EXIT_OK
-    if args.cache_command == "verify":
-        damaged = 0
-        for entry in cache.entries():
-            for problem in entry.problems():
-                damaged += 1
-                print(f"{entry.key[:16]} {entry.record.get('node', '?')}: {problem}")
-                if args.discard:
-                    cache.discard(entry.key)
-        for directory in cache.broken_entries():
-            damaged += 1
-            print(f"{directory.name[:16]}: no readable entry.json")
-            if args.discard:
-                cache.discard(directory.name)
-        action = "discarded" if args.discard else "will be recomputed when next needed"
-        print(f"starfx: {damaged} damaged" + (f", {action}" if damaged else ""), file=sys.stderr)
-        return EXIT_PAIR_FAILED if damaged and not args.discard else EXIT_OK
-    removed = cache.collect_garbage(args.max_size)
-    freed = sum(entry.size_bytes for entry in removed)
-    print(f"starfx: removed {len(removed)} entries, {_human(freed)}", file=sys.stderr)
-    return EXIT_OK
-
-
-def _list(target: str | None) -> int:
-    if target is not None:
-        stage, _, name = target.partition("/")
-        # An unknown stage has no names; looking up "" in it is the error that lists the known.
-        names = [name] if name else registry.stages().get(stage, [""])
-        for implementation in [registry.lookup(stage, name) for name in names]:
-            _describe(implementation)
-        return EXIT_OK
-    for stage, names in registry.stages().items():
-        print(f"stage {stage}: {', '.join(names)}")
-    print(f"pipelines: {', '.join(shipped_names('pipelines'))}")
-    print(f"textures: {', '.join(shipped_names('textures'))}")
-    return EXIT_OK
-
-
-def _describe(implementation: registry.Implementation) -> None:
-    """An implementation as a pipeline names it: its inputs, params (YAML values, as in a
-    pipeline file) and outputs."""
-    summary = (inspect.getdoc(implementation.function) or "").split("\n\n")[0]
-    print(f"{implementation.ident}: {' '.join(summary.split())}")
-    print(f"  inputs: {', '.join(implementation.inputs) or '-'}")
-    print("  params:" if implementation.defaults else "  params: -")
-    for param, default in implementation.defaults.items():
-        value = yaml.safe_dump(to_json(default), default_flow_style=True).strip()
-        value = value.removesuffix("\n...").strip()
-        notes = []
-        if param in implementation.choices:
-            choices = implementation.choices[param]
-            notes.append(f"one of {', '.join(map(choice_name, choices))}")
-        if param in implementation.files:
-            notes.append(f"a file, or a shipped {implementation.files[param][:-1]}")
-        print(f"    {param}: {value}" + (f"  # {'; '.join(notes)}" if notes else ""))
-    outputs = (f"{name} ({kind})" for name, kind in implementation.outputs.items())
-    print(f"  outputs: {', '.join(outputs)}")
-
-
-def _input_pairs(inputs: list[Path], out_dir: Path, make_demo: bool = True) -> list[Pair]:
-    """The pairs in the folders and images named, or the demo pair (written into OUT)."""
-    if not inputs and not make_demo:
-        demo = Pair(
-            "demo", out_dir / "demo-pair" / "demo_L.png", out_dir / "demo-pair" / "demo_R.png"
-        )
-        if not (demo.base.is_file() and demo.match.is_file()):
-            raise ConfigError(f"{demo.base.parent}: no demo pair yet; a run without -n makes it")
-        return [demo]
-    if not inputs:
-        return [_write_demo_pair(out_dir / "demo-pair")]
-    discovery = discover_pairs(inputs)
-    for image in discovery.unpaired:
-        print(f"starfx: skipped {image}: pairs with no other image", file=sys.stderr)
-    return discovery.pairs
 
 
 def _add_report_commands(commands: argparse._SubParsersAction) -> None:
@@ -431,53 +248,3 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     graphing.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
     graphing.add_argument("--set", **overrides)
     graphing.add_argument("--dot", action="store_true", help="Graphviz dot (| dot -Tsvg)")
-
-
-def _compare(args: argparse.Namespace) -> int:
-    if args.jobs < 1:
-        raise ConfigError(f"-j {args.jobs}: needs at least 1 job")
-    if len(args.pipelines) < 2:
-        raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
-    variants = compare.load_variants(args.pipelines, args.overrides)
-    out_dir = args.out.resolve()
-    pairs = _input_pairs(args.inputs, out_dir)
-    for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
-        _refuse_overwriting_inputs(pairs, folder)
-    cache = Cache(default_cache_root(args.cache))
-    runs = compare.run_variants(
-        variants, pairs, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels
-    )
-    compare.write_comparison(runs, cache, out_dir)
-    failed = 0
-    for run in runs:
-        for manifest in run.manifests:
-            where = f"{run.variant.name}/{manifest['pair']}"
-            for warning in manifest["warnings"]:
-                print(f"starfx: {where}: warning: {warning}", file=sys.stderr)
-            if manifest["status"] != "ok":
-                failed += 1
-                print(f"starfx: {where} failed: {manifest['error']}", file=sys.stderr)
-    if not args.quiet:
-        page = out_dir / "compare.html"
-        print(
-            f"starfx: {len(variants)} variants over {len(pairs)} pairs compared: {page}",
-            file=sys.stderr,
-        )
-    return EXIT_PAIR_FAILED if failed else EXIT_OK
-
-
-def _inspect(args: argparse.Namespace) -> int:
-    manifest = read_manifest(args.manifest)
-    if args.explain:
-        print(inspection.explain(manifest), end="")
-    elif args.node:
-        print(inspection.node_detail(manifest, args.node), end="")
-    else:
-        print(inspection.node_table(manifest), end="")
-    return EXIT_OK
-
-
-def _graph(args: argparse.Namespace) -> int:
-    pipeline = load_pipeline(args.pipeline, args.overrides)
-    print(graph.graph_dot(pipeline) if args.dot else graph.graph_text(pipeline), end="")
-    return EXIT_OK

@@ -1,5 +1,8 @@
 """Errors a user can cause: each carries a one-line message that names the file and the problem."""
 
+# The command line's exit codes: all pairs ok, a pair failed, a usage or config error.
+EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
+
 
 class StarfxError(Exception):
     """A user-facing error; its message is shown as is, without a traceback."""

@@ -1,0 +1,1 @@
+"""The commands of ``starfx``, one module each; ``starfx.cli`` imports one when it runs it."""

@@ -1,0 +1,51 @@
+"""``starfx cache ls|verify|gc``: look after the cache of node outputs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from starfx.engine.cache import Cache, default_cache_root
+from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED
+
+
+def cache(args: argparse.Namespace) -> int:
+    cache = Cache(default_cache_root(args.cache))
+    if args.cache_command == "ls":
+        entries = sorted(cache.entries(), key=lambda entry: entry.directory.stat().st_mtime)
+        for entry in entries:
+            used = time.strftime("%Y-%m-%d %H:%M", time.localtime(entry.directory.stat().st_mtime))
+            node = f"{entry.record.get('node', '?')} ({entry.record.get('impl', '?')})"
+            print(f"{entry.key[:16]}  {used}  {_human(entry.size_bytes):>9}  {node}")
+        total = sum(entry.size_bytes for entry in entries)
+        print(f"{len(entries)} entries, {_human(total)} in {cache.root}")
+        return EXIT_OK
+    if args.cache_command == "verify":
+        damaged = 0
+        for entry in cache.entries():
+            for problem in entry.problems():
+                damaged += 1
+                print(f"{entry.key[:16]} {entry.record.get('node', '?')}: {problem}")
+                if args.discard:
+                    cache.discard(entry.key)
+        for directory in cache.broken_entries():
+            damaged += 1
+            print(f"{directory.name[:16]}: no readable entry.json")
+            if args.discard:
+                cache.discard(directory.name)
+        action = "discarded" if args.discard else "will be recomputed when next needed"
+        print(f"starfx: {damaged} damaged" + (f", {action}" if damaged else ""), file=sys.stderr)
+        return EXIT_PAIR_FAILED if damaged and not args.discard else EXIT_OK
+    removed = cache.collect_garbage(args.max_size)
+    freed = sum(entry.size_bytes for entry in removed)
+    print(f"starfx: removed {len(removed)} entries, {_human(freed)}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _human(size_bytes: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if size_bytes < 1024 or unit == "GB":
+            return f"{size_bytes:.0f} {unit}" if unit == "B" else f"{size_bytes:.1f} {unit}"
+        size_bytes /= 1024
+    return ""

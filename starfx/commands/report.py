@@ -1,0 +1,28 @@
+"""``starfx inspect`` and ``starfx graph``: a run's nodes, a pipeline's graph."""
+
+from __future__ import annotations
+
+import argparse
+
+from starfx.api import read_manifest
+from starfx.engine.pipeline import load_pipeline
+from starfx.errors import EXIT_OK
+from starfx.report import graph as graphs
+from starfx.report import inspection
+
+
+def inspect(args: argparse.Namespace) -> int:
+    manifest = read_manifest(args.manifest)
+    if args.explain:
+        print(inspection.explain(manifest), end="")
+    elif args.node:
+        print(inspection.node_detail(manifest, args.node), end="")
+    else:
+        print(inspection.node_table(manifest), end="")
+    return EXIT_OK
+
+
+def graph(args: argparse.Namespace) -> int:
+    pipeline = load_pipeline(args.pipeline, args.overrides)
+    print(graphs.graph_dot(pipeline) if args.dot else graphs.graph_text(pipeline), end="")
+    return EXIT_OK

@@ -1,0 +1,148 @@
+"""``starfx run`` and ``starfx compare``: pipelines over the pairs of a shoot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from starfx.engine import registry
+from starfx.engine.atomic import write_text
+from starfx.engine.cache import Cache, default_cache_root
+from starfx.engine.imageio import write_image
+from starfx.engine.pairs import Pair, discover_pairs
+from starfx.engine.pipeline import load_pipeline
+from starfx.engine.runner import ALL_CORES, plan_pair, run_pairs, write_run_summary
+from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError
+from starfx.report import compare as comparison
+from starfx.report.sheet import write_contact_sheets
+
+
+def run(args: argparse.Namespace) -> int:
+    args.jobs = _jobs(args.jobs)
+    pipeline = load_pipeline(args.pipeline, args.overrides)
+    scheduler = _scheduler(args)
+    out_dir = args.out.resolve()
+    pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    _refuse_overwriting_inputs(pairs, out_dir)
+    cache = Cache(default_cache_root(args.cache))
+    plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
+    if args.dry_run:
+        from starfx.report.dryrun import dry_run, format_dry_run
+
+        document = dry_run(plans, pipeline, cache, out_dir)
+        print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
+        return EXIT_OK
+    if args.json:
+        raise ConfigError("--json goes with --dry-run")
+    manifests = run_pairs(
+        plans, pipeline, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels, scheduler
+    )
+    write_run_summary(out_dir, pipeline, manifests)
+    write_contact_sheets(manifests, out_dir)
+    for manifest in manifests:
+        for warning in manifest["warnings"]:
+            print(f"starfx: {manifest['pair']}: warning: {warning}", file=sys.stderr)
+    failed = [m for m in manifests if m["status"] != "ok"]
+    for manifest in failed:
+        print(f"starfx: {manifest['pair']} failed: {manifest['error']}", file=sys.stderr)
+    if not args.quiet:
+        done = len(manifests) - len(failed)
+        print(f"starfx: {done} of {len(manifests)} pairs rendered into {out_dir}", file=sys.stderr)
+    return EXIT_PAIR_FAILED if failed else EXIT_OK
+
+
+def compare(args: argparse.Namespace) -> int:
+    args.jobs = _jobs(args.jobs)
+    if len(args.pipelines) < 2:
+        raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
+    variants = comparison.load_variants(args.pipelines, args.overrides)
+    out_dir = args.out.resolve()
+    pairs = _input_pairs(args.inputs, out_dir)
+    for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
+        _refuse_overwriting_inputs(pairs, folder)
+    cache = Cache(default_cache_root(args.cache))
+    runs = comparison.run_variants(
+        variants, pairs, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels
+    )
+    comparison.write_comparison(runs, cache, out_dir)
+    failed = 0
+    for run in runs:
+        for manifest in run.manifests:
+            where = f"{run.variant.name}/{manifest['pair']}"
+            for warning in manifest["warnings"]:
+                print(f"starfx: {where}: warning: {warning}", file=sys.stderr)
+            if manifest["status"] != "ok":
+                failed += 1
+                print(f"starfx: {where} failed: {manifest['error']}", file=sys.stderr)
+    if not args.quiet:
+        page = out_dir / "compare.html"
+        print(
+            f"starfx: {len(variants)} variants over {len(pairs)} pairs compared: {page}",
+            file=sys.stderr,
+        )
+    return EXIT_PAIR_FAILED if failed else EXIT_OK
+
+
+def _scheduler(args: argparse.Namespace) -> str | None:
+    """The dask scheduler's address for ``--backend dask``, else None (local loky workers)."""
+    if args.backend == "loky":
+        return None
+    if not args.scheduler:
+        raise ConfigError("--backend dask needs --scheduler tcp://HOST:PORT (or $STARFX_SCHEDULER)")
+    return args.scheduler
+
+
+def _write_demo_pair(folder: Path) -> Pair:
+    """The built-in demo: the synthetic night scene, written as a pair of PNG images.
+
+    The pair is made again only when the generator's code changed since it was written.
+    """
+    from starfx import synthetic
+
+    pair = Pair("demo", folder / "demo_L.png", folder / "demo_R.png")
+    stamp = folder / "generator.sha256"
+    version = registry.module_code_hash(synthetic.__name__)
+    fresh = pair.base.is_file() and pair.match.is_file() and stamp.is_file()
+    if not fresh or stamp.read_text() != version:
+        scene = synthetic.night_scene()
+        write_image(pair.base, scene.base)
+        write_image(pair.match, scene.match)
+        write_text(stamp, version)
+    return pair
+
+
+def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
+    """Outputs never land in a folder that holds input images: nothing there is overwritten."""
+    for pair in pairs:
+        for image in (pair.base, pair.match):
+            if image.resolve().parent == out_dir:
+                raise ConfigError(
+                    f"{out_dir}: the output folder holds input images; choose another -o"
+                )
+
+
+def _input_pairs(inputs: list[Path], out_dir: Path, make_demo: bool = True) -> list[Pair]:
+    """The pairs in the folders and images named, or the demo pair (written into OUT)."""
+    if not inputs and not make_demo:
+        demo = Pair(
+            "demo", out_dir / "demo-pair" / "demo_L.png", out_dir / "demo-pair" / "demo_R.png"
+        )
+        if not (demo.base.is_file() and demo.match.is_file()):
+            raise ConfigError(f"{demo.base.parent}: no demo pair yet; a run without -n makes it")
+        return [demo]
+    if not inputs:
+        return [_write_demo_pair(out_dir / "demo-pair")]
+    discovery = discover_pairs(inputs)
+    for image in discovery.unpaired:
+        print(f"starfx: skipped {image}: pairs with no other image", file=sys.stderr)
+    return discovery.pairs
+
+
+def _jobs(jobs: int | None) -> int:
+    if jobs is None:
+        return ALL_CORES
+    if jobs < 1:
+        raise ConfigError(f"-j {jobs}: needs at least 1 job")
+    return jobs
