@@ -51,19 +51,24 @@ def node_entry(manifest: dict[str, Any], node: str, cache: str | Path | None = N
             f"no node {node!r} in pair {manifest.get('pair')!r} (nodes: {', '.join(nodes)})"
         )
     record = nodes[node]
-    root = Path(cache) if cache is not None else _cache_root(record)
-    entry = Cache(root).get(record["key"])
+    store = _cache_of(manifest, record, cache)
+    entry = store.get(record["key"])
     if entry is None:
         raise StarfxError(
-            f"node {node!r}: its cache entry {record['key'][:12]} is gone from {root}"
+            f"node {node!r}: its cache entry {record['key'][:12]} is gone from {store.root}"
             " (cleared or collected); `starfx run` makes it again"
         )
     return entry
 
 
-def _cache_root(record: dict[str, Any]) -> Path:
-    """The cache folder of an entry's artifact path, ``ROOT/entries/KEY[:2]/KEY/FILE``."""
+def _cache_of(manifest: dict[str, Any], record: dict[str, Any], cache: str | Path | None) -> Cache:
+    """``cache``, else the cache the manifest names, else the one holding the node's artifacts
+    (a manifest of an older starfx)."""
+    if cache is not None:
+        return Cache(Path(cache))
+    if manifest.get("cache"):
+        return Cache(Path(manifest["cache"]))
     artifact = next(iter(record["artifacts"].values()), None)
     if artifact is None:
         raise ConfigError("the node lists no artifacts; name the cache folder")
-    return Path(artifact).parents[3]
+    return Cache.holding(artifact)

@@ -302,7 +302,7 @@ def test_rgba_no_highlight_and_textureless_pairs_render_and_say_what_happened(tm
     assert dim_manifest["highlights"] == []
     assert any("result is unchanged" in warning for warning in dim_manifest["warnings"])
     assert np.array_equal(read_image(tmp_path / "out" / "dim.png").pixels, dim)
-    assert "dim: warning: no star-capable highlight" in run.stderr
+    assert "dim: warning: highlights: no star-capable highlight" in run.stderr
     flat_manifest = run.manifest("flat")
     assert any("stars are sized without depth" in w for w in flat_manifest["warnings"])
     assert len(flat_manifest["highlights"]) == 1 and flat_manifest["highlights"][0]["luminance"] > 0

@@ -121,6 +121,11 @@ class Cache:
     def __init__(self, root: Path):
         self.root = Path(root)
 
+    @staticmethod
+    def holding(artifact_path: str | Path) -> Cache:
+        """The cache whose entry holds the artifact file at ``artifact_path``."""
+        return Cache(Path(artifact_path).parents[3])  # ROOT/entries/KEY[:2]/KEY/FILE
+
     def _entry_dir(self, key: str) -> Path:
         return self.root / "entries" / key[:2] / key
 

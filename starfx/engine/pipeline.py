@@ -253,7 +253,7 @@ def _file_or_generator(
     """A file param: a name or path, or ``{impl: ..., params: {...}}`` of a generator stage."""
     if isinstance(value, str):
         return _resolve_file(value, kind, where, pipeline_dir)
-    stage = registry.GENERATOR_STAGES[kind]
+    stage = registry.generator_stage(kind)
     if not isinstance(value, dict) or set(value) - {"impl", "params"} or "impl" not in value:
         raise ConfigError(
             f"{where}: param {name} is a {kind[:-1]} name, a path,"

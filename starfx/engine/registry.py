@@ -28,9 +28,6 @@ from starfx.errors import ConfigError
 PAIR_SOURCES = ("base", "match")
 ARTIFACT_KINDS = ("image", "map", "preview", "table", "array")
 ENTRY_POINT_GROUP = "starfx.stages"
-# A file param of a kind here may instead be an inline node of this stage (no inputs; its
-# "image" output stands in for the file), e.g. a texture made by a generator.
-GENERATOR_STAGES = {"textures": "texture"}
 
 
 @dataclass(frozen=True)
@@ -43,6 +40,9 @@ class Implementation:
     defaults: Mapping[str, Any]
     files: Mapping[str, str]  # param naming a file -> shipped kind ("textures")
     choices: Mapping[str, tuple]  # param -> the values it may take
+    captions: Mapping[str, str]  # preview artifact -> what it shows
+    highlight_records: bool  # its "records" hold one row per highlight, for the manifest
+    generates: str | None  # the file kind ("textures") its "image" may stand in for
 
     @property
     def ident(self) -> str:
@@ -69,13 +69,19 @@ def implementation(
     outputs: Mapping[str, str],
     files: Mapping[str, str] | None = None,
     choices: Mapping[str, tuple] | None = None,
+    captions: Mapping[str, str] | None = None,
+    highlight_records: bool = False,
+    generates: str | None = None,
 ):
     """Register a function as the implementation ``stage/name`` producing ``outputs``.
 
     A param listed in ``files`` names an image file (a path, or a shipped name of that kind), or
-    is an inline generator node (``GENERATOR_STAGES``): the engine resolves it, keys the cache on
-    the file's content (or the generator's key) and hands the function the pixels in its place.
-    A param listed in ``choices`` may take only the values given there.
+    is an inline node of the stage that ``generates`` that kind (``generator_stage``): the
+    engine resolves it, keys the cache on the file's content (or the generator's key) and hands
+    the function the pixels in its place. A param listed in ``choices`` may take only the
+    values given there. ``captions`` say what each preview shows (contact sheets, compare
+    pages). With ``highlight_records``, the rows of its ``records`` output, one per highlight,
+    join the manifest's ``highlights`` (merged in graph order).
     """
 
     def register(function: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
@@ -104,6 +110,9 @@ def implementation(
             defaults,
             dict(files or {}),
             dict(choices or {}),
+            dict(captions or {}),
+            highlight_records,
+            generates,
         )
         return function
 
@@ -129,10 +138,19 @@ def stages() -> dict[str, list[str]]:
     return table
 
 
+def generator_stage(kind: str) -> str:
+    """The stage whose implementations make images of file kind ``kind`` (``textures``)."""
+    load_all()
+    for (stage, _), registered in sorted(_REGISTRY.items()):
+        if registered.generates == kind:
+            return stage
+    raise ConfigError(f"no stage generates {kind}")
+
+
 @cache
 def load_all() -> None:
-    """Import the built-in stages and every plugin module of the entry-point group."""
-    importlib.import_module("starfx.stages")
+    """Import every module of the entry-point group: the built-in stages (``starfx.stages``,
+    registered by starfx's own package metadata) and the plugins."""
     for entry_point in entry_points(group=ENTRY_POINT_GROUP):
         try:
             entry_point.load()
@@ -140,6 +158,11 @@ def load_all() -> None:
             raise ConfigError(
                 f"plugin {entry_point.name!r} ({entry_point.value}): {error}"
             ) from error
+    if "starfx.stages" not in sys.modules:
+        raise ConfigError(
+            f"starfx's own stages are not in the {ENTRY_POINT_GROUP!r} entry points:"
+            " its package metadata is missing or old; reinstall starfx (pip install .)"
+        )
 
 
 @cache

@@ -44,7 +44,6 @@ _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image
 ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image and file param
 
 # The stages whose per-highlight records, merged by index, form the manifest's "highlights".
-_RECORD_STAGES = ("highlights", "color", "luminance")
 
 
 @dataclass(frozen=True)
@@ -267,6 +266,7 @@ def execute_pair(
         "base": str(pair.base.resolve()),
         "match": str(pair.match.resolve()),
         "pipeline": str(pipeline.path),
+        "cache": str(cache_root),
         "nodes": {},
         "highlights": [],
         "warnings": [],
@@ -302,10 +302,6 @@ def execute_pair(
                     if "warnings" in entry.record["artifacts"]
                     for warning in entry.load("warnings")
                 ]
-                if not manifest["highlights"]:
-                    manifest["warnings"].append(
-                        "no star-capable highlight in the base image: the result is unchanged"
-                    )
                 final = final_image_node(pipeline)
                 manifest["output"] = _write_output(
                     out_dir,
@@ -377,8 +373,7 @@ def read_nodes(pipeline: Pipeline) -> set[str]:
     return {
         name
         for name, node in pipeline.nodes.items()
-        if "warnings" in node.implementation.outputs
-        or (node.stage in _RECORD_STAGES and "records" in node.implementation.outputs)
+        if "warnings" in node.implementation.outputs or node.implementation.highlight_records
     }
 
 
@@ -570,14 +565,13 @@ class _LazyOutputs(dict):
 
 def _highlight_records(pipeline: Pipeline, entries: dict[str, Entry]) -> list[dict[str, Any]]:
     merged: list[dict[str, Any]] = []
-    for stage in _RECORD_STAGES:
-        for name, node in pipeline.nodes.items():
-            if node.stage == stage and "records" in entries[name].record["artifacts"]:
-                records = entries[name].load("records")
-                if not merged:
-                    merged = [dict(record) for record in records]
-                for target, record in zip(merged, records, strict=True):
-                    target.update(record)
+    for name, node in pipeline.nodes.items():
+        if node.implementation.highlight_records and "records" in entries[name].record["artifacts"]:
+            records = entries[name].load("records")
+            if not merged:
+                merged = [dict(record) for record in records]
+            for target, record in zip(merged, records, strict=True):
+                target.update(record)
     return merged
 
 

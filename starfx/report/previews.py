@@ -12,19 +12,6 @@ from starfx.engine import registry
 from starfx.engine.artifacts import read_artifact
 from starfx.errors import ConfigError
 
-# (stage, preview artifact) -> what it shows; a plugin's previews are captioned by their name.
-_CAPTIONS = {
-    ("features", "preview"): "ORB keypoints on the base image",
-    ("calibration", "matches_preview"): "matches before the Eq. 3 filter (Fig. 2)",
-    ("calibration", "filtered_preview"): "matches after the Eq. 3 filter (Fig. 2)",
-    ("calibration", "rectified_preview"): "rectified pair, epipolar lines (Fig. 3)",
-    ("disparity", "rectified_preview"): "rectified frame",
-    ("disparity", "preview"): "before filtering (Fig. 3)",
-    ("filtering", "preview"): "disparity after filtering (Fig. 3)",
-    ("highlights", "preview"): "overexposed | regions, red = rejected | kept (Fig. 4)",
-    ("render", "preview"): "the result",
-}
-
 
 @dataclass(frozen=True)
 class Preview:
@@ -48,14 +35,14 @@ def node_previews(manifest: dict[str, Any], node: str) -> list[Preview]:
     """
     record = manifest["nodes"][node]
     try:
-        outputs = registry.lookup(record["stage"], record["impl"]).outputs
+        implementation = registry.lookup(record["stage"], record["impl"])
     except ConfigError:  # a plugin that is no longer installed: its kinds are unknown
         return []
     previews = []
-    for artifact, kind in outputs.items():
+    for artifact, kind in implementation.outputs.items():
         path = Path(record["artifacts"].get(artifact, ""))
         if kind == "preview" and path.is_file():
-            caption = _CAPTIONS.get((record["stage"], artifact), artifact.replace("_", " "))
+            caption = implementation.captions.get(artifact, artifact.replace("_", " "))
             previews.append(Preview(node, artifact, f"{node}: {caption}", record["key"], path))
     return previews
 

@@ -386,6 +386,11 @@ def calibration_outputs(
     }
 
 
+CALIBRATION_CAPTIONS = {
+    "matches_preview": "matches before the Eq. 3 filter (Fig. 2)",
+    "filtered_preview": "matches after the Eq. 3 filter (Fig. 2)",
+    "rectified_preview": "rectified pair, epipolar lines (Fig. 3)",
+}
 CALIBRATION_OUTPUTS = {
     "matches": "array",
     "filtered": "array",
@@ -563,7 +568,11 @@ def self_calibrate(
 
 
 @implementation(
-    "calibration", "hartley", outputs=CALIBRATION_OUTPUTS, choices=DEPTH_FAILURE_CHOICES
+    "calibration",
+    "hartley",
+    outputs=CALIBRATION_OUTPUTS,
+    choices=DEPTH_FAILURE_CHOICES,
+    captions=CALIBRATION_CAPTIONS,
 )
 def hartley(
     base: np.ndarray,
@@ -611,6 +620,7 @@ def hartley(
     "align-rows",
     outputs=CALIBRATION_OUTPUTS,
     choices={**DEPTH_FAILURE_CHOICES, "row_model": ("perspective", "similarity")},
+    captions=CALIBRATION_CAPTIONS,
 )
 def align_rows(
     base: np.ndarray,

@@ -52,7 +52,7 @@ def most_saturated_nearby(
     )
 
 
-@implementation("color", "paper", outputs={"records": "table"})
+@implementation("color", "paper", outputs={"records": "table"}, highlight_records=True)
 def paper(base: np.ndarray, highlights: Mapping, *, neighbourhood_factor: float = 1.5) -> dict:
     """Per highlight: hue_deg and saturation from the disc of radius 1.5 * R_S (Eq. 8)."""
     records = []
@@ -65,7 +65,7 @@ def paper(base: np.ndarray, highlights: Mapping, *, neighbourhood_factor: float 
     return {"records": records}
 
 
-@implementation("color", "white", outputs={"records": "table"})
+@implementation("color", "white", outputs={"records": "table"}, highlight_records=True)
 def white(highlights: Mapping) -> dict:
     """Every highlight white (S = 0): the tutorials' monochromatic stars, which cannot know the
     colour an overexposed core has lost (the paper's Sect. 6)."""

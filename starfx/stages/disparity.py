@@ -383,6 +383,10 @@ def rectified_disparity(
     return rectified, to_base_frame(rectified, base_h, small), info
 
 
+DISPARITY_CAPTIONS = {
+    "rectified_preview": "rectified frame",
+    "preview": "before filtering (Fig. 3)",
+}
 DISPARITY_OUTPUTS = {
     "disparity_rectified": "map",
     "disparity": "map",
@@ -416,7 +420,13 @@ COLOUR_CHOICES = {"colour": ("auto", "rgb", "luma")}
 
 
 def _register(kind: str, default_block_size: int) -> None:
-    @implementation("disparity", kind, outputs=DISPARITY_OUTPUTS, choices=COLOUR_CHOICES)
+    @implementation(
+        "disparity",
+        kind,
+        outputs=DISPARITY_OUTPUTS,
+        choices=COLOUR_CHOICES,
+        captions=DISPARITY_CAPTIONS,
+    )
     def node(
         base: np.ndarray,
         match: np.ndarray,

@@ -110,6 +110,7 @@ def keypoint_preview(image: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
         "image_size": "table",
         "preview": "preview",
     },
+    captions={"preview": "ORB keypoints on the base image"},
 )
 def orb(
     base: np.ndarray,

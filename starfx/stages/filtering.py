@@ -272,10 +272,17 @@ def filter_at_map_size(
 
 
 FILTERING_OUTPUTS = {"disparity": "map", "preview": "preview"}
+FILTERING_CAPTIONS = {"preview": "disparity after filtering (Fig. 3)"}
 FILL_CHOICES = {"fill": ("occlusion", "smooth", "none")}
 
 
-@implementation("filtering", "joint-bilateral", outputs=FILTERING_OUTPUTS, choices=FILL_CHOICES)
+@implementation(
+    "filtering",
+    "joint-bilateral",
+    outputs=FILTERING_OUTPUTS,
+    choices=FILL_CHOICES,
+    captions=FILTERING_CAPTIONS,
+)
 def joint_bilateral_node(
     base: np.ndarray,
     disparity: Mapping,
@@ -317,7 +324,9 @@ def joint_bilateral_node(
     )
 
 
-@implementation("filtering", "wls", outputs=FILTERING_OUTPUTS, choices=FILL_CHOICES)
+@implementation(
+    "filtering", "wls", outputs=FILTERING_OUTPUTS, choices=FILL_CHOICES, captions=FILTERING_CAPTIONS
+)
 def wls_node(
     base: np.ndarray,
     disparity: Mapping,

@@ -10,6 +10,16 @@ import numpy as np
 from starfx.engine.registry import implementation
 from starfx.stages._pixels import full_scale, percentiles_u8, to_preview
 
+HIGHLIGHT_OUTPUTS = {
+    "records": "table",
+    "rejected": "table",
+    "labels": "array",
+    "preview": "preview",
+    "warnings": "table",
+}
+HIGHLIGHT_CAPTIONS = {"preview": "overexposed | regions, red = rejected | kept (Fig. 4)"}
+NO_HIGHLIGHT = "no star-capable highlight in the base image: the result is unchanged"
+
 
 def overexposed_mask(image: np.ndarray, clip_level: float) -> np.ndarray:
     """Eq. (4): R = G = B = G_max, with G_max scaled by ``clip_level`` (1.0 = exactly G_max).
@@ -146,7 +156,9 @@ def regions_preview(
 @implementation(
     "highlights",
     "paper",
-    outputs={"records": "table", "rejected": "table", "labels": "array", "preview": "preview"},
+    outputs=HIGHLIGHT_OUTPUTS,
+    captions=HIGHLIGHT_CAPTIONS,
+    highlight_records=True,
 )
 def paper(
     base: np.ndarray,
@@ -165,13 +177,16 @@ def paper(
         "rejected": rejected,
         "labels": labels,
         "preview": regions_preview(base, mask, kept, rejected),
+        "warnings": [] if kept else [NO_HIGHLIGHT],
     }
 
 
 @implementation(
     "highlights",
     "all-overexposed",
-    outputs={"records": "table", "rejected": "table", "labels": "array", "preview": "preview"},
+    outputs=HIGHLIGHT_OUTPUTS,
+    captions=HIGHLIGHT_CAPTIONS,
+    highlight_records=True,
 )
 def all_overexposed(base: np.ndarray, *, clip_level: float = 1.0) -> dict:
     """Every overexposed region of Eq. (4), without Eq. (5)'s filter: the tutorials' way that the
@@ -185,6 +200,7 @@ def all_overexposed(base: np.ndarray, *, clip_level: float = 1.0) -> dict:
         "rejected": [],
         "labels": labels,
         "preview": regions_preview(base, mask, records, []),
+        "warnings": [] if records else [NO_HIGHLIGHT],
     }
 
 
@@ -339,7 +355,9 @@ def classify_light_regions(
 @implementation(
     "highlights",
     "lights",
-    outputs={"records": "table", "rejected": "table", "labels": "array", "preview": "preview"},
+    outputs=HIGHLIGHT_OUTPUTS,
+    captions=HIGHLIGHT_CAPTIONS,
+    highlight_records=True,
     choices={"clip_level": ("auto", float)},
 )
 def lights(
@@ -376,4 +394,5 @@ def lights(
         "rejected": rejected,
         "labels": labels,
         "preview": regions_preview(base, mask, kept, rejected),
+        "warnings": [] if kept else [NO_HIGHLIGHT],
     }

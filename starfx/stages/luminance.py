@@ -203,7 +203,9 @@ def faint_star_warnings(values: list[float], c_intensity: float) -> list[str]:
     ]
 
 
-@implementation("luminance", "paper", outputs={"records": "table", "warnings": "table"})
+@implementation(
+    "luminance", "paper", outputs={"records": "table", "warnings": "table"}, highlight_records=True
+)
 def paper(
     base: np.ndarray,
     highlights: Mapping,
@@ -249,13 +251,13 @@ def paper(
     return {"records": records, "warnings": faint_star_warnings(values, c_intensity)}
 
 
-@implementation("luminance", "uniform", outputs={"records": "table"})
+@implementation("luminance", "uniform", outputs={"records": "table"}, highlight_records=True)
 def uniform(highlights: Mapping, *, value: float = 4.0) -> dict:
     """The same V_S for every highlight: the tutorials' uniform-size stars (paper Fig. 8)."""
     return {"records": [{"luminance": value} for _ in highlights["records"]]}
 
 
-@implementation("luminance", "random", outputs={"records": "table"})
+@implementation("luminance", "random", outputs={"records": "table"}, highlight_records=True)
 def random_size(
     highlights: Mapping,
     color: Mapping,

@@ -140,6 +140,8 @@ def normalised(values: list[float], strongest: float, compression: float) -> tup
     "photometric",
     outputs={"records": "table", "warnings": "table", "preview": "preview"},
     choices={"normalise": NORMALISATIONS},
+    captions={"preview": "green ring: a star, sized by V_S; red cross: no source, and why"},
+    highlight_records=True,
 )
 def photometric(
     base: np.ndarray,

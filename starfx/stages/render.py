@@ -22,6 +22,8 @@ from starfx.engine.registry import implementation
 from starfx.errors import ConfigError
 from starfx.stages._pixels import full_scale, to_preview, to_unit
 
+CAPTIONS = {"preview": "the result"}
+
 
 def texture_alpha(texture: np.ndarray, size_px: int) -> np.ndarray:
     """The texture as a (N, N, C) float32 alpha, C = 1 (gray) or 3 (RGB), peak 1 at the centre.
@@ -190,6 +192,7 @@ def texture_size(image_shape: tuple[int, ...], size_fraction: float) -> int:
     "eq12",
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
+    captions=CAPTIONS,
 )
 def eq12(
     base: np.ndarray,
@@ -264,6 +267,7 @@ def star_scale(luminance: float, reference_luminance: float, exponent: float) ->
     "linear",
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
+    captions=CAPTIONS,
 )
 def linear(
     base: np.ndarray,

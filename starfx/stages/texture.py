@@ -12,7 +12,7 @@ from starfx import diffraction
 from starfx.engine.registry import implementation
 
 
-@implementation("texture", "aperture", outputs={"image": "image"})
+@implementation("texture", "aperture", outputs={"image": "image"}, generates="textures")
 def aperture(
     *,
     blades: int = 6,
@@ -28,7 +28,7 @@ def aperture(
     }
 
 
-@implementation("texture", "star-filter", outputs={"image": "image"})
+@implementation("texture", "star-filter", outputs={"image": "image"}, generates="textures")
 def star_filter(
     *,
     points: int = 4,
