@@ -15,7 +15,7 @@ import OpenImageIO as oiio
 import pytest
 from conftest import PAPER_NODES, copy_demo_pair, run_starfx
 
-from starfx.engine import runner
+from starfx.engine import execution, planning, runner, sources
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import discover_pairs
@@ -85,22 +85,22 @@ def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
     still holds."""
     pair = _demo_pair(demo_run, tmp_path)
     decoded: list[str] = []
-    read_file = runner.read_image
+    read_file = sources.read_image
 
     def counting_read(path, *limit):
         if Path(path).parent == pair.base.parent:  # the pair's images, not the texture
             decoded.append(Path(path).name)
         return read_file(path, *limit)
 
-    monkeypatch.setattr(runner, "read_image", counting_read)
+    monkeypatch.setattr(sources, "read_image", counting_read)
 
     def run(cache: Path, strength: float, max_megapixels: float | None = None) -> dict:
         decoded.clear()
         pipeline = load_pipeline("default", [f"render.strength={strength}"])
-        plan = runner.plan_pair(pair, pipeline, Cache(cache))
+        plan = planning.plan_pair(pair, pipeline, Cache(cache))
         out = tmp_path / f"out-{cache.name}-{strength}"
         out.mkdir()
-        return runner.execute_pair(plan, pipeline, cache, out, 1, max_megapixels)
+        return execution.execute_pair(plan, pipeline, cache, out, 1, max_megapixels)
 
     first = run(tmp_path / "warm", 1.5)
     assert first["status"] == "ok" and sorted(decoded) == ["one_L.png", "one_R.png"]
@@ -135,7 +135,7 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     pipeline = load_pipeline("default", [])
     cache = Cache(tmp_path / "cache")
     for jobs in (1, runner.ALL_CORES):
-        plans = [runner.plan_pair(pair, pipeline, cache)]
+        plans = [planning.plan_pair(pair, pipeline, cache)]
         runner.run_pairs(plans, pipeline, cache, tmp_path / "out", jobs, False)
     assert threads == [1, runner.ALL_CORES]
 
@@ -149,11 +149,11 @@ def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
     cache = demo_run.out.parent / "cache"
     (tmp_path / "out").mkdir()
     for cores, expected in ((1, 3), (2, 3), (4, 5)):
-        plan = runner.plan_pair(pair, pipeline, Cache(cache))
-        runner.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, None)
+        plan = planning.plan_pair(pair, pipeline, Cache(cache))
+        execution.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, None)
         assert (cv2.getNumThreads(), oiio.get_int_attribute("threads")) == (cores, expected)
     cv2.setNumThreads(runner.ALL_CORES)
-    oiio.attribute("threads", runner.openimageio_threads(runner.ALL_CORES))
+    oiio.attribute("threads", execution.openimageio_threads(runner.ALL_CORES))
 
 
 def test_highlight_threshold_recomputes_highlights_and_its_descendants(demo_run, tmp_path: Path):

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from conftest import flat_lamp_image, run_in_memory
 
+from starfx.engine.execution import run_in_memory as run_pipeline
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.runner import run_in_memory as run_pipeline
 from starfx.errors import InputError
 from starfx.evaluation.depth import DEPTH_NODES, DepthScore, score, targets
-from starfx.stages import calibration
+from starfx.stages import calibration, matching, rectification
 from starfx.stages import disparity as disparity_stage
 from starfx.stages.filtering import fill_occlusions
 from starfx.synthetic import night_scene
@@ -143,7 +143,7 @@ def test_refined_matches_undo_orbs_pyramid_grid():
     match = cv2.warpAffine(base, np.array([[1, 0, shift[0]], [0, 1, shift[1]]]), (600, 400))
     base_points = rng.uniform([60, 60], [540, 340], size=(50, 2))
     orb_points = base_points + shift + rng.uniform(-1.8, 1.8, size=(50, 2))
-    refined = calibration.refined_match_points(base, match, base_points, orb_points)
+    refined = matching.refined_match_points(base, match, base_points, orb_points)
     assert np.abs(refined - (base_points + shift)).max() < 0.05
 
 
@@ -181,7 +181,7 @@ def test_a_rectification_that_tears_the_image_is_a_failure_of_self_calibration()
     over 543 px of a 1280 px image); the matcher then finds nothing, so it must say so."""
     scene = night_scene(**SIZE)
     features = run_in_memory(scene.base, scene.match, ["features"])["features"]
-    match_filter = calibration.MatchFilter(
+    match_filter = matching.MatchFilter(
         ratio=0.8,
         cross_x_fraction=0.15,
         cross_y_fraction=0.01,
@@ -216,7 +216,7 @@ def test_row_alignment_recovers_a_known_similarity():
     centre = np.array([500.0, 350.0])
     rotation = zoom * np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
     match = (ideal_match - centre) @ rotation.T + centre + [0.0, shift]
-    aligned_h = calibration.row_alignment(base, match, (1000, 700))
+    aligned_h = rectification.row_alignment(base, match, (1000, 700))
     aligned = (np.column_stack([match, np.ones(200)]) @ aligned_h.T)[:, :2]
     assert np.abs(aligned[:, 1] - base[:, 1]).max() < 1e-6
     recovered = base[:, 0] - aligned[:, 0]
@@ -234,13 +234,13 @@ def test_row_alignment_recovers_a_keystone():
     warp = np.linalg.inv(centre) @ np.linalg.inv(turn) @ centre  # match = warp(ideal)
     match = ideal_match @ warp.T
     match = match[:, :2] / match[:, 2:]
-    aligned_h = calibration.row_alignment(base, match, (1000, 700))
+    aligned_h = rectification.row_alignment(base, match, (1000, 700))
     aligned = np.column_stack([match, np.ones(300)]) @ aligned_h.T
     aligned = aligned[:, :2] / aligned[:, 2:]
     assert np.abs(aligned[:, 1] - base[:, 1]).max() < 1e-6
     recovered = base[:, 0] - aligned[:, 0]
     assert np.corrcoef(recovered, disparity)[0, 1] > 0.9999
-    similarity_h = calibration.row_alignment(base, match, (1000, 700), "similarity")
+    similarity_h = rectification.row_alignment(base, match, (1000, 700), "similarity")
     rows = np.column_stack([match, np.ones(300)]) @ similarity_h.T
     assert np.abs(rows[:, 1] / rows[:, 2] - base[:, 1]).max() > 1.0, "needs the keystone"
 

@@ -13,8 +13,8 @@ import pytest
 import yaml
 
 from starfx.cli import main
+from starfx.engine.execution import compute_node, decoded_file_values
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.runner import compute_node, decoded_file_values
 from starfx.errors import ConfigError
 from starfx.evaluation import real
 from starfx.evaluation.labels import Label, LabelledPair, PairLabels

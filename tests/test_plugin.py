@@ -18,7 +18,7 @@ from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image
 from starfx.engine.pairs import discover_pairs
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.runner import plan_pair
+from starfx.engine.planning import plan_pair
 
 PLUGIN_SOURCE = textwrap.dedent(
     '''

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import run_in_memory
 
-from starfx.stages import calibration, highlights, photometric
+from starfx.stages import highlights, photometric, rectification
 from starfx.synthetic import night_scene
 
 
@@ -224,4 +224,4 @@ def test_a_sideways_pair_keeps_its_depth(scene):
     outputs = run_in_memory(scene.base, scene.match, ["features", "calibration"])
     assert outputs["calibration"]["summary"]["ok"], outputs["calibration"]["warnings"]
     inliers = outputs["calibration"]["filtered"][outputs["calibration"]["inliers"]]
-    assert calibration.homography_parallax_px(inliers[:, :2], inliers[:, 2:]) > 4.0
+    assert rectification.homography_parallax_px(inliers[:, :2], inliers[:, 2:]) > 4.0

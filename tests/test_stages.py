@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from starfx.stages import calibration, color, highlights, luminance, render
+from starfx.stages import calibration, color, highlights, luminance, matching, render
 from starfx.synthetic import night_scene
 
 
@@ -29,7 +29,7 @@ def test_orb_finds_features_spread_over_both_images(demo_outputs):
 def test_position_test_is_eq3():
     base = np.array([[100.0, 100.0], [100.0, 100.0], [100.0, 100.0]])
     match = np.array([[80.0, 101.0], [100.0, 108.5], [-90.0, 100.0]])
-    keep = calibration.position_test(base, match, max_dx_px=0.15 * 1200, max_dy_px=0.01 * 800)
+    keep = matching.position_test(base, match, max_dx_px=0.15 * 1200, max_dy_px=0.01 * 800)
     assert keep.tolist() == [True, False, False]
 
 

@@ -13,7 +13,8 @@ from starfx.engine.cache import Cache, default_cache_root
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.runner import ALL_CORES, plan_pair, run_pairs, write_run_summary
+from starfx.engine.planning import plan_pair
+from starfx.engine.runner import ALL_CORES, RunOptions, run_shoot
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError
 from starfx.report import compare as comparison
 from starfx.report.sheet import write_contact_sheets
@@ -27,19 +28,17 @@ def run(args: argparse.Namespace) -> int:
     pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     _refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
-    plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
     if args.dry_run:
         from starfx.report.dryrun import dry_run, format_dry_run
 
+        plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
         document = dry_run(plans, pipeline, cache, out_dir)
         print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
         return EXIT_OK
     if args.json:
         raise ConfigError("--json goes with --dry-run")
-    manifests = run_pairs(
-        plans, pipeline, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels, scheduler
-    )
-    write_run_summary(out_dir, pipeline, manifests)
+    options = RunOptions(args.jobs, not args.quiet, args.max_megapixels, scheduler)
+    manifests = run_shoot(pairs, pipeline, cache, out_dir, options).manifests
     write_contact_sheets(manifests, out_dir)
     for manifest in manifests:
         for warning in manifest["warnings"]:
@@ -63,9 +62,8 @@ def compare(args: argparse.Namespace) -> int:
     for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
         _refuse_overwriting_inputs(pairs, folder)
     cache = Cache(default_cache_root(args.cache))
-    runs = comparison.run_variants(
-        variants, pairs, cache, out_dir, args.jobs, not args.quiet, args.max_megapixels
-    )
+    options = RunOptions(args.jobs, not args.quiet, args.max_megapixels)
+    runs = comparison.run_variants(variants, pairs, cache, out_dir, options)
     comparison.write_comparison(runs, cache, out_dir)
     failed = 0
     for run in runs:

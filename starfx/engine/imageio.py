@@ -163,7 +163,7 @@ def write_image(
     if suffix in _ZIP_DEFAULT and spec.get_string_attribute("compression", "zip") == "zip":
         # zlib level 1, as for PNG. TIFF: on a photo 3.6 x (16-bit: 7.8 x) faster to write than
         # level 6 for files 4 to 11 % larger; the engine's core budget gives OpenImageIO the
-        # two workers it needs to apply the level (see runner.openimageio_threads). EXR, float:
+        # two workers it needs to apply the level (see execution.openimageio_threads). EXR, float:
         # 2 x faster for 4.5 % more.
         spec.attribute("compression", "zip:1")
     if suffix == ".png":

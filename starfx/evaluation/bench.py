@@ -9,7 +9,7 @@ its peak RSS is that of the largest process, worker processes included.
 - reference: the paper's Sect. 3 as a direct implementation at full resolution (ORB,
   brute-force kNN with Eq. 3, RANSAC F, Hartley's rectification, SGBM over 0.15 x width,
   inverse warp, joint bilateral filter of diameter 9), on decoded pixels: no file IO;
-- cold: the default pipeline through the engine (``plan_pair``, ``run_pairs``) into an empty
+- cold: the default pipeline through the engine (``run_shoot``) into an empty
   cache and output folder, with ``starfx run``'s default ``-j`` (all cores): hashing,
   decoding, every node, the cache, the result and manifest;
 - cached: the same run again: every node cached, the result already in place;
@@ -44,7 +44,7 @@ from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.runner import ALL_CORES, plan_pair, run_pairs, write_run_summary
+from starfx.engine.runner import ALL_CORES, RunOptions, run_shoot
 from starfx.evaluation import add_pipeline_options
 from starfx.synthetic import night_scene
 
@@ -178,11 +178,8 @@ def engine_figure(
     started = time.perf_counter()
     pipeline = load_pipeline("default", overrides)
     cache = Cache(folder / "cache")
-    plan_started = time.perf_counter()
-    plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
-    plan_seconds = time.perf_counter() - plan_started
-    manifests = run_pairs(plans, pipeline, cache, folder / "out", jobs, False)
-    write_run_summary(folder / "out", pipeline, manifests)
+    shoot = run_shoot(pairs, pipeline, cache, folder / "out", RunOptions(jobs))
+    manifests, plan_seconds = shoot.manifests, shoot.plan_seconds
     seconds = time.perf_counter() - started
     if jobs > 1:
         # joblib keeps its workers for reuse: stopped, they are reaped and their peak RSS counts.

@@ -32,16 +32,12 @@ import numpy as np
 
 from starfx.engine.artifacts import to_json
 from starfx.engine.atomic import write_json
+from starfx.engine.execution import compute_node, decoded_file_values, run_in_memory
 from starfx.engine.imageio import read_image, upright, write_image
 from starfx.engine.pairs import Pair, discover_pairs, is_image
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
-from starfx.engine.runner import (
-    as_rgb,
-    compute_node,
-    decoded_file_values,
-    final_image_node,
-    run_in_memory,
-)
+from starfx.engine.planning import final_image_node
+from starfx.engine.sources import as_rgb
 from starfx.errors import ConfigError, InputError, StarfxError
 from starfx.evaluation import add_pipeline_options, nearest_matches
 from starfx.evaluation.labels import LABEL_DIR, Label, LabelledPair, PairLabels, load_labels

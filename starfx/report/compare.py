@@ -35,7 +35,8 @@ from starfx.engine.cache import Cache
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
-from starfx.engine.runner import PairPlan, plan_pair, run_pairs, write_run_summary
+from starfx.engine.planning import PairPlan
+from starfx.engine.runner import RunOptions, run_shoot
 from starfx.report.html import compare_page
 from starfx.report.previews import node_previews
 from starfx.report.sheet import sheet_path, write_contact_sheets
@@ -78,22 +79,16 @@ def run_variants(
     pairs: list[Pair],
     cache: Cache,
     out_dir: Path,
-    n_jobs: int,
-    progress: bool,
-    max_megapixels: float | None,
+    options: RunOptions,
 ) -> list[VariantRun]:
-    """Each variant over every pair into ``OUT/<variant>/``, sharing ``cache``."""
+    """Each variant over every pair into ``OUT/<variant>/``, sharing ``cache``. Each is planned
+    only when its turn comes, so the entries the variants before made are found."""
     runs = []
     for variant in variants:
         folder = out_dir / variant.name
-        # Planned only now, so the keys of the variants before are already in the cache.
-        plans = [plan_pair(pair, variant.pipeline, cache) for pair in pairs]
-        manifests = run_pairs(
-            plans, variant.pipeline, cache, folder, n_jobs, progress, max_megapixels
-        )
-        write_run_summary(folder, variant.pipeline, manifests)
-        write_contact_sheets(manifests, folder)
-        runs.append(VariantRun(variant, plans, manifests))
+        shoot = run_shoot(pairs, variant.pipeline, cache, folder, options)
+        write_contact_sheets(shoot.manifests, folder)
+        runs.append(VariantRun(variant, shoot.plans, shoot.manifests))
     return runs
 
 

@@ -7,14 +7,13 @@ from pathlib import Path
 from typing import Any
 
 from starfx.engine.cache import Cache
+from starfx.engine.execution import output_is_current, previous_manifest
 from starfx.engine.pipeline import Pipeline
-from starfx.engine.runner import (
+from starfx.engine.planning import (
     PairPlan,
     final_image_node,
     final_image_path,
     node_identity,
-    output_is_current,
-    previous_manifest,
     read_nodes,
 )
 from starfx.report.inspection import change_reasons

@@ -1,5 +1,6 @@
-"""The paper's eight stages and the star-texture generator, one module each; importing this
-package registers them."""
+"""The paper's eight stages and the star-texture generator, one module each (``photometric``:
+the luminance stage for real photos); importing this package registers them. ``matching`` and
+``rectification`` hold calibration's algorithms, ``_pixels`` what several stages share."""
 
 from starfx.stages import (  # noqa: F401
     calibration,

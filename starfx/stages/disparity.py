@@ -35,8 +35,8 @@ from starfx.stages._pixels import (
     to_preview,
     to_uint8,
 )
-from starfx.stages.calibration import reduce_homography
 from starfx.stages.features import shrink, shrunk_gray8
+from starfx.stages.rectification import reduce_homography
 
 FIXED_POINT = 16.0  # OpenCV's matchers return disparities with 4 fractional bits
 COARSE_FACTOR = 4  # the search range's coarse pass matches at this fraction of the size

@@ -1,0 +1,310 @@
+"""One pair through the pipeline: each node from the cache or computed, its outputs stored,
+the result file and the manifest written. Also the in-memory path for evaluations."""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import OpenImageIO as oiio
+
+from starfx.engine import registry
+from starfx.engine.artifacts import to_json
+from starfx.engine.atomic import write_json
+from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
+from starfx.engine.imageio import (
+    from_upright,
+    read_image,
+    write_image,
+)
+from starfx.engine.pairs import Pair
+from starfx.engine.pipeline import Node, Pipeline
+from starfx.engine.planning import PairPlan, final_image_node, final_image_path, node_identity
+from starfx.engine.sources import PairSources
+from starfx.errors import StarfxError
+
+
+def openimageio_threads(cores: int) -> int:
+    """OpenImageIO's ``threads`` for a budget of ``cores``: a worker of its pool per core (the
+    pool has one worker fewer than ``threads``, the calling thread waiting beside them), and
+    two at least. Only with two workers does it deflate a zip TIFF's strips itself, at the
+    level ``write_image`` asks for; below, libtiff deflates them at its own level 6. On one
+    core the two take turns: a 2400 x 1600 zip TIFF result took 0.62 s to write (16-bit:
+    1.97 s) through libtiff, 0.17 s (0.25 s) at level 1 this way."""
+    return max(cores, 2) + 1
+
+
+def execute_pair(
+    plan: PairPlan,
+    pipeline: Pipeline,
+    cache_root: Path,
+    out_dir: Path,
+    cores: int,
+    max_megapixels: float | None,
+) -> dict[str, Any]:
+    """Compute the pair's missing nodes, write its final image and manifest; never raises.
+
+    ``cores`` is how many threads OpenCV, OpenImageIO and the engine's own pools may use (0:
+    as they are)."""
+    if cores:
+        cv2.setNumThreads(cores)
+        oiio.attribute("threads", openimageio_threads(cores))
+    pair = plan.pair
+    started = time.perf_counter()
+    previous = previous_manifest(out_dir, pair)
+    manifest: dict[str, Any] = {
+        "pair": pair.name,
+        "status": "ok",
+        "error": None,
+        "base": str(pair.base.resolve()),
+        "match": str(pair.match.resolve()),
+        "pipeline": str(pipeline.path),
+        "cache": str(cache_root),
+        "nodes": {},
+        "highlights": [],
+        "warnings": [],
+        # What the last run of this pair into OUT used, so a reader can tell what changed.
+        "previous": {
+            "pipeline": previous.get("pipeline"),
+            "nodes": {
+                name: {field: record.get(field) for field in _REMEMBERED_FIELDS}
+                for name, record in previous.get("nodes", {}).items()
+            },
+        },
+    }
+    cache = Cache(cache_root)
+    repairs: list[str] = []
+    try:
+        sources = PairSources(pair, max_megapixels, cache, plan.keys["base"])
+        sources.prefetch(
+            {
+                source
+                for name, node in pipeline.nodes.items()
+                if not plan.cached[name]
+                for source in node.inputs.values()
+                if source in registry.PAIR_SOURCES
+            }
+        )
+        for attempt in range(_REPAIR_ATTEMPTS + 1):
+            try:
+                entries, computed = _run_nodes(plan, pipeline, cache, sources, manifest["nodes"])
+                manifest["highlights"] = _highlight_records(pipeline, entries)
+                manifest["warnings"] = repairs + [
+                    f"{name}: {warning}"
+                    for name, entry in entries.items()
+                    if "warnings" in entry.record["artifacts"]
+                    for warning in entry.load("warnings")
+                ]
+                final = final_image_node(pipeline)
+                manifest["output"] = _write_output(
+                    out_dir,
+                    pair,
+                    entries[final],
+                    computed.get(final, {}).get("image"),
+                    sources,
+                    previous.get("output"),
+                )
+                break
+            except DamagedEntry as damaged:
+                if attempt == _REPAIR_ATTEMPTS:
+                    raise
+                cache.discard(damaged.key)
+                repairs.append(f"{damaged}: discarded and recomputed")
+    except StarfxError as error:
+        manifest.update(status="failed", error=str(error))
+    except Exception as error:  # a bug must not stop the other pairs; keep what explains it
+        manifest.update(status="failed", error=f"{type(error).__name__}: {error}".splitlines()[0])
+        manifest["traceback"] = traceback.format_exc()
+    manifest["seconds"] = round(time.perf_counter() - started, 4)
+    _write_json(out_dir / f"{pair.name}.json", manifest)
+    return manifest
+
+
+_REMEMBERED_FIELDS = ("impl", "key", "params", "inputs", "code", "libraries")
+
+_REPAIR_ATTEMPTS = 3  # damaged cache entries replaced in one pair before it counts as failed
+
+
+def previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
+    """The manifest the last run of the pair into ``out_dir`` left, or {}."""
+    try:
+        previous = json.loads((out_dir / f"{pair.name}.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return previous if isinstance(previous, dict) else {}
+
+
+def _write_output(
+    out_dir: Path,
+    pair: Pair,
+    entry: Entry,
+    image: Any,
+    sources: PairSources,
+    previous: dict | None,
+) -> dict:
+    """Write the pair's final image, unless the one there already is this very result.
+    ``image`` is the entry's image when this run computed it (None: read from the entry)."""
+    path = final_image_path(out_dir, pair)
+    if not output_is_current(path, entry.key, previous):
+        base = sources.base
+        image = entry.load("image") if image is None else image
+        stored = from_upright(image, base.orientation)
+        write_image(path, stored, base.attributes, base.attribute_types)
+    return {"path": str(path), "key": entry.key, "sha256": file_key(path)}
+
+
+def output_is_current(path: Path, key: str, previous: dict | None) -> bool:
+    """Whether the result file at ``path`` is the one the previous run wrote from entry ``key``."""
+    try:
+        return previous["key"] == key and file_key(path) == previous["sha256"]
+    except (OSError, KeyError, TypeError):
+        return False
+
+
+def _run_nodes(
+    plan: PairPlan,
+    pipeline: Pipeline,
+    cache: Cache,
+    sources: PairSources,
+    node_records: dict[str, Any],
+) -> tuple[dict[str, Entry], dict[str, dict[str, Any]]]:
+    """Every node's cache entry, computing the missing ones; and the outputs of those, still
+    in memory."""
+    entries: dict[str, Entry] = {}
+    in_memory: dict[str, dict[str, Any]] = {}
+    for name, node in pipeline.nodes.items():
+        started = time.perf_counter()
+        key = plan.keys[name]
+        entry = cache.get(key)
+        if entry is None:
+            with cache.lock(key):
+                entry = cache.get(key)  # another process may have made it while we waited
+                if entry is None:
+                    inputs = {}
+                    for slot, source in node.inputs.items():
+                        if source in registry.PAIR_SOURCES:
+                            inputs[slot] = sources.pixels(source)
+                        elif source in in_memory:
+                            inputs[slot] = in_memory[source]
+                        else:
+                            inputs[slot] = _LazyOutputs(entries[source])
+                    file_values = _file_values(node, plan.keys, cache)
+                    outputs = compute_node(node, inputs, file_values)
+                    entry = _store(cache, key, node, outputs, time.perf_counter() - started)
+                    in_memory[name] = outputs
+        cached = name not in in_memory
+        entries[name] = entry
+        node_records[name] = {
+            **node_identity(node, plan.keys),
+            "cached": cached,
+            "seconds": round(time.perf_counter() - started, 4),
+            "artifacts": entry.artifact_paths,
+        }
+    return entries, in_memory
+
+
+def _store(cache: Cache, key: str, node: Node, outputs: dict, seconds: float) -> Entry:
+    implementation = node.implementation
+    meta = {
+        "node": node.name,
+        "impl": implementation.ident,
+        "params": node.params,
+        "compute_seconds": seconds,
+    }
+    return cache.put(key, outputs, dict(implementation.outputs), meta)
+
+
+def _file_values(node: Node, keys: dict[str, str], cache: Cache) -> dict[str, Any]:
+    """Pixels for each file param: the file decoded, or the generator node's cached image."""
+    values = {}
+    for param, target in node.files.items():
+        if isinstance(target, Path):
+            values[param] = read_image(target).pixels
+            continue
+        entry = cache.get(keys[target.name])
+        if entry is None:
+            started = time.perf_counter()
+            outputs = compute_node(target, {}, {})
+            _store(cache, keys[target.name], target, outputs, time.perf_counter() - started)
+            values[param] = outputs["image"]
+        else:
+            values[param] = entry.load("image")
+    return values
+
+
+class _LazyOutputs(dict):
+    """A cached node's outputs, each read from its entry the first time a consumer asks."""
+
+    def __init__(self, entry: Entry):
+        super().__init__()
+        self._entry = entry
+
+    def __missing__(self, name: str) -> Any:
+        value = self._entry.load(name)
+        self[name] = value
+        return value
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._entry.record["artifacts"]
+
+
+def _highlight_records(pipeline: Pipeline, entries: dict[str, Entry]) -> list[dict[str, Any]]:
+    merged: list[dict[str, Any]] = []
+    for name, node in pipeline.nodes.items():
+        if node.implementation.highlight_records and "records" in entries[name].record["artifacts"]:
+            records = entries[name].load("records")
+            if not merged:
+                merged = [dict(record) for record in records]
+            for target, record in zip(merged, records, strict=True):
+                target.update(record)
+    return merged
+
+
+def _write_json(path: Path, document: dict[str, Any]) -> None:
+    write_json(path, to_json(document))
+
+
+def compute_node(node: Node, inputs: dict[str, Any], file_values: dict[str, Any]) -> dict:
+    """Call the node's implementation; its outputs, checked against what it declares."""
+    implementation = node.implementation
+    outputs = implementation.function(**inputs, **{**node.params, **file_values})
+    missing = set(implementation.outputs) - set(outputs)
+    if missing:
+        raise RuntimeError(f"{implementation.ident} did not return {sorted(missing)}")
+    return outputs
+
+
+def run_in_memory(
+    pipeline: Pipeline, base: Any, match: Any, names: Iterable[str] | None = None
+) -> dict[str, dict[str, Any]]:
+    """The pipeline's nodes (all, or ``names`` in graph order) on two RGB arrays, no cache.
+
+    For evaluations and notebooks: stage algorithms on arrays, the outputs kept in memory.
+    """
+    wanted = set(pipeline.nodes if names is None else names)
+    images = {"base": base, "match": match}
+    outputs: dict[str, dict[str, Any]] = {}
+    for name, node in pipeline.nodes.items():
+        if name in wanted:
+            inputs = {
+                slot: images.get(source, outputs.get(source))
+                for slot, source in node.inputs.items()
+            }
+            outputs[name] = compute_node(node, inputs, decoded_file_values(node))
+    return outputs
+
+
+def decoded_file_values(node: Node) -> dict[str, Any]:
+    """The pixels of the node's file params, without the cache: each file decoded, or its
+    generator node's image."""
+    return {
+        param: read_image(target).pixels
+        if isinstance(target, Path)
+        else compute_node(target, {}, {})["image"]
+        for param, target in node.files.items()
+    }

@@ -1,0 +1,98 @@
+"""What a run of a pair would compute: every node's cache key, from the pair's images, the
+pipeline and the code and libraries of each node, and which keys the cache already holds."""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import OpenImageIO as oiio
+
+from starfx.engine.artifacts import to_json
+from starfx.engine.cache import Cache, file_key, node_key
+from starfx.engine.pairs import Pair
+from starfx.engine.pipeline import Node, Pipeline
+from starfx.errors import ConfigError
+
+ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image and file param
+
+
+@dataclass(frozen=True)
+class PairPlan:
+    pair: Pair
+    keys: dict[str, str]  # pair image, node or generator node name -> cache key
+    cached: dict[str, bool]  # node name -> an entry exists
+
+    @property
+    def complete(self) -> bool:
+        return all(self.cached.values())
+
+
+def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
+    with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
+        base_key, match_key = threads.map(file_key, (pair.base, pair.match))
+    keys = {"base": base_key, "match": match_key}
+    for node in pipeline.nodes.values():
+        _key_node(node, keys)
+    cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
+    return PairPlan(pair, keys, cached)
+
+
+def _key_node(node: Node, keys: dict[str, str]) -> str:
+    """The node's key, stored in ``keys`` with those of its generator nodes (file params)."""
+    implementation = node.implementation
+    input_keys = {slot: keys[source] for slot, source in node.inputs.items()}
+    for param, target in node.files.items():
+        target_key = file_key(target) if isinstance(target, Path) else _key_node(target, keys)
+        input_keys[f"file:{param}"] = target_key
+    keys[node.name] = node_key(
+        implementation.ident,
+        implementation.code_version,
+        node.params,
+        input_keys,
+        node_libraries(node),
+    )
+    return keys[node.name]
+
+
+def node_libraries(node: Node) -> dict[str, str]:
+    """The library versions in a node's key: its code's, and the decoder every input passed."""
+    return {**node.implementation.libraries, **ENGINE_LIBRARIES}
+
+
+def node_identity(node: Node, keys: dict[str, str]) -> dict[str, Any]:
+    """What a manifest records of a node to say what it was computed from: its key and what
+    went into the key."""
+    return {
+        "stage": node.stage,
+        "impl": node.impl,
+        "key": keys[node.name],
+        "params": to_json(node.params),
+        "inputs": {slot: keys[source] for slot, source in node.inputs.items()},
+        "code": node.implementation.code_version,
+        "libraries": node_libraries(node),
+    }
+
+
+def final_image_node(pipeline: Pipeline) -> str:
+    """The last node, in graph order, that makes an ``image``: its image is the pair's result."""
+    makers = [n for n, node in pipeline.nodes.items() if "image" in node.implementation.outputs]
+    if not makers:
+        raise ConfigError(f"{pipeline.path}: no node produces an 'image' to write as the result")
+    return makers[-1]
+
+
+def final_image_path(out_dir: Path, pair: Pair) -> Path:
+    return out_dir / f"{pair.name}{pair.base.suffix.lower()}"
+
+
+def read_nodes(pipeline: Pipeline) -> set[str]:
+    """The nodes whose entries every run of a pair reads, cached or not: the highlight records
+    and warnings of the manifest (the final image is read when its file is written)."""
+    return {
+        name
+        for name, node in pipeline.nodes.items()
+        if "warnings" in node.implementation.outputs or node.implementation.highlight_records
+    }
