@@ -48,15 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a param (or NODE.impl=NAME); repeatable",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
-    run.add_argument(
-        "-n",
-        "--dry-run",
-        action="store_true",
-        help="say per pair and node whether it would be computed or cached, and why; run nothing",
-    )
-    run.add_argument(
-        "--json", action="store_true", help="with --dry-run: print the verdicts as JSON"
-    )
+    _add_dry_run_options(run)
     run.add_argument(
         "--backend",
         choices=("loky", "dask"),
@@ -139,6 +131,18 @@ def _add_batch_options(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=DEFAULT_MAX_MEGAPIXELS,
         help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g}: what 2 jobs fit in 24 GB)",
+    )
+
+
+def _add_dry_run_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "-n",
+        "--dry-run",
+        action="store_true",
+        help="say per pair and node whether it would be computed or cached, and why; run nothing",
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="with --dry-run: print the verdicts as JSON"
     )
 
 
@@ -232,6 +236,7 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     _add_batch_options(comparing)
     comparing.add_argument("--set", **overrides)
     comparing.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_dry_run_options(comparing)
 
     inspecting = commands.add_parser(
         "inspect", help="a run's nodes: keys, cache hits, params, artifacts; --explain: why"

@@ -80,3 +80,29 @@ def test_the_table_is_printed(quick_run):
     for figure in document["figures"]:
         assert f"{figure['figure']:40} {figure['size']:>9}" in printed
     assert "cold run, per node" in printed
+
+
+def test_the_cli_figures_are_whole_processes_against_the_reference_process(quick_bench):
+    figures = {(f["figure"], f["size"]): f for f in quick_bench["figures"]}
+    size = "{}x{}".format(*bench.QUICK_SIZES[0])
+    reference = figures[(bench.CLI_REFERENCE, size)]
+    cold = figures[(bench.CLI_COLD, size)]
+    for name in (bench.CLI_COLD, bench.CLI_CACHED, bench.CLI_WARM):
+        figure = figures[(name, size)]
+        assert figure["x_reference"] == pytest.approx(figure["seconds"] / reference["seconds"])
+    assert figures[(bench.CLI_WARM, size)]["x_cold"] == pytest.approx(
+        figures[(bench.CLI_WARM, size)]["seconds"] / cold["seconds"]
+    )
+    assert _positive(figures[(bench.VERSION, size)]["seconds"])
+    for writer in ("oiio", "starfx"):
+        for cores in (1, 2):
+            assert figures[(bench.png_name(writer, cores), size)]["detail"]["bytes"] > 0
+
+
+def test_the_cache_footprint_and_its_target_are_reported(quick_bench):
+    figures = {(f["figure"], f["size"]): f for f in quick_bench["figures"]}
+    size = "{}x{}".format(*bench.QUICK_SIZES[0])
+    detail = figures[(bench.COLD, size)]["detail"]
+    assert detail["cache_bytes"] > detail["input_bytes"] > 0
+    footprint = next(t for t in quick_bench["targets"] if t["target"].startswith("cache of"))
+    assert f"{detail['cache_bytes'] / detail['input_bytes']:.2f} x" in footprint["measured"]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -95,3 +97,30 @@ def test_a_damaged_entry_the_run_reads_is_named_and_recomputed(demo_run, tmp_pat
     assert np.array_equal(
         read_image(out / "a.png").pixels, read_image(demo_run.out / "demo.png").pixels
     )
+
+
+def test_a_dry_run_of_compare_counts_what_an_earlier_variant_computes(demo_run, tmp_path: Path):
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    (tmp_path / "strong.yaml").write_text(
+        "extends: default\nnodes:\n  render:\n    params: {strength: 1.6}\n"
+    )
+    command = [
+        sys.executable, "-m", "starfx", "compare", "-p", "default", "-p", "strong.yaml",
+        str(pairs), "-o", str(tmp_path / "out"), "--cache", str(tmp_path / "cache"), "--quiet",
+    ]  # fmt: skip
+    dry = subprocess.run([*command, "-n", "--json"], capture_output=True, text=True, cwd=tmp_path)
+    assert dry.returncode == 0, dry.stderr
+    document = json.loads(dry.stdout)
+    assert not (tmp_path / "out").exists() and not (tmp_path / "cache").exists()
+    first, second = ({p["pair"]: p["nodes"] for p in v["pairs"]}["a"] for v in document["variants"])
+    assert all(v["verdict"] == "would compute" for v in first.values())
+    later = [n for n, v in second.items() if v["verdict"] == "would compute"]
+    assert later == ["render"]
+    assert second["features"]["reasons"] == ["computed by variant default"]
+
+    done = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    for variant, verdicts in zip(("default", "strong"), (first, second), strict=True):
+        manifest = json.loads((tmp_path / "out" / variant / "a.json").read_text())
+        computed = {n: not r["cached"] for n, r in manifest["nodes"].items()}
+        assert computed == {n: v["verdict"] == "would compute" for n, v in verdicts.items()}

@@ -58,10 +58,22 @@ def compare(args: argparse.Namespace) -> int:
         raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
     variants = comparison.load_variants(args.pipelines, args.overrides)
     out_dir = args.out.resolve()
-    pairs = _input_pairs(args.inputs, out_dir)
+    pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
         _refuse_overwriting_inputs(pairs, folder)
     cache = Cache(default_cache_root(args.cache))
+    if args.dry_run:
+        from starfx.report.dryrun import dry_run_variants, format_dry_run
+
+        planned = [
+            (v.name, v.pipeline, [plan_pair(pair, v.pipeline, cache) for pair in pairs])
+            for v in variants
+        ]
+        document = dry_run_variants(planned, cache, out_dir)
+        print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
+        return EXIT_OK
+    if args.json:
+        raise ConfigError("--json goes with --dry-run")
     options = RunOptions(args.jobs, not args.quiet, args.max_megapixels)
     runs = comparison.run_variants(variants, pairs, cache, out_dir, options)
     comparison.write_comparison(runs, cache, out_dir)

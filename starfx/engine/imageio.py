@@ -7,18 +7,15 @@ given a channel axis before it is written.
 
 from __future__ import annotations
 
-import struct
-import zlib
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 import OpenImageIO as oiio
 
+from starfx.engine import png
 from starfx.engine.atomic import write_with
 from starfx.errors import InputError
 
@@ -27,9 +24,6 @@ _NATIVE_DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float": np.float32}
 _PNG_FILTER_SUB = 0x10  # libpng's PNG_FILTER_SUB
 # Formats written with zip compression unless the attributes ask for another (or a level).
 _ZIP_DEFAULT = (".tif", ".tiff", ".exr")
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_PNG_PIECE_BYTES = 2 << 20  # pixel rows deflated as one piece; the pieces run in threads
-_ADLER_MODULUS = 65521
 _TYPEDESCS = {
     np.dtype(np.uint8): "uint8",
     np.dtype(np.uint16): "uint16",
@@ -174,11 +168,20 @@ def write_image(
 
     def write(temporary: Path) -> None:
         if suffix == ".png" and pixels.dtype != np.float32 and channels in (1, 3):
-            _write_png(str(temporary), pixels, spec, path)
+            _write_png(temporary, pixels, spec, path)
         else:
             _write_with_oiio(str(temporary), pixels, spec, path)
 
     write_with(path, write, suffix=path.suffix)
+
+
+def _write_png(temporary: Path, pixels: np.ndarray, spec: oiio.ImageSpec, path: Path) -> None:
+    """``pixels`` through ``png.write_png``, with the header and metadata chunks OpenImageIO
+    writes for ``spec``'s attributes (those of a 1 x 1 image)."""
+    tiny = oiio.ImageSpec(spec)
+    tiny.width = tiny.height = tiny.full_width = tiny.full_height = 1
+    _write_with_oiio(str(temporary), np.ascontiguousarray(pixels[:1, :1]), tiny, path)
+    png.write_png(temporary, pixels, temporary.read_bytes())
 
 
 def _write_with_oiio(name: str, pixels: np.ndarray, spec: oiio.ImageSpec, path: Path) -> None:
@@ -190,91 +193,6 @@ def _write_with_oiio(name: str, pixels: np.ndarray, spec: oiio.ImageSpec, path: 
             raise OSError(f"{path}: write failed ({_last_oiio_error(image_output)})")
     finally:
         image_output.close()
-
-
-def _write_png(name: str, pixels: np.ndarray, spec: oiio.ImageSpec, path: Path) -> None:
-    """Gray or RGB, 8 or 16-bit ``pixels`` as a PNG whose rows are deflated on as many threads
-    as OpenCV may use (the engine sets that from ``-j``).
-
-    libpng deflates on one core: at 24 MP that was a third of a cold run. OpenImageIO still
-    writes the header and every metadata chunk (those of a 1 x 1 image with ``spec``'s
-    attributes); the rows are Sub-filtered here and deflated in pieces of about
-    ``_PNG_PIECE_BYTES``, each ending at a sync flush, so that together they are one zlib
-    stream (pigz's way) that any PNG reader opens. zlib's run-length strategy: on the filtered
-    rows of photos 1.5 x faster than level 1 and 5-15 % smaller (a black frame: 5 x smaller).
-    The pieces depend on the image alone, so the file's bytes do not depend on the number of
-    cores.
-    """
-    tiny = oiio.ImageSpec(spec)
-    tiny.width = tiny.height = tiny.full_width = tiny.full_height = 1
-    _write_with_oiio(name, np.ascontiguousarray(pixels[:1, :1]), tiny, path)
-    chunks = _png_chunks(Path(name).read_bytes())
-    kinds = [kind for kind, _ in chunks]
-    first, last = kinds.index(b"IDAT"), len(kinds) - 1 - kinds[::-1].index(b"IDAT")
-    height, width, channels = pixels.shape
-    header = struct.pack(">II", width, height) + chunks[0][1][8:]
-    rows = pixels.astype(pixels.dtype.newbyteorder(">"), copy=False).reshape(height, -1)
-    rows = rows.view(np.uint8)
-    step = channels * pixels.itemsize  # the Sub filter's "bytes per pixel"
-    rows_per_piece = max(1, _PNG_PIECE_BYTES // rows.shape[1])
-    starts = range(0, height, rows_per_piece)
-
-    def idat(top: int) -> tuple[bytes, int, int]:
-        piece = rows[top : top + rows_per_piece]
-        filtered = np.empty((len(piece), 1 + piece.shape[1]), np.uint8)
-        filtered[:, 0] = 1  # Sub: each byte minus the one a pixel to its left
-        filtered[:, 1 : 1 + step] = piece[:, :step]
-        np.subtract(piece[:, step:], piece[:, :-step], out=filtered[:, 1 + step :])
-        deflate = zlib.compressobj(1, zlib.DEFLATED, -15, 9, zlib.Z_RLE)
-        final = top + rows_per_piece >= height
-        body = deflate.compress(filtered) + deflate.flush(
-            zlib.Z_FINISH if final else zlib.Z_SYNC_FLUSH
-        )
-        if top == 0:
-            body = b"\x78\x01" + body  # the zlib header: deflate, 32 KB window, fastest
-        return _png_chunk(b"IDAT", body), zlib.adler32(filtered), filtered.size
-
-    with ThreadPoolExecutor(cv2.getNumThreads()) as threads:  # the engine's core budget
-        pieces = list(threads.map(idat, starts))
-    checksum = 1
-    for _, adler, length in pieces:
-        checksum = _adler32_combine(checksum, adler, length)
-    with open(name, "wb") as file:
-        file.write(_PNG_SIGNATURE + _png_chunk(b"IHDR", header))
-        file.writelines(_png_chunk(kind, body) for kind, body in chunks[1:first])
-        file.writelines(chunk for chunk, _, _ in pieces)
-        file.write(_png_chunk(b"IDAT", struct.pack(">I", checksum)))
-        file.writelines(_png_chunk(kind, body) for kind, body in chunks[last + 1 :])
-
-
-def _png_chunks(data: bytes) -> list[tuple[bytes, bytes]]:
-    """(type, data) of every chunk of a PNG file, in order."""
-    chunks, position = [], len(_PNG_SIGNATURE)
-    while position < len(data):
-        (length,) = struct.unpack_from(">I", data, position)
-        kind = data[position + 4 : position + 8]
-        chunks.append((kind, data[position + 8 : position + 8 + length]))
-        position += 12 + length
-    return chunks
-
-
-def _png_chunk(kind: bytes, body: bytes) -> bytes:
-    return (
-        struct.pack(">I", len(body))
-        + kind
-        + body
-        + struct.pack(">I", zlib.crc32(body, zlib.crc32(kind)))
-    )
-
-
-def _adler32_combine(first: int, second: int, second_length: int) -> int:
-    """The Adler-32 of two byte strings joined, from theirs (zlib's adler32_combine): the
-    second's running sums all start higher by the first's sum A - 1."""
-    low = ((first & 0xFFFF) + (second & 0xFFFF) - 1) % _ADLER_MODULUS
-    high = (
-        (first >> 16) + (second >> 16) + second_length * ((first & 0xFFFF) - 1)
-    ) % _ADLER_MODULUS
-    return low | (high << 16)
 
 
 def _last_oiio_error(handle: object | None = None) -> str:

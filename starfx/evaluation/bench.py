@@ -14,7 +14,15 @@ its peak RSS is that of the largest process, worker processes included.
   decoding, every node, the cache, the result and manifest;
 - cached: the same run again: every node cached, the result already in place;
 - warm: then again with one render param changed (only ``render`` recomputes);
-- batch: ``--batch`` pairs into an empty cache with ``-j 1`` (one core) and ``-j 2``.
+- batch: ``--batch`` pairs into an empty cache with ``-j 1`` (one core) and ``-j 2``;
+- CLI: ``starfx run`` as a whole process, as a user meets it (start-up, imports, the run, the
+  contact sheet), cold, fully cached and warm, against the reference run as a whole process
+  too (a new Python that reads the pair and runs it), interleaved with the figures above;
+  ``starfx --version`` likewise;
+- PNG: writing the first size's result with OpenImageIO's writer (libpng) and with starfx's
+  encoder, on one core and on two.
+
+Cold runs also measure the cache they leave: its bytes per pair against the pair's files.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import OpenImageIO as oiio
 from joblib.externals.loky import get_reusable_executor
 
 from starfx.engine.atomic import write_json
@@ -192,11 +201,72 @@ def engine_figure(
     return {
         "seconds": seconds,
         "pairs": len(pairs),
+        "cache_bytes": _folder_bytes(folder / "cache"),
+        "input_bytes": sum(p.base.stat().st_size + p.match.stat().st_size for p in pairs),
         "plan_seconds": plan_seconds,
         "pair_seconds": first["seconds"],
         "nodes": nodes,
         "computed": [name for name, record in first["nodes"].items() if not record["cached"]],
     }
+
+
+def _folder_bytes(folder: Path) -> int:
+    return sum(path.stat().st_size for path in folder.rglob("*") if path.is_file())
+
+
+def cli_figure(
+    workspace: Workspace, size: tuple[int, int], run_name: str, changes: list[str]
+) -> dict[str, Any]:
+    """``starfx run`` of the size's first pair as a process of its own, with its sheets."""
+    pair = _pairs(workspace, size, 1)[0]
+    folder = workspace.runs / run_name
+    command = [sys.executable, "-m", "starfx", "run", "--quiet", str(pair.base), str(pair.match)]
+    command += ["-o", str(folder / "out"), "--cache", str(folder / "cache")]
+    command += [arg for change in changes for arg in ("--set", change)]
+    started = time.perf_counter()
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+    return {"seconds": time.perf_counter() - started, "pairs": 1}
+
+
+def reference_process_figure(workspace: Workspace, size: tuple[int, int]) -> dict[str, Any]:
+    """The reference as a process of its own: a new Python reads the pair and runs it."""
+    pair = _pairs(workspace, size, 1)[0]
+    code = "import sys; from starfx.evaluation.bench import reference_main; reference_main()"
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, str(pair.base), str(pair.match)], check=True)
+    return {"seconds": time.perf_counter() - started, "pairs": 1}
+
+
+def reference_main() -> None:
+    """The reference process: ``python -c ... BASE MATCH``."""
+    base, match = (read_image(path).pixels[:, :, :3] for path in sys.argv[1:3])
+    naive_paper_depth(base, match)
+
+
+def version_figure() -> dict[str, Any]:
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "starfx", "--version"], check=True, capture_output=True)
+    return {"seconds": time.perf_counter() - started, "pairs": 1}
+
+
+def png_figure(workspace: Workspace, size: tuple[int, int], writer: str, cores: int) -> dict:
+    """Writing the size's first base image as PNG: ``oiio`` (libpng) or ``starfx``."""
+    pixels = read_image(_pairs(workspace, size, 1)[0].base).pixels
+    target = workspace.runs / f"png-{writer}-{cores}.png"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    cv2.setNumThreads(cores)
+    started = time.perf_counter()
+    if writer == "oiio":
+        spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], oiio.UINT8)
+        spec.attribute("png:compressionLevel", 1)
+        spec.attribute("png:filter", 0x10)  # Sub, as starfx's encoder
+        output = oiio.ImageOutput.create(str(target))
+        output.open(str(target), spec)
+        output.write_image(pixels)
+        output.close()
+    else:
+        write_image(target, pixels)
+    return {"seconds": time.perf_counter() - started, "pairs": 1, "bytes": target.stat().st_size}
 
 
 def _peak_rss_bytes() -> int:
@@ -270,6 +340,15 @@ REFERENCE = "naive paper pipeline (reference)"
 COLD = "default pipeline, cold"
 CACHED = "fully cached rerun"
 WARM = f"warm rerun ({WARM_CHANGE})"
+CLI_REFERENCE = "reference, as a process"
+CLI_COLD = "starfx run, cold (process, sheets)"
+CLI_CACHED = "starfx run, fully cached (process)"
+CLI_WARM = "starfx run, warm (process)"
+VERSION = "starfx --version (process)"
+
+
+def png_name(writer: str, cores: int) -> str:
+    return f"PNG write, {'OpenImageIO (libpng)' if writer == 'oiio' else 'starfx'}, {cores} core"
 
 
 def batch_name(batch: int, jobs: int) -> str:
@@ -299,12 +378,24 @@ def measure(
         for jobs in (1, 2):
             args = (workspace, sizes[0], batch, f"batch-j{jobs}-{run}", jobs, overrides)
             record(batch_name(batch, jobs), sizes[0], engine_figure, *args)
+        size, folder = sizes[0], f"cli-{run}"
+        record(VERSION, size, version_figure)
+        record(CLI_REFERENCE, size, reference_process_figure, workspace, size)
+        for name, changes in ((CLI_COLD, []), (CLI_CACHED, []), (CLI_WARM, [WARM_CHANGE])):
+            record(name, size, cli_figure, workspace, size, folder, overrides + changes)
+        for writer in ("oiio", "starfx"):
+            for cores in (1, 2):
+                record(png_name(writer, cores), size, png_figure, workspace, size, writer, cores)
     figures = {key: _median_figure(*key, runs) for key, runs in results.items()}
     for (name, size), figure in figures.items():
-        if name != STARTUP:
+        if name in (CLI_COLD, CLI_CACHED, CLI_WARM):
+            figure.x_reference = figure.seconds / figures[(CLI_REFERENCE, size)].seconds
+        elif name in (COLD, CACHED, WARM, REFERENCE) or name.startswith("batch"):
             figure.x_reference = figure.per_pair / figures[(REFERENCE, size)].seconds
         if name in (CACHED, WARM):
             figure.x_cold = figure.seconds / figures[(COLD, size)].seconds
+        if name in (CLI_CACHED, CLI_WARM):
+            figure.x_cold = figure.seconds / figures[(CLI_COLD, size)].seconds
     return list(figures.values())
 
 
@@ -399,6 +490,38 @@ def targets(figures: list[Figure]) -> list[dict[str, Any]]:
             "measured": f"{speedup:.3f} x",
             "met": speedup >= 1.7,
         },
+        *cli_targets(figures),
+    ]
+
+
+def cli_targets(figures: list[Figure]) -> list[dict[str, Any]]:
+    """The targets of the user's wall clock and of the cache's footprint."""
+    by_name = {(f.figure, f.size): f for f in figures}
+    small = next(f.size for f in figures if f.figure == CLI_COLD)
+    cold, warm, version = (by_name[(name, small)] for name in (CLI_COLD, CLI_WARM, VERSION))
+    engine_cold = by_name[(COLD, small)]
+    footprint = engine_cold.detail["cache_bytes"] / engine_cold.detail["input_bytes"]
+    return [
+        {
+            "target": f"CLI cold {small} <= 0.25 x reference process",
+            "measured": f"{cold.x_reference:.3f} x ({cold.seconds:.2f} s)",
+            "met": cold.x_reference <= 0.25,
+        },
+        {
+            "target": f"CLI warm {small} <= 0.07 x reference process",
+            "measured": f"{warm.x_reference:.3f} x ({warm.seconds:.2f} s)",
+            "met": warm.x_reference <= 0.07,
+        },
+        {
+            "target": "starfx --version <= 0.15 s",
+            "measured": f"{version.seconds:.3f} s",
+            "met": version.seconds <= 0.15,
+        },
+        {
+            "target": f"cache of a {small} pair <= 3 x its files",
+            "measured": f"{footprint:.2f} x ({engine_cold.detail['cache_bytes'] / 2**20:.1f} MB)",
+            "met": footprint <= 3.0,
+        },
     ]
 
 
@@ -434,7 +557,7 @@ def run(args: argparse.Namespace) -> int:
     print(table(figures))
     print()
     print(node_table(figures))
-    checked = [] if args.quick else targets(figures)
+    checked = cli_targets(figures) if args.quick else targets(figures)
     if checked:
         print()
         print(f"{'target':44} {'measured':24} met")

@@ -21,14 +21,26 @@ from starfx.report.inspection import change_reasons
 CACHED, COMPUTE = "cached", "would compute"
 
 
-def dry_run_pair(plan: PairPlan, pipeline: Pipeline, cache: Cache, out_dir: Path) -> dict:
+def dry_run_pair(
+    plan: PairPlan,
+    pipeline: Pipeline,
+    cache: Cache,
+    out_dir: Path,
+    made_before: dict[str, str] | None = None,
+) -> dict:
     """The verdict of every node of the pair's run, as ``run_pairs`` would reach it.
 
     A node is computed when its key has no cache entry, or when its entry is damaged and the
     run reads it: its records or warnings (``read_nodes``), the final image when the result
-    file is not the one already written, and the inputs of every node computed.
+    file is not the one already written, and the inputs of every node computed. A key in
+    ``made_before`` (key -> who) is one an earlier run of the same command computes first:
+    cached by then.
     """
-    entries = {name: cache.get(plan.keys[name]) for name in pipeline.nodes}
+    made_before = made_before or {}
+    entries = {
+        name: None if plan.keys[name] in made_before else cache.get(plan.keys[name])
+        for name in pipeline.nodes
+    }
     damaged = {
         name: problems
         for name, entry in entries.items()
@@ -41,7 +53,11 @@ def dry_run_pair(plan: PairPlan, pipeline: Pipeline, cache: Cache, out_dir: Path
         final_image_path(out_dir, plan.pair), plan.keys[final], previous.get("output")
     ):
         read.add(final)
-    computed = {name for name, entry in entries.items() if entry is None}
+    computed = {
+        name
+        for name, entry in entries.items()
+        if entry is None and plan.keys[name] not in made_before
+    }
     while True:
         feeding = {
             source
@@ -64,7 +80,12 @@ def dry_run_pair(plan: PairPlan, pipeline: Pipeline, cache: Cache, out_dir: Path
     reasons = change_reasons(manifest)
     nodes = {}
     for name in pipeline.nodes:
-        if name not in computed:
+        if plan.keys[name] in made_before:
+            nodes[name] = {
+                "verdict": CACHED,
+                "reasons": [f"computed by {made_before[plan.keys[name]]}"],
+            }
+        elif name not in computed:
             nodes[name] = {"verdict": CACHED, "reasons": []}
         elif name in damaged:
             nodes[name] = {"verdict": COMPUTE, "reasons": [f"damaged: {'; '.join(damaged[name])}"]}
@@ -76,16 +97,40 @@ def dry_run_pair(plan: PairPlan, pipeline: Pipeline, cache: Cache, out_dir: Path
 def dry_run(plans: list[PairPlan], pipeline: Pipeline, cache: Cache, out_dir: Path) -> dict:
     """Every pair's verdicts and the totals."""
     pairs = [dry_run_pair(plan, pipeline, cache, out_dir) for plan in plans]
-    verdicts = [node["verdict"] for pair in pairs for node in pair["nodes"].values()]
     return {
         "pipeline": str(pipeline.path),
         "out": str(out_dir),
         "pairs": pairs,
-        "total": {
-            "pairs": len(pairs),
-            "would_compute": verdicts.count(COMPUTE),
-            "cached": verdicts.count(CACHED),
-        },
+        "total": _total(pairs),
+    }
+
+
+def dry_run_variants(
+    variants: list[tuple[str, Pipeline, list[PairPlan]]], cache: Cache, out_dir: Path
+) -> dict:
+    """``compare -n``: each variant's verdicts in ``OUT/<variant>/``, in the order the variants
+    run, a node an earlier variant computes counted as cached for the later ones."""
+    made_before: dict[str, str] = {}
+    documents = []
+    for name, pipeline, plans in variants:
+        pairs = []
+        for plan in plans:
+            pair = dry_run_pair(plan, pipeline, cache, out_dir / name, made_before)
+            pairs.append({**pair, "variant": name})
+            for node, verdict in pair["nodes"].items():
+                if verdict["verdict"] == COMPUTE:
+                    made_before.setdefault(plan.keys[node], f"variant {name}")
+        documents.append({"variant": name, "pipeline": str(pipeline.path), "pairs": pairs})
+    every = [pair for document in documents for pair in document["pairs"]]
+    return {"out": str(out_dir), "variants": documents, "pairs": every, "total": _total(every)}
+
+
+def _total(pairs: list[dict]) -> dict[str, int]:
+    verdicts = [node["verdict"] for pair in pairs for node in pair["nodes"].values()]
+    return {
+        "pairs": len(pairs),
+        "would_compute": verdicts.count(COMPUTE),
+        "cached": verdicts.count(CACHED),
     }
 
 
@@ -93,8 +138,9 @@ def format_dry_run(document: dict[str, Any]) -> str:
     """One line per pair and node, the reasons indented below, and a total."""
     lines = []
     for pair in document["pairs"]:
+        where = f"{pair['variant']}/{pair['pair']}" if "variant" in pair else pair["pair"]
         for name, node in pair["nodes"].items():
-            lines.append(f"{pair['pair']}  {name:<12} {node['verdict']}")
+            lines.append(f"{where}  {name:<12} {node['verdict']}")
             lines.extend(f"    {reason}" for reason in node["reasons"])
     total = document["total"]
     lines.append(
