@@ -7,7 +7,6 @@ evaluation) is imported when that command runs, so ``starfx --version`` and ``--
 from __future__ import annotations
 
 import argparse
-import ast
 import importlib
 import importlib.util
 import os
@@ -186,10 +185,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _evaluation_summary(name: str) -> str:
-    """The first line of the evaluation module's docstring, read without importing it."""
-    spec = importlib.util.find_spec(f"starfx.evaluation.{name}")
-    source = Path(spec.origin).read_text(encoding="utf-8") if spec and spec.origin else ""
-    return (ast.get_docstring(ast.parse(source)) or name).splitlines()[0]
+    """The first line of the evaluation module's docstring, read from its file: importing it
+    (or its package) would import numpy and more for every command."""
+    path = Path(__file__).with_name("evaluation") / f"{name}.py"
+    with open(path, encoding="utf-8") as source:
+        first = source.readline()
+    return first.strip().removeprefix('"""').removesuffix('"""').strip() or name
 
 
 def _evaluation_parser(name: str, module) -> argparse.ArgumentParser:

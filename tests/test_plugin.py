@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from conftest import copy_demo_pair, run_starfx
 
-from starfx.engine import registry
+from starfx.engine import codeversion
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image
 from starfx.engine.pairs import discover_pairs
@@ -208,17 +208,17 @@ def test_a_changed_library_version_changes_the_keys_of_the_nodes_it_computes(
     before = plan_pair(pair, pipeline, cache).keys
     assert "opencv-contrib-python-headless" in pipeline.nodes["disparity"].implementation.libraries
 
-    real_version = registry._distribution_version
+    real_version = codeversion._distribution_version
     monkeypatch.setattr(
-        registry,
+        codeversion,
         "_distribution_version",
         lambda name: "99.0" if name.startswith("opencv") else real_version(name),
     )
-    registry.library_versions.cache_clear()
+    codeversion.library_versions.cache_clear()
     try:
         after = plan_pair(pair, pipeline, cache).keys
     finally:
-        registry.library_versions.cache_clear()
+        codeversion.library_versions.cache_clear()
     uses_opencv = {
         name
         for name, node in pipeline.nodes.items()

@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from starfx.engine import registry
 from starfx.engine.atomic import write_text
 from starfx.engine.cache import Cache, default_cache_root
+from starfx.engine.codeversion import module_code_hash
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
@@ -113,7 +113,7 @@ def _write_demo_pair(folder: Path) -> Pair:
 
     pair = Pair("demo", folder / "demo_L.png", folder / "demo_R.png")
     stamp = folder / "generator.sha256"
-    version = registry.module_code_hash(synthetic.__name__)
+    version = module_code_hash(synthetic.__name__)
     fresh = pair.base.is_file() and pair.match.is_file() and stamp.is_file()
     if not fresh or stamp.read_text() != version:
         scene = synthetic.night_scene()

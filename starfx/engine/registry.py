@@ -9,20 +9,15 @@ module registers what it decorates.
 
 from __future__ import annotations
 
-import ast
-import hashlib
-import importlib
-import importlib.util
 import inspect
-import platform
 import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
-from importlib.metadata import PackageNotFoundError, entry_points, packages_distributions, version
-from pathlib import Path
+from importlib.metadata import entry_points
 from typing import Any
 
+from starfx.engine.codeversion import library_versions, module_code_hash
 from starfx.errors import ConfigError
 
 PAIR_SOURCES = ("base", "match")
@@ -163,107 +158,3 @@ def load_all() -> None:
             f"starfx's own stages are not in the {ENTRY_POINT_GROUP!r} entry points:"
             " its package metadata is missing or old; reinstall starfx (pip install .)"
         )
-
-
-@cache
-def module_code_hash(module_name: str) -> str:
-    """Hash of the code of a module and of every module of its own package or of starfx that it
-    imports, transitively. The code is each module's syntax tree without docstrings: comments,
-    docstrings and layout do not change the hash."""
-    digest = hashlib.sha256()
-    for name in sorted(module_closure(module_name)):
-        digest.update(name.encode() + b"\0" + _module_code(name).code.encode())
-    return digest.hexdigest()
-
-
-@cache
-def library_versions(module_name: str) -> tuple[tuple[str, str], ...]:
-    """(distribution, version) of every third-party library the module's closure imports, and of
-    Python: what computes a node besides its own code."""
-    found = {("python", platform.python_version())}
-    distributions = _packages_distributions()
-    for name in module_closure(module_name):
-        for top in _imported_tops(name):
-            for distribution in distributions.get(top, ()):
-                found.add((distribution, _distribution_version(distribution)))
-    return tuple(sorted(found))
-
-
-def module_closure(module_name: str) -> frozenset[str]:
-    """The module and, transitively, every module of starfx or of its own top-level package
-    that it imports (at the top or inside a function)."""
-    own = {"starfx", module_name.partition(".")[0]}
-    seen: set[str] = set()
-    todo = [module_name]
-    while todo:
-        name = todo.pop()
-        if name in seen:
-            continue
-        seen.add(name)
-        todo.extend(n for n in _module_code(name).imports if n.partition(".")[0] in own)
-    return frozenset(seen)
-
-
-@dataclass(frozen=True)
-class _ModuleCode:
-    imports: tuple[str, ...]  # every module named in an import, relative ones resolved
-    code: str  # the syntax tree without docstrings
-
-
-@cache
-def _module_code(module_name: str) -> _ModuleCode:
-    """The module's imports and code, from one parse of its source. ``import a.b`` names
-    ``a.b``; ``from a import b`` names ``a.b`` when that is a module and ``a`` otherwise."""
-    spec = importlib.util.find_spec(module_name)
-    if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
-        raise ConfigError(f"cannot read the code of module {module_name!r}")
-    tree = ast.parse(Path(spec.origin).read_text(encoding="utf-8"))
-    package = module_name if spec.submodule_search_locations else module_name.rpartition(".")[0]
-    imports = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            imports.extend(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                parent = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
-                base = f"{parent}.{base}" if base else parent
-            for alias in node.names:
-                candidate = f"{base}.{alias.name}"
-                imports.append(candidate if _is_module(candidate) else base)
-        body = getattr(node, "body", None)
-        if (
-            isinstance(body, list)
-            and body
-            and isinstance(body[0], ast.Expr)
-            and isinstance(body[0].value, ast.Constant)
-            and isinstance(body[0].value.value, str)
-        ):
-            node.body = body[1:] or [ast.Pass()]
-    return _ModuleCode(tuple(dict.fromkeys(imports)), ast.dump(tree, include_attributes=False))
-
-
-def _is_module(name: str) -> bool:
-    try:
-        return importlib.util.find_spec(name) is not None
-    except (ImportError, ValueError):
-        return False
-
-
-def _imported_tops(module_name: str) -> set[str]:
-    """Top-level names of the third-party modules the module imports."""
-    own = {"starfx", module_name.partition(".")[0]}
-    tops = {name.partition(".")[0] for name in _module_code(module_name).imports}
-    return tops - own - set(sys.stdlib_module_names)
-
-
-@cache
-def _packages_distributions() -> Mapping[str, list[str]]:
-    return packages_distributions()
-
-
-def _distribution_version(distribution: str) -> str:
-    try:
-        return version(distribution)
-    except PackageNotFoundError:
-        return "unknown"

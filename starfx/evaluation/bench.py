@@ -465,33 +465,31 @@ def targets(figures: list[Figure]) -> list[dict[str, Any]]:
     serial, parallel = (f for f in figures if f.figure.startswith("batch"))
     speedup = serial.seconds / parallel.seconds
     return [
-        {
-            "target": f"cold {small} <= 0.25 x reference",
-            "measured": f"{cold.x_reference:.3f} x ({cold.seconds:.2f} s)",
-            "met": cold.x_reference <= 0.25,
-        },
-        {
-            "target": "warm rerun <= 0.05 x cold",
-            "measured": f"{warm.x_cold:.3f} x ({warm.seconds:.3f} s)",
-            "met": warm.x_cold <= 0.05,
-        },
-        {
-            "target": "fully cached <= 0.1 s per pair",
-            "measured": f"{cached.per_pair:.3f} s",
-            "met": cached.per_pair <= 0.1,
-        },
-        {
-            "target": f"cold {large} <= 4 s, peak RSS <= 2.5 GB",
-            "measured": f"{large_cold.seconds:.2f} s, {large_cold.peak_rss_mb / 1024:.2f} GB",
-            "met": large_cold.seconds <= 4.0 and large_cold.peak_rss_mb <= 2.5 * 1024,
-        },
-        {
-            "target": "batch -j 2 vs -j 1 >= 1.7 x throughput",
-            "measured": f"{speedup:.3f} x",
-            "met": speedup >= 1.7,
-        },
+        _target(
+            f"cold {small} <= 0.25 x reference",
+            f"{cold.x_reference:.3f} x ({cold.seconds:.2f} s)",
+            cold.x_reference <= 0.25,
+        ),
+        _target(
+            "warm rerun <= 0.05 x cold",
+            f"{warm.x_cold:.3f} x ({warm.seconds:.3f} s)",
+            warm.x_cold <= 0.05,
+        ),
+        _target(
+            "fully cached <= 0.1 s per pair", f"{cached.per_pair:.3f} s", cached.per_pair <= 0.1
+        ),
+        _target(
+            f"cold {large} <= 4 s, peak RSS <= 2.5 GB",
+            f"{large_cold.seconds:.2f} s, {large_cold.peak_rss_mb / 1024:.2f} GB",
+            large_cold.seconds <= 4.0 and large_cold.peak_rss_mb <= 2.5 * 1024,
+        ),
+        _target("batch -j 2 vs -j 1 >= 1.7 x throughput", f"{speedup:.3f} x", speedup >= 1.7),
         *cli_targets(figures),
     ]
+
+
+def _target(target: str, measured: str, met: bool) -> dict[str, Any]:
+    return {"target": target, "measured": measured, "met": met}
 
 
 def cli_targets(figures: list[Figure]) -> list[dict[str, Any]]:
@@ -502,26 +500,22 @@ def cli_targets(figures: list[Figure]) -> list[dict[str, Any]]:
     engine_cold = by_name[(COLD, small)]
     footprint = engine_cold.detail["cache_bytes"] / engine_cold.detail["input_bytes"]
     return [
-        {
-            "target": f"CLI cold {small} <= 0.25 x reference process",
-            "measured": f"{cold.x_reference:.3f} x ({cold.seconds:.2f} s)",
-            "met": cold.x_reference <= 0.25,
-        },
-        {
-            "target": f"CLI warm {small} <= 0.07 x reference process",
-            "measured": f"{warm.x_reference:.3f} x ({warm.seconds:.2f} s)",
-            "met": warm.x_reference <= 0.07,
-        },
-        {
-            "target": "starfx --version <= 0.15 s",
-            "measured": f"{version.seconds:.3f} s",
-            "met": version.seconds <= 0.15,
-        },
-        {
-            "target": f"cache of a {small} pair <= 3 x its files",
-            "measured": f"{footprint:.2f} x ({engine_cold.detail['cache_bytes'] / 2**20:.1f} MB)",
-            "met": footprint <= 3.0,
-        },
+        _target(
+            f"CLI cold {small} <= 0.25 x reference process",
+            f"{cold.x_reference:.3f} x ({cold.seconds:.2f} s)",
+            cold.x_reference <= 0.25,
+        ),
+        _target(
+            f"CLI warm {small} <= 0.07 x reference process",
+            f"{warm.x_reference:.3f} x ({warm.seconds:.2f} s)",
+            warm.x_reference <= 0.07,
+        ),
+        _target("starfx --version <= 0.15 s", f"{version.seconds:.3f} s", version.seconds <= 0.15),
+        _target(
+            f"cache of a {small} pair <= 3 x its files",
+            f"{footprint:.2f} x ({engine_cold.detail['cache_bytes'] / 2**20:.1f} MB)",
+            footprint <= 3.0,
+        ),
     ]
 
 

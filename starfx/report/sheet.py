@@ -10,7 +10,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from starfx.engine import registry
+from starfx.engine.codeversion import module_code_hash
 from starfx.engine.imageio import read_metadata, write_image
 from starfx.errors import InputError
 from starfx.report.previews import Preview, run_previews
@@ -99,7 +99,7 @@ def _layout(pictures: list[tuple[Preview, np.ndarray]]) -> list[Tile]:
 
 def _signature(manifest: dict[str, Any], previews: list[Preview]) -> str:
     """Hash of what the sheet shows and of the code that draws it."""
-    shown = [_title(manifest), registry.module_code_hash(__name__)]
+    shown = [_title(manifest), module_code_hash(__name__)]
     shown += [f"{preview.key}/{preview.artifact}" for preview in previews]
     return hashlib.sha256("\n".join(shown).encode()).hexdigest()
 

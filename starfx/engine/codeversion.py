@@ -1,0 +1,190 @@
+"""What a node's cache key holds of the code that computes it: the code of its module and,
+transitively, of every module of starfx or of its own package that it imports (their syntax
+trees without docstrings: comments, docstrings and layout do not count), and the versions of
+Python and of the third-party libraries those modules import.
+
+Parsing the modules and listing the installed distributions take about 0.1 s each, on every
+run; both are memoised on disk (``$STARFX_CODE_MEMO``, else ``$XDG_CACHE_HOME/starfx/code``
+or ``~/.cache/starfx/code``; ``off`` turns it off): a module's facts under the SHA-256 of its
+source, the distributions under the modification times of the folders on ``sys.path``.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib.util
+import json
+import os
+import platform
+import sys
+from collections.abc import Callable
+from contextlib import suppress
+from dataclasses import dataclass
+from functools import cache
+from importlib.metadata import PackageNotFoundError, packages_distributions, version
+from pathlib import Path
+from typing import Any
+
+from starfx.engine.atomic import write_json
+from starfx.errors import ConfigError
+
+MEMO_VARIABLE = "STARFX_CODE_MEMO"
+_MEMO_FORMAT = 1
+
+
+@cache
+def module_code_hash(module_name: str) -> str:
+    """Hash of the code of a module and of every module of its own package or of starfx that it
+    imports, transitively. The code is each module's syntax tree without docstrings: comments,
+    docstrings and layout do not change the hash."""
+    digest = hashlib.sha256()
+    for name in sorted(module_closure(module_name)):
+        digest.update(name.encode() + b"\0" + _module_code(name).code.encode() + b"\0")
+    return digest.hexdigest()
+
+
+@cache
+def library_versions(module_name: str) -> tuple[tuple[str, str], ...]:
+    """(distribution, version) of every third-party library the module's closure imports, and of
+    Python: what computes a node besides its own code."""
+    found = {("python", platform.python_version())}
+    distributions = _installed()["tops"]
+    for name in module_closure(module_name):
+        for top in _imported_tops(name):
+            for distribution in distributions.get(top, ()):
+                found.add((distribution, _distribution_version(distribution)))
+    return tuple(sorted(found))
+
+
+def module_closure(module_name: str) -> frozenset[str]:
+    """The module and, transitively, every module of starfx or of its own top-level package
+    that it imports (at the top or inside a function)."""
+    own = {"starfx", module_name.partition(".")[0]}
+    seen: set[str] = set()
+    todo = [module_name]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        todo.extend(n for n in _module_code(name).imports if n.partition(".")[0] in own)
+    return frozenset(seen)
+
+
+@dataclass(frozen=True)
+class _ModuleCode:
+    imports: tuple[str, ...]  # every module named in an import, relative ones resolved
+    code: str  # SHA-256 of the syntax tree without docstrings
+
+
+@cache
+def _module_code(module_name: str) -> _ModuleCode:
+    """The module's imports and code (``_parsed``), memoised under its source's hash."""
+    spec = importlib.util.find_spec(module_name)
+    if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
+        raise ConfigError(f"cannot read the code of module {module_name!r}")
+    source = Path(spec.origin).read_bytes()
+    package = module_name if spec.submodule_search_locations else module_name.rpartition(".")[0]
+    facts = _memoised(
+        ["module", module_name, package, hashlib.sha256(source).hexdigest()],
+        lambda: _parsed(source, package),
+    )
+    return _ModuleCode(tuple(facts["imports"]), facts["code"])
+
+
+def _parsed(source: bytes, package: str) -> dict[str, Any]:
+    """One parse of a module's source: the modules it imports (``import a.b`` names ``a.b``;
+    ``from a import b`` names ``a.b`` when that is a module and ``a`` otherwise) and the hash of
+    its syntax tree without docstrings."""
+    tree = ast.parse(source)
+    imports = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imports.extend(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parent = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{parent}.{base}" if base else parent
+            for alias in node.names:
+                candidate = f"{base}.{alias.name}"
+                imports.append(candidate if _is_module(candidate) else base)
+        body = getattr(node, "body", None)
+        if (
+            isinstance(body, list)
+            and body
+            and isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        ):
+            node.body = body[1:] or [ast.Pass()]
+    code = hashlib.sha256(ast.dump(tree, include_attributes=False).encode()).hexdigest()
+    return {"imports": list(dict.fromkeys(imports)), "code": code}
+
+
+def _is_module(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def _imported_tops(module_name: str) -> set[str]:
+    """Top-level names of the third-party modules the module imports."""
+    own = {"starfx", module_name.partition(".")[0]}
+    tops = {name.partition(".")[0] for name in _module_code(module_name).imports}
+    return tops - own - set(sys.stdlib_module_names)
+
+
+@cache
+def _installed() -> dict[str, Any]:
+    """Top-level module -> its distributions, and each distribution's version, memoised under
+    the modification times of the folders on ``sys.path`` (an install or removal changes one)."""
+    folders = [(entry, os.stat(entry).st_mtime_ns) for entry in sys.path if os.path.isdir(entry)]
+
+    def listed() -> dict[str, Any]:
+        tops = {top: sorted(set(names)) for top, names in packages_distributions().items()}
+        names = {name for names in tops.values() for name in names}
+        return {"tops": tops, "versions": {name: _version_of(name) for name in sorted(names)}}
+
+    return _memoised(["installed", folders], listed)
+
+
+def _version_of(distribution: str) -> str:
+    try:
+        return version(distribution)
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _distribution_version(distribution: str) -> str:
+    return _installed()["versions"].get(distribution) or _version_of(distribution)
+
+
+def _memo_dir() -> Path | None:
+    chosen = os.environ.get(MEMO_VARIABLE)
+    if chosen == "off":
+        return None
+    if chosen:
+        return Path(chosen)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "starfx" / "code"
+
+
+def _memoised(key: list, compute: Callable[[], Any]) -> Any:
+    """``compute()``, from the memo when it holds ``key`` (with Python's version), stored in it
+    when not; a memo that cannot be read or written is computed around."""
+    folder = _memo_dir()
+    if folder is None:
+        return compute()
+    document = json.dumps([_MEMO_FORMAT, platform.python_version(), key], sort_keys=True)
+    path = folder / f"{hashlib.sha256(document.encode()).hexdigest()[:40]}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        pass
+    value = compute()
+    with suppress(OSError):
+        write_json(path, value)
+    return value
