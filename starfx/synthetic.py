@@ -42,6 +42,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from starfx.stages.color import rgb_to_hsv
+from starfx.stages.luminance import PAPER_HUE_CLASSES, color_class
+
 _CAMERA_HEIGHT_M = 1.5
 _HORIZON_FRAC = 0.42
 _NEAR_DISPARITY_FRAC = 0.06  # ground disparity at the bottom row, in units of image width
@@ -51,7 +54,7 @@ _LEFT_WALL_X_M = -4.0
 _RIGHT_WALL_X_M = 5.0
 _ROAD_X_M = (-2.8, 3.2)
 _GLOW_TRUTH_RADII = 3.0  # the truth disparity is the lamp's within this many core radii
-_GLOW_EXTENT_RADII = 10.0
+GLOW_EXTENT_RADII = 10.0
 _GLOW_SCALE_RADII = 1.5  # bloom half-opacity distance beyond the core edge
 _GLOW_PEAK = 250.0  # brightest glow channel; stays below the clip level so cores do not grow
 _CAP = 254.0  # everything that is not meant to be blown out stays below (255, 255, 255)
@@ -177,33 +180,6 @@ _RIGHT_BUILDINGS = (
     _Building(21.0, 33.0, 18.0, (46, 48, 56), False, 0.45),
     _Building(33.0, 52.0, 10.0, (58, 52, 42), True, 0.3),
 )
-
-
-def _hue_deg(rgb: tuple[float, float, float]) -> float:
-    """Hue of an RGB colour in degrees (paper Eq. 7)."""
-    r, g, b = rgb
-    value = max(rgb)
-    delta = value - min(rgb)
-    if delta == 0:
-        return 0.0
-    if value == r:
-        hue = 60.0 * (g - b) / delta
-    elif value == g:
-        hue = 120.0 + 60.0 * (b - r) / delta
-    else:
-        hue = 240.0 + 60.0 * (r - g) / delta
-    return hue + 360.0 if hue < 0 else hue
-
-
-def _color_class(hue_deg: float) -> str:
-    """Colour class of a hue (paper Eq. 10)."""
-    if hue_deg < 30.0 or hue_deg >= 330.0:
-        return "red"
-    if hue_deg < 75.0:
-        return "yellow"
-    if hue_deg < 165.0:
-        return "green"
-    return "others"
 
 
 def _core_radius_px(disparity: float) -> float:
@@ -810,35 +786,40 @@ def _render_ideal_match(layers: list[_Layer], cam: _Camera) -> tuple[np.ndarray,
     return rgb, blown
 
 
-def _blend_glow(
-    rgb: np.ndarray, centre_px: tuple[float, float], radius_px: float, colour: tuple
+def blend_glow(
+    rgb: np.ndarray,
+    centre_px: tuple[float, float],
+    radius_px: float,
+    colour: tuple,
+    scale_radii: float = _GLOW_SCALE_RADII,
 ) -> None:
     """Blend a lamp's bloom into rgb in place.
 
-    Opacity is 1 on the core and 1 / (1 + ((r - R) / 1.5 R)**2) outside (0.9 at 1.5 R, 0.36 at
-    3 R), windowed smoothly to 0 at 10 R; blending (not adding) keeps the lamp's hue where the
-    bloom dominates.
+    Opacity is 1 on the core and 1 / (1 + ((r - R) / g R)**2) outside (with the bloom width g
+    ``scale_radii``, 1.5: 0.9 at 1.5 R, 0.36 at 3 R), windowed smoothly to 0 at 10 R; blending
+    (not adding) keeps the lamp's hue where the bloom dominates.
     """
-    reach = int(np.ceil(_GLOW_EXTENT_RADII * radius_px))
+    reach = int(np.ceil(GLOW_EXTENT_RADII * radius_px))
     cx, cy = int(round(centre_px[0])), int(round(centre_px[1]))
     y0, y1 = max(cy - reach, 0), min(cy + reach + 1, rgb.shape[0])
     x0, x1 = max(cx - reach, 0), min(cx + reach + 1, rgb.shape[1])
     ys = np.arange(y0, y1, dtype=np.float32)[:, None]
     xs = np.arange(x0, x1, dtype=np.float32)[None, :]
     dist_px = np.hypot(xs - centre_px[0], ys - centre_px[1])
-    outside = np.maximum(dist_px - radius_px, 0.0) / (_GLOW_SCALE_RADII * radius_px)
-    window = np.clip(1.0 - (dist_px / (_GLOW_EXTENT_RADII * radius_px)) ** 4, 0.0, 1.0) ** 2
+    outside = np.maximum(dist_px - radius_px, 0.0) / (scale_radii * radius_px)
+    window = np.clip(1.0 - (dist_px / (GLOW_EXTENT_RADII * radius_px)) ** 4, 0.0, 1.0) ** 2
     alpha = (window / (1.0 + outside**2))[..., None]
     glow_rgb = _GLOW_PEAK * np.array(colour, np.float32) / max(colour)
     patch = rgb[y0:y1, x0:x1]
     patch[:] = patch * (1.0 - alpha) + alpha * glow_rgb
 
 
-def _hand_held_homography(
-    cam: _Camera, roll_deg: float, shift_y_px: float, zoom: float
+def hand_held_homography(
+    width: int, height: int, roll_deg: float, shift_y_px: float, zoom: float
 ) -> np.ndarray:
-    """Roll and isotropic zoom about the image centre, then a vertical shift."""
-    centre_x, centre_y = (cam.width - 1) / 2.0, (cam.height - 1) / 2.0
+    """Ideal match -> the match of a second, hand-held shot: roll (clockwise on screen for a
+    positive angle) and isotropic zoom about the image centre, then a vertical shift."""
+    centre_x, centre_y = (width - 1) / 2.0, (height - 1) / 2.0
     cos_t, sin_t = np.cos(np.deg2rad(roll_deg)), np.sin(np.deg2rad(roll_deg))
     to_centre = np.array([[1.0, 0.0, -centre_x], [0.0, 1.0, -centre_y], [0.0, 0.0, 1.0]])
     roll_zoom = np.array(
@@ -915,8 +896,8 @@ def night_scene(
     for spec, (x, y), d, radius in zip(
         _LAMP_SPECS, lamp_centres, lamp_disparities, lamp_radii, strict=True
     ):
-        _blend_glow(base_rgb, (x, y), radius, spec.rgb)
-        _blend_glow(ideal_rgb, (x - d, y), radius, spec.rgb)
+        blend_glow(base_rgb, (x, y), radius, spec.rgb)
+        blend_glow(ideal_rgb, (x - d, y), radius, spec.rgb)
         reach = int(np.ceil(_GLOW_TRUTH_RADII * radius))
         x0, y0 = int(round(x)) - reach, int(round(y)) - reach
         ys = np.arange(y0, y0 + 2 * reach + 1)[:, None]
@@ -924,7 +905,7 @@ def night_scene(
         in_glow = (xs - x) ** 2 + (ys - y) ** 2 <= (_GLOW_TRUTH_RADII * radius) ** 2
         disparity[y0 : y0 + 2 * reach + 1, x0 : x0 + 2 * reach + 1][in_glow] = d
 
-    homography = _hand_held_homography(cam, roll_deg, shift_y_px, zoom)
+    homography = hand_held_homography(width, height, roll_deg, shift_y_px, zoom)
     size = (width, height)
     match_rgb = cv2.warpPerspective(
         ideal_rgb, homography, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
@@ -956,7 +937,7 @@ def night_scene(
         reach = int(np.ceil(radius)) + 2
         x0, y0 = int(round(x)) - reach, int(round(y)) - reach
         rows, cols = np.nonzero(saturated[y0 : y0 + 2 * reach + 1, x0 : x0 + 2 * reach + 1])
-        hue = _hue_deg(spec.rgb)
+        hue = float(rgb_to_hsv(np.array(spec.rgb, np.float64))[0])  # Eq. 7
         lamps.append(
             Lamp(
                 x=float(cols.mean() + x0),
@@ -964,7 +945,7 @@ def night_scene(
                 radius_px=radius,
                 rgb=spec.rgb,
                 hue_deg=hue,
-                color_class=_color_class(hue),
+                color_class=color_class(hue, PAPER_HUE_CLASSES),  # Eq. 10
                 disparity=d,
             )
         )

@@ -9,7 +9,7 @@ pixel back to the base frame, so they stay sharp and consistent with the hand-he
 
 What is painted, besides the scene's own lamps and distractors (which are labelled too):
 
-- lights (with a coloured glow from ``scenes._blend_glow`` that widens with the brightness):
+- lights (with a coloured glow from ``synthetic.blend_glow`` that widens with the brightness):
   headlight pairs on dark car fronts, and oval (motion-blurred) lamps whose core is a tilted
   ellipse with axis ratio 1.6-2.2 and whose glow is the lamp's glow smeared along the same axis;
 - glint: a clipped speck 6-18 px across, round or irregular, with no glow, some on car bodies;
@@ -37,7 +37,7 @@ import numpy as np
 
 from starfx.evaluation import scenes
 from starfx.evaluation.labels import Label, LabelledPair, PairLabels
-from starfx.synthetic import _LAMP_SPECS, Scene
+from starfx.synthetic import _LAMP_SPECS, GLOW_EXTENT_RADII, Scene
 
 _Sdf = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -267,13 +267,13 @@ class _Painter:
     def glow(
         self, x: float, y: float, radius: float, colour: tuple, scale: float, disparity: float
     ) -> None:
-        """A lamp's bloom (``scenes._blend_glow``) around (x, y) in both views."""
+        """A lamp's bloom (``synthetic.blend_glow``) around (x, y) in both views."""
         light = scenes._Light(x, y, radius, colour, disparity, scale)
-        reach = scenes._GLOW_EXTENT_RADII * radius
+        reach = GLOW_EXTENT_RADII * radius
         for view in self.views:
             cx, cy = self.to_match(x, y, disparity) if view.is_match else (x, y)
             rows, cols = self._window(cx, cy, reach, self.height, self.width)
-            scenes._blend_glow(view.rgb[rows, cols], cx - cols.start, cy - rows.start, light)
+            light.blend(view.rgb[rows, cols], cx - cols.start, cy - rows.start)
 
     def spill(
         self, shape: _Shape, disparity: float, rgb: tuple, strength: float, sigma: float

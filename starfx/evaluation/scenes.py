@@ -26,7 +26,13 @@ from starfx.evaluation import require
 from starfx.stages.color import rgb_to_hsv
 from starfx.stages.luminance import PAPER_HUE_CLASSES, color_class
 from starfx.stages.render import linear_to_srgb, srgb_to_linear
-from starfx.synthetic import Lamp, Scene, night_scene
+from starfx.synthetic import (
+    Lamp,
+    Scene,
+    blend_glow,
+    hand_held_homography,
+    night_scene,
+)
 
 # Lamp colours per class of Eq. (10), hues well inside their class ranges.
 LAMP_COLOURS = (
@@ -43,10 +49,8 @@ HAND_HELD_ROLL_DEG, HAND_HELD_ZOOM, HAND_HELD_SHIFT_Y_FRACTION = 0.5, 1.004, 0.0
 _NIGHT_EXPOSURE = 0.06  # linear gain that turns a daylight photo into a night shot
 _NIGHT_TINT = (1.0, 0.92, 0.8)  # sodium-lit night
 _CAP = 254.0  # nothing but lamp cores and distractors reaches the clip level
-_GLOW_PEAK = 250.0
 _GLOW_SCALE_RADII = (0.5, 1.5)  # range of the lamps' bloom widths: hazy or crisp air
 _IN_FRONT_PX = (0.0, 15.0)  # range of a lamp's disparity above the nearest surface behind it
-_GLOW_EXTENT_RADII = 10.0
 _TRUTH_RADII = 3.0  # the truth disparity is the lamp's within this many core radii
 
 
@@ -58,6 +62,10 @@ class _Light:
     rgb: tuple[float, float, float]
     disparity: float
     glow_scale_radii: float  # bloom half-opacity distance beyond the core edge, in core radii
+
+    def blend(self, rgb: np.ndarray, x: float, y: float) -> None:
+        """Its bloom around (x, y) into ``rgb``, in place (``synthetic.blend_glow``)."""
+        blend_glow(rgb, (x, y), self.radius_px, self.rgb, self.glow_scale_radii)
 
 
 def synthetic_scene(hand_held_match: bool, width: int = 1200, height: int = 800) -> Scene:
@@ -128,13 +136,19 @@ def lit_scene(
     lights = _place_lights(rng, truth, lamp_count, keep_out)
     rows, cols = np.mgrid[0:height, 0:width]
     for light in lights:
-        _blend_glow(base_rgb, light.x, light.y, light)
-        _blend_glow(match_rgb, light.x - light.disparity, light.y, light)
+        light.blend(base_rgb, light.x, light.y)
+        light.blend(match_rgb, light.x - light.disparity, light.y)
         base_blown |= np.hypot(cols - light.x, rows - light.y) <= light.radius_px
         match_blown |= np.hypot(cols - light.x + light.disparity, rows - light.y) <= light.radius_px
         near = np.hypot(cols - light.x, rows - light.y) <= _TRUTH_RADII * light.radius_px
         truth[near] = light.disparity
-    homography = _hand_held_homography(width, height) if hand_held_match else np.eye(3)
+    homography = (
+        hand_held_homography(
+            width, height, -HAND_HELD_ROLL_DEG, HAND_HELD_SHIFT_Y_FRACTION * height, HAND_HELD_ZOOM
+        )
+        if hand_held_match
+        else np.eye(3)
+    )
     size = (width, height)
     match_rgb = cv2.warpPerspective(match_rgb, homography, size, borderMode=cv2.BORDER_REFLECT)
     warped_blown = cv2.warpPerspective(match_blown.astype(np.float32), homography, size)
@@ -159,13 +173,6 @@ def lit_scene(
             )
         )
     return Scene(base_out, match_out, truth, tuple(lamps), homography)
-
-
-def _hand_held_homography(width: int, height: int) -> np.ndarray:
-    """Ideal match -> match of a second hand-held shot (``HAND_HELD_*``)."""
-    rotation = cv2.getRotationMatrix2D((width / 2, height / 2), HAND_HELD_ROLL_DEG, HAND_HELD_ZOOM)
-    rotation[1, 2] += HAND_HELD_SHIFT_Y_FRACTION * height
-    return np.vstack([rotation, [0.0, 0.0, 1.0]])
 
 
 def _hot_pixels(
@@ -287,21 +294,6 @@ def _disc_values(image: np.ndarray, x: float, y: float, radius_px: float) -> np.
     window = image[top : int(y) + reach + 2, left : int(x) + reach + 2]
     rows, cols = np.mgrid[top : top + window.shape[0], left : left + window.shape[1]]
     return window[np.hypot(cols - x, rows - y) <= radius_px]
-
-
-def _blend_glow(rgb: np.ndarray, x: float, y: float, light: _Light) -> None:
-    """Blend the lamp's bloom into ``rgb`` in place: opacity 1 on the core, then
-    1 / (1 + ((r - R) / (g R))^2), windowed to 0 at 10 R (as in the synthetic street, where
-    the bloom width g is 1.5)."""
-    radius = light.radius_px
-    height, width = rgb.shape[:2]
-    rows, cols = np.mgrid[0:height, 0:width]
-    distance = np.hypot(cols - x, rows - y)
-    outside = np.maximum(distance - radius, 0.0) / (light.glow_scale_radii * radius)
-    window = np.clip(1.0 - (distance / (_GLOW_EXTENT_RADII * radius)) ** 4, 0.0, 1.0) ** 2
-    alpha = (window / (1.0 + outside**2))[..., None]
-    glow = _GLOW_PEAK * np.array(light.rgb, np.float32) / max(light.rgb)
-    rgb[:] = rgb * (1.0 - alpha) + alpha * glow
 
 
 def _readout(
