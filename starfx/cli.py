@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import math
 import os
 import sys
 from pathlib import Path
@@ -127,7 +128,7 @@ def _add_batch_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--max-megapixels",
-        type=float,
+        type=_positive_number,
         default=DEFAULT_MAX_MEGAPIXELS,
         help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g}: what 2 jobs fit in 24 GB)",
     )
@@ -199,15 +200,29 @@ def _evaluation_parser(name: str, module) -> argparse.ArgumentParser:
     return parser
 
 
+def _positive_number(text: str) -> float:
+    """A finite number above 0 (``nan`` or ``inf`` would switch a limit off)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number above 0")
+    return value
+
+
 def _size_bytes(text: str) -> int:
     """``500M``, ``20G``, ``1.5GB``, ``123`` (bytes) as a number of bytes."""
     units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
     number = text.strip().upper().removesuffix("B").removesuffix("I")
     unit = number[-1:] if number[-1:] in units else ""
     try:
-        return int(float(number[: len(number) - len(unit)]) * units[unit])
+        value = float(number[: len(number) - len(unit)]) * units[unit]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a size like 500M or 20G") from None
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):  # "inf", "-5G": no size
+        raise argparse.ArgumentTypeError(f"{text!r} is not a size like 500M or 20G")
+    return int(value)
 
 
 def _add_report_commands(commands: argparse._SubParsersAction) -> None:

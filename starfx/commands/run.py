@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -101,6 +102,8 @@ def _scheduler(args: argparse.Namespace) -> str | None:
         return None
     if not args.scheduler:
         raise ConfigError("--backend dask needs --scheduler tcp://HOST:PORT (or $STARFX_SCHEDULER)")
+    if not re.fullmatch(r"(tcp|tls|ucx|inproc)://[^\s/:]+(:\d+)?/?", args.scheduler):
+        raise ConfigError(f"--scheduler {args.scheduler!r}: not an address like tcp://HOST:PORT")
     return args.scheduler
 
 

@@ -187,7 +187,7 @@ def _write_png(temporary: Path, pixels: np.ndarray, spec: oiio.ImageSpec, path: 
 def _write_with_oiio(name: str, pixels: np.ndarray, spec: oiio.ImageSpec, path: Path) -> None:
     image_output = oiio.ImageOutput.create(name)
     if image_output is None:
-        raise OSError(f"{path}: cannot write this format ({_last_oiio_error()})")
+        raise OSError(f"{path}: cannot write this format (OpenImageIO has no writer for it)")
     try:
         if not image_output.open(name, spec) or not image_output.write_image(pixels):
             raise OSError(f"{path}: write failed ({_last_oiio_error(image_output)})")

@@ -40,8 +40,12 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
     """Pairs from folders and files; a missing path or an input with no pair is a ConfigError."""
     loose_images: list[Path] = []
     pairs: list[Pair] = []
+    seen: set[Path] = set()
     for given in inputs:
         path = Path(given)
+        if path.absolute() in seen:
+            continue  # the same folder or file named twice
+        seen.add(path.absolute())
         if not path.exists():
             raise ConfigError(f"{path}: no such file or folder")
         if path.is_file():
@@ -59,6 +63,7 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
                 pairs.append(Pair(folder.name, folder_images[0], folder_images[1]))
             else:
                 loose_images.extend(folder_images)
+    loose_images = list({image.absolute(): image for image in loose_images}.values())
     suffix_pairs, unpaired = _by_suffix(loose_images)
     pairs.extend(suffix_pairs)
     names = [pair.name for pair in pairs]

@@ -17,6 +17,7 @@ merged into the parent's, unless it changes ``impl``, which starts from that imp
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -303,7 +304,8 @@ def _inputs(
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    """An int or a finite float: NaN and infinity are no value a param can take."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def choice_name(choice: Any) -> str:

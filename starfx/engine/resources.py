@@ -15,9 +15,10 @@ def shipped_dir(kind: str) -> Path:
 
 
 def shipped_file(kind: str, name: str) -> Path | None:
-    """A shipped file of ``kind`` (``pipelines``, ``textures``) by its name without extension."""
-    for path in sorted(shipped_dir(kind).glob(f"{name}.*")):
-        if path.suffix.lower() in _SUFFIXES[kind]:
+    """A shipped file of ``kind`` (``pipelines``, ``textures``) by its exact name without
+    extension; a path or a pattern names none."""
+    for path in sorted(shipped_dir(kind).iterdir()):
+        if path.stem == name and path.suffix.lower() in _SUFFIXES[kind]:
             return path.resolve()
     return None
 

@@ -1,0 +1,84 @@
+"""Hostile input, round two: each class ends in a one-line error with the right exit code."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import copy_demo_pair
+
+
+def _starfx(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "starfx", *args], capture_output=True, text=True, cwd=cwd
+    )
+
+
+def _one_line_error(done: subprocess.CompletedProcess, *words: str) -> None:
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("starfx: error:"), done.stderr
+    assert "Traceback" not in done.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["run", "-p", "/no/such.yaml"], ["/no/such.yaml"]),
+        (["graph", "-p", "/no/such.yaml"], ["/no/such.yaml"]),
+        (["run", "--set", "render.texture=/no/x.png"], ["/no/x.png"]),
+        (["run", "-p", "u*"], ["u*"]),  # a pattern names no shipped pipeline
+    ],
+)
+def test_a_missing_absolute_path_or_a_pattern_is_a_config_error(tmp_path: Path, args, words):
+    out = ["-o", str(tmp_path / "out")] if args[0] == "run" else []
+    _one_line_error(_starfx(*args, *out, cwd=tmp_path), *words)
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["run", "--set", "render.strength=.nan"], ["render.strength"]),
+        (["run", "--set", "render.strength=.inf"], ["render.strength"]),
+        (["run", "--max-megapixels", "nan"], ["--max-megapixels"]),
+        (["run", "--max-megapixels", "-5"], ["--max-megapixels"]),
+        (["cache", "gc", "--max-size", "inf"], ["--max-size"]),
+        (["cache", "gc", "--max-size=-5G"], ["--max-size"]),
+    ],
+)
+def test_nan_infinite_and_negative_values_are_refused(tmp_path: Path, args, words):
+    cache = tmp_path / "cache"
+    (cache / "entries").mkdir(parents=True)
+    kept = cache / "entries" / "ab"
+    kept.mkdir()
+    extra = ["--cache", str(cache)] if args[0] == "cache" else ["-o", str(tmp_path / "out")]
+    _one_line_error(_starfx(*args, *extra, cwd=tmp_path), *words)
+    assert kept.is_dir(), "nothing was removed"
+
+
+def test_the_same_folder_twice_or_a_folder_and_its_own_files_find_each_pair_once(
+    demo_run, tmp_path: Path
+):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    for inputs in ([shoot, shoot], [shoot, shoot / "a_L.png", shoot / "a_R.png"]):
+        done = _starfx("run", "-n", "--json", *map(str, inputs), "-o", "out", cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        assert [pair["pair"] for pair in json.loads(done.stdout)["pairs"]] == ["a"]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["texture", "make", "-o", "t.xyz"], ["t.xyz"]),
+        (["texture", "make", "-o", "t.jpg"], ["t.jpg", "16-bit"]),
+        (["texture", "make", "-o", "t.png", "--preview", "p.xyz"], ["p.xyz"]),
+        (["run", "--backend", "dask", "--scheduler", "not-a-url"], ["not-a-url"]),
+    ],
+)
+def test_unwritable_formats_and_bad_addresses_are_one_line_errors(tmp_path: Path, args, words):
+    _one_line_error(_starfx(*args, cwd=tmp_path), *words)
