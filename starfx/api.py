@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -32,15 +33,51 @@ def load(manifest_path: str | Path, node: str, cache: str | Path | None = None) 
     return outputs
 
 
+# What a node's record in a manifest holds, and of which type: what inspect and load read.
+_NODE_FIELDS = {
+    "stage": str,
+    "impl": str,
+    "key": str,
+    "cached": bool,
+    "seconds": (int, float),
+    "params": dict,
+    "inputs": dict,
+    "code": str,
+    "artifacts": dict,
+}
+_KEY = re.compile(r"[0-9a-f]{64}")
+
+
 def read_manifest(path: str | Path) -> dict[str, Any]:
-    """The manifest ``OUT/NAME.json`` that ``starfx run`` wrote."""
+    """The manifest ``OUT/NAME.json`` that ``starfx run`` wrote, checked to have the shape
+    ``inspect`` and ``load`` read (a compare.json, a run.json or an edited file has not)."""
     try:
         manifest = json.loads(Path(path).read_text())
     except (OSError, ValueError) as error:
         raise ConfigError(f"{path}: cannot read the manifest ({error})") from error
     if not isinstance(manifest, dict) or not isinstance(manifest.get("nodes"), dict):
-        raise ConfigError(f"{path}: not a starfx manifest (no 'nodes')")
+        raise ConfigError(f"{path}: not a pair's manifest (OUT/NAME.json): no 'nodes'")
+    for field in ("pair", "status", "pipeline"):
+        if not isinstance(manifest.get(field), str):
+            raise ConfigError(f"{path}: not a pair's manifest (OUT/NAME.json): no {field!r}")
+    for name, record in manifest["nodes"].items():
+        problem = _record_problem(record)
+        if problem:
+            raise ConfigError(f"{path}: node {name!r}: {problem}")
     return manifest
+
+
+def _record_problem(record: Any) -> str | None:
+    if not isinstance(record, dict):
+        return "not a node record"
+    for field, kind in _NODE_FIELDS.items():
+        if not isinstance(record.get(field), kind):
+            return f"no {field!r} of the right type"
+    if not _KEY.fullmatch(record["key"]):
+        return f"{record['key'][:20]!r} is not a cache key"
+    if not all(isinstance(p, str) for p in record["artifacts"].values()):
+        return "an artifact path that is not a string"
+    return None
 
 
 def node_entry(manifest: dict[str, Any], node: str, cache: str | Path | None = None) -> Entry:
@@ -69,6 +106,6 @@ def _cache_of(manifest: dict[str, Any], record: dict[str, Any], cache: str | Pat
     if manifest.get("cache"):
         return Cache(Path(manifest["cache"]))
     artifact = next(iter(record["artifacts"].values()), None)
-    if artifact is None:
-        raise ConfigError("the node lists no artifacts; name the cache folder")
+    if artifact is None or len(Path(artifact).parents) < 4:
+        raise ConfigError("the manifest names no cache folder; name it")
     return Cache.holding(artifact)

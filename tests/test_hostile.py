@@ -82,3 +82,72 @@ def test_the_same_folder_twice_or_a_folder_and_its_own_files_find_each_pair_once
 )
 def test_unwritable_formats_and_bad_addresses_are_one_line_errors(tmp_path: Path, args, words):
     _one_line_error(_starfx(*args, cwd=tmp_path), *words)
+
+
+@pytest.mark.parametrize(
+    "record", ['{"artifacts": []}', "{}", "[]", "null", '{"artifacts": {"a": 1}}']
+)
+def test_an_entry_record_of_the_wrong_shape_is_recomputed_and_repairable(
+    demo_run, tmp_path: Path, record
+):
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    cache = tmp_path / "cache"
+    first = _starfx("run", "--quiet", str(pairs), "-o", "out", "--cache", str(cache), cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    manifest = json.loads((tmp_path / "out" / "a.json").read_text())
+    entry = Path(next(iter(manifest["nodes"]["features"]["artifacts"].values()))).parent
+    (entry / "entry.json").write_text(record)
+
+    again = _starfx("run", "--quiet", str(pairs), "-o", "out", "--cache", str(cache), cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    rerun = json.loads((tmp_path / "out" / "a.json").read_text())
+    assert [n for n, r in rerun["nodes"].items() if not r["cached"]] == ["features"]
+    (entry / "entry.json").write_text(record)  # the rerun stored it anew: break it again
+    for command, code in (
+        (["ls"], 0),
+        (["verify"], 1),
+        (["verify", "--discard"], 0),
+        (["gc", "--max-size", "1G"], 0),
+    ):
+        done = _starfx("cache", *command, "--cache", str(cache), cwd=tmp_path)
+        assert done.returncode == code and "Traceback" not in done.stderr, (command, done.stderr)
+    assert not entry.exists(), "verify --discard removed it"
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (lambda m: m["nodes"]["render"].update(key="../m/evil"), ["render", "not a cache key"]),
+        (lambda m: m["nodes"]["render"].pop("impl"), ["render", "'impl'"]),
+        (lambda m: m["nodes"]["render"].pop("key"), ["render", "'key'"]),
+        (lambda m: m.pop("status"), ["not a pair's manifest"]),
+        (
+            lambda m: (
+                m.pop("cache"),
+                m["nodes"]["render"].update(artifacts={"image": "/etc/passwd"}),
+            ),
+            ["no cache folder"],
+        ),
+    ],
+)
+def test_inspect_and_load_do_not_trust_the_manifest(demo_run, tmp_path: Path, edit, words):
+    manifest = json.loads((demo_run.out / "demo.json").read_text())
+    edit(manifest)
+    path = tmp_path / "demo.json"
+    path.write_text(json.dumps(manifest))
+    for args in (["inspect", str(path), "render"], ["inspect", str(path)]):
+        done = _starfx(*args, cwd=tmp_path)
+        if "no cache folder" in words and args[-1] != "render":
+            assert done.returncode == 0, done.stderr  # the table needs no cache entry
+            continue
+        _one_line_error(done, *words)
+    code = "import starfx, sys; starfx.load(sys.argv[1], 'render')"
+    done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True)
+    assert done.returncode == 1 and "Traceback" in done.stderr  # an exception, as an API raises
+    assert "ConfigError" in done.stderr or "StarfxError" in done.stderr, done.stderr
+
+
+def test_inspect_of_a_compare_json_says_what_it_is(tmp_path: Path):
+    path = tmp_path / "compare.json"
+    path.write_text(json.dumps({"variants": [], "pairs": {}}))
+    _one_line_error(_starfx("inspect", str(path), cwd=tmp_path), "compare.json")

@@ -117,6 +117,28 @@ class Entry:
         return found
 
 
+def _read_record(directory: Path) -> dict[str, Any] | None:
+    """The entry's ``entry.json`` when it is what ``put`` writes, else None: valid JSON of
+    another shape is as good as none."""
+    try:
+        record = json.loads((directory / ENTRY_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    artifacts = record.get("artifacts") if isinstance(record, dict) else None
+    if not isinstance(artifacts, dict):
+        return None
+    for artifact in artifacts.values():
+        if not (
+            isinstance(artifact, dict)
+            and isinstance(artifact.get("file"), str)
+            and Path(artifact["file"]).name == artifact["file"] not in ("", ".", "..")
+            and isinstance(artifact.get("bytes"), int)
+            and isinstance(artifact.get("kind"), str)
+        ):
+            return None
+    return record
+
+
 class Cache:
     def __init__(self, root: Path):
         self.root = Path(root)
@@ -132,13 +154,15 @@ class Cache:
     def get(self, key: str) -> Entry | None:
         """The entry if it is complete (every file present at its recorded size), else None."""
         directory = self._entry_dir(key)
+        record = _read_record(directory)
+        if record is None:
+            return None
         try:
-            record = json.loads((directory / ENTRY_FILE).read_text())
             for artifact in record["artifacts"].values():
                 if (directory / artifact["file"]).stat().st_size != artifact["bytes"]:
                     return None
             os.utime(directory)  # last used, for gc
-        except (OSError, ValueError, KeyError, TypeError):
+        except OSError:
             return None
         return Entry(key, directory, record)
 
@@ -193,23 +217,21 @@ class Cache:
         shutil.rmtree(doomed, ignore_errors=True)
 
     def entries(self) -> Iterator[Entry]:
-        """Every entry whose record can be read, damaged files or not."""
+        """Every entry whose record can be read and has the shape starfx writes, damaged
+        files or not."""
         for record_path in sorted((self.root / "entries").glob(f"*/*/{ENTRY_FILE}")):
-            try:
-                record = json.loads(record_path.read_text())
-            except (OSError, ValueError):
-                continue
-            yield Entry(record_path.parent.name, record_path.parent, record)
+            record = _read_record(record_path.parent)
+            if record is not None:
+                yield Entry(record_path.parent.name, record_path.parent, record)
 
     def broken_entries(self) -> list[Path]:
-        """Entry folders without a readable record (e.g. emptied by hand)."""
-        broken = []
-        for directory in sorted((self.root / "entries").glob("*/*")):
-            try:
-                json.loads((directory / ENTRY_FILE).read_text())
-            except (OSError, ValueError):
-                broken.append(directory)
-        return broken
+        """Entry folders without a readable record of the right shape (emptied or edited by
+        hand, or by a faulty disk)."""
+        return [
+            directory
+            for directory in sorted((self.root / "entries").glob("*/*"))
+            if _read_record(directory) is None
+        ]
 
     def collect_garbage(self, max_bytes: int) -> list[Entry]:
         """Remove the least recently used entries until the rest take at most ``max_bytes``;
