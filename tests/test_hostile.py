@@ -149,5 +149,6 @@ def test_inspect_and_load_do_not_trust_the_manifest(demo_run, tmp_path: Path, ed
 
 def test_inspect_of_a_compare_json_says_what_it_is(tmp_path: Path):
     path = tmp_path / "compare.json"
-    path.write_text(json.dumps({"variants": [], "pairs": {}}))
+    # compare.json's own "nodes": which are shared by the variants and which differ
+    path.write_text(json.dumps({"variants": ["a", "b"], "nodes": {"render": {"shared": False}}}))
     _one_line_error(_starfx("inspect", str(path), cwd=tmp_path), "compare.json")
