@@ -7,8 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import copy_demo_pair
+
+from starfx.engine.imageio import write_image
 
 
 def _starfx(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -152,3 +155,48 @@ def test_inspect_of_a_compare_json_says_what_it_is(tmp_path: Path):
     # compare.json's own "nodes": which are shared by the variants and which differ
     path.write_text(json.dumps({"variants": ["a", "b"], "nodes": {"render": {"shared": False}}}))
     _one_line_error(_starfx("inspect", str(path), cwd=tmp_path), "compare.json")
+
+
+@pytest.mark.parametrize("name", ["run", "compare", "x.sheet"])
+def test_a_pair_named_like_a_file_of_the_run_is_refused(demo_run, tmp_path: Path, name):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", name)
+    _one_line_error(_starfx("run", str(shoot), "-o", "out", cwd=tmp_path), name)
+
+
+def test_an_image_too_small_to_match_fails_its_pair_with_its_name(demo_run, tmp_path: Path):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "good")
+    for name, size in (("dot", (1, 1)), ("thin", (10, 2000))):
+        for side in "LR":
+            write_image(shoot / f"{name}_{side}.png", np.full((*size, 3), 40, np.uint8))
+    done = _starfx("run", "--quiet", str(shoot), "-o", "out", cwd=tmp_path)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    summary = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]
+    assert summary["good"]["status"] == "ok"
+    for name in ("dot", "thin"):
+        assert summary[name]["status"] == "failed"
+        assert f"{name}_L.png" in summary[name]["error"] and "at least" in summary[name]["error"]
+
+
+def test_an_output_folder_inside_the_shoot_is_no_input(demo_run, tmp_path: Path):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    for out in ("shoot/out", "shoot/out", "other"):
+        done = _starfx("run", "-n", "--json", "shoot", "-o", out, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        assert [p["pair"] for p in json.loads(done.stdout)["pairs"]] == ["a"]
+        real = _starfx("run", "--quiet", "shoot", "-o", out, cwd=tmp_path)
+        assert real.returncode == 0, real.stderr
+    assert (shoot / "out" / "run.json").is_file()
+
+
+def test_a_pipeline_file_named_dots_stays_inside_out(demo_run, tmp_path: Path):
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    (tmp_path / "...yaml").write_text("extends: default\n")
+    done = _starfx(
+        "compare", "-n", "-p", "default", "-p", "...yaml", str(pairs), "-o", "ab", cwd=tmp_path
+    )
+    assert done.returncode == 0, done.stderr
+    assert all(
+        line.startswith(("default/", "variant/", "dry run"))
+        for line in done.stdout.splitlines()
+        if not line.startswith("    ")
+    )

@@ -16,6 +16,9 @@ IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp", ".we
 _SIDE = re.compile(r"^(?P<name>.+?)[_-](?P<side>l|r|left|right|base|match)$", re.IGNORECASE)
 _BASE_SIDES = {"l", "left", "base"}
 
+RESERVED_NAMES = ("run", "compare")  # OUT/run.json, OUT/compare.json and .html
+RUN_SUMMARY = "run.json"  # what a run writes into OUT; a folder holding it is never an input
+
 
 @dataclass(frozen=True)
 class Pair:
@@ -57,7 +60,7 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
             continue
         images = sorted(child for child in path.iterdir() if is_image(child))
         loose_images.extend(images)
-        for folder in sorted(child for child in path.iterdir() if child.is_dir()):
+        for folder in sorted(child for child in path.iterdir() if _input_folder(child)):
             folder_images = sorted(child for child in folder.iterdir() if is_image(child))
             if len(folder_images) == 2 and not _by_suffix(folder_images)[0]:
                 pairs.append(Pair(folder.name, folder_images[0], folder_images[1]))
@@ -72,10 +75,21 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
         raise ConfigError(
             f"two pairs share the name {clashes[0]!r}: rename one, outputs would collide"
         )
+    for pair in pairs:
+        if pair.name.lower() in RESERVED_NAMES or pair.name.lower().endswith(".sheet"):
+            raise ConfigError(
+                f"{pair.base}: a pair named {pair.name!r} would overwrite the run's own files"
+                f" in OUT (run.json, compare.*, NAME.sheet.png): rename its images"
+            )
     if not pairs:
         shown = ", ".join(str(p) for p in inputs)
         raise ConfigError(f"{shown}: no stereo pairs found (expected NAME_L/NAME_R images)")
     return Discovery(sorted(pairs, key=lambda pair: pair.name), sorted(set(unpaired)))
+
+
+def _input_folder(path: Path) -> bool:
+    """A subfolder that may hold a pair: not one that starfx wrote (its run summary marks it)."""
+    return path.is_dir() and not (path / RUN_SUMMARY).is_file()
 
 
 def _by_suffix(images: list[Path]) -> tuple[list[Pair], list[Path]]:

@@ -22,7 +22,7 @@ from starfx.engine.artifacts import to_json
 from starfx.engine.atomic import remove_orphans, write_json
 from starfx.engine.cache import Cache
 from starfx.engine.execution import execute_pair
-from starfx.engine.pairs import Pair
+from starfx.engine.pairs import RUN_SUMMARY, Pair
 from starfx.engine.pipeline import Pipeline
 from starfx.engine.planning import PairPlan, plan_pair
 from starfx.errors import ConfigError
@@ -127,7 +127,7 @@ def write_run_summary(out_dir: Path, pipeline: Pipeline, manifests: list[dict[st
             for m in manifests
         },
     }
-    path = out_dir / "run.json"
+    path = out_dir / RUN_SUMMARY
     write_json(path, to_json(summary))
     return path
 
@@ -162,6 +162,8 @@ def run_shoot(
     started = time.perf_counter()
     plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
     plan_seconds = time.perf_counter() - started
+    if not (out_dir / RUN_SUMMARY).is_file():  # marks OUT as an output folder from the start
+        write_run_summary(out_dir, pipeline, [])
     manifests = run_pairs(
         plans,
         pipeline,

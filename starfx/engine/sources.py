@@ -21,6 +21,8 @@ from starfx.errors import InputError
 
 _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image
 
+MIN_SIDE_PX = 64  # smaller sides leave the features, matchers and filters nothing to work on
+
 
 class PairSources:
     """The pair's two images, decoded on first use as upright 3-channel RGB.
@@ -68,6 +70,12 @@ class PairSources:
     def _decode(self, side: str) -> ImageFile:
         path = getattr(self.pair, side)
         image = self._base_file() if side == "base" else read_image(path, self.max_megapixels)
+        height, width = image.pixels.shape[:2]
+        if min(height, width) < MIN_SIDE_PX:
+            raise InputError(
+                f"{path}: image is {width}x{height}; starfx needs at least {MIN_SIDE_PX} px"
+                " on each side"
+            )
         pixels = upright(as_rgb(image.pixels), image.orientation)
         return ImageFile(pixels, image.attributes, image.attribute_types)
 

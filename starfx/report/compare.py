@@ -24,6 +24,7 @@ variant's result measures against the first variant's. ``OUT/compare.html`` show
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -66,9 +67,10 @@ def load_variants(pipelines: list[str], overrides: list[str]) -> list[Variant]:
     taken = {PREVIEWS_FOLDER, "demo-pair"}  # folders of OUT that are not variants
     for name_or_path in pipelines:
         pipeline = load_pipeline(name_or_path, overrides)
-        name, number = pipeline.path.stem, 2
+        stem = re.sub(r"[^\w.-]", "_", pipeline.path.stem).strip(".") or "variant"
+        name, number = stem, 2
         while name in taken:
-            name, number = f"{pipeline.path.stem}-{number}", number + 1
+            name, number = f"{stem}-{number}", number + 1
         taken.add(name)
         variants.append(Variant(name, pipeline))
     return variants
