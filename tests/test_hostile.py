@@ -200,3 +200,29 @@ def test_a_pipeline_file_named_dots_stays_inside_out(demo_run, tmp_path: Path):
         for line in done.stdout.splitlines()
         if not line.startswith("    ")
     )
+
+
+def test_a_texture_over_the_megapixel_limit_is_refused_like_a_photo(demo_run, tmp_path: Path):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    write_image(tmp_path / "huge.png", np.zeros((3000, 3000), np.uint16))  # 9 MP, small file
+    done = _starfx(
+        "run", "--quiet", str(shoot), "-o", "out", "--max-megapixels", "5",
+        "--set", "render.texture=huge.png", cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    error = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]["a"]["error"]
+    assert "huge.png" in error and "--max-megapixels" in error
+
+
+def test_linked_inputs_still_keep_outputs_out_of_their_folder(demo_run, tmp_path: Path):
+    elsewhere = copy_demo_pair(demo_run, tmp_path / "elsewhere", "x")
+    shoot = tmp_path / "shoot"
+    shoot.mkdir()
+    for side in "LR":
+        (shoot / f"x_{side}.png").symlink_to(elsewhere / f"x_{side}.png")
+    photo = shoot / "x.png"
+    photo.write_bytes(b"a photo of the user's")
+    done = _starfx("run", str(shoot), "-o", str(shoot), cwd=tmp_path)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert "output folder holds input images" in done.stderr.strip().splitlines()[-1]
+    assert photo.read_bytes() == b"a photo of the user's"

@@ -130,7 +130,8 @@ def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
     """Outputs never land in a folder that holds input images: nothing there is overwritten."""
     for pair in pairs:
         for image in (pair.base, pair.match):
-            if image.resolve().parent == out_dir:
+            # Where the name is and where a link leads: a linked input still lies in its folder.
+            if out_dir in (image.resolve().parent, image.absolute().parent.resolve()):
                 raise ConfigError(
                     f"{out_dir}: the output folder holds input images; choose another -o"
                 )

@@ -193,7 +193,7 @@ def _run_nodes(
                             inputs[slot] = in_memory[source]
                         else:
                             inputs[slot] = _LazyOutputs(entries[source])
-                    file_values = _file_values(node, plan.keys, cache)
+                    file_values = _file_values(node, plan.keys, cache, sources.max_megapixels)
                     outputs = compute_node(node, inputs, file_values)
                     entry = _store(cache, key, node, outputs, time.perf_counter() - started)
                     in_memory[name] = outputs
@@ -219,12 +219,15 @@ def _store(cache: Cache, key: str, node: Node, outputs: dict, seconds: float) ->
     return cache.put(key, outputs, dict(implementation.outputs), meta)
 
 
-def _file_values(node: Node, keys: dict[str, str], cache: Cache) -> dict[str, Any]:
-    """Pixels for each file param: the file decoded, or the generator node's cached image."""
+def _file_values(
+    node: Node, keys: dict[str, str], cache: Cache, max_megapixels: float | None
+) -> dict[str, Any]:
+    """Pixels for each file param: the file decoded (refused over ``max_megapixels``, as the
+    pair's images are), or the generator node's cached image."""
     values = {}
     for param, target in node.files.items():
         if isinstance(target, Path):
-            values[param] = read_image(target).pixels
+            values[param] = read_image(target, max_megapixels).pixels
             continue
         entry = cache.get(keys[target.name])
         if entry is None:
