@@ -11,7 +11,9 @@ import importlib
 import importlib.util
 import math
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from starfx import __version__
@@ -147,6 +149,9 @@ def _add_dry_run_options(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # A terminated run ends as an interrupted one: its workers are stopped, nothing is half written.
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminated)
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
         if argv[:1] == ["eval"] and argv[1:2] and argv[1] in EVALUATIONS:
@@ -183,6 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("starfx: interrupted", file=sys.stderr)
         return 130
+
+
+def _terminated(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _evaluation_summary(name: str) -> str:

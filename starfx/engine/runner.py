@@ -9,6 +9,7 @@ are all cached is finished in the parent (no worker is started for it), the othe
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -87,10 +88,39 @@ def _computed(
         for plan in plans:
             yield execute_pair(plan, pipeline, cache.root, out_dir, threads, max_megapixels)
         return
+    parent = os.getpid()
     yield from Parallel(n_jobs=workers, return_as="generator_unordered")(
-        delayed(execute_pair)(p, pipeline, cache.root, out_dir, threads, max_megapixels)
+        delayed(_in_worker)(parent, p, pipeline, cache.root, out_dir, threads, max_megapixels)
         for p in plans
     )
+
+
+def _in_worker(parent: int, *args: Any) -> dict[str, Any]:
+    """``execute_pair`` in a loky worker that ends itself when the run that started it ends:
+    a run killed (even by SIGKILL) must not leave workers writing the remaining pairs."""
+    _watch_parent(parent)
+    return execute_pair(*args)
+
+
+_WATCHED: set[int] = set()
+
+
+def _watch_parent(parent: int) -> None:
+    """Once per worker process: a thread that ends the process within ``_WATCH_SECONDS`` of
+    its parent's end (the worker is then handed to another parent)."""
+    if parent in _WATCHED:
+        return
+    _WATCHED.add(parent)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(_WATCH_SECONDS)
+        os._exit(1)  # the run is gone: nothing of this pair is kept (writes are atomic)
+
+    threading.Thread(target=watch, name="starfx-parent-watch", daemon=True).start()
+
+
+_WATCH_SECONDS = 0.5
 
 
 def _on_dask(
