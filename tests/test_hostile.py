@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -226,3 +227,17 @@ def test_linked_inputs_still_keep_outputs_out_of_their_folder(demo_run, tmp_path
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert "output folder holds input images" in done.stderr.strip().splitlines()[-1]
     assert photo.read_bytes() == b"a photo of the user's"
+
+
+def test_an_alias_bomb_inside_a_param_is_refused_at_once(tmp_path: Path):
+    levels = ["&l0 [1, 1, 1, 1, 1, 1, 1, 1, 1]"]
+    levels += [f"&l{i} [{', '.join([f'*l{i - 1}'] * 9)}]" for i in range(1, 9)]
+    (tmp_path / "bomb.yaml").write_text(  # its error message would print all 9^9 values
+        "extends: default\nnodes:\n  luminance:\n    params:\n"
+        f"      color_weights: {{red: [{', '.join(levels)}]}}\n"
+    )
+    started = time.monotonic()
+    done = _starfx("run", "-p", "bomb.yaml", "-o", "out", cwd=tmp_path)
+    assert time.monotonic() - started < 20
+    _one_line_error(done, "bomb.yaml", "expands")
+    assert len(done.stderr) < 500

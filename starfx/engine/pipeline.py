@@ -127,7 +127,28 @@ def _read_yaml(path: Path) -> _LinedDict:
         loader.dispose()
     if not isinstance(document, _LinedDict):
         raise ConfigError(f"{path}: a pipeline is a mapping with a 'nodes' key")
+    if _expanded_size(document, _MAX_VALUES) > _MAX_VALUES:
+        raise ConfigError(
+            f"{path}: expands to over {_MAX_VALUES} values (aliases of aliases?): not a pipeline"
+        )
     return document
+
+
+_MAX_VALUES = 100_000  # a pipeline has a few hundred; YAML aliases can nest to billions
+
+
+def _expanded_size(value: Any, budget: int) -> int:
+    """How many values ``value`` holds once its aliases are expanded, counted up to just past
+    ``budget`` (so an alias bomb costs ``budget`` steps, not billions)."""
+    count, todo = 0, [value]
+    while todo and count <= budget:
+        item = todo.pop()
+        count += 1
+        if isinstance(item, dict):
+            todo.extend(item.values())
+        elif isinstance(item, list):
+            todo.extend(item)
+    return count
 
 
 _RawNodes = dict[str, tuple[dict[str, Any], str]]  # node name -> (fields, "file:line")
