@@ -89,7 +89,12 @@ def test_unwritable_formats_and_bad_addresses_are_one_line_errors(tmp_path: Path
 
 
 @pytest.mark.parametrize(
-    "record", ['{"artifacts": []}', "{}", "[]", "null", '{"artifacts": {"a": 1}}']
+    "record",
+    [
+        '{"artifacts": []}',
+        "null",
+        *(pytest.param(r, marks=pytest.mark.slow) for r in ("{}", "[]", '{"artifacts": {"a": 1}}')),
+    ],
 )
 def test_an_entry_record_of_the_wrong_shape_is_recomputed_and_repairable(
     demo_run, tmp_path: Path, record
@@ -178,6 +183,7 @@ def test_an_image_too_small_to_match_fails_its_pair_with_its_name(demo_run, tmp_
         assert f"{name}_L.png" in summary[name]["error"] and "at least" in summary[name]["error"]
 
 
+@pytest.mark.slow  # four runs of the pipeline
 def test_an_output_folder_inside_the_shoot_is_no_input(demo_run, tmp_path: Path):
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
     for out in ("shoot/out", "shoot/out", "other"):
@@ -241,3 +247,27 @@ def test_an_alias_bomb_inside_a_param_is_refused_at_once(tmp_path: Path):
     assert time.monotonic() - started < 20
     _one_line_error(done, "bomb.yaml", "expands")
     assert len(done.stderr) < 500
+
+
+def test_an_output_folder_that_is_a_file_is_a_config_error(tmp_path: Path):
+    (tmp_path / "out").write_text("not a folder")
+    for command in (["run"], ["compare", "-p", "default", "-p", "paper"]):
+        _one_line_error(_starfx(*command, "-o", "out", cwd=tmp_path), "out", "not a folder")
+
+
+@pytest.mark.parametrize("previous", ['{"nodes": []}', '{"nodes": {"render": 3}, "output": 1}'])
+def test_a_previous_manifest_of_the_wrong_shape_is_replaced(demo_run, tmp_path: Path, previous):
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "a.json").write_text(previous)
+    done = _starfx("run", "--quiet", str(pairs), "-o", "out", cwd=tmp_path)
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    assert json.loads((tmp_path / "out" / "a.json").read_text())["status"] == "ok"
+
+
+def test_a_pair_with_a_long_name_is_written(demo_run, tmp_path: Path):
+    name = "n" * 236  # its result and manifest names fit in 255 bytes, a temporary's did not
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", name)
+    done = _starfx("run", "--quiet", str(pairs), "-o", "out", cwd=tmp_path)
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    assert (tmp_path / "out" / f"{name}.png").is_file()

@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     args.jobs = _jobs(args.jobs)
     pipeline = load_pipeline(args.pipeline, args.overrides)
     scheduler = _scheduler(args)
-    out_dir = args.out.resolve()
+    out_dir = _output_folder(args.out.resolve(), args.dry_run)
     pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     _refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
@@ -58,7 +58,7 @@ def compare(args: argparse.Namespace) -> int:
     if len(args.pipelines) < 2:
         raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
     variants = comparison.load_variants(args.pipelines, args.overrides)
-    out_dir = args.out.resolve()
+    out_dir = _output_folder(args.out.resolve(), args.dry_run)
     pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
         _refuse_overwriting_inputs(pairs, folder)
@@ -124,6 +124,24 @@ def _write_demo_pair(folder: Path) -> Pair:
         write_image(pair.match, scene.match)
         write_text(stamp, version)
     return pair
+
+
+def _output_folder(folder: Path, dry_run: bool) -> Path:
+    """``-o``, made when missing (not by a dry run); a one-line error when it is a file or
+    cannot be written, before any work."""
+    if folder.is_file():
+        raise ConfigError(f"{folder}: -o names a file, not a folder")
+    if dry_run:
+        return folder
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        write_text(folder / ".starfx-write-check", "")
+        (folder / ".starfx-write-check").unlink()
+    except FileExistsError:
+        raise ConfigError(f"{folder}: -o names a file, not a folder") from None
+    except OSError as error:
+        raise ConfigError(f"{folder}: cannot write the outputs there ({error.strerror})") from None
+    return folder
 
 
 def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:

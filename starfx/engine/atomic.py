@@ -28,6 +28,7 @@ UMASK = os.umask(0)
 os.umask(UMASK)
 HOST_ID_VARIABLE = "STARFX_HOST_ID"  # overrides writer_host (tests, unusual setups)
 FOREIGN_ORPHAN_AGE_S = 24 * 3600.0
+_NAME_BYTES = 96  # of the target's name in a temporary's, leaving room for writer and suffix
 _WRITER = re.compile(r"\.w-(?P<host>[A-Za-z0-9_-]+)-p(?P<pid>\d+)\.")
 
 
@@ -46,8 +47,10 @@ def writer_host() -> str:
 
 
 def temporary_prefix(name: str) -> str:
-    """Prefix of a temporary being written for ``name``: hidden, and naming its writer."""
-    return f".{name}.w-{writer_host()}-p{os.getpid()}."
+    """Prefix of a temporary being written for ``name``: hidden, and naming its writer. Of a
+    long name only its start: a file name has at most 255 bytes."""
+    short = name.encode()[:_NAME_BYTES].decode(errors="ignore")
+    return f".{short}.w-{writer_host()}-p{os.getpid()}."
 
 
 def write_with(path: Path, write: Callable[[Path], object], suffix: str = ".tmp") -> None:

@@ -136,7 +136,14 @@ def previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
         previous = json.loads((out_dir / f"{pair.name}.json").read_text())
     except (OSError, ValueError):
         return {}
-    return previous if isinstance(previous, dict) else {}
+    if not isinstance(previous, dict):
+        return {}
+    nodes = previous.get("nodes")
+    if not isinstance(nodes, dict) or not all(isinstance(r, dict) for r in nodes.values()):
+        previous["nodes"] = {}  # an edited or foreign file: nothing to compare with
+    if not isinstance(previous.get("output"), dict):
+        previous.pop("output", None)
+    return previous
 
 
 def _write_output(
