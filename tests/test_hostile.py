@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import copy_demo_pair
 
-from starfx.engine.imageio import write_image
+from starfx.engine.imageio import read_image, write_image
 
 
 def _starfx(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -271,3 +271,28 @@ def test_a_pair_with_a_long_name_is_written(demo_run, tmp_path: Path):
     done = _starfx("run", "--quiet", str(pairs), "-o", "out", cwd=tmp_path)
     assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
     assert (tmp_path / "out" / f"{name}.png").is_file()
+
+
+def test_an_input_changed_during_a_run_never_poisons_the_cache(demo_run, tmp_path: Path):
+    from starfx.engine.cache import Cache
+    from starfx.engine.execution import execute_pair
+    from starfx.engine.pairs import discover_pairs
+    from starfx.engine.pipeline import load_pipeline
+    from starfx.engine.planning import plan_pair
+
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    pair = discover_pairs([pairs]).pairs[0]
+    pipeline, cache = load_pipeline("default"), Cache(tmp_path / "cache")
+    original = pair.base.read_bytes()
+    plan = plan_pair(pair, pipeline, cache)  # the keys: of the original photo
+    other = np.flipud(read_image(pair.base).pixels).copy()
+    write_image(pair.base, other)  # another photo arrives before the run decodes it
+    manifest = execute_pair(plan, pipeline, cache.root, tmp_path / "out", 1, None)
+    assert manifest["status"] == "failed" and "changed while the run read it" in manifest["error"]
+    pair.base.write_bytes(original)
+    again = execute_pair(
+        plan_pair(pair, pipeline, cache), pipeline, cache.root, tmp_path / "out", 1, None
+    )
+    assert again["status"] == "ok"
+    result = read_image(tmp_path / "out" / "a.png").pixels
+    assert np.array_equal(result, read_image(demo_run.out / "demo.png").pixels)

@@ -80,7 +80,7 @@ def execute_pair(
     cache = Cache(cache_root)
     repairs: list[str] = []
     try:
-        sources = PairSources(pair, max_megapixels, cache, plan.keys["base"])
+        sources = PairSources(pair, max_megapixels, cache, plan.keys["base"], plan.stamps)
         sources.prefetch(
             {
                 source

@@ -3,8 +3,9 @@ pipeline and the code and libraries of each node, and which keys the cache alrea
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,20 +25,31 @@ class PairPlan:
     pair: Pair
     keys: dict[str, str]  # pair image, node or generator node name -> cache key
     cached: dict[str, bool]  # node name -> an entry exists
+    stamps: dict[str, tuple[int, ...]] = field(default_factory=dict)  # side -> file_stamp
 
     @property
     def complete(self) -> bool:
         return all(self.cached.values())
 
 
+def file_stamp(path: Path) -> tuple[int, ...]:
+    """What changes whenever a file is written or replaced: its size, inode, modification and
+    change times (the change time no one can set back)."""
+    status = os.stat(path)
+    return (status.st_size, status.st_ino, status.st_mtime_ns, status.st_ctime_ns)
+
+
 def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
+    # Stamped before hashing: a file changed from then on no longer matches its key, and the
+    # run that decodes it says so instead of caching the other picture under the key.
+    stamps = {side: file_stamp(getattr(pair, side)) for side in ("base", "match")}
     with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
         base_key, match_key = threads.map(file_key, (pair.base, pair.match))
     keys = {"base": base_key, "match": match_key}
     for node in pipeline.nodes.values():
         _key_node(node, keys)
     cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
-    return PairPlan(pair, keys, cached)
+    return PairPlan(pair, keys, cached, stamps)
 
 
 def _key_node(node: Node, keys: dict[str, str]) -> str:

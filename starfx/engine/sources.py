@@ -17,6 +17,7 @@ from starfx.engine.imageio import (
     upright,
 )
 from starfx.engine.pairs import Pair
+from starfx.engine.planning import file_stamp
 from starfx.errors import InputError
 
 _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image
@@ -35,9 +36,15 @@ class PairSources:
     """
 
     def __init__(
-        self, pair: Pair, max_megapixels: float | None, cache: Cache, base_key: str
+        self,
+        pair: Pair,
+        max_megapixels: float | None,
+        cache: Cache,
+        base_key: str,
+        stamps: dict[str, tuple[int, ...]] | None = None,
     ) -> None:
         self.pair = pair
+        self.stamps = stamps or {}  # side -> planning.file_stamp when the keys were made
         self.max_megapixels = max_megapixels
         self.cache = cache
         self.decoded_base_key = node_key("engine/decode", _DECODER, {}, {"file": base_key})
@@ -70,6 +77,8 @@ class PairSources:
     def _decode(self, side: str) -> ImageFile:
         path = getattr(self.pair, side)
         image = self._base_file() if side == "base" else read_image(path, self.max_megapixels)
+        if side != "base":
+            self._check_unchanged(side)
         height, width = image.pixels.shape[:2]
         if min(height, width) < MIN_SIDE_PX:
             raise InputError(
@@ -91,10 +100,19 @@ class PairSources:
             except DamagedEntry:
                 self.cache.discard(key)
         image = read_image(path, self.max_megapixels)
+        self._check_unchanged("base")  # before its pixels are stored under the planned key
         if image.pixels.dtype != np.float32:  # the cache keeps float images as EXR: slow
             meta = {"node": "base (decoded)", "impl": "engine/decode", "file": str(path)}
             self.cache.put(key, {"pixels": image.pixels}, {"pixels": "image"}, meta)
         return image
+
+    def _check_unchanged(self, side: str) -> None:
+        """An InputError when the file is no longer the one hashed for the pair's keys."""
+        path = getattr(self.pair, side)
+        if side in self.stamps and file_stamp(path) != self.stamps[side]:
+            raise InputError(
+                f"{path}: the file changed while the run read it; nothing of it was kept, run again"
+            )
 
     def _check_sizes(self) -> None:
         base, match = (self._images[side].pixels.shape[:2] for side in ("base", "match"))
