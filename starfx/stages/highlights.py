@@ -153,6 +153,19 @@ def regions_preview(
     return np.hstack([overexposed, regions, highlights])
 
 
+def highlight_outputs(
+    base: np.ndarray, mask: np.ndarray, labels: np.ndarray, kept: list[dict], rejected: list[dict]
+) -> dict:
+    """A highlights node's outputs (``HIGHLIGHT_OUTPUTS``) from its regions."""
+    return {
+        "records": kept,
+        "rejected": rejected,
+        "labels": labels,
+        "preview": regions_preview(base, mask, kept, rejected),
+        "warnings": [] if kept else [NO_HIGHLIGHT],
+    }
+
+
 @implementation(
     "highlights",
     "paper",
@@ -172,13 +185,7 @@ def paper(
     mask = overexposed_mask(base, clip_level)
     max_radius_px = max_radius_fraction * base.shape[1]
     labels, kept, rejected = classify_regions(mask, max_aspect, min_radius_px, max_radius_px)
-    return {
-        "records": kept,
-        "rejected": rejected,
-        "labels": labels,
-        "preview": regions_preview(base, mask, kept, rejected),
-        "warnings": [] if kept else [NO_HIGHLIGHT],
-    }
+    return highlight_outputs(base, mask, labels, kept, rejected)
 
 
 @implementation(
@@ -195,13 +202,7 @@ def all_overexposed(base: np.ndarray, *, clip_level: float = 1.0) -> dict:
     labels, records = overexposed_regions(mask)
     for record in records:
         record["radius_px"] = region_circumradius(labels, record)
-    return {
-        "records": records,
-        "rejected": [],
-        "labels": labels,
-        "preview": regions_preview(base, mask, records, []),
-        "warnings": [] if records else [NO_HIGHLIGHT],
-    }
+    return highlight_outputs(base, mask, labels, records, [])
 
 
 # A JPEG keeps a blown-out core at 245-255 in the mean of its channels (its chroma is subsampled,
@@ -389,10 +390,4 @@ def lights(
     )
     for record in kept:
         record["clip_threshold"] = threshold
-    return {
-        "records": kept,
-        "rejected": rejected,
-        "labels": labels,
-        "preview": regions_preview(base, mask, kept, rejected),
-        "warnings": [] if kept else [NO_HIGHLIGHT],
-    }
+    return highlight_outputs(base, mask, labels, kept, rejected)
