@@ -11,7 +11,12 @@ from pathlib import Path
 import numpy as np
 from conftest import copy_demo_pair, run_starfx
 
+from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
+from starfx.engine.pairs import discover_pairs
+from starfx.engine.pipeline import load_pipeline
+from starfx.engine.planning import plan_pair
+from starfx.report.dryrun import dry_run, format_dry_run
 
 
 def _dry(pairs: Path, out: Path, cache: Path, *args: str) -> dict:
@@ -54,7 +59,13 @@ def test_a_dry_run_of_a_half_cached_shoot_names_what_the_run_computes(demo_run, 
     assert [n for n, v in nodes["a"].items() if v["verdict"] != "cached"] == ["render"]
     assert nodes["a"]["render"]["reasons"] == ["param strength: 1.0 -> 0.7"]
     assert all(v["verdict"] == "would compute" for v in nodes["b"].values())
-    assert document["total"] == {"pairs": 2, "would_compute": 1 + len(nodes["b"]), "cached": 7}
+    computed = 1 + len(nodes["b"])
+    assert document["total"] == {
+        "pairs": 2,
+        "would_fail": 0,
+        "would_compute": computed,
+        "cached": 7,
+    }
 
     run = run_starfx("--quiet", "--set", "render.strength=0.7", str(pairs), out=out, cache=cache)
     assert run.returncode == 0, run.stderr
@@ -124,3 +135,19 @@ def test_a_dry_run_of_compare_counts_what_an_earlier_variant_computes(demo_run, 
         manifest = json.loads((tmp_path / "out" / variant / "a.json").read_text())
         computed = {n: not r["cached"] for n, r in manifest["nodes"].items()}
         assert computed == {n: v["verdict"] == "would compute" for n, v in verdicts.items()}
+
+
+def test_a_pair_that_cannot_be_read_is_planned_to_fail_alone(demo_run, tmp_path: Path):
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    copy_demo_pair(demo_run, pairs, "b")
+    found = discover_pairs([pairs]).pairs
+    (pairs / "b_R.png").unlink()  # gone between finding the pairs and planning them
+    pipeline, cache = load_pipeline("default"), Cache(tmp_path / "cache")
+    plans = [plan_pair(pair, pipeline, cache) for pair in found]
+    assert [plan.error for plan in plans] == [
+        None,
+        f"{pairs / 'b_R.png'}: cannot read (No such file or directory)",
+    ]
+    document = dry_run(plans, pipeline, cache, tmp_path / "out")
+    assert document["total"]["would_fail"] == 1
+    assert "b  would fail: " in format_dry_run(document)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import subprocess
 import sys
 import time
@@ -296,3 +298,33 @@ def test_an_input_changed_during_a_run_never_poisons_the_cache(demo_run, tmp_pat
     assert again["status"] == "ok"
     result = read_image(tmp_path / "out" / "a.png").pixels
     assert np.array_equal(result, read_image(demo_run.out / "demo.png").pixels)
+
+
+def _without_root_bypass(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``starfx ARGS`` with file permissions that hold: as root, without the capabilities that
+    bypass them (``setpriv``); as any other user, as is."""
+    command = [sys.executable, "-m", "starfx", *args]
+    if os.geteuid() == 0:
+        if shutil.which("setpriv") is None:
+            pytest.skip("running as root and setpriv is missing: permissions cannot hold")
+        command = ["setpriv", "--bounding-set", "-dac_override,-dac_read_search", *command]
+    return subprocess.run(command, capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.mark.parametrize("unreadable", ["b_R.png", "c"])
+def test_an_unreadable_file_or_folder_fails_alone(demo_run, tmp_path: Path, unreadable):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    copy_demo_pair(demo_run, shoot, "b")
+    copy_demo_pair(demo_run, shoot / "c", "c")
+    (shoot / unreadable).chmod(0)
+    try:
+        done = _without_root_bypass("run", "--quiet", "shoot", "-o", "out", cwd=tmp_path)
+    finally:
+        (shoot / unreadable).chmod(0o755)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    errors = [line for line in done.stderr.splitlines() if f"shoot/{unreadable}" in line]
+    assert len(errors) == 1 and "ermission denied" in errors[0], done.stderr
+    summary = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]
+    readable = {"a", "b", "c"} - {unreadable.split("_")[0]}
+    assert {name for name, pair in summary.items() if pair["status"] == "ok"} == readable
+    assert (tmp_path / "out" / "a.png").is_file()

@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
     scheduler = _scheduler(args)
     out_dir = _output_folder(args.out.resolve(), args.dry_run)
-    pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    pairs, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     _refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
     if args.dry_run:
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         done = len(manifests) - len(failed)
         print(f"starfx: {done} of {len(manifests)} pairs rendered into {out_dir}", file=sys.stderr)
-    return EXIT_PAIR_FAILED if failed else EXIT_OK
+    return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
 
 
 def compare(args: argparse.Namespace) -> int:
@@ -59,7 +59,7 @@ def compare(args: argparse.Namespace) -> int:
         raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
     variants = comparison.load_variants(args.pipelines, args.overrides)
     out_dir = _output_folder(args.out.resolve(), args.dry_run)
-    pairs = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    pairs, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
         _refuse_overwriting_inputs(pairs, folder)
     cache = Cache(default_cache_root(args.cache))
@@ -93,7 +93,7 @@ def compare(args: argparse.Namespace) -> int:
             f"starfx: {len(variants)} variants over {len(pairs)} pairs compared: {page}",
             file=sys.stderr,
         )
-    return EXIT_PAIR_FAILED if failed else EXIT_OK
+    return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
 
 
 def _scheduler(args: argparse.Namespace) -> str | None:
@@ -155,21 +155,26 @@ def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
                 )
 
 
-def _input_pairs(inputs: list[Path], out_dir: Path, make_demo: bool = True) -> list[Pair]:
-    """The pairs in the folders and images named, or the demo pair (written into OUT)."""
+def _input_pairs(
+    inputs: list[Path], out_dir: Path, make_demo: bool = True
+) -> tuple[list[Pair], int]:
+    """The pairs in the folders and images named, or the demo pair (written into OUT); and how
+    many folders could not be read (each said, and the run then exits 1)."""
     if not inputs and not make_demo:
         demo = Pair(
             "demo", out_dir / "demo-pair" / "demo_L.png", out_dir / "demo-pair" / "demo_R.png"
         )
         if not (demo.base.is_file() and demo.match.is_file()):
             raise ConfigError(f"{demo.base.parent}: no demo pair yet; a run without -n makes it")
-        return [demo]
+        return [demo], 0
     if not inputs:
-        return [_write_demo_pair(out_dir / "demo-pair")]
+        return [_write_demo_pair(out_dir / "demo-pair")], 0
     discovery = discover_pairs(inputs)
     for image in discovery.unpaired:
         print(f"starfx: skipped {image}: pairs with no other image", file=sys.stderr)
-    return discovery.pairs
+    for problem in discovery.unreadable:
+        print(f"starfx: skipped {problem}", file=sys.stderr)
+    return discovery.pairs, len(discovery.unreadable)
 
 
 def _jobs(jobs: int | None) -> int:

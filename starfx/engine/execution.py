@@ -26,7 +26,7 @@ from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.engine.planning import PairPlan, final_image_node, final_image_path, node_identity
 from starfx.engine.sources import PairSources
-from starfx.errors import StarfxError
+from starfx.errors import InputError, StarfxError
 
 
 def openimageio_threads(cores: int) -> int:
@@ -80,6 +80,8 @@ def execute_pair(
     cache = Cache(cache_root)
     repairs: list[str] = []
     try:
+        if plan.error is not None:
+            raise InputError(plan.error)
         sources = PairSources(pair, max_megapixels, cache, plan.keys["base"], plan.stamps)
         sources.prefetch(
             {

@@ -31,6 +31,7 @@ class Pair:
 class Discovery:
     pairs: list[Pair]
     unpaired: list[Path]  # images that pair with nothing, reported and skipped
+    unreadable: list[str]  # "FOLDER: cannot read (why)" for folders that cannot be listed
 
 
 def is_image(path: Path) -> bool:
@@ -44,6 +45,7 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
     loose_images: list[Path] = []
     pairs: list[Pair] = []
     seen: set[Path] = set()
+    unreadable: list[str] = []
     for given in inputs:
         path = Path(given)
         if path.absolute() in seen:
@@ -58,10 +60,10 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
                 )
             loose_images.append(path)
             continue
-        images = sorted(child for child in path.iterdir() if is_image(child))
-        loose_images.extend(images)
-        for folder in sorted(child for child in path.iterdir() if _input_folder(child)):
-            folder_images = sorted(child for child in folder.iterdir() if is_image(child))
+        children = _listing(path, unreadable)
+        loose_images.extend(child for child in children if is_image(child))
+        for folder in (child for child in children if _input_folder(child, unreadable)):
+            folder_images = [child for child in _listing(folder, unreadable) if is_image(child)]
             if len(folder_images) == 2 and not _by_suffix(folder_images)[0]:
                 pairs.append(Pair(folder.name, folder_images[0], folder_images[1]))
             else:
@@ -82,14 +84,30 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
                 f" in OUT (run.json, compare.*, NAME.sheet.png): rename its images"
             )
     if not pairs:
+        if unreadable:
+            raise ConfigError(unreadable[0])
         shown = ", ".join(str(p) for p in inputs)
         raise ConfigError(f"{shown}: no stereo pairs found (expected NAME_L/NAME_R images)")
-    return Discovery(sorted(pairs, key=lambda pair: pair.name), sorted(set(unpaired)))
+    pairs.sort(key=lambda pair: pair.name)
+    return Discovery(pairs, sorted(set(unpaired)), unreadable)
 
 
-def _input_folder(path: Path) -> bool:
+def _listing(folder: Path, unreadable: list[str]) -> list[Path]:
+    """The folder's entries, sorted; none, with the reason noted, when it cannot be listed."""
+    try:
+        return sorted(folder.iterdir())
+    except OSError as error:
+        unreadable.append(f"{folder}: cannot read ({error.strerror})")
+        return []
+
+
+def _input_folder(path: Path, unreadable: list[str]) -> bool:
     """A subfolder that may hold a pair: not one that starfx wrote (its run summary marks it)."""
-    return path.is_dir() and not (path / RUN_SUMMARY).is_file()
+    try:
+        return path.is_dir() and not (path / RUN_SUMMARY).is_file()
+    except OSError as error:  # a folder that cannot be searched
+        unreadable.append(f"{path}: cannot read ({error.strerror})")
+        return False
 
 
 def _by_suffix(images: list[Path]) -> tuple[list[Pair], list[Path]]:

@@ -26,9 +26,11 @@ class PairPlan:
     keys: dict[str, str]  # pair image, node or generator node name -> cache key
     cached: dict[str, bool]  # node name -> an entry exists
     stamps: dict[str, tuple[int, ...]] = field(default_factory=dict)  # side -> file_stamp
+    error: str | None = None  # why the pair cannot run (an image that cannot be read)
 
     @property
     def complete(self) -> bool:
+        """Nothing to compute: every node is cached, or the pair fails before any."""
         return all(self.cached.values())
 
 
@@ -40,11 +42,16 @@ def file_stamp(path: Path) -> tuple[int, ...]:
 
 
 def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
-    # Stamped before hashing: a file changed from then on no longer matches its key, and the
-    # run that decodes it says so instead of caching the other picture under the key.
-    stamps = {side: file_stamp(getattr(pair, side)) for side in ("base", "match")}
-    with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
-        base_key, match_key = threads.map(file_key, (pair.base, pair.match))
+    """The pair's keys and what the cache holds of them; a pair whose images cannot be read
+    gets a plan with its ``error``, and fails alone when it runs."""
+    try:
+        # Stamped before hashing: a file changed from then on no longer matches its key, and
+        # the run that decodes it says so instead of caching the other picture under the key.
+        stamps = {side: file_stamp(getattr(pair, side)) for side in ("base", "match")}
+        with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
+            base_key, match_key = threads.map(file_key, (pair.base, pair.match))
+    except OSError as error:
+        return PairPlan(pair, {}, {}, error=f"{error.filename}: cannot read ({error.strerror})")
     keys = {"base": base_key, "match": match_key}
     for node in pipeline.nodes.values():
         _key_node(node, keys)

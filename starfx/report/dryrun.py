@@ -36,6 +36,8 @@ def dry_run_pair(
     ``made_before`` (key -> who) is one an earlier run of the same command computes first:
     cached by then.
     """
+    if plan.error is not None:
+        return {"pair": plan.pair.name, "error": plan.error, "nodes": {}}
     made_before = made_before or {}
     entries = {
         name: None if plan.keys[name] in made_before else cache.get(plan.keys[name])
@@ -129,6 +131,7 @@ def _total(pairs: list[dict]) -> dict[str, int]:
     verdicts = [node["verdict"] for pair in pairs for node in pair["nodes"].values()]
     return {
         "pairs": len(pairs),
+        "would_fail": sum("error" in pair for pair in pairs),
         "would_compute": verdicts.count(COMPUTE),
         "cached": verdicts.count(CACHED),
     }
@@ -139,12 +142,15 @@ def format_dry_run(document: dict[str, Any]) -> str:
     lines = []
     for pair in document["pairs"]:
         where = f"{pair['variant']}/{pair['pair']}" if "variant" in pair else pair["pair"]
+        if "error" in pair:
+            lines.append(f"{where}  would fail: {pair['error']}")
         for name, node in pair["nodes"].items():
             lines.append(f"{where}  {name:<12} {node['verdict']}")
             lines.extend(f"    {reason}" for reason in node["reasons"])
     total = document["total"]
     lines.append(
-        f"dry run: {total['pairs']} pairs, {total['would_compute']} nodes would compute,"
+        f"dry run: {total['pairs']} pairs ({total['would_fail']} would fail),"
+        f" {total['would_compute']} nodes would compute,"
         f" {total['cached']} cached; nothing computed or written"
     )
     return "\n".join(lines) + "\n"
