@@ -17,7 +17,14 @@ import threading
 from pathlib import Path
 
 from starfx import __version__
-from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE, ConfigError, StarfxError
+from starfx.errors import (
+    EXIT_OK,
+    EXIT_PAIR_FAILED,
+    EXIT_USAGE,
+    ConfigError,
+    OutputError,
+    StarfxError,
+)
 
 __all__ = ["EXIT_OK", "EXIT_PAIR_FAILED", "EXIT_USAGE", "build_parser", "main"]
 
@@ -182,6 +189,9 @@ def main(argv: list[str] | None = None) -> int:
         from starfx.commands import run
 
         return run.compare(args) if args.command == "compare" else run.run(args)
+    except OutputError as error:  # a full disk, a folder turned read-only: not a usage error
+        print(f"starfx: error: {error}", file=sys.stderr)
+        return EXIT_PAIR_FAILED
     except StarfxError as error:
         print(f"starfx: error: {error}", file=sys.stderr)
         return EXIT_USAGE

@@ -14,3 +14,8 @@ class ConfigError(StarfxError):
 
 class InputError(StarfxError):
     """An input image or pair that cannot be processed (the pair fails, the others go on)."""
+
+
+class OutputError(StarfxError):
+    """A file that cannot be written (a full disk, a read-only folder): the pair it belongs to
+    fails; outside a pair's work the run ends with exit code 1."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 
 from starfx.engine import cache as cache_module
 from starfx.engine.cache import Cache, default_cache_root, file_key, node_key
+from starfx.errors import OutputError
 
 KINDS = {"disparity": "map", "records": "table", "matrix": "array", "preview": "preview"}
 
@@ -63,11 +65,11 @@ def test_a_write_that_dies_midway_leaves_no_entry(tmp_path: Path, monkeypatch):
     def dying_write(directory, name, kind, value):
         calls.append(name)
         if len(calls) == 3:
-            raise OSError("disk full")
+            raise OSError(errno.ENOSPC, "No space left on device")
         return real_write(directory, name, kind, value)
 
     monkeypatch.setattr(cache_module, "write_artifact", dying_write)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(OutputError, match=f"{tmp_path}: cannot write .No space left on device"):
         cache.put("d" * 64, _outputs(), KINDS, {})
     assert cache.get("d" * 64) is None
     assert not (tmp_path / "entries").exists()

@@ -328,3 +328,48 @@ def test_an_unreadable_file_or_folder_fails_alone(demo_run, tmp_path: Path, unre
     readable = {"a", "b", "c"} - {unreadable.split("_")[0]}
     assert {name for name, pair in summary.items() if pair["status"] == "ok"} == readable
     assert (tmp_path / "out" / "a.png").is_file()
+
+
+def _in_mount_namespace(script: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``sh -c SCRIPT`` in a mount namespace of its own (its mounts vanish with it); a skip
+    where this machine allows none (not root, no ``unshare``)."""
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("mounting a full or read-only folder needs root and unshare")
+    probe = subprocess.run(["unshare", "-m", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"unshare -m is not allowed here: {probe.stderr.decode().strip()}")
+    return subprocess.run(
+        ["unshare", "-m", "sh", "-c", script], capture_output=True, text=True, cwd=cwd
+    )
+
+
+def test_a_full_output_disk_fails_the_pairs_it_stops_and_says_so(demo_run, tmp_path: Path):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    copy_demo_pair(demo_run, shoot, "b")
+    (tmp_path / "out").mkdir()
+    # 3 MB: the first result (1.6 MB) and the manifests fit, the second result does not.
+    starfx = f"{sys.executable} -m starfx run --quiet -j 1 shoot -o out --cache cache"
+    done = _in_mount_namespace(
+        f"mount -t tmpfs -o size=3m tmpfs out && {starfx}; echo rc=$?; cat out/run.json; ls -a out",
+        tmp_path,
+    )
+    assert "rc=1" in done.stdout and "Traceback" not in done.stderr, done.stderr
+    summary = json.loads(done.stdout.split("rc=1", 1)[1].rsplit("}", 1)[0] + "}")["pairs"]
+    assert summary["a"]["status"] == "ok"
+    assert summary["b"]["status"] == "failed"
+    assert summary["b"]["error"].endswith("b.png: cannot write (No space left on device)")
+    listed = done.stdout.rsplit("}", 1)[1].split()
+    assert not [name for name in listed if ".w-" in name], "no temporary left behind"
+    assert "b.png" not in listed, "nothing half written"
+    for line in done.stderr.splitlines():
+        assert "No space left on device" in line and "out/" in line, line
+
+
+def test_a_read_only_output_folder_is_a_config_error(tmp_path: Path):
+    (tmp_path / "out").mkdir()
+    for target in ("out", "out/new"):
+        done = _in_mount_namespace(
+            f"mount --bind -o ro out out && {sys.executable} -m starfx run -o {target}",
+            tmp_path,
+        )
+        _one_line_error(done, target, "Read-only file system")

@@ -16,7 +16,7 @@ from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.planning import plan_pair
 from starfx.engine.runner import ALL_CORES, RunOptions, run_shoot
-from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError
+from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError, OutputError
 from starfx.report import compare as comparison
 from starfx.report.sheet import write_contact_sheets
 
@@ -40,17 +40,19 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--json goes with --dry-run")
     options = RunOptions(args.jobs, not args.quiet, args.max_megapixels, scheduler)
     manifests = run_shoot(pairs, pipeline, cache, out_dir, options).manifests
-    write_contact_sheets(manifests, out_dir)
+    unwritten = write_contact_sheets(manifests, out_dir)
     for manifest in manifests:
         for warning in manifest["warnings"]:
             print(f"starfx: {manifest['pair']}: warning: {warning}", file=sys.stderr)
     failed = [m for m in manifests if m["status"] != "ok"]
     for manifest in failed:
         print(f"starfx: {manifest['pair']} failed: {manifest['error']}", file=sys.stderr)
+    for error in unwritten:
+        print(f"starfx: contact sheet not written: {error}", file=sys.stderr)
     if not args.quiet:
         done = len(manifests) - len(failed)
         print(f"starfx: {done} of {len(manifests)} pairs rendered into {out_dir}", file=sys.stderr)
-    return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
+    return EXIT_PAIR_FAILED if failed or unreadable or unwritten else EXIT_OK
 
 
 def compare(args: argparse.Namespace) -> int:
@@ -87,6 +89,9 @@ def compare(args: argparse.Namespace) -> int:
             if manifest["status"] != "ok":
                 failed += 1
                 print(f"starfx: {where} failed: {manifest['error']}", file=sys.stderr)
+        for error in run.unwritten:
+            failed += 1
+            print(f"starfx: contact sheet not written: {error}", file=sys.stderr)
     if not args.quiet:
         page = out_dir / "compare.html"
         print(
@@ -139,8 +144,9 @@ def _output_folder(folder: Path, dry_run: bool) -> Path:
         (folder / ".starfx-write-check").unlink()
     except FileExistsError:
         raise ConfigError(f"{folder}: -o names a file, not a folder") from None
-    except OSError as error:
-        raise ConfigError(f"{folder}: cannot write the outputs there ({error.strerror})") from None
+    except (OSError, OutputError) as error:
+        reason = getattr(error.__cause__ or error, "strerror", None) or error
+        raise ConfigError(f"{folder}: cannot write the outputs there ({reason})") from None
     return folder
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from starfx import diffraction
 from starfx.engine.imageio import write_image
-from starfx.errors import EXIT_OK, ConfigError
+from starfx.errors import EXIT_OK, ConfigError, OutputError
 
 TEXTURE_SUFFIXES = (".png", ".tif", ".tiff", ".exr")  # 16-bit or float: a texture's tones
 PREVIEW_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
@@ -54,5 +54,5 @@ def make(args: argparse.Namespace) -> int:
 def _write(path, pixels: np.ndarray) -> None:
     try:
         write_image(path, pixels)
-    except OSError as error:  # a format OpenImageIO cannot write, a folder that is not there
-        raise ConfigError(str(error).splitlines()[0]) from error
+    except OutputError as error:  # a format OpenImageIO cannot write, a folder not there
+        raise ConfigError(str(error)) from error

@@ -24,6 +24,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+from starfx.errors import OutputError
+
 UMASK = os.umask(0)
 os.umask(UMASK)
 HOST_ID_VARIABLE = "STARFX_HOST_ID"  # overrides writer_host (tests, unusual setups)
@@ -55,19 +57,34 @@ def temporary_prefix(name: str) -> str:
 
 def write_with(path: Path, write: Callable[[Path], object], suffix: str = ".tmp") -> None:
     """Call ``write`` on a temporary path beside ``path`` (ending in ``suffix``: some writers
-    choose the format by it), then rename it to ``path``; on any failure remove it."""
+    choose the format by it), then rename it to ``path``; on any failure remove it. A file
+    system's refusal (full, read-only, no permission) is an OutputError naming ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=temporary_prefix(path.name), suffix=suffix)
-    os.close(fd)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        prefix = temporary_prefix(path.name)
+        fd, name = tempfile.mkstemp(dir=path.parent, prefix=prefix, suffix=suffix)
+        os.close(fd)
+    except OSError as error:
+        raise OutputError(cannot_write(path, error)) from error
     temporary = Path(name)
     try:
         write(temporary)
         temporary.chmod(0o666 & ~UMASK)  # mkstemp makes owner-only files
         os.replace(temporary, path)
-    except BaseException:
+    except BaseException as error:
         temporary.unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            raise OutputError(cannot_write(path, error)) from error
         raise
+
+
+def cannot_write(path: Path, error: OSError) -> str:
+    """One line: which file could not be written, and the system's reason."""
+    if error.strerror:
+        return f"{path}: cannot write ({error.strerror})"
+    message = str(error).splitlines()[0] if str(error) else type(error).__name__
+    return message if message.startswith(str(path)) else f"{path}: cannot write ({message})"
 
 
 def write_text(path: Path, text: str) -> None:

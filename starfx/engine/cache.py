@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any
 
 from starfx.engine.artifacts import read_artifact, to_json, write_artifact
-from starfx.engine.atomic import remove_orphans, temporary_folder
+from starfx.engine.atomic import cannot_write, remove_orphans, temporary_folder
+from starfx.errors import OutputError
 
 ENTRY_FILE = "entry.json"
 _FORMAT_VERSION = 3
@@ -161,9 +162,10 @@ class Cache:
             for artifact in record["artifacts"].values():
                 if (directory / artifact["file"]).stat().st_size != artifact["bytes"]:
                     return None
-            os.utime(directory)  # last used, for gc
         except OSError:
             return None
+        with suppress(OSError):  # a read-only cache is still read
+            os.utime(directory)  # last used, for gc
         return Entry(key, directory, record)
 
     @contextmanager
@@ -179,7 +181,14 @@ class Cache:
                 fcntl.flock(handle, fcntl.LOCK_UN)
 
     def put(self, key: str, outputs: dict[str, Any], kinds: dict[str, str], meta: dict) -> Entry:
-        """Store ``outputs`` (artifact name -> value) atomically; return the entry."""
+        """Store ``outputs`` (artifact name -> value) atomically; return the entry. A cache
+        that cannot be written is an OutputError naming it."""
+        try:
+            return self._put(key, outputs, kinds, meta)
+        except OSError as error:
+            raise OutputError(cannot_write(self.root, error)) from error
+
+    def _put(self, key: str, outputs: dict[str, Any], kinds: dict[str, str], meta: dict) -> Entry:
         staging = temporary_folder(self.root / "staging", key[:16])
         try:
             artifacts = {}

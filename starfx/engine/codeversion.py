@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from starfx.engine.atomic import write_json
-from starfx.errors import ConfigError
+from starfx.errors import ConfigError, OutputError
 
 MEMO_VARIABLE = "STARFX_CODE_MEMO"
 _MEMO_FORMAT = 1
@@ -185,6 +185,6 @@ def _memoised(key: list, compute: Callable[[], Any]) -> Any:
     except (OSError, ValueError):
         pass
     value = compute()
-    with suppress(OSError):
+    with suppress(OSError, OutputError):  # a memo that cannot be kept is computed again
         write_json(path, value)
     return value

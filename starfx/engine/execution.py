@@ -26,7 +26,7 @@ from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.engine.planning import PairPlan, final_image_node, final_image_path, node_identity
 from starfx.engine.sources import PairSources
-from starfx.errors import InputError, StarfxError
+from starfx.errors import InputError, OutputError, StarfxError
 
 
 def openimageio_threads(cores: int) -> int:
@@ -123,7 +123,10 @@ def execute_pair(
         manifest.update(status="failed", error=f"{type(error).__name__}: {error}".splitlines()[0])
         manifest["traceback"] = traceback.format_exc()
     manifest["seconds"] = round(time.perf_counter() - started, 4)
-    _write_json(out_dir / f"{pair.name}.json", manifest)
+    try:
+        _write_json(out_dir / f"{pair.name}.json", manifest)
+    except OutputError as error:  # the run summary still says what happened
+        manifest.update(status="failed", error=str(error))
     return manifest
 
 

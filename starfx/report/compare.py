@@ -59,6 +59,7 @@ class VariantRun:
     variant: Variant
     plans: list[PairPlan]  # in the order of the pairs
     manifests: list[dict[str, Any]]
+    unwritten: list[str]  # contact sheets that could not be written, one error each
 
 
 def load_variants(pipelines: list[str], overrides: list[str]) -> list[Variant]:
@@ -89,8 +90,8 @@ def run_variants(
     for variant in variants:
         folder = out_dir / variant.name
         shoot = run_shoot(pairs, variant.pipeline, cache, folder, options)
-        write_contact_sheets(shoot.manifests, folder)
-        runs.append(VariantRun(variant, shoot.plans, shoot.manifests))
+        unwritten = write_contact_sheets(shoot.manifests, folder)
+        runs.append(VariantRun(variant, shoot.plans, shoot.manifests, unwritten))
     return runs
 
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from starfx.engine.codeversion import module_code_hash
 from starfx.engine.imageio import read_metadata, write_image
-from starfx.errors import InputError
+from starfx.errors import InputError, OutputError
 from starfx.report.previews import Preview, run_previews
 
 TILE_HEIGHT = 300
@@ -38,12 +38,14 @@ def sheet_path(out_dir: Path, pair_name: str) -> Path:
     return out_dir / f"{pair_name}.sheet.png"
 
 
-def write_contact_sheets(manifests: list[dict[str, Any]], out_dir: Path) -> None:
-    """A sheet for every pair whose nodes left previews, failed pairs included (what ran).
+def write_contact_sheets(manifests: list[dict[str, Any]], out_dir: Path) -> list[str]:
+    """A sheet for every pair whose nodes left previews, failed pairs included (what ran); the
+    errors of the sheets that could not be written (a full disk), one line each.
 
     A sheet already made of the same previews by the same code is left alone, so a cached
     rerun costs reading one PNG header per pair.
     """
+    errors = []
     for manifest in manifests:
         path = sheet_path(out_dir, manifest["pair"])
         signature = _signature(manifest, run_previews(manifest))
@@ -54,7 +56,11 @@ def write_contact_sheets(manifests: list[dict[str, Any]], out_dir: Path) -> None
             pass  # no sheet yet, or an unreadable one: make it
         sheet = contact_sheet(manifest)
         if sheet is not None:
-            write_image(path, sheet[0], {_SIGNATURE_ATTRIBUTE: signature})
+            try:
+                write_image(path, sheet[0], {_SIGNATURE_ATTRIBUTE: signature})
+            except OutputError as error:
+                errors.append(str(error))
+    return errors
 
 
 def contact_sheet(manifest: dict[str, Any]) -> tuple[np.ndarray, list[Tile]] | None:
