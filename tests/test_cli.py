@@ -353,9 +353,10 @@ def test_list_names_each_implementations_params_with_their_defaults(capsys):
     described = capsys.readouterr().out
     assert described.startswith("disparity/sgbm: ")
     assert "  inputs: base, match, calibration\n" in described
-    assert "    block_size: 5\n" in described
+    assert "    block_size: 5  # between 1 and 255\n" in described
     assert "    colour: auto  # one of auto, rgb, luma\n" in described
-    assert "    stretch_percentiles: [0.5, 99.5]\n" in described
+    assert "    stretch_percentiles: [0.5, 99.5]  # between 0 and 100\n" in described
+    assert "    speckle_window: 100  # at least 0\n" in described
     assert main(["list", "render"]) == 0
     described = capsys.readouterr().out
     assert "render/eq12: " in described and "render/linear: " in described

@@ -373,3 +373,32 @@ def test_a_read_only_output_folder_is_a_config_error(tmp_path: Path):
             tmp_path,
         )
         _one_line_error(done, target, "Read-only file system")
+
+
+@pytest.mark.parametrize(
+    "setting, words",
+    [
+        ("render.size_fraction=-0.5", ["render.size_fraction", "between 0 and 1", "-0.5"]),
+        ("disparity.num_disparities=1", ["num_disparities"]),  # no such param: named
+        ("disparity.block_size=99999999999999999999", ["disparity.block_size", "too large"]),
+        ("features.n_features=-3", ["features.n_features", "at least 1"]),
+        ("luminance.hue_classes=[[red, 0, 400]]", ["luminance.hue_classes", "360"]),
+        ("render.texture={impl: aperture, params: {blades: 0}}", ["blades", "between 2 and 64"]),
+    ],
+)
+def test_a_param_out_of_its_range_is_refused_before_any_work(tmp_path: Path, setting, words):
+    done = _starfx("run", "--set", setting, "-o", "out", cwd=tmp_path)
+    _one_line_error(done, *words)
+    assert not (tmp_path / "out").exists(), "nothing was made"
+
+
+def test_a_pipeline_with_no_result_is_refused_before_any_work(tmp_path: Path):
+    (tmp_path / "depth.yaml").write_text(
+        "nodes:\n"
+        "  features: {impl: orb, inputs: [base, match]}\n"
+        "  calibration: {impl: hartley, inputs: [base, match, features]}\n"
+    )
+    for command in (["run"], ["compare", "-p", "default"]):
+        done = _starfx(*command, "-p", "depth.yaml", "-o", "out", cwd=tmp_path)
+        _one_line_error(done, "depth.yaml", "no node produces an 'image'")
+        assert not (tmp_path / "out").exists(), "no work was done"

@@ -42,6 +42,8 @@ def describe(implementation: registry.Implementation) -> None:
         if param in implementation.choices:
             choices = implementation.choices[param]
             notes.append(f"one of {', '.join(map(choice_name, choices))}")
+        if registry.numbers_in(default) and param not in implementation.files:
+            notes.append(registry.bounds_phrase(registry.param_bounds(implementation, param)))
         if param in implementation.files:
             notes.append(f"a file, or a shipped {implementation.files[param][:-1]}")
         print(f"    {param}: {value}" + (f"  # {'; '.join(notes)}" if notes else ""))

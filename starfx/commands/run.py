@@ -14,7 +14,7 @@ from starfx.engine.codeversion import module_code_hash
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.planning import plan_pair
+from starfx.engine.planning import final_image_node, plan_pair
 from starfx.engine.runner import ALL_CORES, RunOptions, run_shoot
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError, OutputError
 from starfx.report import compare as comparison
@@ -24,6 +24,7 @@ from starfx.report.sheet import write_contact_sheets
 def run(args: argparse.Namespace) -> int:
     args.jobs = _jobs(args.jobs)
     pipeline = load_pipeline(args.pipeline, args.overrides)
+    final_image_node(pipeline)  # a pipeline with no result to write: refused before any work
     scheduler = _scheduler(args)
     out_dir = _output_folder(args.out.resolve(), args.dry_run)
     pairs, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)

@@ -254,8 +254,10 @@ def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Pat
             allowed = implementation.choices.get(param)
             if allowed is not None and float in allowed and _is_number(value):
                 params[param] = float(value)  # a word param that also takes any number
+                _check_bounds(params[param], implementation, param, f"{name}.{param}", where)
                 continue
             params[param] = _checked(value, default, f"{name}.{param}", where)
+            _check_bounds(params[param], implementation, param, f"{name}.{param}", where)
             if allowed is not None and params[param] not in allowed:
                 shown = ", ".join(choice_name(choice) for choice in allowed)
                 raise ConfigError(
@@ -327,6 +329,19 @@ def _inputs(
 def _is_number(value: Any) -> bool:
     """An int or a finite float: NaN and infinity are no value a param can take."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_bounds(
+    value: Any, implementation: registry.Implementation, param: str, name: str, where: str
+) -> None:
+    """A ConfigError when a number in ``value`` lies outside the param's bounds."""
+    low, high = registry.param_bounds(implementation, param)
+    for number in registry.numbers_in(value):
+        if isinstance(number, int) and abs(number) > registry.C_INT_MAX:
+            raise ConfigError(f"{where}: param {name}: {number} is too large for an integer")
+        if (low is not None and number < low) or (high is not None and number > high):
+            allowed = registry.bounds_phrase((low, high))
+            raise ConfigError(f"{where}: param {name} must be {allowed}, got {number!r}")
 
 
 def choice_name(choice: Any) -> str:

@@ -35,6 +35,7 @@ class Implementation:
     defaults: Mapping[str, Any]
     files: Mapping[str, str]  # param naming a file -> shipped kind ("textures")
     choices: Mapping[str, tuple]  # param -> the values it may take
+    bounds: Mapping[str, Bounds]  # param -> (lowest, highest) of each number in it
     captions: Mapping[str, str]  # preview artifact -> what it shows
     highlight_records: bool  # its "records" hold one row per highlight, for the manifest
     generates: str | None  # the file kind ("textures") its "image" may stand in for
@@ -54,6 +55,39 @@ class Implementation:
         return dict(library_versions(self.function.__module__))
 
 
+Bounds = tuple[float | None, float | None]  # inclusive; None: no limit on that side
+DEFAULT_BOUNDS: Bounds = (0.0, None)  # sizes, counts, thresholds, weights: none is negative
+C_INT_MAX = 2**31 - 1  # an integer param reaches OpenCV and NumPy as a C int
+
+
+def param_bounds(implementation: Implementation, param: str) -> Bounds:
+    """The range each number of ``param`` must lie in (``DEFAULT_BOUNDS`` unless declared)."""
+    return implementation.bounds.get(param, DEFAULT_BOUNDS)
+
+
+def numbers_in(value: Any) -> list[int | float]:
+    """Every number in a param's value, in its lists and mappings too (not its words)."""
+    if isinstance(value, bool):
+        return []
+    if isinstance(value, (int, float)):
+        return [value]
+    if isinstance(value, list | tuple):
+        return [number for item in value for number in numbers_in(item)]
+    if isinstance(value, dict):
+        return [number for item in value.values() for number in numbers_in(item)]
+    return []
+
+
+def bounds_phrase(bounds: Bounds) -> str:
+    """``between 0 and 1``, ``at least 8``, ``at most 3`` or ``any number``."""
+    low, high = bounds
+    if low is not None and high is not None:
+        return f"between {low:g} and {high:g}"
+    if low is not None:
+        return f"at least {low:g}"
+    return f"at most {high:g}" if high is not None else "any number"
+
+
 _REGISTRY: dict[tuple[str, str], Implementation] = {}
 
 
@@ -64,6 +98,7 @@ def implementation(
     outputs: Mapping[str, str],
     files: Mapping[str, str] | None = None,
     choices: Mapping[str, tuple] | None = None,
+    bounds: Mapping[str, Bounds] | None = None,
     captions: Mapping[str, str] | None = None,
     highlight_records: bool = False,
     generates: str | None = None,
@@ -74,9 +109,11 @@ def implementation(
     is an inline node of the stage that ``generates`` that kind (``generator_stage``): the
     engine resolves it, keys the cache on the file's content (or the generator's key) and hands
     the function the pixels in its place. A param listed in ``choices`` may take only the
-    values given there. ``captions`` say what each preview shows (contact sheets, compare
-    pages). With ``highlight_records``, the rows of its ``records`` output, one per highlight,
-    join the manifest's ``highlights`` (merged in graph order).
+    values given there. Every number in a param (in its lists and mappings too) lies in
+    ``bounds[param]``, (0, no limit) unless given, and an integer fits a C int. ``captions``
+    say what each preview shows (contact sheets, compare pages). With ``highlight_records``,
+    the rows of its ``records`` output, one per highlight, join the manifest's ``highlights``
+    (merged in graph order).
     """
 
     def register(function: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
@@ -91,6 +128,9 @@ def implementation(
                 defaults[parameter.name] = parameter.default
             else:
                 inputs.append(parameter.name)
+        unbounded = set(bounds or {}) - set(defaults)
+        if unbounded:
+            raise TypeError(f"{function.__qualname__}: bounds for no param: {sorted(unbounded)}")
         unknown_kinds = set(outputs.values()) - set(ARTIFACT_KINDS)
         if unknown_kinds:
             raise TypeError(
@@ -105,6 +145,7 @@ def implementation(
             defaults,
             dict(files or {}),
             dict(choices or {}),
+            dict(bounds or {}),
             dict(captions or {}),
             highlight_records,
             generates,

@@ -25,7 +25,7 @@ from starfx.engine.cache import Cache
 from starfx.engine.execution import execute_pair
 from starfx.engine.pairs import RUN_SUMMARY, Pair
 from starfx.engine.pipeline import Pipeline
-from starfx.engine.planning import PairPlan, plan_pair
+from starfx.engine.planning import PairPlan, final_image_node, plan_pair
 from starfx.errors import ConfigError
 
 ALL_CORES = os.cpu_count() or 1  # the default -j
@@ -188,7 +188,9 @@ def run_shoot(
     options: RunOptions = RunOptions(),
 ) -> ShootRun:
     """Run ``pipeline`` over ``pairs`` into ``out_dir``: plan every pair, compute what the cache
-    lacks, write each result and manifest and the run summary ``run.json``."""
+    lacks, write each result and manifest and the run summary ``run.json``. A pipeline with
+    no result to write is a ConfigError before any work."""
+    final_image_node(pipeline)
     started = time.perf_counter()
     plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
     plan_seconds = time.perf_counter() - started

@@ -36,7 +36,7 @@ from starfx.engine.cache import Cache
 from starfx.engine.imageio import write_image
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
-from starfx.engine.planning import PairPlan
+from starfx.engine.planning import PairPlan, final_image_node
 from starfx.engine.runner import RunOptions, run_shoot
 from starfx.report.html import compare_page
 from starfx.report.previews import node_previews
@@ -73,6 +73,7 @@ def load_variants(pipelines: list[str], overrides: list[str]) -> list[Variant]:
         while name in taken:
             name, number = f"{stem}-{number}", number + 1
         taken.add(name)
+        final_image_node(pipeline)
         variants.append(Variant(name, pipeline))
     return variants
 

@@ -148,6 +148,13 @@ CALIBRATION_OUTPUTS = {
 }
 
 DEPTH_FAILURE_CHOICES = {"on_depth_failure": ("fallback", "error")}
+CALIBRATION_BOUNDS = {
+    "ratio": (0.0, 1.0),
+    "cross_x_fraction": (0.0, 1.0),
+    "cross_y_fraction": (0.0, 1.0),
+    "ransac_confidence": (0.0, 1.0),
+    "min_inliers": (8, None),  # the fewest matches a fundamental matrix is fitted to
+}
 
 
 def with_depth_fallback(
@@ -242,6 +249,7 @@ def self_calibrate(
     "hartley",
     outputs=CALIBRATION_OUTPUTS,
     choices=DEPTH_FAILURE_CHOICES,
+    bounds={**CALIBRATION_BOUNDS, "max_canvas_growth": (1.0, None)},
     captions=CALIBRATION_CAPTIONS,
 )
 def hartley(
@@ -290,6 +298,7 @@ def hartley(
     "align-rows",
     outputs=CALIBRATION_OUTPUTS,
     choices={**DEPTH_FAILURE_CHOICES, "row_model": ("perspective", "similarity")},
+    bounds=CALIBRATION_BOUNDS,
     captions=CALIBRATION_CAPTIONS,
 )
 def align_rows(

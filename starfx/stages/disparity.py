@@ -417,6 +417,13 @@ def preview_size(disparity: np.ndarray) -> np.ndarray:
 
 
 COLOUR_CHOICES = {"colour": ("auto", "rgb", "luma")}
+DISPARITY_BOUNDS = {
+    "block_size": (1, 255),
+    "uniqueness": (0, 100),
+    "stretch_percentiles": (0.0, 100.0),
+    "working_scale": (0.01, 1.0),
+    "working_max_side_px": (64, None),
+}
 
 
 def _register(kind: str, default_block_size: int) -> None:
@@ -425,6 +432,7 @@ def _register(kind: str, default_block_size: int) -> None:
         kind,
         outputs=DISPARITY_OUTPUTS,
         choices=COLOUR_CHOICES,
+        bounds=DISPARITY_BOUNDS,
         captions=DISPARITY_CAPTIONS,
     )
     def node(

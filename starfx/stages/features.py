@@ -111,6 +111,13 @@ def keypoint_preview(image: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
         "preview": "preview",
     },
     captions={"preview": "ORB keypoints on the base image"},
+    bounds={
+        "n_features": (1, None),
+        "scale_factor": (1.01, 4.0),  # ORB's pyramid: each level this much smaller
+        "n_levels": (1, 32),
+        "stretch_percentiles": (0.0, 100.0),
+        "max_side_px": (64, None),
+    },
 )
 def orb(
     base: np.ndarray,

@@ -274,6 +274,7 @@ def filter_at_map_size(
 FILTERING_OUTPUTS = {"disparity": "map", "preview": "preview"}
 FILTERING_CAPTIONS = {"preview": "disparity after filtering (Fig. 3)"}
 FILL_CHOICES = {"fill": ("occlusion", "smooth", "none")}
+FILTERING_BOUNDS = {"stretch_percentiles": (0.0, 100.0)}
 
 
 @implementation(
@@ -281,6 +282,7 @@ FILL_CHOICES = {"fill": ("occlusion", "smooth", "none")}
     "joint-bilateral",
     outputs=FILTERING_OUTPUTS,
     choices=FILL_CHOICES,
+    bounds=FILTERING_BOUNDS,
     captions=FILTERING_CAPTIONS,
 )
 def joint_bilateral_node(
@@ -325,7 +327,12 @@ def joint_bilateral_node(
 
 
 @implementation(
-    "filtering", "wls", outputs=FILTERING_OUTPUTS, choices=FILL_CHOICES, captions=FILTERING_CAPTIONS
+    "filtering",
+    "wls",
+    outputs=FILTERING_OUTPUTS,
+    choices=FILL_CHOICES,
+    bounds=FILTERING_BOUNDS,
+    captions=FILTERING_CAPTIONS,
 )
 def wls_node(
     base: np.ndarray,

@@ -170,6 +170,7 @@ def highlight_outputs(
     "highlights",
     "paper",
     outputs=HIGHLIGHT_OUTPUTS,
+    bounds={"max_aspect": (1.0, None), "max_radius_fraction": (0.0, 1.0)},
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
 )
@@ -360,6 +361,12 @@ def classify_light_regions(
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
     choices={"clip_level": ("auto", float)},
+    bounds={
+        "min_glow": (0.0, 1.0),
+        "max_elongation": (1.0, None),
+        "max_rectangularity": (0.0, 1.0),
+        "max_radius_fraction": (0.0, 1.0),
+    },
 )
 def lights(
     base: np.ndarray,

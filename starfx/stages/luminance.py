@@ -203,8 +203,21 @@ def faint_star_warnings(values: list[float], c_intensity: float) -> list[str]:
     ]
 
 
+HUE_BOUNDS = {"hue_classes": (0.0, 360.0)}  # degrees of hue
+HALO_BOUNDS = {
+    **HUE_BOUNDS,
+    "ring_percentile": (0.0, 100.0),
+    "halo_level": (0.0, 1.0),
+    "halo_max_radius_fraction": (0.0, 1.0),
+}
+
+
 @implementation(
-    "luminance", "paper", outputs={"records": "table", "warnings": "table"}, highlight_records=True
+    "luminance",
+    "paper",
+    outputs={"records": "table", "warnings": "table"},
+    bounds=HALO_BOUNDS,
+    highlight_records=True,
 )
 def paper(
     base: np.ndarray,
@@ -257,7 +270,17 @@ def uniform(highlights: Mapping, *, value: float = 4.0) -> dict:
     return {"records": [{"luminance": value} for _ in highlights["records"]]}
 
 
-@implementation("luminance", "random", outputs={"records": "table"}, highlight_records=True)
+@implementation(
+    "luminance",
+    "random",
+    outputs={"records": "table"},
+    bounds={
+        **HUE_BOUNDS,
+        "min_disparity_percent": (0.0, 100.0),
+        "max_disparity_percent": (0.0, 100.0),
+    },
+    highlight_records=True,
+)
 def random_size(
     highlights: Mapping,
     color: Mapping,

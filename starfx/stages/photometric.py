@@ -33,6 +33,7 @@ import numpy as np
 from starfx.engine.registry import implementation
 from starfx.stages._pixels import to_preview
 from starfx.stages.luminance import (
+    HALO_BOUNDS,
     PAPER_COLOR_WEIGHTS,
     MonocularGuess,
     RingSampling,
@@ -140,6 +141,7 @@ def normalised(values: list[float], strongest: float, compression: float) -> tup
     "photometric",
     outputs={"records": "table", "warnings": "table", "preview": "preview"},
     choices={"normalise": NORMALISATIONS},
+    bounds={**HALO_BOUNDS, "min_evidence": (0.0, 1.0)},
     captions={"preview": "green ring: a star, sized by V_S; red cross: no source, and why"},
     highlight_records=True,
 )

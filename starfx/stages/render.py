@@ -23,6 +23,7 @@ from starfx.errors import ConfigError
 from starfx.stages._pixels import full_scale, to_preview, to_unit
 
 CAPTIONS = {"preview": "the result"}
+SIZE_BOUNDS = {"size_fraction": (0.0, 1.0)}  # of the image's shorter side
 
 
 def texture_alpha(texture: np.ndarray, size_px: int) -> np.ndarray:
@@ -192,6 +193,7 @@ def texture_size(image_shape: tuple[int, ...], size_fraction: float) -> int:
     "eq12",
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
+    bounds=SIZE_BOUNDS,
     captions=CAPTIONS,
 )
 def eq12(
@@ -267,6 +269,7 @@ def star_scale(luminance: float, reference_luminance: float, exponent: float) ->
     "linear",
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
+    bounds={**SIZE_BOUNDS, "texture_gamma": (0.01, None)},
     captions=CAPTIONS,
 )
 def linear(

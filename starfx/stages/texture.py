@@ -11,8 +11,16 @@ from __future__ import annotations
 from starfx import diffraction
 from starfx.engine.registry import implementation
 
+TEXTURE_BOUNDS = {"rotation_deg": (None, None), "size": (3, 8192), "gamma": (0.01, None)}
 
-@implementation("texture", "aperture", outputs={"image": "image"}, generates="textures")
+
+@implementation(
+    "texture",
+    "aperture",
+    outputs={"image": "image"},
+    bounds={**TEXTURE_BOUNDS, "blades": (2, 64), "roundness": (0.0, 1.0)},
+    generates="textures",
+)
 def aperture(
     *,
     blades: int = 6,
@@ -28,7 +36,13 @@ def aperture(
     }
 
 
-@implementation("texture", "star-filter", outputs={"image": "image"}, generates="textures")
+@implementation(
+    "texture",
+    "star-filter",
+    outputs={"image": "image"},
+    bounds={**TEXTURE_BOUNDS, "points": (1, 64)},
+    generates="textures",
+)
 def star_filter(
     *,
     points: int = 4,
