@@ -87,7 +87,7 @@ def test_a_batch_with_bad_pairs_renders_every_good_one(batch):
     assert len(summary["pairs"]) == 20
     statuses = {name: pair["status"] for name, pair in summary["pairs"].items()}
     assert {name for name, status in statuses.items() if status == "failed"} == set(BAD)
-    assert "lonely_L.png: pairs with no other image" in run.stderr
+    assert "lonely_L.png: pair 'lonely' has no match image" in run.stderr
 
 
 @pytest.mark.parametrize("name", sorted(BAD))

@@ -402,3 +402,37 @@ def test_a_pipeline_with_no_result_is_refused_before_any_work(tmp_path: Path):
         done = _starfx(*command, "-p", "depth.yaml", "-o", "out", cwd=tmp_path)
         _one_line_error(done, "depth.yaml", "no node produces an 'image'")
         assert not (tmp_path / "out").exists(), "no work was done"
+
+
+def test_a_half_float_exr_with_nan_and_an_rgba_png_run_and_say_what_changed(
+    demo_run, tmp_path: Path
+):
+    from starfx.engine.imageio import read_metadata
+
+    shoot = tmp_path / "shoot"
+    shoot.mkdir()
+    sides = {side: read_image(demo_run.manifest()[side]).pixels for side in ("base", "match")}
+    for side, suffix in (("base", "L"), ("match", "R")):
+        linear = (sides[side].astype(np.float32) / 255.0) ** 2.2
+        if side == "base":
+            linear[10:13, 20:22] = np.nan
+            linear[40, 40] = np.inf
+        write_image(shoot / f"hdr_{suffix}.exr", linear, pixel_type="half")
+        alpha = np.full((*sides[side].shape[:2], 1), 255, np.uint8)
+        write_image(shoot / f"rgba_{suffix}.png", np.concatenate([sides[side], alpha], axis=2))
+    for attempt in ("cold", "cached"):
+        done = _starfx("run", "--quiet", "shoot", "-o", "out", "--cache", "cache", cwd=tmp_path)
+        assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+        hdr = json.loads((tmp_path / "out" / "hdr.json").read_text())
+        rgba = json.loads((tmp_path / "out" / "rgba.json").read_text())
+        if attempt == "cached":
+            assert all(record["cached"] for record in hdr["nodes"].values())
+        assert [w for w in hdr["warnings"] if "NaN" in w] == [
+            "hdr_L.exr: 7 pixels were NaN or infinite; NaN made black, infinity the image's"
+            " brightest finite value"
+        ], attempt
+        assert "rgba_L.png: its alpha channel is dropped; the result has none" in rgba["warnings"]
+        assert "rgba_R.png: its alpha channel is dropped; the result has none" in rgba["warnings"]
+    assert read_metadata(tmp_path / "out" / "hdr.exr")[2] == "half", "the input's own format"
+    result = read_image(tmp_path / "out" / "hdr.exr").pixels
+    assert np.isfinite(result).all() and result.max() > 0.5

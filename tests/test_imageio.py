@@ -63,7 +63,8 @@ def test_metadata_alone_is_what_read_image_gives(tmp_path: Path, suffix):
     exif = {"Orientation": 6, "DateTime": "2024:01:02 03:04:05", "Make": "starfx"}
     write_image(path, _random((40, 60, 3), np.uint8), exif)
     image = read_image(path)
-    assert read_metadata(path) == (image.attributes, image.attribute_types)
+    assert read_metadata(path) == (image.attributes, image.attribute_types, image.pixel_type)
+    assert image.pixel_type == "uint8"
     assert read_metadata(path)[0]["Orientation"] == 6
     with pytest.raises(InputError, match="--max-megapixels"):
         read_metadata(path, max_megapixels=0.001)
@@ -100,3 +101,13 @@ def test_a_truncated_png_is_named_damaged_with_its_cause_said_once(tmp_path: Pat
     message = str(raised.value)
     assert message.startswith(f"{path}: image data is damaged (") and "\n" not in message
     assert message.count("end of file") == 1, message
+
+
+def test_half_float_pixels_are_written_back_as_half(tmp_path: Path):
+    pixels = _random((20, 30, 3), np.float32)
+    write_image(tmp_path / "half.exr", pixels, pixel_type="half")
+    image = read_image(tmp_path / "half.exr")
+    assert image.pixel_type == "half" and image.pixels.dtype == np.float32
+    assert np.allclose(image.pixels, pixels, rtol=1e-3, atol=1e-3)  # half: 11 bits
+    write_image(tmp_path / "float.exr", image.pixels)
+    assert read_image(tmp_path / "float.exr").pixel_type == "float"

@@ -20,7 +20,7 @@ def test_suffix_conventions_any_case(tmp_path: Path):
         ("b", "b_left.JPG", "b_right.JPG"),
         ("c", "c_Base.tif", "c_MATCH.tif"),
     ]
-    assert found.unpaired == []
+    assert found.unpaired == {}
 
 
 def test_subfolder_with_two_images_is_a_pair_sorted_by_name(tmp_path: Path):
@@ -65,3 +65,19 @@ def test_clashing_pair_names_are_refused(tmp_path: Path):
     _touch(tmp_path, "one/a_L.png", "one/a_R.png", "two/a_L.png", "two/a_R.png")
     with pytest.raises(ConfigError, match="share the name 'a'"):
         discover_pairs([tmp_path / "one", tmp_path / "two"])
+
+
+def test_each_skipped_image_says_why_it_pairs_with_nothing(tmp_path: Path):
+    for name in ("a_L.png", "a_L.jpg", "a_R.png", "b_L.png", "photo.png"):
+        (tmp_path / name).write_bytes(b"x")
+    for name in ("x_L.png", "x_R.png"):
+        (tmp_path / name).write_bytes(b"x")
+    reasons = {path.name: why for path, why in discover_pairs([tmp_path]).unpaired.items()}
+    two_bases = "2 images claim to be the base of pair 'a' (a_L.jpg, a_L.png); keep one"
+    assert reasons == {
+        "a_L.jpg": two_bases,
+        "a_L.png": two_bases,
+        "a_R.png": two_bases,
+        "b_L.png": "pair 'b' has no match image",
+        "photo.png": "its name has no side (NAME_L / NAME_R)",
+    }

@@ -177,8 +177,8 @@ def _input_pairs(
     if not inputs:
         return [_write_demo_pair(out_dir / "demo-pair")], 0
     discovery = discover_pairs(inputs)
-    for image in discovery.unpaired:
-        print(f"starfx: skipped {image}: pairs with no other image", file=sys.stderr)
+    for image, reason in discovery.unpaired.items():
+        print(f"starfx: skipped {image}: {reason}", file=sys.stderr)
     for problem in discovery.unreadable:
         print(f"starfx: skipped {problem}", file=sys.stderr)
     return discovery.pairs, len(discovery.unreadable)

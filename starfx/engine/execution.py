@@ -82,7 +82,7 @@ def execute_pair(
     try:
         if plan.error is not None:
             raise InputError(plan.error)
-        sources = PairSources(pair, max_megapixels, cache, plan.keys["base"], plan.stamps)
+        sources = PairSources(pair, max_megapixels, cache, plan.keys, plan.stamps)
         sources.prefetch(
             {
                 source
@@ -96,12 +96,16 @@ def execute_pair(
             try:
                 entries, computed = _run_nodes(plan, pipeline, cache, sources, manifest["nodes"])
                 manifest["highlights"] = _highlight_records(pipeline, entries)
-                manifest["warnings"] = repairs + [
-                    f"{name}: {warning}"
-                    for name, entry in entries.items()
-                    if "warnings" in entry.record["artifacts"]
-                    for warning in entry.load("warnings")
-                ]
+                manifest["warnings"] = (
+                    sources.warnings()
+                    + repairs
+                    + [
+                        f"{name}: {warning}"
+                        for name, entry in entries.items()
+                        if "warnings" in entry.record["artifacts"]
+                        for warning in entry.load("warnings")
+                    ]
+                )
                 final = final_image_node(pipeline)
                 manifest["output"] = _write_output(
                     out_dir,
@@ -166,7 +170,7 @@ def _write_output(
         base = sources.base
         image = entry.load("image") if image is None else image
         stored = from_upright(image, base.orientation)
-        write_image(path, stored, base.attributes, base.attribute_types)
+        write_image(path, stored, base.attributes, base.attribute_types, base.pixel_type)
     return {"path": str(path), "key": entry.key, "sha256": file_key(path)}
 
 

@@ -24,6 +24,7 @@ _NATIVE_DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float": np.float32}
 _PNG_FILTER_SUB = 0x10  # libpng's PNG_FILTER_SUB
 # Formats written with zip compression unless the attributes ask for another (or a level).
 _ZIP_DEFAULT = (".tif", ".tiff", ".exr")
+_OTHER_FLOATS = ("half", "double")  # decoded as float32, written back as they were
 _TYPEDESCS = {
     np.dtype(np.uint8): "uint8",
     np.dtype(np.uint16): "uint16",
@@ -38,6 +39,7 @@ class ImageFile:
     pixels: np.ndarray  # (H, W, C) uint8, uint16 or float32
     attributes: dict[str, object] = field(default_factory=dict)  # metadata name -> value
     attribute_types: dict[str, str] = field(default_factory=dict)  # name -> OIIO type
+    pixel_type: str = ""  # as the file stores them (OpenImageIO's name: "uint8", "half", ...)
 
     @property
     def orientation(self) -> int:
@@ -117,16 +119,16 @@ def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
     pixels = np.asarray(pixels, dtype=dtype)
     if pixels.ndim == 2:
         pixels = pixels[:, :, np.newaxis]
-    return ImageFile(pixels, attributes, attribute_types)
+    return ImageFile(pixels, attributes, attribute_types, str(spec.format))
 
 
 def read_metadata(
     path: Path, max_megapixels: float | None = None
-) -> tuple[dict[str, object], dict[str, str]]:
-    """The attributes and attribute types ``read_image`` gives, from the header alone, with the
-    same checks."""
+) -> tuple[dict[str, object], dict[str, str], str]:
+    """The attributes, attribute types and pixel type ``read_image`` gives, from the header
+    alone, with the same checks."""
     with _opened(path, max_megapixels) as (_, spec):
-        return _metadata(spec)
+        return (*_metadata(spec), str(spec.format))
 
 
 def write_image(
@@ -134,8 +136,10 @@ def write_image(
     pixels: np.ndarray,
     attributes: dict[str, object] | None = None,
     attribute_types: dict[str, str] | None = None,
+    pixel_type: str | None = None,
 ) -> None:
-    """Write (H, W), (H, W, C) pixels atomically (``atomic.write_with``)."""
+    """Write (H, W), (H, W, C) pixels atomically (``atomic.write_with``). Float pixels are
+    stored as ``pixel_type`` when it is another float type ("half": an input's own)."""
     path = Path(path)
     if pixels.ndim == 2:
         pixels = pixels[:, :, np.newaxis]
@@ -143,7 +147,10 @@ def write_image(
     height, width, channels = pixels.shape
     if pixels.dtype not in _TYPEDESCS:
         raise TypeError(f"{path}: cannot write {pixels.dtype} pixels")
-    spec = oiio.ImageSpec(width, height, channels, _TYPEDESCS[pixels.dtype])
+    stored = _TYPEDESCS[pixels.dtype]
+    if pixels.dtype == np.float32 and pixel_type in _OTHER_FLOATS:
+        stored = pixel_type
+    spec = oiio.ImageSpec(width, height, channels, stored)
     types = attribute_types or {}
     for name, value in (attributes or {}).items():
         if name.startswith("oiio:"):

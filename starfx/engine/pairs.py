@@ -30,7 +30,7 @@ class Pair:
 @dataclass(frozen=True)
 class Discovery:
     pairs: list[Pair]
-    unpaired: list[Path]  # images that pair with nothing, reported and skipped
+    unpaired: dict[Path, str]  # image -> why it pairs with nothing (it is said and skipped)
     unreadable: list[str]  # "FOLDER: cannot read (why)" for folders that cannot be listed
 
 
@@ -89,7 +89,7 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
         shown = ", ".join(str(p) for p in inputs)
         raise ConfigError(f"{shown}: no stereo pairs found (expected NAME_L/NAME_R images)")
     pairs.sort(key=lambda pair: pair.name)
-    return Discovery(pairs, sorted(set(unpaired)), unreadable)
+    return Discovery(pairs, dict(sorted(unpaired.items())), unreadable)
 
 
 def _listing(folder: Path, unreadable: list[str]) -> list[Path]:
@@ -110,20 +110,33 @@ def _input_folder(path: Path, unreadable: list[str]) -> bool:
         return False
 
 
-def _by_suffix(images: list[Path]) -> tuple[list[Pair], list[Path]]:
+def _by_suffix(images: list[Path]) -> tuple[list[Pair], dict[Path, str]]:
+    """Pairs by their names' side suffixes; the images left over, each with the reason."""
     sides: dict[tuple[Path, str], dict[bool, list[Path]]] = {}
-    unpaired: list[Path] = []
+    unpaired: dict[Path, str] = {}
     for image in images:
         match = _SIDE.match(image.stem)
         if match is None:
-            unpaired.append(image)
+            unpaired[image] = "its name has no side (NAME_L / NAME_R)"
             continue
         group = sides.setdefault((image.parent, match["name"]), {True: [], False: []})
         group[match["side"].lower() in _BASE_SIDES].append(image)
     pairs = []
     for (_, name), group in sides.items():
-        if len(group[True]) == 1 and len(group[False]) == 1:
-            pairs.append(Pair(name, group[True][0], group[False][0]))
-        else:
-            unpaired.extend(group[True] + group[False])
+        bases, matches = group[True], group[False]
+        if len(bases) == 1 and len(matches) == 1:
+            pairs.append(Pair(name, bases[0], matches[0]))
+            continue
+        reason = _unpaired_reason(name, bases, matches)
+        unpaired.update((image, reason) for image in bases + matches)
     return pairs, unpaired
+
+
+def _unpaired_reason(name: str, bases: list[Path], matches: list[Path]) -> str:
+    for side, images in (("base", bases), ("match", matches)):
+        if len(images) > 1:
+            shown = ", ".join(image.name for image in images)
+            return (
+                f"{len(images)} images claim to be the {side} of pair {name!r} ({shown}); keep one"
+            )
+    return f"pair {name!r} has no {'match' if bases else 'base'} image"

@@ -1,8 +1,12 @@
-"""A pair's two images as the nodes get them: decoded once, upright, 3-channel RGB."""
+"""A pair's two images as the nodes get them: decoded once, upright, 3-channel RGB, finite;
+and what the decoding changed (an alpha channel dropped, NaN pixels replaced), said in the
+manifest's warnings."""
 
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import suppress
+from pathlib import Path
 from typing import Any
 
 import cv2
@@ -40,15 +44,38 @@ class PairSources:
         pair: Pair,
         max_megapixels: float | None,
         cache: Cache,
-        base_key: str,
+        file_keys: dict[str, str],
         stamps: dict[str, tuple[int, ...]] | None = None,
     ) -> None:
         self.pair = pair
+        self.file_keys = {side: file_keys[side] for side in ("base", "match")}
         self.stamps = stamps or {}  # side -> planning.file_stamp when the keys were made
         self.max_megapixels = max_megapixels
         self.cache = cache
-        self.decoded_base_key = node_key("engine/decode", _DECODER, {}, {"file": base_key})
+        self.decoded_base_key = node_key(
+            "engine/decode", _DECODER, {}, {"file": self.file_keys["base"]}
+        )
         self._images: dict[str, ImageFile] = {}
+        self._notes: dict[str, list[str]] = {}  # side -> what its decoding changed
+
+    def warnings(self) -> list[str]:
+        """What decoding changed in each image: from this run's decoding, or as the run that
+        decoded it kept in the cache."""
+        said = []
+        for side in ("base", "match"):
+            if side in self._notes:
+                said.extend(self._notes[side])
+            elif (entry := self.cache.get(_notes_key(self.file_keys[side]))) is not None:
+                with suppress(DamagedEntry):
+                    said.extend(entry.load("warnings"))
+        return said
+
+    def _keep_notes(self, side: str, notes: list[str]) -> None:
+        self._notes[side] = notes
+        key = _notes_key(self.file_keys[side])
+        if notes and self.cache.get(key) is None:
+            meta = {"node": f"{side} (decoded)", "impl": "engine/decode-notes"}
+            self.cache.put(key, {"warnings": notes}, {"warnings": "table"}, meta)
 
     @property
     def base(self) -> ImageFile:
@@ -85,8 +112,12 @@ class PairSources:
                 f"{path}: image is {width}x{height}; starfx needs at least {MIN_SIDE_PX} px"
                 " on each side"
             )
-        pixels = upright(as_rgb(image.pixels), image.orientation)
-        return ImageFile(pixels, image.attributes, image.attribute_types)
+        pixels, notes = finite(as_rgb(image.pixels), path)
+        if image.pixels.shape[2] in (2, 4):
+            notes.insert(0, f"{path.name}: its alpha channel is dropped; the result has none")
+        self._keep_notes(side, notes)
+        pixels = upright(pixels, image.orientation)
+        return ImageFile(pixels, image.attributes, image.attribute_types, image.pixel_type)
 
     def _base_file(self) -> ImageFile:
         """The base image as read from its file, its pixels from the cache when they are there
@@ -94,9 +125,9 @@ class PairSources:
         path, key = self.pair.base, self.decoded_base_key
         entry = self.cache.get(key)
         if entry is not None:
-            attributes, attribute_types = read_metadata(path, self.max_megapixels)
+            attributes, attribute_types, pixel_type = read_metadata(path, self.max_megapixels)
             try:
-                return ImageFile(entry.load("pixels"), attributes, attribute_types)
+                return ImageFile(entry.load("pixels"), attributes, attribute_types, pixel_type)
             except DamagedEntry:
                 self.cache.discard(key)
         image = read_image(path, self.max_megapixels)
@@ -121,6 +152,30 @@ class PairSources:
                 f"{self.pair.match}: match image is {match[1]}x{match[0]} but base image"
                 f" {self.pair.base.name} is {base[1]}x{base[0]}; a pair needs equal sizes"
             )
+
+
+def _notes_key(file_key: str) -> str:
+    """The cache key of what decoding the file of ``file_key`` changed in it."""
+    return node_key("engine/decode-notes", _DECODER, {}, {"file": file_key})
+
+
+def finite(pixels: np.ndarray, path: Path) -> tuple[np.ndarray, list[str]]:
+    """Float pixels with NaN and -infinity made 0 and +infinity the image's largest finite
+    value; and a note saying so when any were there."""
+    if pixels.dtype.kind != "f":
+        return pixels, []
+    bad = ~np.isfinite(pixels)
+    if not bad.any():
+        return pixels, []
+    good = pixels[~bad]
+    fixed = np.nan_to_num(
+        pixels, nan=0.0, posinf=float(good.max()) if good.size else 1.0, neginf=0.0
+    )
+    count = int(bad.any(axis=2).sum())
+    return fixed, [
+        f"{path.name}: {count} pixels were NaN or infinite; NaN made black, infinity the"
+        " image's brightest finite value"
+    ]
 
 
 def as_rgb(pixels: Any) -> Any:
