@@ -12,7 +12,8 @@ import re
 from pathlib import Path
 from typing import Any
 
-from starfx.engine.cache import Cache, DamagedEntry, Entry
+from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
+from starfx.engine.imageio import read_image, upright
 from starfx.errors import ConfigError, StarfxError
 
 
@@ -21,16 +22,33 @@ def load(manifest_path: str | Path, node: str, cache: str | Path | None = None) 
 
     Images, previews and float maps (NaN where unknown) come back as numpy arrays, ``.npy``
     artifacts as arrays, tables as dicts and lists. They are read from the cache the run used
-    (found from the manifest's artifact paths), or from ``cache``.
+    (found from the manifest's artifact paths), or from ``cache``; the result's image, which
+    the cache does not keep, from the result file (upright).
     """
-    entry = node_entry(read_manifest(manifest_path), node, cache)
+    manifest = read_manifest(manifest_path)
+    entry = node_entry(manifest, node, cache)
     outputs = {}
     for name in entry.record["artifacts"]:
         try:
             outputs[name] = entry.load(name)
         except DamagedEntry as damaged:
             raise StarfxError(f"{damaged}; `starfx run` recomputes it") from damaged
+    output = manifest.get("output")
+    if isinstance(output, dict) and output.get("key") == entry.key and "image" not in outputs:
+        outputs["image"] = _result_image(Path(str(output.get("path"))), output.get("sha256"))
     return outputs
+
+
+def _result_image(path: Path, sha256: object) -> Any:
+    """The result file's pixels, upright, when it is still the file the run wrote."""
+    try:
+        current = file_key(path) == sha256
+    except OSError:
+        current = False
+    if not current:
+        raise StarfxError(f"{path}: the result file is gone or another; `starfx run` writes it")
+    result = read_image(path)
+    return upright(result.pixels, result.orientation)
 
 
 # What a node's record in a manifest holds, and of which type: what inspect and load read.

@@ -141,6 +141,12 @@ def _add_batch_options(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_MAX_MEGAPIXELS,
         help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g}: what 2 jobs fit in 24 GB)",
     )
+    parser.add_argument(
+        "--keep-decoded",
+        action="store_true",
+        help="also cache each base photo's decoded pixels: reruns of the image stages skip"
+        " decoding it (about 60 ms per 4 MP PNG) for a cache one uncompressed photo larger",
+    )
 
 
 def _add_dry_run_options(parser: argparse.ArgumentParser) -> None:

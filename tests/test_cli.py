@@ -20,6 +20,7 @@ from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import discover_pairs
 from starfx.engine.pipeline import load_pipeline
+from starfx.engine.sources import Decoding
 
 
 def test_demo_writes_image_manifest_and_run_summary(demo_run):
@@ -80,9 +81,9 @@ def _demo_pair(demo_run, tmp_path: Path):
 def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
     demo_run, tmp_path: Path, monkeypatch
 ):
-    """Rerunning the render does not decode the base image again, and writes the very bytes a
-    run that decodes it writes; a damaged cached copy is decoded afresh; the megapixel limit
-    still holds."""
+    """With ``keep_decoded``, rerunning the render does not decode the base image again, and
+    writes the very bytes a run that decodes it writes; a damaged cached copy is decoded
+    afresh; the megapixel limit still holds."""
     pair = _demo_pair(demo_run, tmp_path)
     decoded: list[str] = []
     read_file = sources.read_image
@@ -100,7 +101,7 @@ def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
         plan = planning.plan_pair(pair, pipeline, Cache(cache))
         out = tmp_path / f"out-{cache.name}-{strength}"
         out.mkdir()
-        return execution.execute_pair(plan, pipeline, cache, out, 1, max_megapixels)
+        return execution.execute_pair(plan, pipeline, cache, out, 1, Decoding(max_megapixels, True))
 
     first = run(tmp_path / "warm", 1.5)
     assert first["status"] == "ok" and sorted(decoded) == ["one_L.png", "one_R.png"]
@@ -122,11 +123,23 @@ def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
     assert refused["status"] == "failed" and "--max-megapixels" in refused["error"]
 
 
+def test_by_default_the_decoded_base_is_not_kept(demo_run, tmp_path: Path):
+    pair = _demo_pair(demo_run, tmp_path)
+    pipeline = load_pipeline("default", [])
+    plan = planning.plan_pair(pair, pipeline, Cache(tmp_path / "cache"))
+    (tmp_path / "out").mkdir()
+    manifest = execution.execute_pair(
+        plan, pipeline, tmp_path / "cache", tmp_path / "out", 1, Decoding()
+    )
+    assert manifest["status"] == "ok"
+    assert not list((tmp_path / "cache").glob("entries/*/*/pixels.tif"))
+
+
 def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     """-j 1 keeps a pair on one core; the default -j gives a lone pair every core."""
     threads = []
 
-    def execute_pair(plan, pipeline, cache_root, out_dir, cores, max_megapixels):
+    def execute_pair(plan, pipeline, cache_root, out_dir, cores, decoding):
         threads.append(cores)
         return {"pair": plan.pair.name}
 
@@ -136,7 +149,7 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     cache = Cache(tmp_path / "cache")
     for jobs in (1, runner.ALL_CORES):
         plans = [planning.plan_pair(pair, pipeline, cache)]
-        runner.run_pairs(plans, pipeline, cache, tmp_path / "out", jobs, False)
+        runner.run_pairs(plans, pipeline, cache, tmp_path / "out", jobs, False, Decoding())
     assert threads == [1, runner.ALL_CORES]
 
 
@@ -150,7 +163,7 @@ def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
     (tmp_path / "out").mkdir()
     for cores, expected in ((1, 3), (2, 3), (4, 5)):
         plan = planning.plan_pair(pair, pipeline, Cache(cache))
-        execution.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, None)
+        execution.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, Decoding())
         assert (cv2.getNumThreads(), oiio.get_int_attribute("threads")) == (cores, expected)
     cv2.setNumThreads(runner.ALL_CORES)
     oiio.attribute("threads", execution.openimageio_threads(runner.ALL_CORES))
@@ -170,7 +183,10 @@ def test_touching_an_input_recomputes_everything_downstream(demo_run, tmp_path: 
     pair = copy_demo_pair(demo_run, tmp_path / "pairs", "street")
     cache = demo_run.out.parent / "cache"
     first = run_starfx("--quiet", str(pair), out=tmp_path / "out", cache=cache)
-    assert all(first.cached("street").values()), "same content as the demo: same entries"
+    # Same content as the demo: same entries; the render, whose image the cache does not keep,
+    # runs again for the result file this new output folder lacks.
+    assert [n for n, cached in first.cached("street").items() if not cached] == ["render"]
+    assert "rebuilt" in first.manifest("street")["nodes"]["render"]
     match = read_image(pair / "street_R.png").pixels.copy()
     match[3, 5] ^= 2  # one pixel of the match image only (not the one test_inspect edits)
     write_image(pair / "street_R.png", match)
@@ -365,3 +381,26 @@ def test_list_names_each_implementations_params_with_their_defaults(capsys):
         assert main(["list", target]) == 2
         error = capsys.readouterr().err
         assert words in error and error.count("\n") == 1
+
+
+def test_the_result_image_is_kept_once_as_the_result_file(tmp_path: Path):
+    import starfx
+
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    assert run_starfx("--quiet", out=out, cache=cache).returncode == 0
+    manifest = json.loads((out / "demo.json").read_text())
+    assert set(manifest["nodes"]["render"]["artifacts"]) == {"preview"}, "no copy in the cache"
+    written = (out / "demo.png").read_bytes()
+    loaded = starfx.load(out / "demo.json", "render")["image"]
+    assert np.array_equal(loaded, read_image(out / "demo.png").pixels)
+
+    (out / "demo.png").unlink()
+    dry = run_starfx("-n", "--json", out=out, cache=cache)
+    (pair,) = json.loads(dry.stdout)["pairs"]
+    planned = {name: node["verdict"] for name, node in pair["nodes"].items()}
+    assert [name for name, verdict in planned.items() if verdict != "cached"] == ["render"]
+    assert pair["nodes"]["render"]["reasons"] == [execution.RESULT_REBUILT]
+    again = run_starfx("--quiet", out=out, cache=cache)
+    assert [n for n, cached in again.cached().items() if not cached] == ["render"]
+    assert (out / "demo.png").read_bytes() == written
+    assert all(run_starfx("--quiet", out=out, cache=cache).cached().values()), "then cached"

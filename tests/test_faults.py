@@ -234,7 +234,10 @@ def test_two_processes_on_one_cache_compute_each_entry_once(tmp_path: Path):
         ]
         for node in records[0]:
             computed = [not record[node]["cached"] for record in records]
-            assert computed.count(True) == 1, (name, node, computed)
+            # The render makes each folder's result file (its image is not cached): both run
+            # it, and the second says why.
+            assert computed.count(True) == (2 if node == "render" else 1), (name, node)
+        assert ["rebuilt" in record["render"] for record in records].count(True) == 1
 
 
 def test_exif_orientation_is_processed_upright_and_written_back_the_same_way(tmp_path: Path):
@@ -319,7 +322,13 @@ def test_cache_ls_and_gc_least_recently_used_first(tmp_path: Path):
     }
     time.sleep(1.1)  # entries' last-use times are file times
     run_starfx(
-        str(pairs), "--quiet", "--set", "render.strength=2.0", out=tmp_path / "new", cache=cache
+        str(pairs),
+        "--quiet",
+        "--keep-decoded",
+        "--set",
+        "render.strength=2.0",
+        out=tmp_path / "new",
+        cache=cache,
     )
     new_render = json.loads((tmp_path / "new" / "old.json").read_text())["nodes"]["render"]["key"]
 
@@ -328,7 +337,7 @@ def test_cache_ls_and_gc_least_recently_used_first(tmp_path: Path):
         return subprocess.run(command, capture_output=True, text=True)
 
     listing = starfx_cache("ls")
-    # The nodes of both runs (the render twice) and the decoded base image both runs read.
+    # The nodes of both runs (the render twice) and the decoded base image the second kept.
     assert listing.returncode == 0 and f"{len(old_keys) + 2} entries" in listing.stdout
     assert listing.stdout.splitlines()[-2].startswith(new_render[:16]), "most recent last"
     assert "base (decoded)" in listing.stdout

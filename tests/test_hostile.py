@@ -281,6 +281,7 @@ def test_an_input_changed_during_a_run_never_poisons_the_cache(demo_run, tmp_pat
     from starfx.engine.pairs import discover_pairs
     from starfx.engine.pipeline import load_pipeline
     from starfx.engine.planning import plan_pair
+    from starfx.engine.sources import Decoding
 
     pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
     pair = discover_pairs([pairs]).pairs[0]
@@ -289,11 +290,11 @@ def test_an_input_changed_during_a_run_never_poisons_the_cache(demo_run, tmp_pat
     plan = plan_pair(pair, pipeline, cache)  # the keys: of the original photo
     other = np.flipud(read_image(pair.base).pixels).copy()
     write_image(pair.base, other)  # another photo arrives before the run decodes it
-    manifest = execute_pair(plan, pipeline, cache.root, tmp_path / "out", 1, None)
+    manifest = execute_pair(plan, pipeline, cache.root, tmp_path / "out", 1, Decoding())
     assert manifest["status"] == "failed" and "changed while the run read it" in manifest["error"]
     pair.base.write_bytes(original)
     again = execute_pair(
-        plan_pair(pair, pipeline, cache), pipeline, cache.root, tmp_path / "out", 1, None
+        plan_pair(pair, pipeline, cache), pipeline, cache.root, tmp_path / "out", 1, Decoding()
     )
     assert again["status"] == "ok"
     result = read_image(tmp_path / "out" / "a.png").pixels
@@ -436,3 +437,14 @@ def test_a_half_float_exr_with_nan_and_an_rgba_png_run_and_say_what_changed(
     assert read_metadata(tmp_path / "out" / "hdr.exr")[2] == "half", "the input's own format"
     result = read_image(tmp_path / "out" / "hdr.exr").pixels
     assert np.isfinite(result).all() and result.max() > 0.5
+
+
+def test_a_manifest_name_taken_by_a_folder_fails_that_pair_alone(demo_run, tmp_path: Path):
+    pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
+    copy_demo_pair(demo_run, pairs, "b")
+    (tmp_path / "out" / "a.json").mkdir(parents=True)
+    done = _starfx("run", "--quiet", "-j", "1", str(pairs), "-o", "out", cwd=tmp_path)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    summary = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]
+    assert summary["a"]["status"] == "failed" and summary["b"]["status"] == "ok"
+    assert summary["a"]["error"].endswith("a.json: cannot write (Is a directory)")

@@ -80,7 +80,11 @@ def test_a_plugin_stage_runs_and_its_code_is_part_of_the_key(demo_run, tmp_path:
     same = run_starfx(
         "--quiet", "-p", str(pipeline), str(pairs), out=tmp_path / "b", cache=cache, env=env
     )
-    assert all(same.cached().values()), same.cached()
+    # Same keys: every entry is found; the render runs again only for the new folder's result
+    # file (the cache does not keep the result's image), and says so.
+    assert same.manifest()["nodes"]["render"]["key"] == first.manifest()["nodes"]["render"]["key"]
+    assert [node for node, cached in same.cached().items() if not cached] == ["render"]
+    assert "rebuilt" in same.manifest()["nodes"]["render"]
 
     _install_plugin(
         site,
@@ -176,10 +180,10 @@ def test_an_edit_two_imports_away_invalidates_the_node_and_a_docstring_edit_does
             )
         },
     )
-    assert run("b") == [], "docstring and comment edits keep the cache"
+    assert run("a") == [], "docstring and comment edits keep the cache"
     _install_package(site, {"levels.py": levels.replace(".max", ".max - 1")})
     dry = run_starfx(
-        "-n", "--json", "-p", str(pipeline), str(pairs), out=tmp_path / "b", cache=cache, env=env
+        "-n", "--json", "-p", str(pipeline), str(pairs), out=tmp_path / "a", cache=cache, env=env
     )
     assert dry.returncode == 0, dry.stderr
     verdicts = json.loads(dry.stdout)["pairs"][0]["nodes"]

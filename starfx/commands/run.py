@@ -39,7 +39,9 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_OK
     if args.json:
         raise ConfigError("--json goes with --dry-run")
-    options = RunOptions(args.jobs, not args.quiet, args.max_megapixels, scheduler)
+    options = RunOptions(
+        args.jobs, not args.quiet, args.max_megapixels, scheduler, args.keep_decoded
+    )
     manifests = run_shoot(pairs, pipeline, cache, out_dir, options).manifests
     unwritten = write_contact_sheets(manifests, out_dir)
     for manifest in manifests:
@@ -78,9 +80,11 @@ def compare(args: argparse.Namespace) -> int:
         return EXIT_OK
     if args.json:
         raise ConfigError("--json goes with --dry-run")
-    options = RunOptions(args.jobs, not args.quiet, args.max_megapixels)
+    options = RunOptions(
+        args.jobs, not args.quiet, args.max_megapixels, keep_decoded=args.keep_decoded
+    )
     runs = comparison.run_variants(variants, pairs, cache, out_dir, options)
-    comparison.write_comparison(runs, cache, out_dir)
+    comparison.write_comparison(runs, out_dir)
     failed = 0
     for run in runs:
         for manifest in run.manifests:

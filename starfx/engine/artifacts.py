@@ -6,7 +6,7 @@
 | map     | (H, W) float32, NaN = unknown          | single-channel float32 TIFF           |
 | preview | (H, W, 3) uint8, for a person          | TIFF                                  |
 | table   | JSON-able dicts and lists              | JSON                                  |
-| array   | any numpy array                        | .npy                                  |
+| array   | any numpy array                        | .npy; .npz (deflated) from 1 MB       |
 
 Images, maps and previews are written uncompressed.
 """
@@ -27,6 +27,9 @@ from starfx.engine.imageio import read_image, write_image
 # maps (about 15 %). Maps are float TIFF: OpenImageIO writes a 24 MP one in 0.05 s, an
 # uncompressed EXR in 0.33 s. Reports encode what a browser shows.
 _UNCOMPRESSED = {"compression": "none"}
+# Larger arrays are deflated: the one that large, a label map, is nearly all zeros (a 2400 x
+# 1600 one: 3.8 MB as .npy, 6 KB as .npz, 15 ms more to write).
+_DEFLATED_ARRAY_BYTES = 1 << 20
 
 
 def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
@@ -45,8 +48,13 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
         path = directory / f"{name}.json"
         path.write_text(json.dumps(to_json(value), indent=1, sort_keys=True))
     elif kind == "array":
-        path = directory / f"{name}.npy"
-        np.save(path, np.asarray(value), allow_pickle=False)
+        value = np.asarray(value)
+        if value.nbytes >= _DEFLATED_ARRAY_BYTES:
+            path = directory / f"{name}.npz"
+            np.savez_compressed(path, array=value)
+        else:
+            path = directory / f"{name}.npy"
+            np.save(path, value, allow_pickle=False)
     else:
         raise ValueError(f"unknown artifact kind {kind!r}")
     return path
@@ -59,6 +67,9 @@ def read_artifact(path: Path, kind: str) -> Any:
         return read_image(path).pixels[:, :, 0]
     if kind == "table":
         return json.loads(path.read_text())
+    if kind == "array" and path.suffix == ".npz":
+        with np.load(path, allow_pickle=False) as archive:
+            return archive["array"]
     if kind == "array":
         return np.load(path, allow_pickle=False)
     raise ValueError(f"unknown artifact kind {kind!r}")

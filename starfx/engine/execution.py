@@ -24,8 +24,14 @@ from starfx.engine.imageio import (
 )
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
-from starfx.engine.planning import PairPlan, final_image_node, final_image_path, node_identity
-from starfx.engine.sources import PairSources
+from starfx.engine.planning import (
+    PairPlan,
+    final_image_node,
+    final_image_path,
+    node_identity,
+    result_node,
+)
+from starfx.engine.sources import Decoding, PairSources
 from starfx.errors import InputError, OutputError, StarfxError
 
 
@@ -45,7 +51,7 @@ def execute_pair(
     cache_root: Path,
     out_dir: Path,
     cores: int,
-    max_megapixels: float | None,
+    decoding: Decoding,
 ) -> dict[str, Any]:
     """Compute the pair's missing nodes, write its final image and manifest; never raises.
 
@@ -82,7 +88,7 @@ def execute_pair(
     try:
         if plan.error is not None:
             raise InputError(plan.error)
-        sources = PairSources(pair, max_megapixels, cache, plan.keys, plan.stamps)
+        sources = PairSources(pair, decoding, cache, plan.keys, plan.stamps)
         sources.prefetch(
             {
                 source
@@ -94,7 +100,14 @@ def execute_pair(
         )
         for attempt in range(_REPAIR_ATTEMPTS + 1):
             try:
-                entries, computed = _run_nodes(plan, pipeline, cache, sources, manifest["nodes"])
+                final = final_image_node(pipeline)
+                result_path = final_image_path(out_dir, pair)
+                result_current = output_is_current(
+                    result_path, plan.keys[final], previous.get("output")
+                )
+                entries, computed = _run_nodes(
+                    plan, pipeline, cache, sources, manifest["nodes"], result_current
+                )
                 manifest["highlights"] = _highlight_records(pipeline, entries)
                 manifest["warnings"] = (
                     sources.warnings()
@@ -106,15 +119,14 @@ def execute_pair(
                         for warning in entry.load("warnings")
                     ]
                 )
-                final = final_image_node(pipeline)
-                manifest["output"] = _write_output(
-                    out_dir,
-                    pair,
-                    entries[final],
-                    computed.get(final, {}).get("image"),
-                    sources,
-                    previous.get("output"),
-                )
+                if not result_current:
+                    image = computed.get(final, {}).get("image")
+                    _write_result(result_path, entries[final], image, sources)
+                manifest["output"] = {
+                    "path": str(result_path),
+                    "key": plan.keys[final],
+                    "sha256": file_key(result_path),
+                }
                 break
             except DamagedEntry as damaged:
                 if attempt == _REPAIR_ATTEMPTS:
@@ -155,23 +167,13 @@ def previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
     return previous
 
 
-def _write_output(
-    out_dir: Path,
-    pair: Pair,
-    entry: Entry,
-    image: Any,
-    sources: PairSources,
-    previous: dict | None,
-) -> dict:
-    """Write the pair's final image, unless the one there already is this very result.
-    ``image`` is the entry's image when this run computed it (None: read from the entry)."""
-    path = final_image_path(out_dir, pair)
-    if not output_is_current(path, entry.key, previous):
-        base = sources.base
-        image = entry.load("image") if image is None else image
-        stored = from_upright(image, base.orientation)
-        write_image(path, stored, base.attributes, base.attribute_types, base.pixel_type)
-    return {"path": str(path), "key": entry.key, "sha256": file_key(path)}
+def _write_result(path: Path, entry: Entry, image: Any, sources: PairSources) -> None:
+    """Write the pair's final image, stored as the base photo is (orientation, metadata, pixel
+    type). ``image`` is the one this run computed (None: read from the entry)."""
+    base = sources.base
+    image = entry.load("image") if image is None else image
+    stored = from_upright(image, base.orientation)
+    write_image(path, stored, base.attributes, base.attribute_types, base.pixel_type)
 
 
 def output_is_current(path: Path, key: str, previous: dict | None) -> bool:
@@ -188,19 +190,24 @@ def _run_nodes(
     cache: Cache,
     sources: PairSources,
     node_records: dict[str, Any],
+    result_current: bool,
 ) -> tuple[dict[str, Entry], dict[str, dict[str, Any]]]:
     """Every node's cache entry, computing the missing ones; and the outputs of those, still
-    in memory."""
+    in memory. The node whose image only the result file keeps (``result_node``) is computed
+    again when that file is not ``result_current``."""
     entries: dict[str, Entry] = {}
     in_memory: dict[str, dict[str, Any]] = {}
+    rebuilt = None if result_current else result_node(pipeline)
     for name, node in pipeline.nodes.items():
         started = time.perf_counter()
         key = plan.keys[name]
         entry = cache.get(key)
-        if entry is None:
+        rebuilding = False
+        if entry is None or name == rebuilt:
             with cache.lock(key):
                 entry = cache.get(key)  # another process may have made it while we waited
-                if entry is None:
+                rebuilding = entry is not None and name == rebuilt
+                if entry is None or rebuilding:
                     inputs = {}
                     for slot, source in node.inputs.items():
                         if source in registry.PAIR_SOURCES:
@@ -211,7 +218,11 @@ def _run_nodes(
                             inputs[slot] = _LazyOutputs(entries[source])
                     file_values = _file_values(node, plan.keys, cache, sources.max_megapixels)
                     outputs = compute_node(node, inputs, file_values)
-                    entry = _store(cache, key, node, outputs, time.perf_counter() - started)
+                    if entry is None:
+                        seconds = time.perf_counter() - started
+                        entry = _store(
+                            cache, key, node, outputs, seconds, stored_outputs(pipeline, node)
+                        )
                     in_memory[name] = outputs
         cached = name not in in_memory
         entries[name] = entry
@@ -221,10 +232,26 @@ def _run_nodes(
             "seconds": round(time.perf_counter() - started, 4),
             "artifacts": entry.artifact_paths,
         }
+        if rebuilding:
+            node_records[name]["rebuilt"] = RESULT_REBUILT
     return entries, in_memory
 
 
-def _store(cache: Cache, key: str, node: Node, outputs: dict, seconds: float) -> Entry:
+RESULT_REBUILT = "cached, but its image is kept only as the result file: missing or another"
+
+
+def stored_outputs(pipeline: Pipeline, node: Node) -> dict[str, str]:
+    """The outputs of ``node`` its cache entry holds: all, but the result's image (the result
+    file is that image)."""
+    outputs = dict(node.implementation.outputs)
+    if node.name == result_node(pipeline):
+        del outputs["image"]
+    return outputs
+
+
+def _store(
+    cache: Cache, key: str, node: Node, outputs: dict, seconds: float, kinds: dict[str, str]
+) -> Entry:
     implementation = node.implementation
     meta = {
         "node": node.name,
@@ -232,7 +259,7 @@ def _store(cache: Cache, key: str, node: Node, outputs: dict, seconds: float) ->
         "params": node.params,
         "compute_seconds": seconds,
     }
-    return cache.put(key, outputs, dict(implementation.outputs), meta)
+    return cache.put(key, outputs, kinds, meta)
 
 
 def _file_values(
@@ -249,7 +276,9 @@ def _file_values(
         if entry is None:
             started = time.perf_counter()
             outputs = compute_node(target, {}, {})
-            _store(cache, keys[target.name], target, outputs, time.perf_counter() - started)
+            seconds = time.perf_counter() - started
+            kinds = dict(target.implementation.outputs)
+            _store(cache, keys[target.name], target, outputs, seconds, kinds)
             values[param] = outputs["image"]
         else:
             values[param] = entry.load("image")

@@ -103,6 +103,15 @@ def final_image_node(pipeline: Pipeline) -> str:
     return makers[-1]
 
 
+def result_node(pipeline: Pipeline) -> str | None:
+    """The final image node when no node reads its outputs: its image is then kept only as the
+    pair's result file, not in the cache too (a run whose result file is missing or another
+    computes the node again). None when a node reads it."""
+    final = final_image_node(pipeline)
+    readers = [n for n in pipeline.nodes.values() if final in n.inputs.values()]
+    return None if readers else final
+
+
 def final_image_path(out_dir: Path, pair: Pair) -> Path:
     return out_dir / f"{pair.name}{pair.base.suffix.lower()}"
 

@@ -26,6 +26,7 @@ from starfx.engine.execution import execute_pair
 from starfx.engine.pairs import RUN_SUMMARY, Pair
 from starfx.engine.pipeline import Pipeline
 from starfx.engine.planning import PairPlan, final_image_node, plan_pair
+from starfx.engine.sources import Decoding
 from starfx.errors import ConfigError
 
 ALL_CORES = os.cpu_count() or 1  # the default -j
@@ -38,7 +39,7 @@ def run_pairs(
     out_dir: Path,
     n_jobs: int,
     progress: bool,
-    max_megapixels: float | None = None,
+    decoding: Decoding,
     scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run every planned pair; return their manifests in the order of ``plans``.
@@ -56,11 +57,11 @@ def run_pairs(
         for plan in plans:
             if plan.complete:
                 manifests[plan.pair.name] = execute_pair(
-                    plan, pipeline, cache.root, out_dir, min(n_jobs, ALL_CORES), max_megapixels
+                    plan, pipeline, cache.root, out_dir, min(n_jobs, ALL_CORES), decoding
                 )
                 bar.update()
         for manifest in _computed(
-            to_compute, pipeline, cache, out_dir, n_jobs, max_megapixels, scheduler
+            to_compute, pipeline, cache, out_dir, n_jobs, decoding, scheduler
         ):
             manifests[manifest["pair"]] = manifest
             bar.update()
@@ -73,12 +74,12 @@ def _computed(
     cache: Cache,
     out_dir: Path,
     n_jobs: int,
-    max_megapixels: float | None,
+    decoding: Decoding,
     scheduler: str | None,
 ) -> Iterator[dict[str, Any]]:
     """Manifests of the pairs with work to do, as they finish."""
     if scheduler is not None:
-        yield from _on_dask(plans, pipeline, cache, out_dir, max_megapixels, scheduler)
+        yield from _on_dask(plans, pipeline, cache, out_dir, decoding, scheduler)
         return
     # -j N is the run's core budget: up to N pairs at once, each worker's threads (OpenCV's,
     # the pair's decoding, the PNG deflate) sharing what the pairs leave.
@@ -86,11 +87,11 @@ def _computed(
     threads = max(1, min(n_jobs, ALL_CORES) // workers)
     if workers == 1:
         for plan in plans:
-            yield execute_pair(plan, pipeline, cache.root, out_dir, threads, max_megapixels)
+            yield execute_pair(plan, pipeline, cache.root, out_dir, threads, decoding)
         return
     parent = os.getpid()
     yield from Parallel(n_jobs=workers, return_as="generator_unordered")(
-        delayed(_in_worker)(parent, p, pipeline, cache.root, out_dir, threads, max_megapixels)
+        delayed(_in_worker)(parent, p, pipeline, cache.root, out_dir, threads, decoding)
         for p in plans
     )
 
@@ -128,7 +129,7 @@ def _on_dask(
     pipeline: Pipeline,
     cache: Cache,
     out_dir: Path,
-    max_megapixels: float | None,
+    decoding: Decoding,
     scheduler: str,
 ) -> Iterator[dict[str, Any]]:
     """The pairs on a dask.distributed cluster through joblib's dask backend."""
@@ -144,8 +145,7 @@ def _on_dask(
         ) from error
     with client, parallel_config(backend="dask"):
         yield from Parallel(n_jobs=-1, return_as="generator_unordered")(
-            delayed(execute_pair)(p, pipeline, cache.root, out_dir, 1, max_megapixels)
-            for p in plans
+            delayed(execute_pair)(p, pipeline, cache.root, out_dir, 1, decoding) for p in plans
         )
 
 
@@ -165,12 +165,14 @@ def write_run_summary(out_dir: Path, pipeline: Pipeline, manifests: list[dict[st
 @dataclass(frozen=True)
 class RunOptions:
     """How to run a shoot: ``jobs`` cores (one pair on each), a progress bar, the largest image
-    accepted, and a dask scheduler's address (None: local loky workers)."""
+    accepted, whether the base photos' decoded pixels are kept in the cache (faster warm
+    reruns, a larger cache), and a dask scheduler's address (None: local loky workers)."""
 
     jobs: int = ALL_CORES
     progress: bool = False
     max_megapixels: float | None = None
     scheduler: str | None = None
+    keep_decoded: bool = False
 
 
 @dataclass(frozen=True)
@@ -203,7 +205,7 @@ def run_shoot(
         out_dir,
         options.jobs,
         options.progress,
-        options.max_megapixels,
+        Decoding(options.max_megapixels, options.keep_decoded),
         options.scheduler,
     )
     write_run_summary(out_dir, pipeline, manifests)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import suppress
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,20 +30,30 @@ _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image
 MIN_SIDE_PX = 64  # smaller sides leave the features, matchers and filters nothing to work on
 
 
+@dataclass(frozen=True)
+class Decoding:
+    """How a run reads its pairs: the largest image it accepts (megapixels; None: any), and
+    whether each base photo's decoded pixels are kept in the cache (``keep_decoded``)."""
+
+    max_megapixels: float | None = None
+    keep_decoded: bool = False
+
+
 class PairSources:
     """The pair's two images, decoded on first use as upright 3-channel RGB.
 
-    The base image's decoded pixels are kept in the cache too (an integer image, as an
-    uncompressed TIFF): every image stage and the render read it, and when only they rerun
-    (a render or highlight param changed) reading that back is about 10 x faster than decoding
-    a PNG or JPEG again. Its metadata is always read from the file. The match image is read
-    only by the depth stages, which cost far more than its decoding, so it is not kept.
+    With ``keep_decoded`` the base image's decoded pixels are kept in the cache too (an
+    integer image, as an uncompressed TIFF): every image stage and the render read it, and
+    when only they rerun (a render or highlight param changed) reading that back is about 4 x
+    faster than decoding a PNG again (2400 x 1600: 22 against 86 ms), for an entry as large as
+    the uncompressed photo. Pixels kept by an earlier run are read whatever the setting. The
+    metadata is always read from the file.
     """
 
     def __init__(
         self,
         pair: Pair,
-        max_megapixels: float | None,
+        decoding: Decoding,
         cache: Cache,
         file_keys: dict[str, str],
         stamps: dict[str, tuple[int, ...]] | None = None,
@@ -50,7 +61,8 @@ class PairSources:
         self.pair = pair
         self.file_keys = {side: file_keys[side] for side in ("base", "match")}
         self.stamps = stamps or {}  # side -> planning.file_stamp when the keys were made
-        self.max_megapixels = max_megapixels
+        self.decoding = decoding
+        self.max_megapixels = decoding.max_megapixels
         self.cache = cache
         self.decoded_base_key = node_key(
             "engine/decode", _DECODER, {}, {"file": self.file_keys["base"]}
@@ -132,7 +144,8 @@ class PairSources:
                 self.cache.discard(key)
         image = read_image(path, self.max_megapixels)
         self._check_unchanged("base")  # before its pixels are stored under the planned key
-        if image.pixels.dtype != np.float32:  # the cache keeps float images as EXR: slow
+        # Not float images: the cache keeps them as EXR, slower to read than most photos.
+        if self.decoding.keep_decoded and image.pixels.dtype != np.float32:
             meta = {"node": "base (decoded)", "impl": "engine/decode", "file": str(path)}
             self.cache.put(key, {"pixels": image.pixels}, {"pixels": "image"}, meta)
         return image

@@ -33,7 +33,7 @@ import numpy as np
 
 from starfx.engine.atomic import write_text
 from starfx.engine.cache import Cache
-from starfx.engine.imageio import write_image
+from starfx.engine.imageio import read_image, upright, write_image
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
 from starfx.engine.planning import PairPlan, final_image_node
@@ -96,7 +96,7 @@ def run_variants(
     return runs
 
 
-def write_comparison(runs: list[VariantRun], cache: Cache, out_dir: Path) -> dict[str, Any]:
+def write_comparison(runs: list[VariantRun], out_dir: Path) -> dict[str, Any]:
     """Write ``OUT/compare.json`` and ``OUT/compare.html`` (with the previews it shows copied
     into ``OUT/previews/``); return the comparison."""
     nodes = _node_comparison(runs)
@@ -112,7 +112,7 @@ def write_comparison(runs: list[VariantRun], cache: Cache, out_dir: Path) -> dic
         "reference": runs[0].variant.name,
         "nodes": nodes,
         "pairs": {
-            plan.pair.name: _pair_comparison(runs, index, nodes, cache, out_dir)
+            plan.pair.name: _pair_comparison(runs, index, nodes, out_dir)
             for index, plan in enumerate(runs[0].plans)
         },
     }
@@ -193,7 +193,7 @@ def _why(node: dict[str, Any], present: dict[str, Node]) -> list[str]:
 
 
 def _pair_comparison(
-    runs: list[VariantRun], index: int, nodes: dict[str, Any], cache: Cache, out_dir: Path
+    runs: list[VariantRun], index: int, nodes: dict[str, Any], out_dir: Path
 ) -> dict[str, Any]:
     pair = runs[0].plans[index].pair
     differing = [
@@ -202,11 +202,11 @@ def _pair_comparison(
         if len(node["keys"][pair.name]) < len(runs)
         or len(set(node["keys"][pair.name].values())) > 1
     ]
-    reference = _result_pixels(runs[0].manifests[index], cache)
+    reference = _result_pixels(runs[0].manifests[index])
     variants = {}
     for run in runs:
         manifest = run.manifests[index]
-        pixels = _result_pixels(manifest, cache)
+        pixels = _result_pixels(manifest)
         luminances = [
             h["luminance"] for h in manifest["highlights"] if h.get("luminance") is not None
         ]
@@ -233,10 +233,12 @@ def _pair_comparison(
     return {"differing_nodes": differing, "variants": variants}
 
 
-def _result_pixels(manifest: dict[str, Any], cache: Cache) -> np.ndarray | None:
-    """The pair's result, upright, from the cache; None when the pair failed."""
-    entry = cache.get(manifest["output"]["key"]) if "output" in manifest else None
-    return entry.load("image") if entry is not None else None
+def _result_pixels(manifest: dict[str, Any]) -> np.ndarray | None:
+    """The pair's result, upright, from its file; None when the pair failed."""
+    if "output" not in manifest:
+        return None
+    result = read_image(Path(manifest["output"]["path"]))
+    return upright(result.pixels, result.orientation)
 
 
 def _difference(reference: np.ndarray | None, pixels: np.ndarray | None) -> dict[str, Any]:

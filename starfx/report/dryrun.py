@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from starfx.engine.cache import Cache
-from starfx.engine.execution import output_is_current, previous_manifest
+from starfx.engine.execution import RESULT_REBUILT, output_is_current, previous_manifest
 from starfx.engine.pipeline import Pipeline
 from starfx.engine.planning import (
     PairPlan,
@@ -15,6 +15,7 @@ from starfx.engine.planning import (
     final_image_path,
     node_identity,
     read_nodes,
+    result_node,
 )
 from starfx.report.inspection import change_reasons
 
@@ -32,7 +33,9 @@ def dry_run_pair(
 
     A node is computed when its key has no cache entry, or when its entry is damaged and the
     run reads it: its records or warnings (``read_nodes``), the final image when the result
-    file is not the one already written, and the inputs of every node computed. A key in
+    file is not the one already written, and the inputs of every node computed. The result
+    node (``result_node``) is computed again when the result file is not the one written from
+    its key: the cache does not keep its image. A key in
     ``made_before`` (key -> who) is one an earlier run of the same command computes first:
     cached by then.
     """
@@ -51,15 +54,19 @@ def dry_run_pair(
     previous = previous_manifest(out_dir, plan.pair)
     final = final_image_node(pipeline)
     read = set(read_nodes(pipeline))
-    if not output_is_current(
-        final_image_path(out_dir, plan.pair), plan.keys[final], previous.get("output")
-    ):
-        read.add(final)
     computed = {
         name
         for name, entry in entries.items()
         if entry is None and plan.keys[name] not in made_before
     }
+    rebuilt = set()
+    if not output_is_current(
+        final_image_path(out_dir, plan.pair), plan.keys[final], previous.get("output")
+    ):
+        if result_node(pipeline) == final and final not in computed:
+            rebuilt.add(final)  # its image is kept only as the result file
+        read.add(final)
+    computed |= rebuilt
     while True:
         feeding = {
             source
@@ -74,7 +81,11 @@ def dry_run_pair(
     manifest = {
         "pair": plan.pair.name,
         "nodes": {
-            name: {**node_identity(node, plan.keys), "cached": name not in computed}
+            name: {
+                **node_identity(node, plan.keys),
+                "cached": name not in computed,
+                **({"rebuilt": RESULT_REBUILT} if name in rebuilt else {}),
+            }
             for name, node in pipeline.nodes.items()
         },
         "previous": {"nodes": previous.get("nodes") or {}},
@@ -82,7 +93,9 @@ def dry_run_pair(
     reasons = change_reasons(manifest)
     nodes = {}
     for name in pipeline.nodes:
-        if plan.keys[name] in made_before:
+        if name in rebuilt:
+            nodes[name] = {"verdict": COMPUTE, "reasons": [RESULT_REBUILT]}
+        elif plan.keys[name] in made_before:
             nodes[name] = {
                 "verdict": CACHED,
                 "reasons": [f"computed by {made_before[plan.keys[name]]}"],

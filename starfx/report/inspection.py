@@ -78,6 +78,9 @@ def change_reasons(manifest: dict[str, Any]) -> dict[str, list[str]]:
     reasons: dict[str, list[str]] = {}
     for name, record in manifest["nodes"].items():
         before = previous_nodes.get(name)
+        if isinstance(record.get("rebuilt"), str):  # computed again for its result file
+            reasons[name] = [record["rebuilt"]]
+            continue
         if before is None:
             if not record["cached"]:
                 reasons[name] = ["not in the previous run: no earlier result to compare with"]
