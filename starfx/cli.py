@@ -11,6 +11,7 @@ import importlib
 import importlib.util
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -24,26 +25,96 @@ from starfx.errors import (
     ConfigError,
     OutputError,
     StarfxError,
+    did_you_mean,
 )
 
 __all__ = ["EXIT_OK", "EXIT_PAIR_FAILED", "EXIT_USAGE", "build_parser", "main"]
 
 DEFAULT_MAX_MEGAPIXELS = 100.0
+TEXTURE_GAMMA = 0.6  # the texture stage's and the shipped textures' tone (a test keeps them equal)
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
 EVALUATIONS = ("depth", "highlights", "real", "bench")
 
 
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Help with each option's default shown (unless it is empty or the text gives it), and
+    the examples of the epilog kept as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if default in (None, False, [], argparse.SUPPRESS) or "default" in text or not text:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+# Each command's --help ends with these.
+EXAMPLES = {
+    "starfx": """examples:
+  starfx run                               the demo pair, into ./starfx-out
+  starfx run SHOOT/ -o out                 every pair in SHOOT (NAME_L / NAME_R images)
+  starfx compare SHOOT/ -p default -p star-filter -o ab
+  starfx inspect out/NAME.json --explain   why each node was computed or cached""",
+    "run": """examples:
+  starfx run                               the demo pair, into ./starfx-out
+  starfx run SHOOT/ -o out                 every pair in SHOOT
+  starfx run SHOOT/ -o out -p star-filter --set render.strength=1.5
+  starfx run SHOOT/ -o out -n              what a run would compute, and why
+  starfx run SHOOT/ -o out --set luminance.color_weights.red=0.5""",
+    "compare": """examples:
+  starfx compare SHOOT/ -p default -p star-filter -o ab   then open ab/compare.html
+  starfx compare -p default -p my.yaml -n                what each variant would compute""",
+    "list": """examples:
+  starfx list                    stages, implementations, pipelines, textures
+  starfx list render             each render implementation's params and ranges
+  starfx list highlights/lights
+  starfx list --markdown > docs/parameters.md""",
+    "inspect": """examples:
+  starfx inspect out/NAME.json             every node: key, cached or computed, seconds
+  starfx inspect out/NAME.json filtering   one node in full, with its files in the cache
+  starfx inspect out/NAME.json --explain   why each node was recomputed
+  starfx inspect out/NAME.json --json""",
+    "graph": """examples:
+  starfx graph -p star-filter
+  starfx graph --dot | dot -Tsvg > graph.svg""",
+    "cache": """examples:
+  starfx cache ls                  entries, least recently used first
+  starfx cache verify --discard    check every file, remove the damaged entries
+  starfx cache gc --max-size 20G""",
+    "eval": """examples:
+  starfx eval depth
+  starfx eval bench --quick""",
+    "texture": """examples:
+  starfx texture make --blades 8 --roundness 0.2 -o star8.png --preview star8-small.png
+  starfx texture make --star-filter 6 -o cross6.exr""",
+}
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> None:  # argparse's own exit code is already 2
+        choice = re.match(r"argument .*: invalid choice: '(.*)' \(choose from (.*)\)$", message)
+        if choice:
+            choices = re.findall(r"'([^']*)'", choice[2])
+            message += did_you_mean(choice[1], choices)
         raise ConfigError(message)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="starfx", description="Depth-aware star effects for night stereo pairs.")
-    parser.add_argument("--version", action="version", version=f"starfx {__version__}")
+    parser = _Parser(
+        prog="starfx",
+        description="Depth-aware star effects for night stereo pairs.",
+        epilog=EXAMPLES["starfx"],
+    )
+    parser.add_argument("-V", "--version", action="version", version=f"starfx {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    run = commands.add_parser("run", help="render star effects for stereo pairs (or the demo)")
+    run = commands.add_parser(
+        "run", help="render star effects for stereo pairs (or the demo)", epilog=EXAMPLES["run"]
+    )
     run.add_argument("inputs", nargs="*", type=Path, help="folders or images; none: the demo")
     run.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
     run.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
@@ -54,7 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="NODE.PARAM=VALUE",
-        help="override a param (or NODE.impl=NAME); repeatable",
+        help="override a param, or one entry of one (NODE.PARAM.KEY=VALUE), or NODE.impl=NAME;"
+        " VALUE is YAML; repeatable",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_dry_run_options(run)
@@ -72,7 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     listing = commands.add_parser(
-        "list", help="stages, implementations, shipped pipelines and textures"
+        "list",
+        help="stages, implementations, shipped pipelines and textures",
+        epilog=EXAMPLES["list"],
     )
     listing.add_argument(
         "target",
@@ -80,40 +154,58 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="STAGE[/IMPL]",
         help="also each implementation's inputs, params with their defaults, and outputs",
     )
+    listing.add_argument(
+        "--markdown",
+        action="store_true",
+        help="every implementation's params as the Markdown of docs/parameters.md",
+    )
     _add_report_commands(commands)
 
-    cache = commands.add_parser("cache", help="look after the cache of node outputs")
+    cache = commands.add_parser(
+        "cache", help="look after the cache of node outputs", epilog=EXAMPLES["cache"]
+    )
     cache_commands = cache.add_subparsers(dest="cache_command", required=True, parser_class=_Parser)
     for name, help_text in (
         ("ls", "list the entries, least recently used first"),
         ("verify", "check every entry's files against their checksums"),
         ("gc", "remove least recently used entries down to --max-size"),
     ):
-        sub = cache_commands.add_parser(name, help=help_text)
+        sub = cache_commands.add_parser(name, help=help_text, epilog=EXAMPLES["cache"])
         sub.add_argument(
             "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
         )
+        if name == "ls":
+            sub.add_argument("--json", action="store_true", help="the entries as JSON")
         if name == "verify":
             sub.add_argument("--discard", action="store_true", help="remove damaged entries")
         if name == "gc":
             sub.add_argument("--max-size", required=True, type=_size_bytes, help="e.g. 500M, 20G")
 
-    evaluate = commands.add_parser("eval", help="measure stages against scenes with known truth")
+    evaluate = commands.add_parser(
+        "eval", help="measure stages against scenes with known truth", epilog=EXAMPLES["eval"]
+    )
     evaluations = evaluate.add_subparsers(dest="evaluation", required=True, parser_class=_Parser)
     for name in EVALUATIONS:
         # Listed for --help; ``main`` hands its arguments to its module's own parser.
         evaluations.add_parser(name, help=_evaluation_summary(name))
 
-    texture = commands.add_parser("texture", help="make star textures")
+    texture = commands.add_parser("texture", help="make star textures", epilog=EXAMPLES["texture"])
     texture_commands = texture.add_subparsers(dest="texture_command", required=True)
     make = texture_commands.add_parser(
-        "make", help="write a diffraction star (or a star-filter star) as a 16-bit PNG, TIFF or EXR"
+        "make",
+        help="write a diffraction star (or a star-filter star) as a 16-bit PNG, TIFF or EXR",
+        epilog=EXAMPLES["texture"],
     )
     make.add_argument("--blades", type=int, default=6, help="aperture blades (odd N gives 2N rays)")
     make.add_argument("--roundness", type=float, default=0.0, help="blade curvature, 0 to 1")
     make.add_argument("--rotation", type=float, default=0.0, help="degrees, counter-clockwise")
     make.add_argument("--star-filter", type=int, metavar="POINTS", help="4, 6 or 8 point filter")
-    make.add_argument("--gamma", type=float, default=0.3, help="tone: alpha = intensity ** gamma")
+    make.add_argument(
+        "--gamma",
+        type=float,
+        default=TEXTURE_GAMMA,
+        help="tone: alpha = intensity ** gamma (render/linear's texture_gamma undoes it)",
+    )
     make.add_argument(
         "--dispersion", type=float, default=0.0, help="0 to 1: spread of wavelengths (RGB if > 0)"
     )
@@ -167,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, _terminated)
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
+        if not argv:
+            build_parser().print_help()
+            return EXIT_OK
         if argv[:1] == ["eval"] and argv[1:2] and argv[1] in EVALUATIONS:
             try:
                 module = importlib.import_module(f"starfx.evaluation.{argv[1]}")
@@ -179,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "list":
             from starfx.commands.listing import list_shipped
 
-            return list_shipped(args.target)
+            return list_shipped(args.target, args.markdown)
         if args.command == "texture":
             from starfx.commands.texture import make
 
@@ -204,6 +299,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("starfx: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (starfx cache ls | head): not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to flush
+        return EXIT_OK
 
 
 def _terminated(signum: int, frame: object) -> None:
@@ -257,10 +355,13 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
         "action": "append",
         "default": [],
         "metavar": "NODE.PARAM=VALUE",
-        "help": "override a param (or NODE.impl=NAME) in every pipeline; repeatable",
+        "help": "override a param, or one entry of one (NODE.PARAM.KEY=VALUE), or"
+        " NODE.impl=NAME, in every pipeline; VALUE is YAML; repeatable",
     }
     comparing = commands.add_parser(
-        "compare", help="run pipeline variants over the same pairs and compare them (A/B)"
+        "compare",
+        help="run pipeline variants over the same pairs and compare them (A/B)",
+        epilog=EXAMPLES["compare"],
     )
     comparing.add_argument("inputs", nargs="*", type=Path, help="folders or images; none: the demo")
     comparing.add_argument(
@@ -280,7 +381,9 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     _add_dry_run_options(comparing)
 
     inspecting = commands.add_parser(
-        "inspect", help="a run's nodes: keys, cache hits, params, artifacts; --explain: why"
+        "inspect",
+        help="a run's nodes: keys, cache hits, params, artifacts; --explain: why",
+        epilog=EXAMPLES["inspect"],
     )
     inspecting.add_argument("manifest", type=Path, help="OUT/NAME.json")
     inspecting.add_argument("node", nargs="?", help="show this node in full")
@@ -289,8 +392,11 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
         action="store_true",
         help="why each recomputed node was recomputed, since the previous run into OUT",
     )
+    inspecting.add_argument("--json", action="store_true", help="the same as JSON")
 
-    graphing = commands.add_parser("graph", help="a pipeline's graph, as text or Graphviz dot")
+    graphing = commands.add_parser(
+        "graph", help="a pipeline's graph, as text or Graphviz dot", epilog=EXAMPLES["graph"]
+    )
     graphing.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
     graphing.add_argument("--set", **overrides)
     graphing.add_argument("--dot", action="store_true", help="Graphviz dot (| dot -Tsvg)")

@@ -1,5 +1,8 @@
 """Errors a user can cause: each carries a one-line message that names the file and the problem."""
 
+import difflib
+from collections.abc import Iterable
+
 # The command line's exit codes: all pairs ok, a pair failed, a usage or config error.
 EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -19,3 +22,9 @@ class InputError(StarfxError):
 class OutputError(StarfxError):
     """A file that cannot be written (a full disk, a read-only folder): the pair it belongs to
     fails; outside a pair's work the run ends with exit code 1."""
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """``; did you mean 'X'?`` for the choice closest to a mistyped ``word``, else ''."""
+    close = difflib.get_close_matches(word, [str(choice) for choice in choices], n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""

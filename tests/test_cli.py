@@ -271,6 +271,7 @@ def test_python_m_and_console_script_agree():
     assert "aperture-6" in outputs[0].stdout and "default" in outputs[0].stdout
 
 
+@pytest.mark.slow  # three pairs in loky workers
 def test_16_bit_float_and_gray_pairs_in_parallel_keep_their_format(demo_scene, tmp_path: Path):
     """-j 2 over three pairs: each result has its base's format, bit depth and metadata."""
     pairs = tmp_path / "pairs"

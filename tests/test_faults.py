@@ -101,6 +101,7 @@ def test_each_bad_pair_has_a_one_line_error_naming_its_file(batch, name):
     assert f"{name} failed: " in run.stderr
 
 
+@pytest.mark.slow  # the batch again at -j 1 and -j 2 (loky workers)
 def test_results_are_byte_identical_across_runs_and_job_counts(batch, tmp_path: Path):
     folder, _ = batch
     pairs = tmp_path / "five"

@@ -3,23 +3,31 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
+from typing import Any
 
-from starfx.engine.cache import Cache, default_cache_root
+from starfx.engine.cache import Cache, Entry, default_cache_root
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED
 
 
 def cache(args: argparse.Namespace) -> int:
     cache = Cache(default_cache_root(args.cache))
     if args.cache_command == "ls":
-        entries = sorted(cache.entries(), key=lambda entry: entry.directory.stat().st_mtime)
-        for entry in entries:
-            used = time.strftime("%Y-%m-%d %H:%M", time.localtime(entry.directory.stat().st_mtime))
-            node = f"{entry.record.get('node', '?')} ({entry.record.get('impl', '?')})"
-            print(f"{entry.key[:16]}  {used}  {_human(entry.size_bytes):>9}  {node}")
-        total = sum(entry.size_bytes for entry in entries)
-        print(f"{len(entries)} entries, {_human(total)} in {cache.root}")
+        rows = [_entry_row(entry) for entry in cache.entries()]
+        rows.sort(key=lambda row: row["used"])
+        total = sum(row["bytes"] for row in rows)
+        if args.json:
+            document = {"cache": str(cache.root), "entries": rows, "bytes": total}
+            print(json.dumps(document, indent=1))
+            return EXIT_OK
+        for row in rows:
+            used = time.strftime("%Y-%m-%d %H:%M", time.localtime(row["used"]))
+            node = f"{row['node']} ({row['impl']})"
+            made_for = f"  pair {row['pair']}" if row["pair"] else ""
+            print(f"{row['key'][:16]}  {used}  {_human(row['bytes']):>9}  {node}{made_for}")
+        print(f"{len(rows)} entries, {_human(total)} in {cache.root}")
         return EXIT_OK
     if args.cache_command == "verify":
         damaged = 0
@@ -41,6 +49,18 @@ def cache(args: argparse.Namespace) -> int:
     freed = sum(entry.size_bytes for entry in removed)
     print(f"starfx: removed {len(removed)} entries, {_human(freed)}", file=sys.stderr)
     return EXIT_OK
+
+
+def _entry_row(entry: Entry) -> dict[str, Any]:
+    """What ``cache ls`` says of an entry; ``pair``: the pair it was first made for."""
+    return {
+        "key": entry.key,
+        "node": entry.record.get("node", "?"),
+        "impl": entry.record.get("impl", "?"),
+        "pair": entry.record.get("pair"),
+        "used": entry.directory.stat().st_mtime,
+        "bytes": entry.size_bytes,
+    }
 
 
 def _human(size_bytes: float) -> str:

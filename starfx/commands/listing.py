@@ -13,7 +13,10 @@ from starfx.engine.resources import shipped_names
 from starfx.errors import EXIT_OK
 
 
-def list_shipped(target: str | None) -> int:
+def list_shipped(target: str | None, markdown: bool = False) -> int:
+    if markdown:
+        print(parameters_markdown(), end="")
+        return EXIT_OK
     if target is not None:
         stage, _, name = target.partition("/")
         # An unknown stage has no names; looking up "" in it is the error that lists the known.
@@ -36,16 +39,55 @@ def describe(implementation: registry.Implementation) -> None:
     print(f"  inputs: {', '.join(implementation.inputs) or '-'}")
     print("  params:" if implementation.defaults else "  params: -")
     for param, default in implementation.defaults.items():
-        value = yaml.safe_dump(to_json(default), default_flow_style=True).strip()
-        value = value.removesuffix("\n...").strip()
-        notes = []
-        if param in implementation.choices:
-            choices = implementation.choices[param]
-            notes.append(f"one of {', '.join(map(choice_name, choices))}")
-        if registry.numbers_in(default) and param not in implementation.files:
-            notes.append(registry.bounds_phrase(registry.param_bounds(implementation, param)))
-        if param in implementation.files:
-            notes.append(f"a file, or a shipped {implementation.files[param][:-1]}")
+        value = _yaml(default)
+        notes = _allowed(implementation, param)
         print(f"    {param}: {value}" + (f"  # {'; '.join(notes)}" if notes else ""))
+        if param in implementation.descriptions:
+            print(f"      {implementation.descriptions[param]}")
     outputs = (f"{name} ({kind})" for name, kind in implementation.outputs.items())
     print(f"  outputs: {', '.join(outputs)}")
+
+
+def _yaml(value: object) -> str:
+    """A value as a pipeline file writes it, on one line."""
+    return yaml.safe_dump(to_json(value), default_flow_style=True).strip().removesuffix("\n...")
+
+
+def _allowed(implementation: registry.Implementation, param: str) -> list[str]:
+    """What values ``param`` takes: its choices, its range, or a file."""
+    notes = []
+    default = implementation.defaults[param]
+    if param in implementation.choices:
+        notes.append(f"one of {', '.join(map(choice_name, implementation.choices[param]))}")
+    if registry.numbers_in(default) and param not in implementation.files:
+        notes.append(registry.bounds_phrase(registry.param_bounds(implementation, param)))
+    if param in implementation.files:
+        notes.append(f"a file, or a shipped {implementation.files[param][:-1]}")
+    return notes
+
+
+def parameters_markdown() -> str:
+    """docs/parameters.md: every stage, implementation and param, from the registrations."""
+    lines = [
+        "# Parameters",
+        "",
+        "Every stage's implementations and their params: default, the values they take, and",
+        "what they do. Generated from the stages' registrations by `starfx list --markdown`",
+        "(`tests/test_usability.py` checks it is current). A pipeline file sets a param under",
+        "its node's `params`; `--set NODE.PARAM=VALUE` sets one for a run.",
+    ]
+    for stage, names in registry.stages().items():
+        lines += ["", f"## {stage}"]
+        for name in names:
+            implementation = registry.lookup(stage, name)
+            summary = (inspect.getdoc(implementation.function) or "").split("\n\n")[0]
+            lines += ["", f"### {implementation.ident}", "", " ".join(summary.split())]
+            if not implementation.defaults:
+                lines += ["", "No params."]
+                continue
+            lines += ["", "| param | default | takes | what it does |", "|---|---|---|---|"]
+            for param, default in implementation.defaults.items():
+                takes = "; ".join(_allowed(implementation, param)) or "a word"
+                described = implementation.descriptions.get(param, "")
+                lines.append(f"| `{param}` | `{_yaml(default)}` | {takes} | {described} |")
+    return "\n".join(lines) + "\n"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 
 from starfx.api import read_manifest
 from starfx.engine.pipeline import load_pipeline
@@ -13,7 +14,9 @@ from starfx.report import inspection
 
 def inspect(args: argparse.Namespace) -> int:
     manifest = read_manifest(args.manifest)
-    if args.explain:
+    if args.json:
+        print(json.dumps(inspection.as_document(manifest, args.node, args.explain), indent=1))
+    elif args.explain:
         print(inspection.explain(manifest), end="")
     elif args.node:
         print(inspection.node_detail(manifest, args.node), end="")

@@ -216,13 +216,12 @@ def _run_nodes(
                             inputs[slot] = in_memory[source]
                         else:
                             inputs[slot] = _LazyOutputs(entries[source])
-                    file_values = _file_values(node, plan.keys, cache, sources.max_megapixels)
+                    file_values = _file_values(node, plan, cache, sources.max_megapixels)
                     outputs = compute_node(node, inputs, file_values)
                     if entry is None:
-                        seconds = time.perf_counter() - started
-                        entry = _store(
-                            cache, key, node, outputs, seconds, stored_outputs(pipeline, node)
-                        )
+                        made = {"pair": plan.pair.name, "seconds": time.perf_counter() - started}
+                        kinds = stored_outputs(pipeline, node)
+                        entry = _store(cache, key, node, outputs, kinds, made)
                     in_memory[name] = outputs
         cached = name not in in_memory
         entries[name] = entry
@@ -250,20 +249,22 @@ def stored_outputs(pipeline: Pipeline, node: Node) -> dict[str, str]:
 
 
 def _store(
-    cache: Cache, key: str, node: Node, outputs: dict, seconds: float, kinds: dict[str, str]
+    cache: Cache, key: str, node: Node, outputs: dict, kinds: dict[str, str], made: dict
 ) -> Entry:
-    implementation = node.implementation
+    """Store the ``kinds`` of a node's outputs under ``key``; the entry's record also says
+    what made it: ``made``'s pair (the first to need it) and compute seconds."""
     meta = {
         "node": node.name,
-        "impl": implementation.ident,
+        "impl": node.implementation.ident,
         "params": node.params,
-        "compute_seconds": seconds,
+        "pair": made["pair"],
+        "compute_seconds": made["seconds"],
     }
     return cache.put(key, outputs, kinds, meta)
 
 
 def _file_values(
-    node: Node, keys: dict[str, str], cache: Cache, max_megapixels: float | None
+    node: Node, plan: PairPlan, cache: Cache, max_megapixels: float | None
 ) -> dict[str, Any]:
     """Pixels for each file param: the file decoded (refused over ``max_megapixels``, as the
     pair's images are), or the generator node's cached image."""
@@ -272,13 +273,13 @@ def _file_values(
         if isinstance(target, Path):
             values[param] = read_image(target, max_megapixels).pixels
             continue
-        entry = cache.get(keys[target.name])
+        entry = cache.get(plan.keys[target.name])
         if entry is None:
             started = time.perf_counter()
             outputs = compute_node(target, {}, {})
-            seconds = time.perf_counter() - started
+            made = {"pair": plan.pair.name, "seconds": time.perf_counter() - started}
             kinds = dict(target.implementation.outputs)
-            _store(cache, keys[target.name], target, outputs, seconds, kinds)
+            _store(cache, plan.keys[target.name], target, outputs, kinds, made)
             values[param] = outputs["image"]
         else:
             values[param] = entry.load("image")

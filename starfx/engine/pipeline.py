@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +29,7 @@ import yaml
 from starfx.engine import registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.resources import shipped_file, shipped_names
-from starfx.errors import ConfigError
+from starfx.errors import ConfigError, did_you_mean
 
 _NODE_FIELDS = ("stage", "impl", "inputs", "params")
 
@@ -104,6 +105,23 @@ def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode) -> _LinedDic
 
 
 _LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+# YAML 1.2's floats, which 1.1 (PyYAML's) reads as strings: 3e4, 1E-3, 5.e2 (no dot needed).
+_LineLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _parse_yaml(text: str, name: str) -> Any:
+    """A YAML document read as pipeline files are (duplicate keys refused, YAML 1.2 numbers);
+    its problems raise ``yaml.YAMLError``."""
+    loader = _LineLoader(text)
+    loader.name = name
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 def _read_yaml(path: Path) -> _LinedDict:
@@ -111,10 +129,8 @@ def _read_yaml(path: Path) -> _LinedDict:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as error:
         raise ConfigError(f"{path}: cannot read pipeline ({error})") from error
-    loader = _LineLoader(text)
-    loader.name = str(path)
     try:
-        document = loader.get_single_data()
+        document = _parse_yaml(text, str(path))
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         line = f":{mark.line + 1}" if mark else ""
@@ -123,8 +139,6 @@ def _read_yaml(path: Path) -> _LinedDict:
         ) from error
     except yaml.YAMLError as error:
         raise ConfigError(f"{path}: invalid YAML: {' '.join(str(error).split())}") from error
-    finally:
-        loader.dispose()
     if not isinstance(document, _LinedDict):
         raise ConfigError(f"{path}: a pipeline is a mapping with a 'nodes' key")
     if _expanded_size(document, _MAX_VALUES) > _MAX_VALUES:
@@ -161,7 +175,10 @@ def _load_nodes(path: Path, chain: tuple[Path, ...]) -> _RawNodes:
     unknown = set(document) - {"extends", "nodes", "description"}
     if unknown:
         key = sorted(unknown)[0]
-        raise ConfigError(f"{path}:{document.lines[key]}: unknown top-level key {key!r}")
+        raise ConfigError(
+            f"{path}:{document.lines[key]}: unknown top-level key {key!r}"
+            f"{did_you_mean(key, ('extends', 'nodes', 'description'))}"
+        )
     nodes: _RawNodes = {}
     if "extends" in document:
         where = f"{path}:{document.lines['extends']}"
@@ -181,7 +198,10 @@ def _load_nodes(path: Path, chain: tuple[Path, ...]) -> _RawNodes:
         for field_name in fields:
             if field_name not in _NODE_FIELDS:
                 field_where = f"{path}:{fields.lines[field_name]}"
-                raise ConfigError(f"{field_where}: node {name!r}: unknown field {field_name!r}")
+                raise ConfigError(
+                    f"{field_where}: node {name!r}: unknown field {field_name!r}"
+                    f"{did_you_mean(field_name, _NODE_FIELDS)}"
+                )
         inherited, _ = nodes.get(name, ({}, where))
         merged = {**inherited, **fields}
         changes_impl = "impl" in fields and fields["impl"] != inherited.get("impl")
@@ -203,17 +223,24 @@ def _field_location(path: Path, fields: _LinedDict, node_where: str) -> str:
 
 
 def _apply_override(nodes: _RawNodes, override: str) -> None:
+    """``NODE.PARAM=VALUE``, ``NODE.PARAM.KEY=VALUE`` (one entry of a mapping or list param)
+    or ``NODE.impl=NAME``; VALUE is YAML."""
     where = f"--set {override}"
     target, equals, text = override.partition("=")
     node_name, dot, field_name = target.strip().partition(".")
     if not equals or not dot or not node_name or not field_name:
         raise ConfigError(f"{where}: expected NODE.PARAM=VALUE (or NODE.impl=NAME)")
     if node_name not in nodes:
-        raise ConfigError(f"{where}: no node {node_name!r} (nodes: {', '.join(nodes)})")
+        raise ConfigError(
+            f"{where}: no node {node_name!r}{did_you_mean(node_name, nodes)}"
+            f" (nodes: {', '.join(nodes)})"
+        )
     try:
-        value = yaml.safe_load(text) if text.strip() else ""
+        value = _parse_yaml(text, where) if text.strip() else ""
     except yaml.YAMLError as error:
-        raise ConfigError(f"{where}: value is not a YAML scalar ({error})") from error
+        raise ConfigError(f"{where}: value is not YAML ({' '.join(str(error).split())})") from None
+    if _expanded_size(value, _MAX_VALUES) > _MAX_VALUES:
+        raise ConfigError(f"{where}: expands to over {_MAX_VALUES} values: not a param value")
     fields, _ = nodes[node_name]
     fields = dict(fields)
     if field_name in ("impl", "stage"):
@@ -221,8 +248,40 @@ def _apply_override(nodes: _RawNodes, override: str) -> None:
             fields.pop("params", None)
         fields[field_name] = value
     else:
-        fields["params"] = {**fields.get("params", {}), field_name: value}
+        param, _, inner = field_name.partition(".")
+        params = fields.get("params") or {}
+        if inner:
+            current = params[param] if param in params else _default(node_name, fields, param)
+            try:
+                value = _with_entry(current, inner.split("."), value)
+            except LookupError:
+                raise ConfigError(f"{where}: param {param} has no entry {inner!r}") from None
+        fields["params"] = {**params, param: value}
     nodes[node_name] = (fields, where)
+
+
+def _default(node_name: str, fields: Mapping[str, Any], param: str) -> Any:
+    """The default of ``param`` for the node's implementation (None when it names none)."""
+    try:
+        implementation = registry.lookup(str(fields.get("stage", node_name)), str(fields["impl"]))
+    except (ConfigError, KeyError):
+        return None  # the node's own validation names the problem
+    return implementation.defaults.get(param)
+
+
+def _with_entry(container: Any, path: list[str], value: Any) -> Any:
+    """A copy of the mapping or list ``container`` with the entry at ``path`` set to ``value``
+    (a mapping may gain a key); a LookupError when there is no such place."""
+    key, rest = path[0], path[1:]
+    if isinstance(container, dict):
+        copied = dict(container)
+        copied[key] = _with_entry(copied.get(key), rest, value) if rest else value
+        return copied
+    if isinstance(container, list) and key.isdigit() and int(key) < len(container):
+        copied = list(container)
+        copied[int(key)] = _with_entry(copied[int(key)], rest, value) if rest else value
+        return copied
+    raise LookupError(key)
 
 
 def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Path) -> Node:
@@ -245,7 +304,7 @@ def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Pat
             known = ", ".join(implementation.defaults) or "none"
             raise ConfigError(
                 f"{where}: node {name!r}: unknown param {param!r} for {implementation.ident}"
-                f" (known: {known})"
+                f"{did_you_mean(param, implementation.defaults)} (known: {known})"
             )
         if param in implementation.files:
             params[param] = to_json(value)  # a name, a path, or an inline generator node

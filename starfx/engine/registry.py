@@ -18,7 +18,7 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from starfx.engine.codeversion import library_versions, module_code_hash
-from starfx.errors import ConfigError
+from starfx.errors import ConfigError, did_you_mean
 
 PAIR_SOURCES = ("base", "match")
 ARTIFACT_KINDS = ("image", "map", "preview", "table", "array")
@@ -36,6 +36,7 @@ class Implementation:
     files: Mapping[str, str]  # param naming a file -> shipped kind ("textures")
     choices: Mapping[str, tuple]  # param -> the values it may take
     bounds: Mapping[str, Bounds]  # param -> (lowest, highest) of each number in it
+    descriptions: Mapping[str, str]  # param -> what it does, with its unit, in one line
     captions: Mapping[str, str]  # preview artifact -> what it shows
     highlight_records: bool  # its "records" hold one row per highlight, for the manifest
     generates: str | None  # the file kind ("textures") its "image" may stand in for
@@ -99,6 +100,7 @@ def implementation(
     files: Mapping[str, str] | None = None,
     choices: Mapping[str, tuple] | None = None,
     bounds: Mapping[str, Bounds] | None = None,
+    descriptions: Mapping[str, str] | None = None,
     captions: Mapping[str, str] | None = None,
     highlight_records: bool = False,
     generates: str | None = None,
@@ -110,7 +112,8 @@ def implementation(
     engine resolves it, keys the cache on the file's content (or the generator's key) and hands
     the function the pixels in its place. A param listed in ``choices`` may take only the
     values given there. Every number in a param (in its lists and mappings too) lies in
-    ``bounds[param]``, (0, no limit) unless given, and an integer fits a C int. ``captions``
+    ``bounds[param]``, (0, no limit) unless given, and an integer fits a C int.
+    ``descriptions`` say in a line what each param does (``docs/parameters.md``). ``captions``
     say what each preview shows (contact sheets, compare pages). With ``highlight_records``,
     the rows of its ``records`` output, one per highlight, join the manifest's ``highlights``
     (merged in graph order).
@@ -128,9 +131,10 @@ def implementation(
                 defaults[parameter.name] = parameter.default
             else:
                 inputs.append(parameter.name)
-        unbounded = set(bounds or {}) - set(defaults)
-        if unbounded:
-            raise TypeError(f"{function.__qualname__}: bounds for no param: {sorted(unbounded)}")
+        for table, what in ((bounds, "bounds"), (descriptions, "descriptions")):
+            stray = set(table or {}) - set(defaults)
+            if stray:
+                raise TypeError(f"{function.__qualname__}: {what} for no param: {sorted(stray)}")
         unknown_kinds = set(outputs.values()) - set(ARTIFACT_KINDS)
         if unknown_kinds:
             raise TypeError(
@@ -146,6 +150,7 @@ def implementation(
             dict(files or {}),
             dict(choices or {}),
             dict(bounds or {}),
+            dict(descriptions or {}),
             dict(captions or {}),
             highlight_records,
             generates,
@@ -158,10 +163,16 @@ def implementation(
 def lookup(stage: str, name: str) -> Implementation:
     load_all()
     if not any(known_stage == stage for known_stage, _ in _REGISTRY):
-        raise ConfigError(f"unknown stage {stage!r} (known: {', '.join(sorted(stages()))})")
+        known = sorted(stages())
+        raise ConfigError(
+            f"unknown stage {stage!r}{did_you_mean(stage, known)} (known: {', '.join(known)})"
+        )
     if (stage, name) not in _REGISTRY:
-        known = ", ".join(stages()[stage])
-        raise ConfigError(f"unknown implementation {name!r} of stage {stage!r} (known: {known})")
+        known = stages()[stage]
+        raise ConfigError(
+            f"unknown implementation {name!r} of stage {stage!r}{did_you_mean(name, known)}"
+            f" (known: {', '.join(known)})"
+        )
     return _REGISTRY[(stage, name)]
 
 

@@ -153,7 +153,12 @@ def write_run_summary(out_dir: Path, pipeline: Pipeline, manifests: list[dict[st
     summary = {
         "pipeline": str(pipeline.path),
         "pairs": {
-            m["pair"]: {"status": m["status"], "error": m["error"], "seconds": m["seconds"]}
+            m["pair"]: {
+                "status": m["status"],
+                "error": m["error"],
+                "warnings": m["warnings"],
+                "seconds": m["seconds"],
+            }
             for m in manifests
         },
     }

@@ -86,7 +86,11 @@ class PairSources:
         self._notes[side] = notes
         key = _notes_key(self.file_keys[side])
         if notes and self.cache.get(key) is None:
-            meta = {"node": f"{side} (decoded)", "impl": "engine/decode-notes"}
+            meta = {
+                "node": f"{side} (notes)",
+                "impl": "engine/decode-notes",
+                "pair": self.pair.name,
+            }
             self.cache.put(key, {"warnings": notes}, {"warnings": "table"}, meta)
 
     @property
@@ -146,7 +150,12 @@ class PairSources:
         self._check_unchanged("base")  # before its pixels are stored under the planned key
         # Not float images: the cache keeps them as EXR, slower to read than most photos.
         if self.decoding.keep_decoded and image.pixels.dtype != np.float32:
-            meta = {"node": "base (decoded)", "impl": "engine/decode", "file": str(path)}
+            meta = {
+                "node": "base (decoded)",
+                "impl": "engine/decode",
+                "file": str(path),
+                "pair": self.pair.name,
+            }
             self.cache.put(key, {"pixels": image.pixels}, {"pixels": "image"}, meta)
         return image
 

@@ -71,6 +71,23 @@ def node_detail(manifest: dict[str, Any], node: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def as_document(manifest: dict[str, Any], node: str | None, explain: bool) -> dict[str, Any]:
+    """``inspect --json``: the pair's node records (or the one ``node``'s, with its entry's
+    artifact files), and with ``explain`` why each recomputed node was recomputed."""
+    document: dict[str, Any] = {"pair": manifest["pair"], "status": manifest["status"]}
+    if node is not None:
+        entry = node_entry(manifest, node)
+        files = {
+            name: str(entry.directory / a["file"]) for name, a in entry.record["artifacts"].items()
+        }
+        document["node"] = {"name": node, **manifest["nodes"][node], "files": files}
+    else:
+        document["nodes"] = manifest["nodes"]
+    if explain:
+        document["reasons"] = change_reasons(manifest)
+    return document
+
+
 def change_reasons(manifest: dict[str, Any]) -> dict[str, list[str]]:
     """For each node recomputed, or whose key changed since the previous run into the same
     folder, what changed: impl, code, params (old -> new), inputs (named), or a named file."""

@@ -148,6 +148,16 @@ CALIBRATION_OUTPUTS = {
 }
 
 DEPTH_FAILURE_CHOICES = {"on_depth_failure": ("fallback", "error")}
+CALIBRATION_PARAMS = {
+    "ratio": "Eq. 3's ratio test: a match's distance must be under this share of the next best's",
+    "cross_x_fraction": "Eq. 3: a match may move at most this share of the width sideways",
+    "cross_y_fraction": "Eq. 3: and at most this share of the height up or down",
+    "ransac_threshold_px": "RANSAC's distance of an inlier from its epipolar line, in px",
+    "ransac_confidence": "RANSAC's confidence of having found the fundamental matrix",
+    "min_inliers": "fewer RANSAC inliers than this is a failed self-calibration",
+    "min_parallax_px": "a spread of the inliers' disparities under this (px) is no baseline",
+    "on_depth_failure": "fallback: stars sized without depth, and a warning; error: the pair fails",
+}
 CALIBRATION_BOUNDS = {
     "ratio": (0.0, 1.0),
     "cross_x_fraction": (0.0, 1.0),
@@ -250,6 +260,10 @@ def self_calibrate(
     outputs=CALIBRATION_OUTPUTS,
     choices=DEPTH_FAILURE_CHOICES,
     bounds={**CALIBRATION_BOUNDS, "max_canvas_growth": (1.0, None)},
+    descriptions={
+        **CALIBRATION_PARAMS,
+        "max_canvas_growth": "the rectified canvas may be at most this many times the image",
+    },
     captions=CALIBRATION_CAPTIONS,
 )
 def hartley(
@@ -299,6 +313,11 @@ def hartley(
     outputs=CALIBRATION_OUTPUTS,
     choices={**DEPTH_FAILURE_CHOICES, "row_model": ("perspective", "similarity")},
     bounds=CALIBRATION_BOUNDS,
+    descriptions={
+        **CALIBRATION_PARAMS,
+        "row_model": "how the match image is turned onto the base rows: perspective (roll, zoom,"
+        " shift, keystone) or similarity (no keystone)",
+    },
     captions=CALIBRATION_CAPTIONS,
 )
 def align_rows(

@@ -52,7 +52,13 @@ def most_saturated_nearby(
     )
 
 
-@implementation("color", "paper", outputs={"records": "table"}, highlight_records=True)
+@implementation(
+    "color",
+    "paper",
+    outputs={"records": "table"},
+    descriptions={"neighbourhood_factor": "Eq. 8: hue from a disc of this many radii R_S"},
+    highlight_records=True,
+)
 def paper(base: np.ndarray, highlights: Mapping, *, neighbourhood_factor: float = 1.5) -> dict:
     """Per highlight: hue_deg and saturation from the disc of radius 1.5 * R_S (Eq. 8)."""
     records = []

@@ -417,6 +417,19 @@ def preview_size(disparity: np.ndarray) -> np.ndarray:
 
 
 COLOUR_CHOICES = {"colour": ("auto", "rgb", "luma")}
+DISPARITY_PARAMS = {
+    "block_size": "matching block side, in px at the working size (odd)",
+    "uniqueness": "OpenCV's uniqueness ratio, percent: the best cost must beat the next by it",
+    "speckle_window": "disparity blobs smaller than this many px are removed (0: none)",
+    "range_margin": "the search range reaches beyond the matches' span by this share of it",
+    "range_floor_px": "the matches' span is taken as at least this many px",
+    "stretch_percentiles": "contrast stretch of the images between these percentiles first",
+    "lr_tolerance_px": "left-right check: the two matches may disagree by this many px (0: off)",
+    "hole_pass_factor": "holes are looked up in a match at 1 / this size (0: not)",
+    "colour": "match on RGB, on luma, or auto: luma when the base photo is noisy",
+    "working_scale": "match at this share of full size",
+    "working_max_side_px": "or smaller, so that the longer side is at most this (0: no limit)",
+}
 DISPARITY_BOUNDS = {
     "block_size": (1, 255),
     "uniqueness": (0, 100),
@@ -433,6 +446,7 @@ def _register(kind: str, default_block_size: int) -> None:
         outputs=DISPARITY_OUTPUTS,
         choices=COLOUR_CHOICES,
         bounds=DISPARITY_BOUNDS,
+        descriptions=DISPARITY_PARAMS,
         captions=DISPARITY_CAPTIONS,
     )
     def node(

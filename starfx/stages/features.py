@@ -118,6 +118,14 @@ def keypoint_preview(image: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
         "stretch_percentiles": (0.0, 100.0),
         "max_side_px": (64, None),
     },
+    descriptions={
+        "n_features": "ORB keypoints kept per image, at most",
+        "scale_factor": "ORB's pyramid: each level this many times smaller",
+        "n_levels": "ORB's pyramid levels",
+        "fast_threshold": "FAST corner threshold, in levels of the stretched image",
+        "stretch_percentiles": "contrast stretch between these percentiles first ([0, 100]: none)",
+        "max_side_px": "images are shrunk so the longer side is at most this (0: no limit)",
+    },
 )
 def orb(
     base: np.ndarray,

@@ -275,6 +275,14 @@ FILTERING_OUTPUTS = {"disparity": "map", "preview": "preview"}
 FILTERING_CAPTIONS = {"preview": "disparity after filtering (Fig. 3)"}
 FILL_CHOICES = {"fill": ("occlusion", "smooth", "none")}
 FILTERING_BOUNDS = {"stretch_percentiles": (0.0, 100.0)}
+FILL_PARAMS = {
+    "fill": "holes: occlusion (the background beside them), smooth (edge-aware), or none",
+    "fill_smoothness": "edge-aware fill: FGS lambda (it reaches about its square root in px)",
+    "fill_sigma_color": "edge-aware fill: stops at guide edges of about this many levels",
+    "upsample_radius_px": "guided upsampling to full size: the window radius, in px",
+    "upsample_epsilon": "guided upsampling: its regularisation (larger: smoother)",
+    "stretch_percentiles": "the guide image is contrast-stretched between these percentiles",
+}
 
 
 @implementation(
@@ -283,6 +291,12 @@ FILTERING_BOUNDS = {"stretch_percentiles": (0.0, 100.0)}
     outputs=FILTERING_OUTPUTS,
     choices=FILL_CHOICES,
     bounds=FILTERING_BOUNDS,
+    descriptions={
+        **FILL_PARAMS,
+        "diameter_px": "the joint bilateral filter's window, in full-size px (the paper: 9)",
+        "sigma_color": "its colour sigma, in levels of the stretched guide",
+        "sigma_space_px": "its spatial sigma, in full-size px",
+    },
     captions=FILTERING_CAPTIONS,
 )
 def joint_bilateral_node(
@@ -332,6 +346,11 @@ def joint_bilateral_node(
     outputs=FILTERING_OUTPUTS,
     choices=FILL_CHOICES,
     bounds=FILTERING_BOUNDS,
+    descriptions={
+        **FILL_PARAMS,
+        "smoothness": "FGS lambda at full size: it smooths over about its square root in px",
+        "sigma_color": "FGS colour sigma: edges of the guide stronger than this stop it",
+    },
     captions=FILTERING_CAPTIONS,
 )
 def wls_node(

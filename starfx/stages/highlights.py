@@ -171,6 +171,12 @@ def highlight_outputs(
     "paper",
     outputs=HIGHLIGHT_OUTPUTS,
     bounds={"max_aspect": (1.0, None), "max_radius_fraction": (0.0, 1.0)},
+    descriptions={
+        "clip_level": "Eq. 4: a pixel is overexposed when R, G and B all reach this share of full",
+        "max_aspect": "Eq. 5: a region whose box is this elongated or more is no light",
+        "min_radius_px": "Eq. 5: smaller regions (radius in px) are specks, not lights",
+        "max_radius_fraction": "Eq. 5: larger regions (radius, share of the width) are no light",
+    },
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
 )
@@ -193,6 +199,7 @@ def paper(
     "highlights",
     "all-overexposed",
     outputs=HIGHLIGHT_OUTPUTS,
+    descriptions={"clip_level": "Eq. 4: a pixel is overexposed when R, G and B reach this share"},
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
 )
@@ -366,6 +373,15 @@ def classify_light_regions(
         "max_elongation": (1.0, None),
         "max_rectangularity": (0.0, 1.0),
         "max_radius_fraction": (0.0, 1.0),
+    },
+    descriptions={
+        "clip_level": "auto: where the photo clips (0.96 of its own white); or a share of full",
+        "min_glow": "glare just outside a light, above its surroundings, as a share of the way"
+        " to clipping: less is a glint or a sign",
+        "max_elongation": "second-moment elongation above this is no light (a strip, a sign)",
+        "max_rectangularity": "a region filling its box more than this is a window or a plate",
+        "min_radius_px": "smaller regions (radius in px) are specks",
+        "max_radius_fraction": "larger regions (radius, share of the width) are no light",
     },
 )
 def lights(

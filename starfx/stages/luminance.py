@@ -204,6 +204,21 @@ def faint_star_warnings(values: list[float], c_intensity: float) -> list[str]:
 
 
 HUE_BOUNDS = {"hue_classes": (0.0, 360.0)}  # degrees of hue
+CLASS_PARAMS = {
+    "c_intensity": "Eq. 11's C_intensity: every star's V_S scales with it",
+    "color_weights": "Eq. 10's C_color per colour class",
+    "hue_classes": "Eq. 9: [class, lowest hue, highest hue] in degrees; other hues are others",
+}
+HALO_PARAMS = {
+    **CLASS_PARAMS,
+    "ring_inner_factor": "depth from a ring around the light from this many radii R_S",
+    "ring_outer_factor": "out to this many radii R_S",
+    "ring_percentile": "the percentile of the ring's disparities taken (high: the light, not"
+    " what lies behind it)",
+    "halo_level": "no depth: the halo is where the light falls to this share of full scale",
+    "halo_max_radius_fraction": "no depth: the halo is searched up to this share of the width",
+    "monocular_disparity_per_halo_px": "no depth: d is this many px per px of halo radius",
+}
 HALO_BOUNDS = {
     **HUE_BOUNDS,
     "ring_percentile": (0.0, 100.0),
@@ -217,6 +232,7 @@ HALO_BOUNDS = {
     "paper",
     outputs={"records": "table", "warnings": "table"},
     bounds=HALO_BOUNDS,
+    descriptions=HALO_PARAMS,
     highlight_records=True,
 )
 def paper(
@@ -264,7 +280,13 @@ def paper(
     return {"records": records, "warnings": faint_star_warnings(values, c_intensity)}
 
 
-@implementation("luminance", "uniform", outputs={"records": "table"}, highlight_records=True)
+@implementation(
+    "luminance",
+    "uniform",
+    outputs={"records": "table"},
+    descriptions={"value": "the V_S every highlight gets"},
+    highlight_records=True,
+)
 def uniform(highlights: Mapping, *, value: float = 4.0) -> dict:
     """The same V_S for every highlight: the tutorials' uniform-size stars (paper Fig. 8)."""
     return {"records": [{"luminance": value} for _ in highlights["records"]]}
@@ -278,6 +300,12 @@ def uniform(highlights: Mapping, *, value: float = 4.0) -> dict:
         **HUE_BOUNDS,
         "min_disparity_percent": (0.0, 100.0),
         "max_disparity_percent": (0.0, 100.0),
+    },
+    descriptions={
+        **CLASS_PARAMS,
+        "seed": "the random generator's seed: the same seed, the same sizes",
+        "min_disparity_percent": "d is drawn from this percent of the width",
+        "max_disparity_percent": "up to this percent of the width",
     },
     highlight_records=True,
 )

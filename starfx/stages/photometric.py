@@ -34,6 +34,7 @@ from starfx.engine.registry import implementation
 from starfx.stages._pixels import to_preview
 from starfx.stages.luminance import (
     HALO_BOUNDS,
+    HALO_PARAMS,
     PAPER_COLOR_WEIGHTS,
     MonocularGuess,
     RingSampling,
@@ -142,6 +143,15 @@ def normalised(values: list[float], strongest: float, compression: float) -> tup
     outputs={"records": "table", "warnings": "table", "preview": "preview"},
     choices={"normalise": NORMALISATIONS},
     bounds={**HALO_BOUNDS, "min_evidence": (0.0, 1.0)},
+    descriptions={
+        **HALO_PARAMS,
+        "normalise": "pair: the strongest star of each pair gets strongest_luminance; none:"
+        " Eq. 11 as it is, one c_intensity for a whole shoot",
+        "strongest_luminance": "with normalise pair: the strongest star's V_S (times c_intensity)",
+        "compression": "with normalise pair: the others get (V / V_max) to this power of it",
+        "min_evidence": "a light under this share of the pair's median evidence is a glint",
+        "depth_trust": "depth stands where it agrees with the light's evidence within this factor",
+    },
     captions={"preview": "green ring: a star, sized by V_S; red cross: no source, and why"},
     highlight_records=True,
 )

@@ -24,6 +24,10 @@ from starfx.stages._pixels import full_scale, to_preview, to_unit
 
 CAPTIONS = {"preview": "the result"}
 SIZE_BOUNDS = {"size_fraction": (0.0, 1.0)}  # of the image's shorter side
+TEXTURE_PARAMS = {
+    "texture": "the star: a shipped texture, an image file, or {impl, params} of a texture stage",
+    "size_fraction": "the largest star's side, as a share of the image's shorter side",
+}
 
 
 def texture_alpha(texture: np.ndarray, size_px: int) -> np.ndarray:
@@ -194,6 +198,7 @@ def texture_size(image_shape: tuple[int, ...], size_fraction: float) -> int:
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
     bounds=SIZE_BOUNDS,
+    descriptions={**TEXTURE_PARAMS, "strength": "Eq. 12: every star's alpha is scaled by it"},
     captions=CAPTIONS,
 )
 def eq12(
@@ -270,6 +275,15 @@ def star_scale(luminance: float, reference_luminance: float, exponent: float) ->
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
     bounds={**SIZE_BOUNDS, "texture_gamma": (0.01, None)},
+    descriptions={
+        **TEXTURE_PARAMS,
+        "texture_gamma": "the tone the texture was made with, undone first (shipped: 0.6)",
+        "exposure": "a light of V_S has its core at exposure * V_S times full scale",
+        "sizing": "luminance: brighter stars show more of the pattern (Fig. 5); scale: they"
+        " are the pattern enlarged",
+        "reference_luminance": "with sizing scale: the V_S of a full-size star",
+        "scale_exponent": "with sizing scale: the side grows as (V_S / reference) to this power",
+    },
     captions=CAPTIONS,
 )
 def linear(

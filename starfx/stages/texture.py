@@ -11,7 +11,18 @@ from __future__ import annotations
 from starfx import diffraction
 from starfx.engine.registry import implementation
 
-TEXTURE_BOUNDS = {"rotation_deg": (None, None), "size": (3, 8192), "gamma": (0.01, None)}
+TEXTURE_BOUNDS = {
+    "rotation_deg": (None, None),
+    "size": (3, 8192),
+    "gamma": (0.01, None),
+    "dispersion": (0.0, 1.0),
+}
+TEXTURE_PARAMS = {
+    "rotation_deg": "turns the star, counter-clockwise, in degrees",
+    "size": "the texture's side, in px",
+    "gamma": "its tone: alpha = intensity ** gamma",
+    "dispersion": "0 to 1: the spread of wavelengths, a rainbow along the rays (RGB above 0)",
+}
 
 
 @implementation(
@@ -19,6 +30,11 @@ TEXTURE_BOUNDS = {"rotation_deg": (None, None), "size": (3, 8192), "gamma": (0.0
     "aperture",
     outputs={"image": "image"},
     bounds={**TEXTURE_BOUNDS, "blades": (2, 64), "roundness": (0.0, 1.0)},
+    descriptions={
+        **TEXTURE_PARAMS,
+        "blades": "iris blades: an even number gives as many rays, an odd one twice as many",
+        "roundness": "0: straight blades; 1: a round iris (the Airy pattern)",
+    },
     generates="textures",
 )
 def aperture(
@@ -41,6 +57,7 @@ def aperture(
     "star-filter",
     outputs={"image": "image"},
     bounds={**TEXTURE_BOUNDS, "points": (1, 64)},
+    descriptions={**TEXTURE_PARAMS, "points": "the filter's rays (4, 6 or 8)"},
     generates="textures",
 )
 def star_filter(
