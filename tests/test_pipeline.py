@@ -142,7 +142,7 @@ def test_extends_loop_is_refused(tmp_path: Path):
     [
         ("render.strength", "expected NODE.PARAM=VALUE"),
         ("nosuchnode.x=1", "no node 'nosuchnode'"),
-        ("render.strength=[1,", "not a YAML scalar"),
+        ("render.strength=[1,", "value is not YAML"),
         ("render.size_fraction=big", "must be a number"),
         ("features.impl=sift9", "unknown implementation 'sift9'"),
     ],

@@ -144,11 +144,16 @@ def test_docs_parameters_md_is_what_the_registrations_generate(capsys):
 
 def test_every_built_in_param_says_what_it_does():
     registry.load_all()
+    built_in = [
+        registry.lookup(stage, name)
+        for stage, names in registry.stages().items()
+        for name in names
+        if registry.lookup(stage, name).function.__module__.startswith("starfx.")
+    ]
+    assert len(built_in) >= 20
     undescribed = [
         f"{implementation.ident}.{param}"
-        for implementation in (
-            registry.lookup(s, n) for s, ns in registry.stages().items() for n in ns
-        )
+        for implementation in built_in
         for param in implementation.defaults
         if not implementation.descriptions.get(param)
     ]

@@ -67,7 +67,8 @@ def _allowed(implementation: registry.Implementation, param: str) -> list[str]:
 
 
 def parameters_markdown() -> str:
-    """docs/parameters.md: every stage, implementation and param, from the registrations."""
+    """docs/parameters.md: every stage, implementation and param of starfx's own (plugins
+    document theirs), from the registrations."""
     lines = [
         "# Parameters",
         "",
@@ -77,9 +78,14 @@ def parameters_markdown() -> str:
         "its node's `params`; `--set NODE.PARAM=VALUE` sets one for a run.",
     ]
     for stage, names in registry.stages().items():
-        lines += ["", f"## {stage}"]
-        for name in names:
-            implementation = registry.lookup(stage, name)
+        own = [
+            registry.lookup(stage, name)
+            for name in names
+            if registry.lookup(stage, name).function.__module__.startswith("starfx.")
+        ]
+        if own:
+            lines += ["", f"## {stage}"]
+        for implementation in own:
             summary = (inspect.getdoc(implementation.function) or "").split("\n\n")[0]
             lines += ["", f"### {implementation.ident}", "", " ".join(summary.split())]
             if not implementation.defaults:
