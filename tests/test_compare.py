@@ -62,12 +62,72 @@ const pick = comparer.querySelector(".pick-right");
 pick.selectedIndex = 0;
 pick.dispatchEvent(new Event("change"));
 seen.right_src = stage.querySelector("img.right").getAttribute("src");
-seen.right_tag = stage.querySelector(".tag-right").textContent;
+seen.right_tag = comparer.querySelector(".tag-right").textContent;
 seen.fit_width = stage.querySelector("img.left").getBoundingClientRect().width;
-comparer.querySelector(".actual").click();
+document.querySelector(".zoombar .zoom-actual").click();
 seen.actual_width = stage.querySelector("img.left").getBoundingClientRect().width;
 report(seen);
 """
+# Zooms one picture of the pair with the wheel, pans another by dragging, and reads back
+# every view's transform (they must agree), the zoom label, and the comparer's split.
+ZOOM_CHECK = r"""
+const views = Array.from(document.querySelectorAll('.view[data-group="demo"]'));
+// Each view's zoom, its offsets in widths of the view: what stays the same when in sync.
+const transforms = () => views.map((view) => {
+  const transform = view.querySelector(".zoom").style.transform || "translate(0px, 0px) scale(1)";
+  const found = transform.match(/translate\(([-\d.e]+)px, ([-\d.e]+)px\) scale\(([-\d.e]+)\)/);
+  const [x, y, scale] = found.slice(1).map(Number);
+  const width = view.clientWidth;
+  return [scale, x / width, y / width].map((v) => v.toFixed(4)).join(" ");
+});
+const seen = { views: views.length, start: transforms() };
+const first = views[0].getBoundingClientRect();
+views[0].dispatchEvent(new WheelEvent("wheel", { deltaY: -600, bubbles: true, cancelable: true,
+  clientX: first.left + first.width / 3, clientY: first.top + first.height / 3 }));
+seen.zoomed = transforms();
+seen.level = document.querySelector('.zoombar[data-group="demo"] .zoom-level').textContent;
+const comparer = document.querySelector(".comparer");
+const split = () => comparer.querySelector(".stage").style.getPropertyValue("--split");
+seen.split_before = split();
+const other = views[views.length - 1];
+const box = other.getBoundingClientRect();
+const at = (x, y, type, buttons) => other.dispatchEvent(new PointerEvent(type,
+  { bubbles: true, clientX: box.left + x, clientY: box.top + y, buttons, pointerId: 7 }));
+at(200, 150, "pointerdown", 1);
+at(120, 90, "pointermove", 1);
+at(120, 90, "pointerup", 0);
+seen.panned = transforms();
+seen.split_after = split();
+document.querySelector('.zoombar[data-group="demo"] .zoom-fit').click();
+seen.fitted = transforms();
+report(seen);
+"""
+# Picks the original photo on the comparer's right and reports what the comparer shows.
+ORIGINAL_CHECK = """
+const comparer = document.querySelector(".comparer");
+const pick = comparer.querySelector(".pick-right");
+const names = Array.from(pick.options).map((o) => o.text);
+pick.selectedIndex = names.indexOf("original");
+pick.dispatchEvent(new Event("change"));
+const right = comparer.querySelector("img.right");
+right.addEventListener("load", () => report({ names, src: right.getAttribute("src"),
+  tag: comparer.querySelector(".tag-right").textContent, width: right.naturalWidth }));
+if (right.complete && right.naturalWidth) right.dispatchEvent(new Event("load"));
+"""
+# What the page shows of the three variants: heat maps, the star table, the variants.
+PAGE_CHECK = """
+const heat = Array.from(document.images).filter((i) => i.src.endsWith("difference.png"));
+const rows = Array.from(document.querySelectorAll("table.stars tr")).slice(1);
+report({
+  heat_maps: heat.length,
+  heat_loaded: heat.filter((i) => i.naturalWidth > 0).length,
+  star_rows: rows.length,
+  star_columns: document.querySelectorAll("table.stars th").length,
+  rejected_cells: Array.from(document.querySelectorAll("table.stars td.rejected"))
+    .map((c) => c.textContent),
+});
+"""
+STRICT = "strict=default+highlights.max_elongation=1.05"
 
 
 @dataclass
@@ -99,6 +159,71 @@ def compared(tmp_path_factory) -> Compared:
     done = starfx("compare", *pipelines, *folders, "-j", "1", "--quiet", cwd=folder)
     assert done.returncode == 0, done.stderr
     return Compared(out, cache)
+
+
+@pytest.fixture(scope="module")
+def compared_three(tmp_path_factory) -> Compared:
+    """The demo under three variants: the default, the star filter, and an inline variant
+    whose highlight test rejects some lamps; with progress shown."""
+    folder = tmp_path_factory.mktemp("compare-three")
+    out, cache = folder / "out", folder / "cache"
+    pipelines = ["-p", "default", "-p", "star-filter", "-p", STRICT]
+    done = starfx("compare", *pipelines, "-o", str(out), "--cache", str(cache), cwd=folder)
+    assert done.returncode == 0, done.stderr
+    (out / "terminal.txt").write_text(done.stdout)
+    (out / "progress.txt").write_text(done.stderr)
+    return Compared(out, cache)
+
+
+def test_the_terminal_gets_a_summary_table_and_one_labelled_bar(compared_three):
+    lines = (compared_three.out / "terminal.txt").read_text().splitlines()
+    assert lines[0].split() == [
+        "variant",
+        "pairs",
+        "ok",
+        "stars",
+        "V_S",
+        "mean",
+        "V_S",
+        "max",
+        "PSNR",
+        "computed",
+    ]
+    rows = {line.split()[0]: line.split() for line in lines[1:]}
+    assert list(rows) == ["default", "star-filter", "strict"]
+    assert rows["default"][1:3] == ["1/1", "12"] and "reference" in rows["default"]
+    assert rows["strict"][2] == "9", "three lamps fail the strict elongation test"
+    assert rows["star-filter"][-3:] == ["1", "of", "8"], "only its render is computed"
+    progress = (compared_three.out / "progress.txt").read_text()
+    assert "compare strict" in progress and "compare default" in progress
+    assert not re.search(r"starfx:\s+\d+%\|", progress), "no bar per variant"
+
+
+def test_an_inline_variant_is_its_pipeline_with_its_overrides(compared_three):
+    variants = {v["name"]: v for v in compared_three.json()["variants"]}
+    assert variants["strict"]["overrides"] == ["highlights.max_elongation=1.05"]
+    assert Path(variants["strict"]["pipeline"]).name == "default.yaml"
+    assert (
+        compared_three.manifest("strict")["nodes"]["highlights"]["params"]["max_elongation"] == 1.05
+    )
+
+
+def test_the_star_table_says_what_each_variant_made_of_each_light(compared_three):
+    pair = compared_three.json()["pairs"]["demo"]
+    rows = pair["stars"]
+    assert len(rows) == 12
+    lost = [row for row in rows if "rejected" in row["variants"]["strict"]]
+    assert len(lost) == 3 and all(
+        row["variants"]["strict"]["rejected"] == "elongated" for row in lost
+    )
+    assert all("luminance" in row["variants"]["default"] for row in rows)
+    assert [row["variants"]["default"]["luminance"] for row in rows] == sorted(
+        (row["variants"]["default"]["luminance"] for row in rows), reverse=True
+    )
+    assert pair["variants"]["default"]["difference"] is None, "the reference has no heat map"
+    heat = pair["variants"]["star-filter"]["difference"]
+    assert heat["largest"] > 0.1 and (compared_three.out / heat["path"]).is_file()
+    assert (compared_three.out / pair["original"]).is_file()
 
 
 def test_the_second_variant_reuses_the_seven_shared_nodes(compared):
@@ -173,14 +298,15 @@ def test_the_page_links_only_files_inside_out(compared):
     page = compared.out / "compare.html"
     links = page_links(page)
     assert not re.search(r"https?://|//[a-z]", page.read_text()), "nothing from the network"
-    # Results side by side (2), the flip/slide pair (2), render's preview in each variant (2).
-    assert len(links.images) == 6
+    # The original and the results side by side (3), the flip/slide pair (2), the variant's
+    # heat map (1), render's preview in each variant (2).
+    assert len(links.images) == 8
     for target in links.images + [link for link in links.links if not link.startswith("#")]:
         path = (compared.out / target).resolve()
         assert path.is_file() and path.is_relative_to(compared.out.resolve()), target
         assert not path.is_relative_to(compared.cache.resolve()), target
     previews = {Path(src).name for src in links.images if src.startswith("previews/")}
-    assert previews == {"render.preview.png"}
+    assert previews == {"original.png", "difference.png", "render.preview.png"}
 
 
 def chromium(*args: str, profile: Path) -> subprocess.CompletedProcess:
@@ -257,6 +383,46 @@ def test_a_screenshot_of_the_page_is_not_blank(compared, tmp_path):
     assert pixels.std() > 20, "a page, not a flat colour"
     background = np.all(np.abs(pixels - pixels[-1, 0]) < 8, axis=2)
     assert background.mean() < 0.7, "the first screen shows more than the page background"
+
+
+@pytest.mark.slow
+def test_zoom_and_pan_stay_in_sync_across_the_pairs_pictures(compared_three, tmp_path):
+    seen = in_browser(compared_three.out / "compare.html", ZOOM_CHECK, tmp_path / "profile")
+    assert seen["views"] == 1 + 3 + 1 + 2, "original, results, comparer, heat maps"
+    assert len(set(seen["start"])) == 1
+    zoomed, panned = seen["zoomed"], seen["panned"]
+    assert len(set(zoomed)) == 1 and zoomed[0] != seen["start"][0], "every view zoomed alike"
+    scale = float(zoomed[0].split()[0])
+    assert scale > 1.5 and seen["level"] == f"{round(scale * 100)}%"
+    assert len(set(panned)) == 1 and panned[0] != zoomed[0], "a drag pans every view alike"
+    assert seen["split_after"] == seen["split_before"], "zoomed, a drag pans, not splits"
+    assert set(seen["fitted"]) == {"1.0000 0.0000 0.0000"}
+
+
+@pytest.mark.slow
+def test_the_original_photo_can_be_flipped_in(compared_three, tmp_path):
+    seen = in_browser(compared_three.out / "compare.html", ORIGINAL_CHECK, tmp_path / "profile")
+    assert seen["names"] == ["default", "star-filter", "strict", "original"]
+    assert seen["src"] == "previews/demo/original.png" and seen["tag"] == "original"
+    assert seen["width"] == read_image(compared_three.out / "default" / "demo.png").pixels.shape[1]
+
+
+@pytest.mark.slow
+def test_heat_maps_and_the_star_table_render_for_three_variants(compared_three, tmp_path):
+    page = compared_three.out / "compare.html"
+    seen = in_browser(page, PAGE_CHECK, tmp_path / "profile")
+    assert seen["heat_maps"] == seen["heat_loaded"] == 2
+    assert seen["star_rows"] == 12 and seen["star_columns"] == 4
+    assert seen["rejected_cells"] == ["none: elongated"] * 3
+    screenshot = compared_three.out / "compare-three.png"  # kept beside the page, to look at
+    chromium(
+        f"--screenshot={screenshot}",
+        "--window-size=1400,3200",
+        page.as_uri(),
+        profile=tmp_path / "profile",
+    )
+    pixels = read_image(screenshot).pixels[:, :, :3].astype(np.float64)
+    assert pixels.shape[:2] == (3200, 1400) and pixels.std() > 20
 
 
 def test_variant_names_are_the_file_stems_made_unique():

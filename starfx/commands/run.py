@@ -84,7 +84,7 @@ def compare(args: argparse.Namespace) -> int:
         args.jobs, not args.quiet, args.max_megapixels, keep_decoded=args.keep_decoded
     )
     runs = comparison.run_variants(variants, pairs, cache, out_dir, options)
-    comparison.write_comparison(runs, out_dir)
+    document = comparison.write_comparison(runs, out_dir)
     failed = 0
     for run in runs:
         for manifest in run.manifests:
@@ -97,6 +97,7 @@ def compare(args: argparse.Namespace) -> int:
         for error in run.unwritten:
             failed += 1
             print(f"starfx: contact sheet not written: {error}", file=sys.stderr)
+    print(comparison.summary_table(document), end="")
     if not args.quiet:
         page = out_dir / "compare.html"
         print(

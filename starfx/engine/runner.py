@@ -12,6 +12,7 @@ import os
 import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,7 @@ def run_pairs(
     cache: Cache,
     out_dir: Path,
     n_jobs: int,
-    progress: bool,
+    progress: bool | Any,  # show a bar, or the bar to count on
     decoding: Decoding,
     scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
@@ -53,7 +54,7 @@ def run_pairs(
         remove_orphans(folder)
     to_compute = [plan for plan in plans if not plan.complete]
     manifests: dict[str, dict[str, Any]] = {}
-    with tqdm(total=len(plans), unit="pair", disable=not progress, desc="starfx") as bar:
+    with _counting(progress, len(plans)) as bar:
         for plan in plans:
             if plan.complete:
                 manifests[plan.pair.name] = execute_pair(
@@ -66,6 +67,17 @@ def run_pairs(
             manifests[manifest["pair"]] = manifest
             bar.update()
     return [manifests[plan.pair.name] for plan in plans]
+
+
+@contextmanager
+def _counting(progress: bool | Any, pairs: int) -> Iterator[Any]:
+    """The bar that counts the pairs done: ``progress`` itself when it is one (a caller's, as
+    compare's over all its variants), else a new one, hidden unless ``progress``."""
+    if hasattr(progress, "update"):
+        yield progress
+        return
+    with tqdm(total=pairs, unit="pair", disable=not progress, desc="starfx") as bar:
+        yield bar
 
 
 def _computed(
@@ -178,6 +190,7 @@ class RunOptions:
     max_megapixels: float | None = None
     scheduler: str | None = None
     keep_decoded: bool = False
+    progress_bar: Any = None  # a bar to count the pairs on (compare's, over all variants)
 
 
 @dataclass(frozen=True)
@@ -209,7 +222,7 @@ def run_shoot(
         cache,
         out_dir,
         options.jobs,
-        options.progress,
+        options.progress_bar or options.progress,
         Decoding(options.max_megapixels, options.keep_decoded),
         options.scheduler,
     )

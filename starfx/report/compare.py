@@ -8,15 +8,18 @@ variant's result measures against the first variant's. ``OUT/compare.html`` show
 
 ``compare.json``::
 
-    variants   [{name, pipeline, folder}], the first is the reference
+    variants   [{name, pipeline, overrides, folder}], the first is the reference
     nodes      {NODE: {key: "shared" | "differs", params_differ: [names],
                        param_values: {param: {variant: value}}, impl: {variant: stage/impl},
                        upstream_differs: [nodes], missing_in: [variants], why: [text],
                        keys: {pair: {variant: key}}}}
-    pairs      {PAIR: {differing_nodes: [nodes],
-                       variants: {VARIANT: {status, error, seconds, highlights,
+    pairs      {PAIR: {differing_nodes: [nodes], original (the base photo, inside OUT),
+                       stars: [{x, y, variants: {VARIANT: {luminance, color_class, disparity}
+                                                 | {rejected} | {missing}}}],
+                       variants: {VARIANT: {status, error, seconds, highlights, stars,
                                             luminance_mean, luminance_max (V_S of Eq. 11),
                                             psnr_db, identical (against the reference),
+                                            difference {path, largest} (a heat map),
                                             computed, cached (node names), image, display,
                                             manifest, sheet, previews (paths inside OUT)}}}}
 """
@@ -25,33 +28,28 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from tqdm import tqdm
 
 from starfx.engine.atomic import write_text
 from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image, upright, write_image
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
 from starfx.engine.planning import PairPlan, final_image_node
 from starfx.engine.runner import RunOptions, run_shoot
 from starfx.report.html import compare_page
-from starfx.report.previews import node_previews
-from starfx.report.sheet import sheet_path, write_contact_sheets
-from starfx.stages._pixels import to_preview, to_unit
-
-PREVIEWS_FOLDER = "previews"  # OUT/previews/PAIR/VARIANT/: what the page shows, copied
-# Formats a browser shows; other results (TIFF, EXR) get an 8-bit PNG copy for the page.
-_BROWSER_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".gif", ".bmp"}
+from starfx.report.pair_views import PREVIEWS_FOLDER, pair_comparison
+from starfx.report.sheet import write_contact_sheets
 
 
 @dataclass(frozen=True)
 class Variant:
-    name: str  # the pipeline file's stem, made unique: the name of its folder in OUT
+    name: str  # the pipeline file's stem (or its inline name), made unique: its folder in OUT
     pipeline: Pipeline
+    overrides: tuple[str, ...] = ()  # of an inline variant: NODE.PARAM=VALUE on its pipeline
 
 
 @dataclass(frozen=True)
@@ -63,19 +61,39 @@ class VariantRun:
 
 
 def load_variants(pipelines: list[str], overrides: list[str]) -> list[Variant]:
-    """Every pipeline loaded and checked (``--set`` applies to all) before any work starts."""
+    """Every pipeline loaded and checked (``--set`` applies to all) before any work starts.
+
+    A pipeline is a path or shipped name, or a variant written inline,
+    ``NAME=PIPELINE+NODE.PARAM=VALUE+...``: that pipeline with those overrides, named NAME.
+    """
     variants: list[Variant] = []
     taken = {PREVIEWS_FOLDER, "demo-pair"}  # folders of OUT that are not variants
-    for name_or_path in pipelines:
-        pipeline = load_pipeline(name_or_path, overrides)
-        stem = re.sub(r"[^\w.-]", "_", pipeline.path.stem).strip(".") or "variant"
+    for spec in pipelines:
+        given_name, name_or_path, own = _inline_variant(spec)
+        pipeline = load_pipeline(name_or_path, [*overrides, *own])
+        stem = given_name or pipeline.path.stem
+        stem = re.sub(r"[^\w.-]", "_", stem).strip(".") or "variant"
         name, number = stem, 2
         while name in taken:
             name, number = f"{stem}-{number}", number + 1
         taken.add(name)
         final_image_node(pipeline)
-        variants.append(Variant(name, pipeline))
+        variants.append(Variant(name, pipeline, tuple(own)))
     return variants
+
+
+_INLINE = re.compile(r"(?P<name>[\w.-]+)=(?P<rest>.+)")
+_OVERRIDE_START = re.compile(r"\+(?=[\w-]+\.[\w.-]+=)")  # "+NODE.PARAM=" begins an override
+
+
+def _inline_variant(spec: str) -> tuple[str | None, str, list[str]]:
+    """(name, pipeline, overrides) of ``NAME=PIPELINE+NODE.PARAM=VALUE+...``; a spec that is
+    a file, or is not of that form, is (None, spec, [])."""
+    inline = _INLINE.fullmatch(spec)
+    if inline is None or Path(spec).is_file():
+        return None, spec, []
+    pipeline, *overrides = _OVERRIDE_START.split(inline["rest"])
+    return inline["name"], pipeline, overrides
 
 
 def run_variants(
@@ -88,12 +106,55 @@ def run_variants(
     """Each variant over every pair into ``OUT/<variant>/``, sharing ``cache``. Each is planned
     only when its turn comes, so the entries the variants before made are found."""
     runs = []
-    for variant in variants:
-        folder = out_dir / variant.name
-        shoot = run_shoot(pairs, variant.pipeline, cache, folder, options)
-        unwritten = write_contact_sheets(shoot.manifests, folder)
-        runs.append(VariantRun(variant, shoot.plans, shoot.manifests, unwritten))
+    total = len(variants) * len(pairs)
+    with tqdm(total=total, unit="pair", disable=not options.progress, desc="compare") as bar:
+        for variant in variants:
+            bar.set_description(f"compare {variant.name}")
+            folder = out_dir / variant.name
+            shoot = run_shoot(
+                pairs, variant.pipeline, cache, folder, replace(options, progress_bar=bar)
+            )
+            unwritten = write_contact_sheets(shoot.manifests, folder)
+            runs.append(VariantRun(variant, shoot.plans, shoot.manifests, unwritten))
     return runs
+
+
+def summary_table(comparison: dict[str, Any]) -> str:
+    """The terminal's view of a comparison: per variant, pairs rendered, stars, their V_S
+    (mean of the pairs' means, largest), mean PSNR against the reference, nodes computed."""
+    header = ("variant", "pairs ok", "stars", "V_S mean", "V_S max", "PSNR", "computed")
+    rows = [header]
+    for variant in comparison["variants"]:
+        name = variant["name"]
+        results = [pair["variants"][name] for pair in comparison["pairs"].values()]
+        means = [r["luminance_mean"] for r in results if r["luminance_mean"] is not None]
+        maxima = [r["luminance_max"] for r in results if r["luminance_max"] is not None]
+        psnrs = [r["psnr_db"] for r in results if r["psnr_db"] is not None]
+        if name == comparison["reference"]:
+            psnr = "reference"
+        elif psnrs:
+            psnr = f"{sum(psnrs) / len(psnrs):.1f} dB"
+        else:
+            psnr = "identical" if all(r["identical"] for r in results) else "-"
+        computed = sum(len(r["computed"]) for r in results)
+        nodes = computed + sum(len(r["cached"]) for r in results)
+        rows.append(
+            (
+                name,
+                f"{sum(r['status'] == 'ok' for r in results)}/{len(results)}",
+                str(sum(r["stars"] for r in results)),
+                f"{sum(means) / len(means):.3g}" if means else "-",
+                f"{max(maxima):.3g}" if maxima else "-",
+                psnr,
+                f"{computed} of {nodes}",
+            )
+        )
+    widths = [max(len(row[column]) for row in rows) for column in range(len(header))]
+    return "".join(
+        "  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip()
+        + "\n"
+        for row in rows
+    )
 
 
 def write_comparison(runs: list[VariantRun], out_dir: Path) -> dict[str, Any]:
@@ -105,6 +166,7 @@ def write_comparison(runs: list[VariantRun], out_dir: Path) -> dict[str, Any]:
             {
                 "name": run.variant.name,
                 "pipeline": str(run.variant.pipeline.path),
+                "overrides": list(run.variant.overrides),
                 "folder": run.variant.name,
             }
             for run in runs
@@ -112,7 +174,7 @@ def write_comparison(runs: list[VariantRun], out_dir: Path) -> dict[str, Any]:
         "reference": runs[0].variant.name,
         "nodes": nodes,
         "pairs": {
-            plan.pair.name: _pair_comparison(runs, index, nodes, out_dir)
+            plan.pair.name: pair_comparison(runs, index, nodes, out_dir)
             for index, plan in enumerate(runs[0].plans)
         },
     }
@@ -190,113 +252,6 @@ def _why(node: dict[str, Any], present: dict[str, Node]) -> list[str]:
     if node["upstream_differs"]:
         reasons.append(f"upstream {', '.join(node['upstream_differs'])} differs")
     return reasons or ["a file named by its params differs in content"]
-
-
-def _pair_comparison(
-    runs: list[VariantRun], index: int, nodes: dict[str, Any], out_dir: Path
-) -> dict[str, Any]:
-    pair = runs[0].plans[index].pair
-    differing = [
-        name
-        for name, node in nodes.items()
-        if len(node["keys"][pair.name]) < len(runs)
-        or len(set(node["keys"][pair.name].values())) > 1
-    ]
-    reference = _result_pixels(runs[0].manifests[index])
-    variants = {}
-    for run in runs:
-        manifest = run.manifests[index]
-        pixels = _result_pixels(manifest)
-        luminances = [
-            h["luminance"] for h in manifest["highlights"] if h.get("luminance") is not None
-        ]
-        folder = out_dir / run.variant.name
-        sheet = sheet_path(folder, pair.name)
-        variants[run.variant.name] = {
-            "status": manifest["status"],
-            "error": manifest["error"],
-            "seconds": manifest["seconds"],
-            "highlights": len(manifest["highlights"]),
-            "luminance_mean": float(np.mean(luminances)) if luminances else None,
-            "luminance_max": float(np.max(luminances)) if luminances else None,
-            **_difference(reference, pixels),
-            "computed": [n for n, record in manifest["nodes"].items() if not record["cached"]],
-            "cached": [n for n, record in manifest["nodes"].items() if record["cached"]],
-            "image": _relative(Path(manifest["output"]["path"]), out_dir)
-            if "output" in manifest
-            else None,
-            "display": _display_image(manifest, pixels, run.variant.name, out_dir),
-            "manifest": _relative(folder / f"{pair.name}.json", out_dir),
-            "sheet": _relative(sheet, out_dir) if sheet.is_file() else None,
-            "previews": _copied_previews(manifest, differing, run.variant.name, out_dir),
-        }
-    return {"differing_nodes": differing, "variants": variants}
-
-
-def _result_pixels(manifest: dict[str, Any]) -> np.ndarray | None:
-    """The pair's result, upright, from its file; None when the pair failed."""
-    if "output" not in manifest:
-        return None
-    result = read_image(Path(manifest["output"]["path"]))
-    return upright(result.pixels, result.orientation)
-
-
-def _difference(reference: np.ndarray | None, pixels: np.ndarray | None) -> dict[str, Any]:
-    """PSNR in dB of ``pixels`` against ``reference``, both scaled to full scale 1.0; None when
-    either is missing, their sizes differ, or they are identical (then ``identical`` says so)."""
-    if reference is None or pixels is None or reference.shape != pixels.shape:
-        return {"psnr_db": None, "identical": None}
-    error = np.mean((to_unit(pixels).astype(np.float64) - to_unit(reference)) ** 2)
-    if error == 0:
-        return {"psnr_db": None, "identical": True}
-    return {"psnr_db": float(10 * np.log10(1.0 / error)), "identical": False}
-
-
-def _display_image(
-    manifest: dict[str, Any], pixels: np.ndarray | None, variant: str, out_dir: Path
-) -> str | None:
-    """The result as the page shows it: the written file if a browser reads its format, else
-    an 8-bit PNG copy at full size."""
-    if pixels is None:
-        return None
-    written = Path(manifest["output"]["path"])
-    if written.suffix.lower() in _BROWSER_SUFFIXES:
-        return _relative(written, out_dir)
-    copy = out_dir / PREVIEWS_FOLDER / manifest["pair"] / variant / "result.png"
-    write_image(copy, to_preview(pixels, max_side=max(pixels.shape[:2])))
-    return _relative(copy, out_dir)
-
-
-def _copied_previews(
-    manifest: dict[str, Any], nodes: list[str], variant: str, out_dir: Path
-) -> dict[str, list[dict[str, str]]]:
-    """The previews of ``nodes`` copied to ``OUT/previews/PAIR/VARIANT/`` as PNG, so the page
-    does not depend on the cache folder (which may be cleared, or on another disk)."""
-    copied: dict[str, list[dict[str, str]]] = {}
-    for node in nodes:
-        if node not in manifest["nodes"]:
-            continue
-        for preview in node_previews(manifest, node):
-            target = (
-                out_dir
-                / PREVIEWS_FOLDER
-                / manifest["pair"]
-                / variant
-                / f"{node}.{preview.artifact}.png"
-            )
-            write_image(target, preview.pixels())
-            copied.setdefault(node, []).append(
-                {
-                    "artifact": preview.artifact,
-                    "caption": preview.caption,
-                    "path": _relative(target, out_dir),
-                }
-            )
-    return copied
-
-
-def _relative(path: Path, out_dir: Path) -> str:
-    return path.resolve().relative_to(out_dir.resolve()).as_posix()
 
 
 def _canonical(value: Any) -> str:

@@ -8,9 +8,19 @@ system and can be moved or zipped with its folder.
 from __future__ import annotations
 
 import json
+from functools import cache
 from html import escape
+from importlib.resources import files
 from typing import Any
 from urllib.parse import quote
+
+ORIGINAL = "original"  # the base photo, as a picture to flip the results against
+
+
+@cache
+def _asset(name: str) -> str:
+    """The page's style or script, from ``starfx/report/assets/``."""
+    return files("starfx.report").joinpath("assets", name).read_text(encoding="utf-8")
 
 
 def compare_page(comparison: dict[str, Any]) -> str:
@@ -25,7 +35,7 @@ def compare_page(comparison: dict[str, Any]) -> str:
 <meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{escape(title)}</title>
-<style>{_STYLE}</style>
+<style>{_asset("compare.css")}</style>
 </head>
 <body>
 <header>
@@ -39,7 +49,7 @@ are measured against. Pairs: {navigation}</p>
 <main>
 {sections}
 </main>
-<script>{_SCRIPT}</script>
+<script>{_asset("compare.js")}</script>
 </body>
 </html>
 """
@@ -47,7 +57,9 @@ are measured against. Pairs: {navigation}</p>
 
 def _variants_table(comparison: dict[str, Any]) -> str:
     rows = "".join(
-        f"<tr><td><b>{escape(v['name'])}</b></td><td><code>{escape(v['pipeline'])}</code></td>"
+        f"<tr><td><b>{escape(v['name'])}</b></td><td><code>{escape(v['pipeline'])}</code>"
+        + "".join(f" + <code>{escape(o)}</code>" for o in v.get("overrides", []))
+        + "</td>"
         f'<td><a href="{_url(v["folder"] + "/run.json")}">{escape(v["folder"])}/run.json</a>'
         "</td></tr>"
         for v in comparison["variants"]
@@ -110,15 +122,35 @@ def _value_cell(value: Any, reference: Any) -> str:
 
 def _pair_section(pair: str, result: dict[str, Any], comparison: dict[str, Any]) -> str:
     variants = result["variants"]
-    shown = [(name, v) for name, v in variants.items() if v["display"]]
+    reference = comparison["reference"]
+    shown = [(name, v["display"]) for name, v in variants.items() if v["display"]]
+    if result.get("original"):
+        shown.append((ORIGINAL, result["original"]))
+    figures = [_result_figure(pair, name, v) for name, v in variants.items()]
+    if result.get("original"):
+        figures.insert(0, _view_figure(pair, result["original"], "the base photo", ORIGINAL))
+    differences = [
+        _view_figure(
+            pair,
+            v["difference"]["path"],
+            f"{name}: difference from {reference}",
+            f"{name} against {reference}: black unchanged, white a change of"
+            f" {v['difference']['largest']:.3g} of full scale",
+        )
+        for name, v in variants.items()
+        if v.get("difference")
+    ]
     return f"""<section class="pair" id="pair-{_attr(pair)}">
 <h2>{escape(pair)}</h2>
-{_stats_table(variants, comparison["reference"])}
+{_stats_table(variants, reference)}
+{_zoombar(pair)}
 <h3>Side by side</h3>
-<div class="grid" style="grid-template-columns: repeat({len(variants)}, minmax(0, 1fr))">
-{"".join(_result_figure(name, v) for name, v in variants.items())}
+<div class="grid" style="grid-template-columns: repeat({len(figures)}, minmax(0, 1fr))">
+{"".join(figures)}
 </div>
-{_comparer(shown) if len(shown) >= 2 else ""}
+{_comparer(pair, shown) if len(shown) >= 2 else ""}
+{_differences_grid(differences)}
+{_star_table(result.get("stars", []), list(variants), reference)}
 <h3>What differs for this pair</h3>
 {
         _differences_table(comparison, result["differing_nodes"])
@@ -165,13 +197,79 @@ def _stats_table(variants: dict[str, Any], reference: str) -> str:
     )
 
 
-def _result_figure(name: str, variant: dict[str, Any]) -> str:
+def _result_figure(pair: str, name: str, variant: dict[str, Any]) -> str:
     if not variant["display"]:
         return (
             f'<figure><div class="missing">no result: {escape(variant["error"] or "failed")}'
             f"</div><figcaption>{escape(name)}</figcaption></figure>"
         )
-    return _linked_figure(variant["display"], f"{name}: result", name)
+    return _view_figure(pair, variant["display"], f"{name}: result", name)
+
+
+def _view_figure(pair: str, path: str, alt: str, caption: str) -> str:
+    """A picture in a view that zooms and pans with every other view of the pair, and a link
+    to it at full size."""
+    return (
+        f'<figure><div class="view" data-group="{_attr(pair)}"><div class="zoom">'
+        f'<img src="{_url(path)}" alt="{_attr(alt)}"></div></div>'
+        f'<figcaption>{escape(caption)}<a href="{_url(path)}">full size</a></figcaption></figure>'
+    )
+
+
+def _zoombar(pair: str) -> str:
+    return (
+        f'<div class="zoombar" data-group="{_attr(pair)}">zoom'
+        '<button class="zoom-out" type="button">&minus;</button>'
+        '<button class="zoom-in" type="button">+</button>'
+        '<button class="zoom-fit" type="button">fit</button>'
+        '<button class="zoom-actual" type="button">1:1</button>'
+        '<span class="zoom-level">100%</span>'
+        '<span class="hint">wheel to zoom, drag to pan, double-click to fit: every picture'
+        " of the pair follows</span></div>"
+    )
+
+
+def _differences_grid(figures: list[str]) -> str:
+    if not figures:
+        return ""
+    return (
+        "<h3>Where each variant differs from the reference</h3>"
+        f'<div class="grid" style="grid-template-columns: repeat({len(figures)},'
+        f' minmax(0, 1fr))">{"".join(figures)}</div>'
+    )
+
+
+def _star_table(rows: list[dict[str, Any]], names: list[str], reference: str) -> str:
+    """Each light some variant starred: its star in every variant, or why it has none."""
+    if not rows:
+        return ""
+    head = "".join(f"<th>{escape(name)}</th>" for name in names)
+    body = []
+    for row in rows:
+        cells = []
+        for name in names:
+            cell = row["variants"].get(name, {"missing": True})
+            classes = []
+            if "luminance" not in cell:
+                classes.append("rejected")
+            if cell != row["variants"].get(reference):
+                classes.append("changed")
+            shown = f' class="{" ".join(classes)}"' if classes else ""
+            cells.append(f"<td{shown}>{escape(_star_cell(cell))}</td>")
+        body.append(f"<tr><td>{row['x']:.0f}, {row['y']:.0f}</td>{''.join(cells)}</tr>")
+    return (
+        f"<h3>Stars ({len(rows)} lights starred by some variant)</h3>"
+        f'<table class="stars"><tr><th>light at x, y (px)</th>{head}</tr>{"".join(body)}</table>'
+    )
+
+
+def _star_cell(cell: dict[str, Any]) -> str:
+    if "luminance" in cell:
+        depth = "no depth" if cell["disparity"] is None else f"d {cell['disparity']:.1f} px"
+        return f"V_S {cell['luminance']:.3g} · {cell['color_class']} · {depth}"
+    if "rejected" in cell:
+        return f"none: {cell['rejected']}"
+    return "none: no region there"
 
 
 def _linked_figure(path: str, alt: str, caption: str) -> str:
@@ -182,14 +280,15 @@ def _linked_figure(path: str, alt: str, caption: str) -> str:
     )
 
 
-def _comparer(shown: list[tuple[str, dict[str, Any]]]) -> str:
-    """Two results stacked: a slider uncovers the right one over the left, or Flip swaps."""
+def _comparer(pair: str, shown: list[tuple[str, str]]) -> str:
+    """Two pictures stacked (results, or the original photo): a slider uncovers the right one
+    over the left, or Flip swaps; it zooms and pans with the pair's other views."""
 
     def options(selected: int) -> str:
         return "".join(
-            f'<option value="{_attr(_url(v["display"]))}"{" selected" if i == selected else ""}>'
+            f'<option value="{_attr(_url(path))}"{" selected" if i == selected else ""}>'
             f"{escape(name)}</option>"
-            for i, (name, v) in enumerate(shown)
+            for i, (name, path) in enumerate(shown)
         )
 
     (left_name, left), (right_name, right) = shown[0], shown[1]
@@ -200,16 +299,16 @@ def _comparer(shown: list[tuple[str, dict[str, Any]]]) -> str:
 <label>right <select class="pick-right">{options(1)}</select></label>
 <input class="split" type="range" min="0" max="100" value="50" aria-label="split">
 <button class="flip" type="button" title="or press F">Flip</button>
-<label><input class="actual" type="checkbox"> 1:1 pixels</label>
-<span class="hint">drag on the picture, or press F to flip</span>
+<span class="hint">drag on the picture, or press F to flip; pick {ORIGINAL} to see the photo</span>
 </div>
-<div class="viewport"><div class="stage" style="--split: 50%">
-<img class="left" src="{_url(left["display"])}" alt="left: {_attr(left_name)}">
-<img class="right" src="{_url(right["display"])}" alt="right: {_attr(right_name)}">
+<div class="view" data-group="{_attr(pair)}"><div class="zoom stage" style="--split: 50%">
+<img class="left" src="{_url(left)}" alt="left: {_attr(left_name)}">
+<img class="right" src="{_url(right)}" alt="right: {_attr(right_name)}">
 <div class="divider"></div>
+</div>
 <span class="tag tag-left">{escape(left_name)}</span>
 <span class="tag tag-right">{escape(right_name)}</span>
-</div></div>
+</div>
 </div>"""
 
 
@@ -270,102 +369,3 @@ def _url(relative_path: str) -> str:
 
 def _attr(text: str) -> str:
     return escape(text, quote=True)
-
-
-_STYLE = """
-:root { color-scheme: dark; --fg: #e6e6e6; --dim: #9a9aa2; --bg: #141417; --panel: #1e1e23;
-  --line: #33333b; --accent: #ffb347; --shared: #5c8a5c; }
-* { box-sizing: border-box; }
-body { margin: 0; background: var(--bg); color: var(--fg);
-  font: 15px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; }
-header, section { padding: 12px 24px; }
-h1 { font-size: 22px; margin: 8px 0; }
-h2 { font-size: 19px; margin: 20px 0 8px; }
-h3 { font-size: 15px; margin: 18px 0 6px; color: var(--dim); text-transform: uppercase;
-  letter-spacing: 0.05em; }
-h4 { font-size: 14px; margin: 12px 0 4px; font-weight: 600; }
-section.pair { border-top: 1px solid var(--line); }
-.lede { color: var(--dim); max-width: 70em; }
-a { color: var(--accent); }
-code { font: 13px ui-monospace, Menlo, Consolas, monospace; }
-table { border-collapse: collapse; margin: 6px 0; background: var(--panel); }
-th, td { padding: 4px 10px; border-bottom: 1px solid var(--line); text-align: left;
-  vertical-align: top; }
-th { color: var(--dim); font-weight: 500; }
-.badge { display: inline-block; padding: 0 8px; border-radius: 9px; font-size: 12px;
-  color: #111; }
-.badge.shared { background: var(--shared); }
-.badge.differs { background: var(--accent); }
-.grid { display: grid; gap: 8px; }
-figure { margin: 0; background: var(--panel); }
-figure img { display: block; width: 100%; height: auto; }
-figcaption { padding: 3px 8px; color: var(--dim); font-size: 13px; }
-.missing { padding: 40px 12px; color: var(--dim); text-align: center; }
-.controls { display: flex; flex-wrap: wrap; gap: 14px; align-items: center; margin: 4px 0 8px; }
-.controls .split { width: 260px; }
-.controls button { background: var(--accent); color: #111; border: 0; border-radius: 4px;
-  padding: 4px 14px; font-weight: 600; cursor: pointer; }
-.hint { color: var(--dim); font-size: 13px; }
-.viewport { overflow: auto; max-height: 90vh; background: #000; }
-.stage { position: relative; user-select: none; cursor: ew-resize; touch-action: none; }
-.stage img { display: block; width: 100%; height: auto; }
-.stage img.right { position: absolute; inset: 0; clip-path: inset(0 0 0 var(--split)); }
-.divider { position: absolute; top: 0; bottom: 0; left: var(--split); width: 2px;
-  margin-left: -1px; background: var(--accent); pointer-events: none; }
-.tag { position: absolute; top: 8px; padding: 2px 8px; background: rgba(0, 0, 0, 0.65);
-  border-radius: 4px; font-size: 13px; pointer-events: none; }
-.tag-left { left: 8px; }
-.tag-right { right: 8px; }
-.comparer.actual .stage { display: inline-block; width: auto; }
-.comparer.actual .stage img.left { width: auto; max-width: none; }
-.comparer.actual .stage img.right { width: 100%; height: 100%; }
-.links { color: var(--dim); }
-.stats td { white-space: nowrap; }
-.stats td.status { white-space: normal; }
-.failed { color: #ff8080; }
-td.changed code { color: var(--accent); font-weight: 600; }
-"""
-
-_SCRIPT = """
-document.querySelectorAll(".comparer").forEach((comparer) => {
-  const stage = comparer.querySelector(".stage");
-  const split = comparer.querySelector(".split");
-  const images = { left: stage.querySelector("img.left"), right: stage.querySelector("img.right") };
-  const tags = { left: stage.querySelector(".tag-left"), right: stage.querySelector(".tag-right") };
-  const setSplit = (percent) => {
-    split.value = percent;
-    stage.style.setProperty("--split", percent + "%");
-  };
-  split.addEventListener("input", () => setSplit(split.value));
-  for (const side of ["left", "right"]) {
-    const pick = comparer.querySelector(".pick-" + side);
-    pick.addEventListener("change", () => {
-      images[side].src = pick.value;
-      tags[side].textContent = pick.options[pick.selectedIndex].text;
-    });
-  }
-  // Flip shows one result whole, then the other: the eye catches what changes.
-  const flip = () => setSplit(Number(split.value) > 0 ? 0 : 100);
-  comparer.querySelector(".flip").addEventListener("click", flip);
-  comparer.querySelector(".actual").addEventListener("change", (event) => {
-    comparer.classList.toggle("actual", event.target.checked);
-  });
-  const follow = (event) => {
-    const box = stage.getBoundingClientRect();
-    setSplit(Math.round(Math.min(1, Math.max(0, (event.clientX - box.left) / box.width)) * 100));
-  };
-  stage.addEventListener("pointerdown", (event) => {
-    stage.setPointerCapture(event.pointerId);
-    follow(event);
-  });
-  stage.addEventListener("pointermove", (event) => { if (event.buttons & 1) follow(event); });
-  comparer.addEventListener("pointerenter", () => { document.activeComparer = flip; });
-  if (!document.activeComparer) document.activeComparer = flip;
-});
-document.addEventListener("keydown", (event) => {
-  const typing = ["INPUT", "SELECT", "TEXTAREA"].includes(event.target.tagName);
-  if (!typing && event.key.toLowerCase() === "f" && document.activeComparer) {
-    document.activeComparer();
-  }
-});
-"""

@@ -17,12 +17,14 @@ from starfx.report.previews import Preview, run_previews
 
 TILE_HEIGHT = 300
 MAX_WIDTH = 1840
-_LABEL_HEIGHT = 28
-_TITLE_HEIGHT = 44
+_LABEL_HEIGHT = 32
+_TITLE_HEIGHT = 48
 _GAP = 6
 _SIGNATURE_ATTRIBUTE = "starfx:sheet"  # PNG text chunk: what the sheet was made from
 _BACKGROUND = (24, 24, 28)
-_FONT = cv2.FONT_HERSHEY_SIMPLEX
+# Duplex: strokes two pixels wide, legible where a browser shows the sheet at 3/4 size.
+_FONT = cv2.FONT_HERSHEY_DUPLEX
+_LABEL_SCALE, _TITLE_SCALE = 0.6, 0.9
 
 
 @dataclass(frozen=True)
@@ -79,12 +81,13 @@ def contact_sheet(manifest: dict[str, Any]) -> tuple[np.ndarray, list[Tile]] | N
     height = max(tile.top + tile.height for tile in tiles) + _GAP
     sheet = np.empty((height, width, 3), np.uint8)
     sheet[:] = _BACKGROUND
-    _put_text(sheet, _title(manifest), (_GAP + 4, _TITLE_HEIGHT - 14), 0.8, width - 2 * _GAP)
+    title_origin = (_GAP + 4, _TITLE_HEIGHT - 15)
+    _put_text(sheet, _title(manifest), title_origin, _TITLE_SCALE, width - 2 * _GAP)
     for tile, (_, pixels) in zip(tiles, pictures, strict=True):
         resized = cv2.resize(pixels, (tile.width, tile.height), interpolation=cv2.INTER_AREA)
         sheet[tile.top : tile.top + tile.height, tile.left : tile.left + tile.width] = resized
-        baseline = (tile.left + 4, tile.top - 9)
-        _put_text(sheet, tile.preview.caption, baseline, 0.5, tile.width - 8)
+        baseline = (tile.left + 4, tile.top - 10)
+        _put_text(sheet, tile.preview.caption, baseline, _LABEL_SCALE, tile.width - 8)
     return sheet, tiles
 
 
