@@ -159,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="every implementation's params as the Markdown of docs/parameters.md",
     )
+    listing.add_argument("--json", action="store_true", help="everything it lists, as JSON")
     _add_report_commands(commands)
 
     cache = commands.add_parser(
@@ -274,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "list":
             from starfx.commands.listing import list_shipped
 
-            return list_shipped(args.target, args.markdown)
+            return list_shipped(args.target, args.markdown, args.json)
         if args.command == "texture":
             from starfx.commands.texture import make
 

@@ -158,3 +158,15 @@ def test_every_built_in_param_says_what_it_does():
         if not implementation.descriptions.get(param)
     ]
     assert undescribed == []
+
+
+def test_list_speaks_json_too(capsys):
+    assert main(["list", "--json"]) == 0
+    document = json.loads(capsys.readouterr().out)
+    strength = document["stages"]["render"]["eq12"]["params"]["strength"]
+    assert strength == {
+        "default": 1.0,
+        "takes": ["at least 0"],
+        "description": registry.lookup("render", "eq12").descriptions["strength"],
+    }
+    assert "default" in document["pipelines"] and "aperture-6" in document["textures"]

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import inspect
+import json
+from typing import Any
 
 import yaml
 
@@ -13,9 +15,12 @@ from starfx.engine.resources import shipped_names
 from starfx.errors import EXIT_OK
 
 
-def list_shipped(target: str | None, markdown: bool = False) -> int:
+def list_shipped(target: str | None, markdown: bool = False, as_json: bool = False) -> int:
     if markdown:
         print(parameters_markdown(), end="")
+        return EXIT_OK
+    if as_json:
+        print(json.dumps(registry_document(), indent=1))
         return EXIT_OK
     if target is not None:
         stage, _, name = target.partition("/")
@@ -97,3 +102,32 @@ def parameters_markdown() -> str:
                 described = implementation.descriptions.get(param, "")
                 lines.append(f"| `{param}` | `{_yaml(default)}` | {takes} | {described} |")
     return "\n".join(lines) + "\n"
+
+
+def registry_document() -> dict[str, Any]:
+    """``starfx list --json``: every stage's implementations (inputs, outputs, each param's
+    default, the values it takes and what it does), and the shipped pipelines and textures."""
+    stages = {
+        stage: {
+            name: {
+                "inputs": list(implementation.inputs),
+                "outputs": dict(implementation.outputs),
+                "params": {
+                    param: {
+                        "default": to_json(default),
+                        "takes": _allowed(implementation, param),
+                        "description": implementation.descriptions.get(param, ""),
+                    }
+                    for param, default in implementation.defaults.items()
+                },
+            }
+            for name in names
+            for implementation in [registry.lookup(stage, name)]
+        }
+        for stage, names in registry.stages().items()
+    }
+    return {
+        "stages": stages,
+        "pipelines": shipped_names("pipelines"),
+        "textures": shipped_names("textures"),
+    }
