@@ -69,6 +69,9 @@ EXAMPLES = {
   starfx list render             each render implementation's params and ranges
   starfx list highlights/lights
   starfx list --markdown > docs/parameters.md""",
+    "pairs": """examples:
+  starfx pairs SHOOT/            each pair with why (names, folder, pairs.csv, capture time)
+  starfx pairs SHOOT/ --json""",
     "inspect": """examples:
   starfx inspect out/NAME.json             every node: key, cached or computed, seconds
   starfx inspect out/NAME.json filtering   one node in full, with its files in the cache
@@ -161,6 +164,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     listing.add_argument("--json", action="store_true", help="everything it lists, as JSON")
     _add_report_commands(commands)
+
+    pairing = commands.add_parser(
+        "pairs", help="which images pair and why, and which are left out", epilog=EXAMPLES["pairs"]
+    )
+    pairing.add_argument("inputs", nargs="+", type=Path, help="folders or images")
+    pairing.add_argument("--json", action="store_true", help="the same as JSON")
 
     cache = commands.add_parser(
         "cache", help="look after the cache of node outputs", epilog=EXAMPLES["cache"]
@@ -280,6 +289,10 @@ def main(argv: list[str] | None = None) -> int:
             from starfx.commands.texture import make
 
             return make(args)
+        if args.command == "pairs":
+            from starfx.commands.pairs import pairs
+
+            return pairs(args)
         if args.command == "cache":
             from starfx.commands.cache import cache
 

@@ -1,8 +1,15 @@
+"""Finding pairs: by name, by folder, by a pairing file, by capture time."""
+
+from __future__ import annotations
+
+import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from starfx.engine.pairs import discover_pairs
+from starfx.engine.imageio import write_image
+from starfx.engine.pairs import discover_pairs, is_image
 from starfx.errors import ConfigError
 
 
@@ -81,3 +88,111 @@ def test_each_skipped_image_says_why_it_pairs_with_nothing(tmp_path: Path):
         "b_L.png": "pair 'b' has no match image",
         "photo.png": "its name has no side (NAME_L / NAME_R)",
     }
+
+
+def _card(folder: Path) -> Path:
+    """A camera card: ten JPEGs holding two pairs, a lone shot, a burst of three and a pair
+    without EXIF, their capture times written through OpenImageIO."""
+    folder.mkdir()
+    shots = {  # file: seconds after 21:00:00 (None: no EXIF capture time)
+        "IMG_0001.JPG": 0.0,
+        "IMG_0002.JPG": 1.25,
+        "IMG_0003.JPG": 60.0,  # alone
+        "IMG_0004.JPG": 120.0,  # a burst of three
+        "IMG_0005.JPG": 121.0,
+        "IMG_0006.JPG": 122.5,
+        "IMG_0007.JPG": 200.25,
+        "IMG_0008.JPG": 200.75,
+        "IMG_0009.JPG": None,
+        "IMG_0010.JPG": None,
+    }
+    pixels = np.random.default_rng(0).integers(0, 255, (64, 96, 3)).astype(np.uint8)
+    for name, seconds in shots.items():
+        exif = {"Make": "Canon", "Model": "EOS R6", "Orientation": 1}
+        if seconds is not None:
+            whole = int(seconds)
+            exif["Exif:DateTimeOriginal"] = f"2026:12:01 21:{whole // 60:02d}:{whole % 60:02d}"
+            exif["Exif:SubsecTimeOriginal"] = f"{round((seconds - whole) * 100):02d}"
+        write_image(folder / name, pixels, exif)
+    return folder
+
+
+def test_a_camera_card_pairs_by_capture_time_as_documented(tmp_path: Path, capsys):
+    from starfx.cli import main
+
+    card = _card(tmp_path / "card")
+    assert main(["pairs", str(card), "--json"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    pairs = {
+        p["name"]: (Path(p["base"]).name, Path(p["match"]).name, p["reason"])
+        for p in found["pairs"]
+    }
+    assert pairs == {
+        "IMG_0001": ("IMG_0001.JPG", "IMG_0002.JPG", "capture time: 1.2 s apart"),
+        "IMG_0004": (
+            "IMG_0004.JPG",
+            "IMG_0005.JPG",
+            "capture time: 1.0 s apart, the first two of a burst of 3",
+        ),
+        "IMG_0007": ("IMG_0007.JPG", "IMG_0008.JPG", "capture time: 0.5 s apart"),
+        "IMG_0009": ("IMG_0009.JPG", "IMG_0010.JPG", "file order: neither has a capture time"),
+    }
+    skipped = {Path(path).name: why for path, why in found["skipped"].items()}
+    assert skipped == {
+        "IMG_0003.JPG": "a lone shot: no other of the same camera and size within 5 s",
+        "IMG_0006.JPG": "in a burst of 3: IMG_0004.JPG and IMG_0005.JPG are its pair",
+    }
+
+
+def test_a_pairing_file_overrides_and_a_bad_line_is_named(tmp_path: Path, capsys):
+    from starfx.cli import main
+
+    card = _card(tmp_path / "card")
+    (card / "pairs.csv").write_text(
+        "# name, base, match\nstreet, IMG_0003.JPG, IMG_0001.JPG\n\n"
+        "bridge,IMG_0010.JPG,IMG_0009.JPG\n"
+    )
+    found = discover_pairs([card])
+    assert [(p.name, p.base.name, p.match.name, p.reason) for p in found.pairs] == [
+        ("bridge", "IMG_0010.JPG", "IMG_0009.JPG", "pairs.csv line 4"),
+        ("street", "IMG_0003.JPG", "IMG_0001.JPG", "pairs.csv line 2"),
+    ]
+    assert found.unpaired[card / "IMG_0002.JPG"] == f"not listed in {card / 'pairs.csv'}"
+    (card / "pairs.csv").write_text("street, IMG_0003.JPG, IMG_0001.JPG\nbroken IMG_0004.JPG\n")
+    assert main(["pairs", str(card)]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    where = card / "pairs.csv"
+    assert error == [
+        f"starfx: error: {where}:2: expected NAME,BASE,MATCH, got 'broken IMG_0004.JPG'"
+    ]
+    (card / "pairs.csv").write_text("street, IMG_0003.JPG, IMG_9999.JPG\n")
+    with pytest.raises(ConfigError, match=r"pairs.csv:1: IMG_9999.JPG: no such file"):
+        discover_pairs([card])
+
+
+def test_every_format_openimageio_reads_is_an_image(tmp_path: Path):
+    for suffix in (".jxl", ".psd", ".jp2", ".exr", ".tga", ".JPG"):
+        (tmp_path / f"x{suffix}").write_bytes(b"x")
+        assert is_image(tmp_path / f"x{suffix}"), suffix
+    (tmp_path / "notes.txt").write_text("x")
+    assert not is_image(tmp_path / "notes.txt")
+
+
+def test_a_run_says_how_each_pair_was_found_and_what_it_skipped(demo_run, tmp_path: Path):
+    from conftest import run_starfx
+
+    from starfx.engine.imageio import read_image
+
+    card = tmp_path / "card"
+    card.mkdir()
+    for number, side in ((1, "base"), (2, "match"), (3, "base")):
+        stamp = f"2026:12:01 21:00:{[0, 1, 40][number - 1]:02d}"
+        pixels = read_image(demo_run.manifest()[side]).pixels
+        write_image(card / f"IMG_{number:04d}.JPG", pixels, {"Exif:DateTimeOriginal": stamp})
+    run = run_starfx(str(card), out=tmp_path / "out", cache=tmp_path / "cache")
+    assert run.returncode == 0, run.stderr
+    assert "starfx: 1 pairs (1 by capture time), 1 images skipped" in run.stderr
+    summary = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert summary["pairs"]["IMG_0001"]["paired_by"] == "capture time: 1.0 s apart"
+    assert list(summary["skipped"]) == [str(card / "IMG_0003.JPG")]
+    assert run.manifest("IMG_0001")["paired_by"] == "capture time: 1.0 s apart"

@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     final_image_node(pipeline)  # a pipeline with no result to write: refused before any work
     scheduler = _scheduler(args)
     out_dir = _output_folder(args.out.resolve(), args.dry_run)
-    pairs, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    pairs, skipped, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     _refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
     if args.dry_run:
@@ -42,7 +42,9 @@ def run(args: argparse.Namespace) -> int:
     options = RunOptions(
         args.jobs, not args.quiet, args.max_megapixels, scheduler, args.keep_decoded
     )
-    manifests = run_shoot(pairs, pipeline, cache, out_dir, options).manifests
+    if not args.quiet and args.inputs:
+        _say_pairing(pairs, skipped)
+    manifests = run_shoot(pairs, pipeline, cache, out_dir, options, skipped).manifests
     unwritten = write_contact_sheets(manifests, out_dir)
     for manifest in manifests:
         for warning in manifest["warnings"]:
@@ -64,7 +66,7 @@ def compare(args: argparse.Namespace) -> int:
         raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
     variants = comparison.load_variants(args.pipelines, args.overrides)
     out_dir = _output_folder(args.out.resolve(), args.dry_run)
-    pairs, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    pairs, _, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
         _refuse_overwriting_inputs(pairs, folder)
     cache = Cache(default_cache_root(args.cache))
@@ -169,24 +171,40 @@ def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
 
 def _input_pairs(
     inputs: list[Path], out_dir: Path, make_demo: bool = True
-) -> tuple[list[Pair], int]:
-    """The pairs in the folders and images named, or the demo pair (written into OUT); and how
-    many folders could not be read (each said, and the run then exits 1)."""
+) -> tuple[list[Pair], dict[str, str], int]:
+    """The pairs in the folders and images named, or the demo pair (written into OUT); the
+    images skipped (path -> why, each said); and how many folders could not be read (each
+    said, and the run then exits 1)."""
     if not inputs and not make_demo:
         demo = Pair(
             "demo", out_dir / "demo-pair" / "demo_L.png", out_dir / "demo-pair" / "demo_R.png"
         )
         if not (demo.base.is_file() and demo.match.is_file()):
             raise ConfigError(f"{demo.base.parent}: no demo pair yet; a run without -n makes it")
-        return [demo], 0
+        return [demo], {}, 0
     if not inputs:
-        return [_write_demo_pair(out_dir / "demo-pair")], 0
+        return [_write_demo_pair(out_dir / "demo-pair")], {}, 0
     discovery = discover_pairs(inputs)
     for image, reason in discovery.unpaired.items():
         print(f"starfx: skipped {image}: {reason}", file=sys.stderr)
     for problem in discovery.unreadable:
         print(f"starfx: skipped {problem}", file=sys.stderr)
-    return discovery.pairs, len(discovery.unreadable)
+    skipped = {str(image): why for image, why in discovery.unpaired.items()}
+    return discovery.pairs, skipped, len(discovery.unreadable)
+
+
+def _say_pairing(pairs: list[Pair], skipped: dict[str, str]) -> None:
+    """One line at the start of a run: how the pairs were found, and how many images not."""
+    kinds: dict[str, int] = {}
+    for pair in pairs:
+        kind = pair.reason.split(":")[0].split(" line ")[0]
+        kinds[kind] = kinds.get(kind, 0) + 1
+    shown = ", ".join(f"{count} by {kind}" for kind, count in kinds.items())
+    print(
+        f"starfx: {len(pairs)} pairs ({shown}), {len(skipped)} images skipped"
+        + ("; `starfx pairs` says why" if skipped else ""),
+        file=sys.stderr,
+    )
 
 
 def _jobs(jobs: int | None) -> int:

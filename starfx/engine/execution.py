@@ -69,6 +69,7 @@ def execute_pair(
         "error": None,
         "base": str(pair.base.resolve()),
         "match": str(pair.match.resolve()),
+        "paired_by": pair.reason,
         "pipeline": str(pipeline.path),
         "cache": str(cache_root),
         "nodes": {},

@@ -122,6 +122,12 @@ def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
     return ImageFile(pixels, attributes, attribute_types, str(spec.format))
 
 
+def read_header(path: Path) -> tuple[int, int, dict[str, object]]:
+    """Width, height and attributes, from the header alone (no limit on the size)."""
+    with _opened(path, None) as (_, spec):
+        return spec.width, spec.height, _metadata(spec)[0]
+
+
 def read_metadata(
     path: Path, max_megapixels: float | None = None
 ) -> tuple[dict[str, object], dict[str, str], str]:

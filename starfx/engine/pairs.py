@@ -1,7 +1,8 @@
 """Finding stereo pairs in the folders and files a user names.
 
 A pair is ``NAME_L.ext`` + ``NAME_R.ext`` (also ``_left``/``_right``, ``_base``/``_match``, any
-case), or a folder holding exactly two images (sorted by name, the first is the base).
+case), or a folder holding exactly two images (sorted by name, the first is the base), or two
+images a folder's ``pairs.csv`` or their capture times pair (``starfx.engine.pairing``).
 """
 
 from __future__ import annotations
@@ -10,9 +11,19 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import OpenImageIO as oiio
+
+from starfx.engine.pairing import PAIRING_FILE, Paired, pair_by_capture, pairs_from_file
 from starfx.errors import ConfigError
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp", ".webp", ".hdr"}
+# Every suffix OpenImageIO reads ("null" and "term" are no files).
+IMAGE_SUFFIXES = {
+    f".{suffix}"
+    for entry in oiio.get_string_attribute("extension_list").split(";")
+    if entry.partition(":")[0] not in ("null", "term")
+    for suffix in entry.partition(":")[2].split(",")
+}
+_NO_SIDE = "its name has no side (NAME_L / NAME_R)"
 _SIDE = re.compile(r"^(?P<name>.+?)[_-](?P<side>l|r|left|right|base|match)$", re.IGNORECASE)
 _BASE_SIDES = {"l", "left", "base"}
 
@@ -25,6 +36,7 @@ class Pair:
     name: str
     base: Path
     match: Path
+    reason: str = "names: _L / _R"  # or a folder of two, pairs.csv, capture time, file order
 
 
 @dataclass(frozen=True)
@@ -41,13 +53,21 @@ def is_image(path: Path) -> bool:
 
 
 def discover_pairs(inputs: list[Path]) -> Discovery:
-    """Pairs from folders and files; a missing path or an input with no pair is a ConfigError."""
-    loose_images: list[Path] = []
+    """Pairs from folders and files; a missing path or an input with no pair is a ConfigError.
+
+    The images named directly are one group, each folder's and subfolder's another. In a group,
+    names pair first (``NAME_L`` / ``NAME_R``); a subfolder of exactly two images is a pair; a
+    folder's ``pairs.csv``, or else capture times, pair images whose names say nothing
+    (``starfx.engine.pairing``).
+    """
+    given: list[Path] = []
     pairs: list[Pair] = []
+    unpaired: dict[Path, str] = {}
     seen: set[Path] = set()
+    in_folders: set[Path] = set()  # the images of the folders named: a group of their own
     unreadable: list[str] = []
-    for given in inputs:
-        path = Path(given)
+    for entry in inputs:
+        path = Path(entry)
         if path.absolute() in seen:
             continue  # the same folder or file named twice
         seen.add(path.absolute())
@@ -55,22 +75,82 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
             raise ConfigError(f"{path}: no such file or folder")
         if path.is_file():
             if not is_image(path):
-                raise ConfigError(
-                    f"{path}: not an image file ({', '.join(sorted(IMAGE_SUFFIXES))})"
-                )
-            loose_images.append(path)
+                raise ConfigError(f"{path}: not an image file OpenImageIO reads")
+            given.append(path)
             continue
-        children = _listing(path, unreadable)
-        loose_images.extend(child for child in children if is_image(child))
-        for folder in (child for child in children if _input_folder(child, unreadable)):
-            folder_images = [child for child in _listing(folder, unreadable) if is_image(child)]
-            if len(folder_images) == 2 and not _by_suffix(folder_images)[0]:
-                pairs.append(Pair(folder.name, folder_images[0], folder_images[1]))
-            else:
-                loose_images.extend(folder_images)
-    loose_images = list({image.absolute(): image for image in loose_images}.values())
-    suffix_pairs, unpaired = _by_suffix(loose_images)
-    pairs.extend(suffix_pairs)
+        _folder(path, pairs, unpaired, unreadable, in_folders)
+    given = [image for image in given if image.absolute() not in in_folders]
+    group_pairs, group_unpaired = _group(given, None)
+    pairs += group_pairs
+    unpaired.update(group_unpaired)
+    pairs = list({(pair.base.absolute(), pair.match.absolute()): pair for pair in pairs}.values())
+    paired = {image.absolute() for pair in pairs for image in (pair.base, pair.match)}
+    unpaired = {image: why for image, why in unpaired.items() if image.absolute() not in paired}
+    _check_names(pairs)
+    if not pairs:
+        if unreadable:
+            raise ConfigError(unreadable[0])
+        shown = ", ".join(str(p) for p in inputs)
+        raise ConfigError(
+            f"{shown}: no stereo pairs found (NAME_L/NAME_R images, shots a moment apart, or"
+            f" a {PAIRING_FILE})"
+        )
+    pairs.sort(key=lambda pair: pair.name)
+    return Discovery(pairs, dict(sorted(unpaired.items())), unreadable)
+
+
+def _folder(
+    folder: Path,
+    pairs: list[Pair],
+    unpaired: dict[Path, str],
+    unreadable: list[str],
+    in_folders: set[Path],
+) -> None:
+    """The pairs of a folder's own images and of its subfolders (one level down)."""
+    children = _listing(folder, unreadable)
+    images = [child for child in children if is_image(child)]
+    in_folders.update(image.absolute() for image in images)
+    group_pairs, group_unpaired = _group(images, folder)
+    pairs += group_pairs
+    unpaired.update(group_unpaired)
+    for sub in (child for child in children if _input_folder(child, unreadable)):
+        sub_images = [child for child in _listing(sub, unreadable) if is_image(child)]
+        in_folders.update(image.absolute() for image in sub_images)
+        two = len(sub_images) == 2 and not _by_suffix(sub_images)[0]
+        if two and not (sub / PAIRING_FILE).is_file():
+            pairs.append(Pair(sub.name, sub_images[0], sub_images[1], "folder of two images"))
+            continue
+        group_pairs, group_unpaired = _group(sub_images, sub)
+        pairs += group_pairs
+        unpaired.update(group_unpaired)
+
+
+def _group(images: list[Path], folder: Path | None) -> tuple[list[Pair], dict[Path, str]]:
+    """The pairs of one folder's images (or of the images named directly, ``folder`` None)."""
+    if folder is not None and (folder / PAIRING_FILE).is_file():
+        listed = [_pair(found) for found in pairs_from_file(folder)]
+        in_file = {image.absolute() for pair in listed for image in (pair.base, pair.match)}
+        return listed, {
+            image: f"not listed in {folder / PAIRING_FILE}"
+            for image in images
+            if image.absolute() not in in_file
+        }
+    named, unpaired = _by_suffix(images)
+    sideless = [image for image, why in unpaired.items() if why == _NO_SIDE]
+    if named or len(sideless) < 2:
+        return named, unpaired
+    by_time, left_out = pair_by_capture(sideless)
+    return named + [_pair(found) for found in by_time], {
+        **{image: why for image, why in unpaired.items() if why != _NO_SIDE},
+        **left_out,
+    }
+
+
+def _pair(found: Paired) -> Pair:
+    return Pair(found.name, found.base, found.match, found.reason)
+
+
+def _check_names(pairs: list[Pair]) -> None:
     names = [pair.name for pair in pairs]
     clashes = sorted({name for name in names if names.count(name) > 1})
     if clashes:
@@ -83,13 +163,6 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
                 f"{pair.base}: a pair named {pair.name!r} would overwrite the run's own files"
                 f" in OUT (run.json, compare.*, NAME.sheet.png): rename its images"
             )
-    if not pairs:
-        if unreadable:
-            raise ConfigError(unreadable[0])
-        shown = ", ".join(str(p) for p in inputs)
-        raise ConfigError(f"{shown}: no stereo pairs found (expected NAME_L/NAME_R images)")
-    pairs.sort(key=lambda pair: pair.name)
-    return Discovery(pairs, dict(sorted(unpaired.items())), unreadable)
 
 
 def _listing(folder: Path, unreadable: list[str]) -> list[Path]:
@@ -117,7 +190,7 @@ def _by_suffix(images: list[Path]) -> tuple[list[Pair], dict[Path, str]]:
     for image in images:
         match = _SIDE.match(image.stem)
         if match is None:
-            unpaired[image] = "its name has no side (NAME_L / NAME_R)"
+            unpaired[image] = _NO_SIDE
             continue
         group = sides.setdefault((image.parent, match["name"]), {True: [], False: []})
         group[match["side"].lower() in _BASE_SIDES].append(image)

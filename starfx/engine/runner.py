@@ -161,7 +161,14 @@ def _on_dask(
         )
 
 
-def write_run_summary(out_dir: Path, pipeline: Pipeline, manifests: list[dict[str, Any]]) -> Path:
+def write_run_summary(
+    out_dir: Path,
+    pipeline: Pipeline,
+    manifests: list[dict[str, Any]],
+    skipped: dict[str, str] | None = None,
+) -> Path:
+    """``OUT/run.json``: each pair's status, error, warnings, seconds and why its two images
+    are a pair; and the input images skipped, with why."""
     summary = {
         "pipeline": str(pipeline.path),
         "pairs": {
@@ -170,9 +177,11 @@ def write_run_summary(out_dir: Path, pipeline: Pipeline, manifests: list[dict[st
                 "error": m["error"],
                 "warnings": m["warnings"],
                 "seconds": m["seconds"],
+                "paired_by": m.get("paired_by"),
             }
             for m in manifests
         },
+        "skipped": skipped or {},
     }
     path = out_dir / RUN_SUMMARY
     write_json(path, to_json(summary))
@@ -206,16 +215,18 @@ def run_shoot(
     cache: Cache,
     out_dir: Path,
     options: RunOptions = RunOptions(),
+    skipped: dict[str, str] | None = None,
 ) -> ShootRun:
     """Run ``pipeline`` over ``pairs`` into ``out_dir``: plan every pair, compute what the cache
-    lacks, write each result and manifest and the run summary ``run.json``. A pipeline with
-    no result to write is a ConfigError before any work."""
+    lacks, write each result and manifest and the run summary ``run.json`` (with the input
+    images ``skipped``: path -> why). A pipeline with no result to write is a ConfigError
+    before any work."""
     final_image_node(pipeline)
     started = time.perf_counter()
     plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
     plan_seconds = time.perf_counter() - started
     if not (out_dir / RUN_SUMMARY).is_file():  # marks OUT as an output folder from the start
-        write_run_summary(out_dir, pipeline, [])
+        write_run_summary(out_dir, pipeline, [], skipped)
     manifests = run_pairs(
         plans,
         pipeline,
@@ -226,5 +237,5 @@ def run_shoot(
         Decoding(options.max_megapixels, options.keep_decoded),
         options.scheduler,
     )
-    write_run_summary(out_dir, pipeline, manifests)
+    write_run_summary(out_dir, pipeline, manifests, skipped)
     return ShootRun(plans, manifests, plan_seconds)

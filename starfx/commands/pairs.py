@@ -1,0 +1,37 @@
+"""``starfx pairs SHOOT/``: which images pair, why, and which are left out and why."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from starfx.engine.pairs import discover_pairs
+from starfx.errors import EXIT_OK
+
+
+def pairs(args: argparse.Namespace) -> int:
+    discovery = discover_pairs(args.inputs)
+    if args.json:
+        document = {
+            "pairs": [
+                {
+                    "name": pair.name,
+                    "base": str(pair.base),
+                    "match": str(pair.match),
+                    "reason": pair.reason,
+                }
+                for pair in discovery.pairs
+            ],
+            "skipped": {str(image): why for image, why in discovery.unpaired.items()},
+            "unreadable": discovery.unreadable,
+        }
+        print(json.dumps(document, indent=1))
+        return EXIT_OK
+    width = max(len(pair.name) for pair in discovery.pairs)
+    for pair in discovery.pairs:
+        print(f"{pair.name:<{width}}  {pair.base} + {pair.match.name}  ({pair.reason})")
+    for image, why in discovery.unpaired.items():
+        print(f"skipped {image}: {why}")
+    for problem in discovery.unreadable:
+        print(f"skipped {problem}")
+    return EXIT_OK

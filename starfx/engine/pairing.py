@@ -1,0 +1,158 @@
+"""Pairs for images whose names say nothing: a shoot's pairing file, or capture times.
+
+A camera card holds ``IMG_0412.JPG``, ``IMG_0413.JPG``, ...: the two hand-held shots of a scene
+are taken a moment apart. In a folder without ``NAME_L`` / ``NAME_R`` names:
+
+- ``pairs.csv`` in the folder, when there, says the pairs: one ``NAME,BASE,MATCH`` line each
+  (files relative to the folder; ``#`` starts a comment). Its images not listed are skipped.
+- Else shots are sorted by their EXIF capture time (DateTimeOriginal, with SubSecTimeOriginal
+  where the camera wrote it). Shots at most ``CAPTURE_GAP_S`` apart from the same camera, of
+  the same size and orientation, form a run. A run of two is a pair (the earlier is the base);
+  of three or more, a burst, its first two are the pair and the rest are skipped; of one, a
+  lone shot, it is skipped.
+- Images without a capture time are paired in file-name order, two by two (of the same size),
+  and reported as paired by file order.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from starfx.engine.imageio import read_header
+from starfx.errors import ConfigError, InputError
+
+PAIRING_FILE = "pairs.csv"
+CAPTURE_GAP_S = 5.0  # the most two shots of one scene are apart: a breath between frames
+
+
+@dataclass(frozen=True)
+class Shot:
+    path: Path
+    seconds: float | None  # capture time, None when the file has none
+    camera: str  # make and model
+    size: tuple[int, int]
+    orientation: int
+
+
+@dataclass(frozen=True)
+class Paired:
+    """A pair found here: its name, base, match and why they are a pair."""
+
+    name: str
+    base: Path
+    match: Path
+    reason: str
+
+
+def shot(path: Path) -> Shot:
+    """The capture time, camera, size and orientation the file's header gives."""
+    width, height, attributes = read_header(path)
+    camera = " ".join(str(attributes.get(key, "")).strip() for key in ("Make", "Model")).strip()
+    return Shot(
+        path,
+        capture_seconds(attributes),
+        camera,
+        (width, height),
+        int(attributes.get("Orientation", 1) or 1),
+    )
+
+
+def capture_seconds(attributes: dict[str, object]) -> float | None:
+    """EXIF DateTimeOriginal (``YYYY:MM:DD HH:MM:SS``) with its sub-seconds, in seconds."""
+    stamp = str(attributes.get("Exif:DateTimeOriginal") or attributes.get("DateTime") or "")
+    found = re.fullmatch(r"\s*(\d{4}):(\d\d):(\d\d) (\d\d):(\d\d):(\d\d)\s*", stamp)
+    if found is None:
+        return None
+    fields = [int(part) for part in found.groups()]
+    try:
+        seconds = time.mktime((*fields, 0, 0, -1))
+    except (OverflowError, ValueError):
+        return None
+    sub = re.match(r"\d+", str(attributes.get("Exif:SubsecTimeOriginal") or ""))
+    return seconds + (float(f"0.{sub.group(0)}") if sub else 0.0)
+
+
+def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:
+    """Pairs of the images from their capture times (file order where there are none), and
+    every image left out with why."""
+    pairs: list[Paired] = []
+    left_out: dict[Path, str] = {}
+    shots = []
+    for image in images:
+        try:
+            shots.append(shot(image))
+        except InputError as error:
+            left_out[image] = str(error).removeprefix(f"{image}: ")
+    timed = sorted((s for s in shots if s.seconds is not None), key=lambda s: (s.seconds, s.path))
+    for run in _runs(timed):
+        if len(run) == 1:
+            left_out[run[0].path] = (
+                f"a lone shot: no other of the same camera and size within {CAPTURE_GAP_S:g} s"
+            )
+            continue
+        apart = run[1].seconds - run[0].seconds
+        reason = f"capture time: {apart:.1f} s apart"
+        if len(run) > 2:
+            reason += f", the first two of a burst of {len(run)}"
+            for extra in run[2:]:
+                left_out[extra.path] = (
+                    f"in a burst of {len(run)}: {run[0].path.name} and {run[1].path.name}"
+                    " are its pair"
+                )
+        pairs.append(Paired(run[0].path.stem, run[0].path, run[1].path, reason))
+    untimed = sorted((s for s in shots if s.seconds is None), key=lambda s: s.path.name)
+    while untimed:
+        first = untimed.pop(0)
+        if untimed and untimed[0].size == first.size:
+            second = untimed.pop(0)
+            reason = "file order: neither has a capture time"
+            pairs.append(Paired(first.path.stem, first.path, second.path, reason))
+        else:
+            left_out[first.path] = "no capture time, and the next file by name is no match for it"
+    return pairs, left_out
+
+
+def _runs(shots: list[Shot]) -> list[list[Shot]]:
+    """Consecutive shots, each within CAPTURE_GAP_S of the one before, of one camera, size and
+    orientation."""
+    runs: list[list[Shot]] = []
+    for current in shots:
+        last = runs[-1][-1] if runs else None
+        if (
+            last is not None
+            and current.seconds - last.seconds <= CAPTURE_GAP_S
+            and (current.camera, current.size, current.orientation)
+            == (last.camera, last.size, last.orientation)
+        ):
+            runs[-1].append(current)
+        else:
+            runs.append([current])
+    return runs
+
+
+def pairs_from_file(folder: Path) -> list[Paired]:
+    """The pairs ``FOLDER/pairs.csv`` lists; a ConfigError naming the line of a bad one."""
+    path = folder / PAIRING_FILE
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path}: cannot read the pairing file ({error})") from error
+    pairs = []
+    for number, line in enumerate(text.splitlines(), 1):
+        content = line.split("#", 1)[0].strip()
+        if not content:
+            continue
+        fields = [field.strip() for field in next(csv.reader([content]))]
+        where = f"{path}:{number}"
+        if len(fields) != 3 or not all(fields):
+            raise ConfigError(f"{where}: expected NAME,BASE,MATCH, got {content!r}")
+        name, base, match = fields
+        for image in (base, match):
+            if not (folder / image).is_file():
+                raise ConfigError(f"{where}: {image}: no such file in {folder}")
+        pairs.append(Paired(name, folder / base, folder / match, f"{PAIRING_FILE} line {number}"))
+    return pairs
