@@ -244,6 +244,13 @@ def _add_batch_options(parser: argparse.ArgumentParser) -> None:
         help=f"refuse larger images (default {DEFAULT_MAX_MEGAPIXELS:g}: what 2 jobs fit in 24 GB)",
     )
     parser.add_argument(
+        "--format",
+        choices=("same", "jpg", "png", "tiff", "exr"),
+        default="same",
+        help="the results' format: same as the base photo where it can be written (HEIC and RAW"
+        " photos give TIFF, in their bit depth), or jpg, png, tiff, exr",
+    )
+    parser.add_argument(
         "--keep-decoded",
         action="store_true",
         help="also cache each base photo's decoded pixels: reruns of the image stages skip"

@@ -20,7 +20,7 @@ from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import discover_pairs
 from starfx.engine.pipeline import load_pipeline
-from starfx.engine.sources import Decoding
+from starfx.engine.planning import PairFiles
 
 
 def test_demo_writes_image_manifest_and_run_summary(demo_run):
@@ -101,7 +101,8 @@ def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
         plan = planning.plan_pair(pair, pipeline, Cache(cache))
         out = tmp_path / f"out-{cache.name}-{strength}"
         out.mkdir()
-        return execution.execute_pair(plan, pipeline, cache, out, 1, Decoding(max_megapixels, True))
+        files = PairFiles(max_megapixels, keep_decoded=True)
+        return execution.execute_pair(plan, pipeline, cache, out, 1, files)
 
     first = run(tmp_path / "warm", 1.5)
     assert first["status"] == "ok" and sorted(decoded) == ["one_L.png", "one_R.png"]
@@ -129,7 +130,7 @@ def test_by_default_the_decoded_base_is_not_kept(demo_run, tmp_path: Path):
     plan = planning.plan_pair(pair, pipeline, Cache(tmp_path / "cache"))
     (tmp_path / "out").mkdir()
     manifest = execution.execute_pair(
-        plan, pipeline, tmp_path / "cache", tmp_path / "out", 1, Decoding()
+        plan, pipeline, tmp_path / "cache", tmp_path / "out", 1, PairFiles()
     )
     assert manifest["status"] == "ok"
     assert not list((tmp_path / "cache").glob("entries/*/*/pixels.tif"))
@@ -149,7 +150,7 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     cache = Cache(tmp_path / "cache")
     for jobs in (1, runner.ALL_CORES):
         plans = [planning.plan_pair(pair, pipeline, cache)]
-        runner.run_pairs(plans, pipeline, cache, tmp_path / "out", jobs, False, Decoding())
+        runner.run_pairs(plans, pipeline, cache, tmp_path / "out", jobs, False, PairFiles())
     assert threads == [1, runner.ALL_CORES]
 
 
@@ -163,7 +164,7 @@ def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
     (tmp_path / "out").mkdir()
     for cores, expected in ((1, 3), (2, 3), (4, 5)):
         plan = planning.plan_pair(pair, pipeline, Cache(cache))
-        execution.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, Decoding())
+        execution.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, PairFiles())
         assert (cv2.getNumThreads(), oiio.get_int_attribute("threads")) == (cores, expected)
     cv2.setNumThreads(runner.ALL_CORES)
     oiio.attribute("threads", execution.openimageio_threads(runner.ALL_CORES))

@@ -34,13 +34,18 @@ def run(args: argparse.Namespace) -> int:
         from starfx.report.dryrun import dry_run, format_dry_run
 
         plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
-        document = dry_run(plans, pipeline, cache, out_dir)
+        document = dry_run(plans, pipeline, cache, out_dir, args.format)
         print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
         return EXIT_OK
     if args.json:
         raise ConfigError("--json goes with --dry-run")
     options = RunOptions(
-        args.jobs, not args.quiet, args.max_megapixels, scheduler, args.keep_decoded
+        args.jobs,
+        not args.quiet,
+        args.max_megapixels,
+        scheduler,
+        args.keep_decoded,
+        args.format,
     )
     if not args.quiet and args.inputs:
         _say_pairing(pairs, skipped)
@@ -77,13 +82,17 @@ def compare(args: argparse.Namespace) -> int:
             (v.name, v.pipeline, [plan_pair(pair, v.pipeline, cache) for pair in pairs])
             for v in variants
         ]
-        document = dry_run_variants(planned, cache, out_dir)
+        document = dry_run_variants(planned, cache, out_dir, args.format)
         print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
         return EXIT_OK
     if args.json:
         raise ConfigError("--json goes with --dry-run")
     options = RunOptions(
-        args.jobs, not args.quiet, args.max_megapixels, keep_decoded=args.keep_decoded
+        args.jobs,
+        not args.quiet,
+        args.max_megapixels,
+        keep_decoded=args.keep_decoded,
+        result_format=args.format,
     )
     runs = comparison.run_variants(variants, pairs, cache, out_dir, options)
     document = comparison.write_comparison(runs, out_dir)

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 import OpenImageIO as oiio
 
 from starfx.engine import registry
@@ -25,13 +26,14 @@ from starfx.engine.imageio import (
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.engine.planning import (
+    PairFiles,
     PairPlan,
     final_image_node,
     final_image_path,
     node_identity,
     result_node,
 )
-from starfx.engine.sources import Decoding, PairSources
+from starfx.engine.sources import PairSources
 from starfx.errors import InputError, OutputError, StarfxError
 
 
@@ -51,7 +53,7 @@ def execute_pair(
     cache_root: Path,
     out_dir: Path,
     cores: int,
-    decoding: Decoding,
+    files: PairFiles,
 ) -> dict[str, Any]:
     """Compute the pair's missing nodes, write its final image and manifest; never raises.
 
@@ -89,7 +91,7 @@ def execute_pair(
     try:
         if plan.error is not None:
             raise InputError(plan.error)
-        sources = PairSources(pair, decoding, cache, plan.keys, plan.stamps)
+        sources = PairSources(pair, files, cache, plan.keys, plan.stamps)
         sources.prefetch(
             {
                 source
@@ -102,7 +104,7 @@ def execute_pair(
         for attempt in range(_REPAIR_ATTEMPTS + 1):
             try:
                 final = final_image_node(pipeline)
-                result_path = final_image_path(out_dir, pair)
+                result_path = final_image_path(out_dir, pair, files.result_format)
                 result_current = output_is_current(
                     result_path, plan.keys[final], previous.get("output")
                 )
@@ -173,8 +175,22 @@ def _write_result(path: Path, entry: Entry, image: Any, sources: PairSources) ->
     type). ``image`` is the one this run computed (None: read from the entry)."""
     base = sources.base
     image = entry.load("image") if image is None else image
-    stored = from_upright(image, base.orientation)
+    stored = in_format(from_upright(image, base.orientation), path.suffix.lower())
     write_image(path, stored, base.attributes, base.attribute_types, base.pixel_type)
+
+
+def in_format(pixels: np.ndarray, suffix: str) -> np.ndarray:
+    """Pixels a format of ``suffix`` holds: 8-bit for JPEG, 8 or 16-bit for PNG (float given
+    as 16-bit), float for EXR; TIFF and the base photo's own format as they are. Float is
+    clipped to full scale in an integer format."""
+    full = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(pixels.dtype, 1.0)
+    if suffix in (".jpg", ".jpeg") and pixels.dtype != np.uint8:
+        return np.round(np.clip(pixels / full, 0.0, 1.0) * 255.0).astype(np.uint8)
+    if suffix == ".png" and pixels.dtype == np.float32:
+        return np.round(np.clip(pixels, 0.0, 1.0) * 65535.0).astype(np.uint16)
+    if suffix == ".exr" and pixels.dtype != np.float32:
+        return (pixels / full).astype(np.float32)
+    return pixels
 
 
 def output_is_current(path: Path, key: str, previous: dict | None) -> bool:

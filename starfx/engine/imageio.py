@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from starfx.engine import png
+from starfx.engine import heif, png
 from starfx.engine.atomic import write_with
 from starfx.errors import InputError
 
@@ -105,11 +105,14 @@ def _metadata(spec: oiio.ImageSpec) -> tuple[dict[str, object], dict[str, str]]:
 
 
 def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
-    """Read any format OpenImageIO knows; 8/16-bit stay integer, everything else becomes float32.
+    """Read any format OpenImageIO knows, and HEIC / HEIF (``heif``); 8/16-bit stay integer,
+    everything else becomes float32.
 
     An image over ``max_megapixels`` is refused before its pixels are decoded, so a photo that
     would not fit in memory is a clear error and not the kernel's out-of-memory killer.
     """
+    if heif.is_heif(path):
+        return heif.read_heif(path, max_megapixels)
     with _opened(path, max_megapixels) as (image_input, spec):
         dtype = _NATIVE_DTYPES.get(str(spec.format), np.float32)
         pixels = image_input.read_image(0, 0, 0, spec.nchannels, _TYPEDESCS[np.dtype(dtype)])
@@ -124,6 +127,8 @@ def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
 
 def read_header(path: Path) -> tuple[int, int, dict[str, object]]:
     """Width, height and attributes, from the header alone (no limit on the size)."""
+    if heif.is_heif(path):
+        return heif.read_heif_header(path)
     with _opened(path, None) as (_, spec):
         return spec.width, spec.height, _metadata(spec)[0]
 
@@ -133,6 +138,9 @@ def read_metadata(
 ) -> tuple[dict[str, object], dict[str, str], str]:
     """The attributes, attribute types and pixel type ``read_image`` gives, from the header
     alone, with the same checks."""
+    if heif.is_heif(path):
+        image = heif.read_heif(path, max_megapixels)
+        return image.attributes, image.attribute_types, image.pixel_type
     with _opened(path, max_megapixels) as (_, spec):
         return (*_metadata(spec), str(spec.format))
 

@@ -21,6 +21,28 @@ ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image a
 
 
 @dataclass(frozen=True)
+class PairFiles:
+    """How a run reads its pairs and writes their results: the largest image it accepts
+    (megapixels; None: any), whether each base photo's decoded pixels are kept in the cache
+    (``keep_decoded``), and the results' format (``result_format``, ``RESULT_FORMATS``)."""
+
+    max_megapixels: float | None = None
+    keep_decoded: bool = False
+    result_format: str = "same"
+
+
+# --format: the result's suffix; "same" keeps the base photo's where OpenImageIO writes it.
+RESULT_FORMATS = {"same": None, "jpg": ".jpg", "png": ".png", "tiff": ".tif", "exr": ".exr"}
+UNWRITABLE_RESULT = ".tif"  # for photos of a format OpenImageIO cannot write (HEIC, RAW)
+WRITABLE_SUFFIXES = {
+    f".{suffix}"
+    for entry in oiio.get_string_attribute("extension_list").split(";")
+    if entry.partition(":")[0] in oiio.get_string_attribute("output_format_list").split(",")
+    for suffix in entry.partition(":")[2].split(",")
+} - {".null", ".nul", ".term"}
+
+
+@dataclass(frozen=True)
 class PairPlan:
     pair: Pair
     keys: dict[str, str]  # pair image, node or generator node name -> cache key
@@ -112,8 +134,11 @@ def result_node(pipeline: Pipeline) -> str | None:
     return None if readers else final
 
 
-def final_image_path(out_dir: Path, pair: Pair) -> Path:
-    return out_dir / f"{pair.name}{pair.base.suffix.lower()}"
+def final_image_path(out_dir: Path, pair: Pair, result_format: str = "same") -> Path:
+    """``OUT/NAME.ext``: the base photo's suffix, or the one ``result_format`` names; a photo
+    OpenImageIO cannot write (HEIC, RAW) gives a TIFF."""
+    suffix = RESULT_FORMATS[result_format] or pair.base.suffix.lower()
+    return out_dir / f"{pair.name}{suffix if suffix in WRITABLE_SUFFIXES else UNWRITABLE_RESULT}"
 
 
 def read_nodes(pipeline: Pipeline) -> set[str]:

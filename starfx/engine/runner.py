@@ -26,8 +26,7 @@ from starfx.engine.cache import Cache
 from starfx.engine.execution import execute_pair
 from starfx.engine.pairs import RUN_SUMMARY, Pair
 from starfx.engine.pipeline import Pipeline
-from starfx.engine.planning import PairPlan, final_image_node, plan_pair
-from starfx.engine.sources import Decoding
+from starfx.engine.planning import PairFiles, PairPlan, final_image_node, plan_pair
 from starfx.errors import ConfigError
 
 ALL_CORES = os.cpu_count() or 1  # the default -j
@@ -40,7 +39,7 @@ def run_pairs(
     out_dir: Path,
     n_jobs: int,
     progress: bool | Any,  # show a bar, or the bar to count on
-    decoding: Decoding,
+    files: PairFiles,
     scheduler: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run every planned pair; return their manifests in the order of ``plans``.
@@ -58,12 +57,10 @@ def run_pairs(
         for plan in plans:
             if plan.complete:
                 manifests[plan.pair.name] = execute_pair(
-                    plan, pipeline, cache.root, out_dir, min(n_jobs, ALL_CORES), decoding
+                    plan, pipeline, cache.root, out_dir, min(n_jobs, ALL_CORES), files
                 )
                 bar.update()
-        for manifest in _computed(
-            to_compute, pipeline, cache, out_dir, n_jobs, decoding, scheduler
-        ):
+        for manifest in _computed(to_compute, pipeline, cache, out_dir, n_jobs, files, scheduler):
             manifests[manifest["pair"]] = manifest
             bar.update()
     return [manifests[plan.pair.name] for plan in plans]
@@ -86,12 +83,12 @@ def _computed(
     cache: Cache,
     out_dir: Path,
     n_jobs: int,
-    decoding: Decoding,
+    files: PairFiles,
     scheduler: str | None,
 ) -> Iterator[dict[str, Any]]:
     """Manifests of the pairs with work to do, as they finish."""
     if scheduler is not None:
-        yield from _on_dask(plans, pipeline, cache, out_dir, decoding, scheduler)
+        yield from _on_dask(plans, pipeline, cache, out_dir, files, scheduler)
         return
     # -j N is the run's core budget: up to N pairs at once, each worker's threads (OpenCV's,
     # the pair's decoding, the PNG deflate) sharing what the pairs leave.
@@ -99,12 +96,11 @@ def _computed(
     threads = max(1, min(n_jobs, ALL_CORES) // workers)
     if workers == 1:
         for plan in plans:
-            yield execute_pair(plan, pipeline, cache.root, out_dir, threads, decoding)
+            yield execute_pair(plan, pipeline, cache.root, out_dir, threads, files)
         return
     parent = os.getpid()
     yield from Parallel(n_jobs=workers, return_as="generator_unordered")(
-        delayed(_in_worker)(parent, p, pipeline, cache.root, out_dir, threads, decoding)
-        for p in plans
+        delayed(_in_worker)(parent, p, pipeline, cache.root, out_dir, threads, files) for p in plans
     )
 
 
@@ -141,7 +137,7 @@ def _on_dask(
     pipeline: Pipeline,
     cache: Cache,
     out_dir: Path,
-    decoding: Decoding,
+    files: PairFiles,
     scheduler: str,
 ) -> Iterator[dict[str, Any]]:
     """The pairs on a dask.distributed cluster through joblib's dask backend."""
@@ -157,7 +153,7 @@ def _on_dask(
         ) from error
     with client, parallel_config(backend="dask"):
         yield from Parallel(n_jobs=-1, return_as="generator_unordered")(
-            delayed(execute_pair)(p, pipeline, cache.root, out_dir, 1, decoding) for p in plans
+            delayed(execute_pair)(p, pipeline, cache.root, out_dir, 1, files) for p in plans
         )
 
 
@@ -199,6 +195,7 @@ class RunOptions:
     max_megapixels: float | None = None
     scheduler: str | None = None
     keep_decoded: bool = False
+    result_format: str = "same"  # planning.RESULT_FORMATS
     progress_bar: Any = None  # a bar to count the pairs on (compare's, over all variants)
 
 
@@ -234,7 +231,7 @@ def run_shoot(
         out_dir,
         options.jobs,
         options.progress_bar or options.progress,
-        Decoding(options.max_megapixels, options.keep_decoded),
+        PairFiles(options.max_megapixels, options.keep_decoded, options.result_format),
         options.scheduler,
     )
     write_run_summary(out_dir, pipeline, manifests, skipped)

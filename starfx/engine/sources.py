@@ -6,7 +6,6 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import suppress
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,21 +21,12 @@ from starfx.engine.imageio import (
     upright,
 )
 from starfx.engine.pairs import Pair
-from starfx.engine.planning import file_stamp
+from starfx.engine.planning import PairFiles, file_stamp
 from starfx.errors import InputError
 
 _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image
 
 MIN_SIDE_PX = 64  # smaller sides leave the features, matchers and filters nothing to work on
-
-
-@dataclass(frozen=True)
-class Decoding:
-    """How a run reads its pairs: the largest image it accepts (megapixels; None: any), and
-    whether each base photo's decoded pixels are kept in the cache (``keep_decoded``)."""
-
-    max_megapixels: float | None = None
-    keep_decoded: bool = False
 
 
 class PairSources:
@@ -53,7 +43,7 @@ class PairSources:
     def __init__(
         self,
         pair: Pair,
-        decoding: Decoding,
+        files: PairFiles,
         cache: Cache,
         file_keys: dict[str, str],
         stamps: dict[str, tuple[int, ...]] | None = None,
@@ -61,8 +51,8 @@ class PairSources:
         self.pair = pair
         self.file_keys = {side: file_keys[side] for side in ("base", "match")}
         self.stamps = stamps or {}  # side -> planning.file_stamp when the keys were made
-        self.decoding = decoding
-        self.max_megapixels = decoding.max_megapixels
+        self.files = files
+        self.max_megapixels = files.max_megapixels
         self.cache = cache
         self.decoded_base_key = node_key(
             "engine/decode", _DECODER, {}, {"file": self.file_keys["base"]}
@@ -149,7 +139,7 @@ class PairSources:
         image = read_image(path, self.max_megapixels)
         self._check_unchanged("base")  # before its pixels are stored under the planned key
         # Not float images: the cache keeps them as EXR, slower to read than most photos.
-        if self.decoding.keep_decoded and image.pixels.dtype != np.float32:
+        if self.files.keep_decoded and image.pixels.dtype != np.float32:
             meta = {
                 "node": "base (decoded)",
                 "impl": "engine/decode",

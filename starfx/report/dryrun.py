@@ -28,6 +28,7 @@ def dry_run_pair(
     cache: Cache,
     out_dir: Path,
     made_before: dict[str, str] | None = None,
+    result_format: str = "same",
 ) -> dict:
     """The verdict of every node of the pair's run, as ``run_pairs`` would reach it.
 
@@ -61,7 +62,9 @@ def dry_run_pair(
     }
     rebuilt = set()
     if not output_is_current(
-        final_image_path(out_dir, plan.pair), plan.keys[final], previous.get("output")
+        final_image_path(out_dir, plan.pair, result_format),
+        plan.keys[final],
+        previous.get("output"),
     ):
         if result_node(pipeline) == final and final not in computed:
             rebuilt.add(final)  # its image is kept only as the result file
@@ -109,9 +112,15 @@ def dry_run_pair(
     return {"pair": plan.pair.name, "nodes": nodes}
 
 
-def dry_run(plans: list[PairPlan], pipeline: Pipeline, cache: Cache, out_dir: Path) -> dict:
+def dry_run(
+    plans: list[PairPlan],
+    pipeline: Pipeline,
+    cache: Cache,
+    out_dir: Path,
+    result_format: str = "same",
+) -> dict:
     """Every pair's verdicts and the totals."""
-    pairs = [dry_run_pair(plan, pipeline, cache, out_dir) for plan in plans]
+    pairs = [dry_run_pair(plan, pipeline, cache, out_dir, None, result_format) for plan in plans]
     return {
         "pipeline": str(pipeline.path),
         "out": str(out_dir),
@@ -121,7 +130,10 @@ def dry_run(plans: list[PairPlan], pipeline: Pipeline, cache: Cache, out_dir: Pa
 
 
 def dry_run_variants(
-    variants: list[tuple[str, Pipeline, list[PairPlan]]], cache: Cache, out_dir: Path
+    variants: list[tuple[str, Pipeline, list[PairPlan]]],
+    cache: Cache,
+    out_dir: Path,
+    result_format: str = "same",
 ) -> dict:
     """``compare -n``: each variant's verdicts in ``OUT/<variant>/``, in the order the variants
     run, a node an earlier variant computes counted as cached for the later ones."""
@@ -130,7 +142,7 @@ def dry_run_variants(
     for name, pipeline, plans in variants:
         pairs = []
         for plan in plans:
-            pair = dry_run_pair(plan, pipeline, cache, out_dir / name, made_before)
+            pair = dry_run_pair(plan, pipeline, cache, out_dir / name, made_before, result_format)
             pairs.append({**pair, "variant": name})
             for node, verdict in pair["nodes"].items():
                 if verdict["verdict"] == COMPUTE:
