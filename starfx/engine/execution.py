@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import OpenImageIO as oiio
 
-from starfx.engine import registry
+from starfx.engine import raw, registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.atomic import write_json
 from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
@@ -92,6 +92,11 @@ def execute_pair(
         if plan.error is not None:
             raise InputError(plan.error)
         sources = PairSources(pair, files, cache, plan.keys, plan.stamps)
+        manifest["decode"] = {
+            side: raw.decode_record(path)
+            for side, path in (("base", pair.base), ("match", pair.match))
+            if raw.is_raw(path)
+        }
         sources.prefetch(
             {
                 source

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from starfx.engine import heif, png
+from starfx.engine import heif, png, raw
 from starfx.engine.atomic import write_with
 from starfx.errors import InputError
 
@@ -113,6 +113,8 @@ def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
     """
     if heif.is_heif(path):
         return heif.read_heif(path, max_megapixels)
+    if raw.is_raw(path):
+        return raw.read_raw(path, max_megapixels)
     with _opened(path, max_megapixels) as (image_input, spec):
         dtype = _NATIVE_DTYPES.get(str(spec.format), np.float32)
         pixels = image_input.read_image(0, 0, 0, spec.nchannels, _TYPEDESCS[np.dtype(dtype)])
@@ -129,6 +131,13 @@ def read_header(path: Path) -> tuple[int, int, dict[str, object]]:
     """Width, height and attributes, from the header alone (no limit on the size)."""
     if heif.is_heif(path):
         return heif.read_heif_header(path)
+    if raw.is_raw(path):
+        return raw.read_raw_header(path)
+    return read_file_header(path)
+
+
+def read_file_header(path: Path) -> tuple[int, int, dict[str, object]]:
+    """``read_header`` by OpenImageIO alone (a RAW's TIFF structure, where it has one)."""
     with _opened(path, None) as (_, spec):
         return spec.width, spec.height, _metadata(spec)[0]
 
@@ -138,8 +147,8 @@ def read_metadata(
 ) -> tuple[dict[str, object], dict[str, str], str]:
     """The attributes, attribute types and pixel type ``read_image`` gives, from the header
     alone, with the same checks."""
-    if heif.is_heif(path):
-        image = heif.read_heif(path, max_megapixels)
+    if heif.is_heif(path) or raw.is_raw(path):
+        image = read_image(path, max_megapixels)
         return image.attributes, image.attribute_types, image.pixel_type
     with _opened(path, max_megapixels) as (_, spec):
         return (*_metadata(spec), str(spec.format))

@@ -1,0 +1,176 @@
+"""Camera RAW through rawpy: a DNG pair made from a synthetic Bayer mosaic runs end to end, its
+highlights where the sensor clipped, its stars those of the same scene as a 16-bit TIFF."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from starfx.engine.imageio import read_image, write_image
+
+rawpy = pytest.importorskip("rawpy", reason="RAW needs the raw extra")
+pidng = pytest.importorskip("pidng.core", reason="the DNG writer of the test extra")
+
+WHITE = 4095  # a 12-bit sensor
+
+
+def _write_dng(path: Path, linear: np.ndarray) -> None:
+    """``linear`` RGB (0..1) as the RGGB mosaic of a 12-bit sensor, clipped at its white."""
+    from pidng.core import RAW2DNG, DNGTags, Tag
+    from pidng.defs import (
+        CalibrationIlluminant,
+        CFAPattern,
+        DNGVersion,
+        Orientation,
+        PhotometricInterpretation,
+        PreviewColorSpace,
+    )
+
+    height, width = linear.shape[:2]
+    mosaic = np.empty((height, width), np.float64)
+    mosaic[0::2, 0::2] = linear[0::2, 0::2, 0]
+    mosaic[0::2, 1::2] = linear[0::2, 1::2, 1]
+    mosaic[1::2, 0::2] = linear[1::2, 0::2, 1]
+    mosaic[1::2, 1::2] = linear[1::2, 1::2, 2]
+    sensels = np.round(np.clip(mosaic, 0, 1) * WHITE).astype(np.uint16)
+    tags = DNGTags()
+    for tag, value in (
+        (Tag.ImageWidth, width),
+        (Tag.ImageLength, height),
+        (Tag.TileWidth, width),
+        (Tag.TileLength, height),
+        (Tag.Orientation, Orientation.Horizontal),
+        (Tag.PhotometricInterpretation, PhotometricInterpretation.Color_Filter_Array),
+        (Tag.SamplesPerPixel, 1),
+        (Tag.BitsPerSample, 16),
+        (Tag.CFARepeatPatternDim, [2, 2]),
+        (Tag.CFAPattern, CFAPattern.RGGB),
+        (Tag.BlackLevel, 0),
+        (Tag.WhiteLevel, WHITE),
+        (
+            Tag.ColorMatrix1,
+            [[1, 1], [0, 1], [0, 1], [0, 1], [1, 1], [0, 1], [0, 1], [0, 1], [1, 1]],
+        ),
+        (Tag.CalibrationIlluminant1, CalibrationIlluminant.D65),
+        (Tag.AsShotNeutral, [[1, 1], [1, 1], [1, 1]]),
+        (Tag.BaselineExposure, [[0, 1]]),
+        (Tag.Make, "Sony"),
+        (Tag.Model, "Synthetic 12-bit"),
+        (Tag.DNGVersion, DNGVersion.V1_4),
+        (Tag.DNGBackwardVersion, DNGVersion.V1_2),
+        (Tag.PreviewColorSpace, PreviewColorSpace.sRGB),
+    ):
+        tags.set(tag, value)
+    writer = RAW2DNG()
+    writer.options(tags, path=str(path.parent), compress=False)
+    writer.convert(sensels, filename=path.stem)
+
+
+@pytest.fixture(scope="module")
+def shoots(demo_run, tmp_path_factory) -> dict[str, Path]:
+    """The demo as a DNG pair and, the same linear light, as a 16-bit TIFF pair."""
+    folder = tmp_path_factory.mktemp("raw")
+    found = {"raw": folder / "raw", "tiff": folder / "tiff"}
+    for shoot in found.values():
+        shoot.mkdir()
+    for side, suffix in (("base", "L"), ("match", "R")):
+        srgb = read_image(demo_run.manifest()[side]).pixels.astype(np.float64) / 255.0
+        linear = srgb**2.2
+        _write_dng(found["raw"] / f"night_{suffix}.dng", linear)
+        write_image(
+            found["tiff"] / f"night_{suffix}.tif", np.round(linear * 65535).astype(np.uint16)
+        )
+    return found
+
+
+def _run(shoot: Path, tmp_path: Path, name: str) -> dict:
+    out = tmp_path / name
+    command = [
+        sys.executable,
+        "-m",
+        "starfx",
+        "run",
+        "--quiet",
+        str(shoot),
+        "-o",
+        str(out),
+        "--cache",
+        str(tmp_path / "cache"),
+    ]
+    done = subprocess.run(command, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return json.loads((out / "night.json").read_text())
+
+
+def test_a_raw_pair_runs_end_to_end_as_the_tiff_of_its_scene(shoots, tmp_path):
+    from scipy.stats import spearmanr
+
+    raw, tiff = _run(shoots["raw"], tmp_path, "raw"), _run(shoots["tiff"], tmp_path, "tiff")
+    assert raw["decode"]["base"]["white_level"].split()[0] == str(WHITE)
+    assert raw["decode"]["base"]["demosaic"] == "AHD"
+    assert raw["decode"]["base"]["colour"] == "the camera's RGB (no colour matrix)"
+    lamps = [h for h in tiff["highlights"] if h["luminance"] > 0]
+    assert len(lamps) >= 10
+    matched = []
+    for lamp in lamps:
+        near = [
+            h
+            for h in raw["highlights"]
+            if abs(h["x"] - lamp["x"]) < 3 and abs(h["y"] - lamp["y"]) < 3
+        ]
+        assert near, f"the RAW finds the lamp at {lamp['x']}, {lamp['y']}"
+        matched.append((lamp["luminance"], near[0]["luminance"]))
+    assert spearmanr(*zip(*matched, strict=False)).statistic >= 0.95
+    result = read_image(Path(raw["output"]["path"]))
+    assert Path(raw["output"]["path"]).suffix == ".tif" and result.pixels.dtype == np.uint16
+    assert result.attributes["Make"] == "Sony"
+
+
+def test_a_raw_s_highlights_are_where_the_sensor_clipped(shoots):
+    decoded = read_image(shoots["raw"] / "night_L.dng").pixels
+    assert decoded.dtype == np.uint16 and decoded.max() >= 65534
+    srgb = read_image(shoots["tiff"] / "night_L.tif").pixels
+    clipped = np.all(srgb >= 65534, axis=2)
+    assert clipped.sum() > 100
+    assert np.median(decoded[clipped].min(axis=1)) >= 65534, "white, at full scale"
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "a JPEG renamed"])
+def test_a_damaged_raw_fails_its_pair_alone(shoots, demo_run, tmp_path, damage):
+    shoot = tmp_path / "shoot"
+    shoot.mkdir()
+    for side in "LR":
+        (shoot / f"good_{side}.dng").write_bytes((shoots["raw"] / f"night_{side}.dng").read_bytes())
+    bad = shoot / "bad_L.cr2"
+    data = (shoots["raw"] / "night_L.dng").read_bytes()
+    if damage == "truncated":
+        bad.write_bytes(data[:4000])
+    elif damage == "empty":
+        bad.write_bytes(b"")
+    else:
+        bad.write_bytes(Path(demo_run.manifest()["base"]).read_bytes())
+    (shoot / "bad_R.cr2").write_bytes(data)
+    out = tmp_path / "out"
+    command = [
+        sys.executable,
+        "-m",
+        "starfx",
+        "run",
+        "--quiet",
+        str(shoot),
+        "-o",
+        str(out),
+        "--cache",
+        str(tmp_path / "cache"),
+    ]
+    done = subprocess.run(command, capture_output=True, text=True)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    summary = json.loads((out / "run.json").read_text())["pairs"]
+    assert summary["good"]["status"] == "ok"
+    assert summary["bad"]["status"] == "failed" and summary["bad"]["error"].startswith(str(bad))
+    assert "\n" not in summary["bad"]["error"]
