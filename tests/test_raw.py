@@ -174,3 +174,24 @@ def test_a_damaged_raw_fails_its_pair_alone(shoots, demo_run, tmp_path, damage):
     assert summary["good"]["status"] == "ok"
     assert summary["bad"]["status"] == "failed" and summary["bad"]["error"].startswith(str(bad))
     assert "\n" not in summary["bad"]["error"]
+
+
+def test_the_decode_params_are_a_pipeline_s_and_part_of_the_keys(shoots, tmp_path):
+    from starfx.engine.cache import Cache
+    from starfx.engine.pairs import discover_pairs
+    from starfx.engine.pipeline import load_pipeline
+    from starfx.engine.planning import plan_pair
+    from starfx.errors import ConfigError
+
+    pair = discover_pairs([shoots["raw"]]).pairs[0]
+    cache = Cache(tmp_path / "cache")
+    default = plan_pair(pair, load_pipeline("default"), cache)
+    daylight = plan_pair(pair, load_pipeline("default", ["decode.white_balance=daylight"]), cache)
+    assert all(default.keys[name] != daylight.keys[name] for name in default.keys)
+    written = tmp_path / "dcb.yaml"
+    written.write_text("extends: default\ndecode: {demosaic: DCB}\n")
+    assert load_pipeline(written).decode == {"demosaic": "DCB", "white_balance": "camera"}
+    with pytest.raises(ConfigError, match="decode.demosaic must be one of AHD"):
+        load_pipeline("default", ["decode.demosaic=AMAZE"])
+    with pytest.raises(ConfigError, match="unknown decode param 'demosiac'; did you mean"):
+        load_pipeline("default", ["decode.demosiac=DCB"])

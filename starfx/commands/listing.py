@@ -8,7 +8,7 @@ from typing import Any
 
 import yaml
 
-from starfx.engine import registry
+from starfx.engine import raw, registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.pipeline import choice_name
 from starfx.engine.resources import shipped_names
@@ -71,6 +71,13 @@ def _allowed(implementation: registry.Implementation, param: str) -> list[str]:
     return notes
 
 
+_DECODE_HELP = {
+    "demosaic": "LibRaw's demosaic: AHD (adaptive homogeneity), AAHD, DCB, DHT, PPG, VNG, or"
+    " bilinear (LINEAR)",
+    "white_balance": "camera: as shot; daylight: LibRaw's daylight multipliers; auto: grey world",
+}
+
+
 def parameters_markdown() -> str:
     """docs/parameters.md: every stage, implementation and param of starfx's own (plugins
     document theirs), from the registrations."""
@@ -82,6 +89,21 @@ def parameters_markdown() -> str:
         "(`tests/test_usability.py` checks it is current). A pipeline file sets a param under",
         "its node's `params`; `--set NODE.PARAM=VALUE` sets one for a run.",
     ]
+    lines += [
+        "",
+        "## decode",
+        "",
+        "How a camera RAW photo is decoded (a pipeline's top-level `decode` mapping, or",
+        "`--set decode.PARAM=VALUE`); a RAW pair's keys hold them. Other photos ignore them.",
+        "",
+        "| param | default | takes | what it does |",
+        "|---|---|---|---|",
+    ]
+    for param, choices in raw.DECODE_CHOICES.items():
+        takes = f"one of {', '.join(choices)}"
+        lines.append(
+            f"| `{param}` | `{raw.DECODE_DEFAULTS[param]}` | {takes} | {_DECODE_HELP[param]} |"
+        )
     for stage, names in registry.stages().items():
         own = [
             registry.lookup(stage, name)
@@ -128,6 +150,10 @@ def registry_document() -> dict[str, Any]:
     }
     return {
         "stages": stages,
+        "decode": {
+            param: {"default": raw.DECODE_DEFAULTS[param], "takes": list(choices)}
+            for param, choices in raw.DECODE_CHOICES.items()
+        },
         "pipelines": shipped_names("pipelines"),
         "textures": shipped_names("textures"),
     }

@@ -91,9 +91,9 @@ def execute_pair(
     try:
         if plan.error is not None:
             raise InputError(plan.error)
-        sources = PairSources(pair, files, cache, plan.keys, plan.stamps)
+        sources = PairSources(pair, files, cache, plan.keys, plan.stamps, pipeline.decode)
         manifest["decode"] = {
-            side: raw.decode_record(path)
+            side: raw.decode_record(path, pipeline.decode)
             for side, path in (("base", pair.base), ("match", pair.match))
             if raw.is_raw(path)
         }

@@ -104,9 +104,11 @@ def _metadata(spec: oiio.ImageSpec) -> tuple[dict[str, object], dict[str, str]]:
     }
 
 
-def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
-    """Read any format OpenImageIO knows, and HEIC / HEIF (``heif``); 8/16-bit stay integer,
-    everything else becomes float32.
+def read_image(
+    path: Path, max_megapixels: float | None = None, decode: dict[str, str] | None = None
+) -> ImageFile:
+    """Read any format OpenImageIO knows, HEIC / HEIF (``heif``) and camera RAW (``raw``, as
+    ``decode`` says); 8/16-bit stay integer, everything else becomes float32.
 
     An image over ``max_megapixels`` is refused before its pixels are decoded, so a photo that
     would not fit in memory is a clear error and not the kernel's out-of-memory killer.
@@ -114,7 +116,7 @@ def read_image(path: Path, max_megapixels: float | None = None) -> ImageFile:
     if heif.is_heif(path):
         return heif.read_heif(path, max_megapixels)
     if raw.is_raw(path):
-        return raw.read_raw(path, max_megapixels)
+        return raw.read_raw(path, max_megapixels, decode)
     with _opened(path, max_megapixels) as (image_input, spec):
         dtype = _NATIVE_DTYPES.get(str(spec.format), np.float32)
         pixels = image_input.read_image(0, 0, 0, spec.nchannels, _TYPEDESCS[np.dtype(dtype)])

@@ -20,13 +20,13 @@ import copy
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from starfx.engine import registry
+from starfx.engine import raw, registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.resources import shipped_file, shipped_names
 from starfx.errors import ConfigError, did_you_mean
@@ -52,6 +52,7 @@ class Node:
 class Pipeline:
     path: Path
     nodes: dict[str, Node]  # in topological order
+    decode: dict[str, str] = field(default_factory=lambda: dict(raw.DECODE_DEFAULTS))  # RAW
 
     def consumers(self, name: str) -> list[str]:
         return [node.name for node in self.nodes.values() if name in node.inputs.values()]
@@ -60,14 +61,46 @@ class Pipeline:
 def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeline:
     """Load, merge ``extends``, apply ``--set NODE.FIELD=VALUE`` overrides and validate."""
     path = resolve_pipeline(name_or_path, relative_to=Path.cwd())
-    raw_nodes = _load_nodes(path, chain=())
+    raw_nodes, decode = _load_nodes(path, chain=())
     for override in overrides:
-        _apply_override(raw_nodes, override)
+        if override.partition(".")[0].strip() == DECODE_KEY:
+            decode = _decode_override(decode, override)
+        else:
+            _apply_override(raw_nodes, override)
     nodes = {
-        name: _build_node(name, raw, where, path.parent) for name, (raw, where) in raw_nodes.items()
+        name: _build_node(name, fields, where, path.parent)
+        for name, (fields, where) in raw_nodes.items()
     }
     wheres = {name: where for name, (_, where) in raw_nodes.items()}
-    return Pipeline(path=path, nodes=_topological(nodes, wheres))
+    return Pipeline(path=path, nodes=_topological(nodes, wheres), decode=decode)
+
+
+DECODE_KEY = "decode"  # a pipeline's top-level mapping of RAW decode params
+
+
+def _checked_decode(given: Any, where: str) -> dict[str, str]:
+    """The ``decode`` params over their defaults, each one of its choices."""
+    if not isinstance(given, dict):
+        raise ConfigError(f"{where}: 'decode' is a mapping of {', '.join(raw.DECODE_CHOICES)}")
+    for name, value in given.items():
+        if name not in raw.DECODE_CHOICES:
+            raise ConfigError(
+                f"{where}: unknown decode param {name!r}{did_you_mean(name, raw.DECODE_CHOICES)}"
+                f" (known: {', '.join(raw.DECODE_CHOICES)})"
+            )
+        if value not in raw.DECODE_CHOICES[name]:
+            shown = ", ".join(raw.DECODE_CHOICES[name])
+            raise ConfigError(f"{where}: decode.{name} must be one of {shown}, got {value!r}")
+    return {**raw.DECODE_DEFAULTS, **given}
+
+
+def _decode_override(decode: dict[str, str], override: str) -> dict[str, str]:
+    where = f"--set {override}"
+    target, equals, text = override.partition("=")
+    name = target.strip().partition(".")[2]
+    if not equals or not name:
+        raise ConfigError(f"{where}: expected decode.PARAM=VALUE")
+    return _checked_decode({**decode, name: text.strip()}, where)
 
 
 def resolve_pipeline(name_or_path: str | Path, relative_to: Path) -> Path:
@@ -168,24 +201,33 @@ def _expanded_size(value: Any, budget: int) -> int:
 _RawNodes = dict[str, tuple[dict[str, Any], str]]  # node name -> (fields, "file:line")
 
 
-def _load_nodes(path: Path, chain: tuple[Path, ...]) -> _RawNodes:
+_TOP_LEVEL = ("extends", "nodes", "description", DECODE_KEY)
+
+
+def _load_nodes(path: Path, chain: tuple[Path, ...]) -> tuple[_RawNodes, dict[str, str]]:
+    """The file's nodes over those it extends, and its decode params over theirs."""
     if path in chain:
         raise ConfigError(f"{path}: 'extends' loops back to itself")
     document = _read_yaml(path)
-    unknown = set(document) - {"extends", "nodes", "description"}
+    unknown = set(document) - set(_TOP_LEVEL)
     if unknown:
         key = sorted(unknown)[0]
         raise ConfigError(
             f"{path}:{document.lines[key]}: unknown top-level key {key!r}"
-            f"{did_you_mean(key, ('extends', 'nodes', 'description'))}"
+            f"{did_you_mean(key, _TOP_LEVEL)}"
         )
     nodes: _RawNodes = {}
+    decode = dict(raw.DECODE_DEFAULTS)
     if "extends" in document:
         where = f"{path}:{document.lines['extends']}"
         if not isinstance(document["extends"], str):
             raise ConfigError(f"{where}: 'extends' names one pipeline")
         parent = resolve_pipeline(document["extends"], relative_to=path.parent)
-        nodes = _load_nodes(parent, chain + (path,))
+        nodes, decode = _load_nodes(parent, chain + (path,))
+    if DECODE_KEY in document:
+        where = f"{path}:{document.lines[DECODE_KEY]}"
+        given = document[DECODE_KEY]
+        decode = _checked_decode({**decode, **given} if isinstance(given, dict) else given, where)
     declared = document.get("nodes", {})
     if not isinstance(declared, dict):
         raise ConfigError(f"{path}:{document.lines.get('nodes', 1)}: 'nodes' must be a mapping")
@@ -212,7 +254,7 @@ def _load_nodes(path: Path, chain: tuple[Path, ...]) -> _RawNodes:
         nodes[name] = (merged, _field_location(path, fields, where))
     if not nodes:
         raise ConfigError(f"{path}: the pipeline has no nodes")
-    return nodes
+    return nodes, decode
 
 
 def _field_location(path: Path, fields: _LinedDict, node_where: str) -> str:

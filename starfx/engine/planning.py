@@ -75,19 +75,22 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
             base_key, match_key = threads.map(file_key, (pair.base, pair.match))
     except OSError as error:
         return PairPlan(pair, {}, {}, error=f"{error.filename}: cannot read ({error.strerror})")
-    keys = {"base": source_key(pair.base, base_key), "match": source_key(pair.match, match_key)}
+    keys = {
+        "base": source_key(pair.base, base_key, pipeline.decode),
+        "match": source_key(pair.match, match_key, pipeline.decode),
+    }
     for node in pipeline.nodes.values():
         _key_node(node, keys)
     cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
     return PairPlan(pair, keys, cached, stamps)
 
 
-def source_key(path: Path, content_key: str) -> str:
+def source_key(path: Path, content_key: str, decode: dict[str, str]) -> str:
     """A pair image's key: its bytes' hash; for a RAW, that and its decode (the decoder's
-    version and settings), which the pixels depend on."""
+    version and the pipeline's ``decode`` params), which the pixels depend on."""
     if not raw.is_raw(path):
         return content_key
-    return node_key("engine/raw-decode", raw.decoder(), raw.DECODE_SETTINGS, {"file": content_key})
+    return node_key("engine/raw-decode", raw.decoder(), decode, {"file": content_key})
 
 
 def _key_node(node: Node, keys: dict[str, str]) -> str:

@@ -21,9 +21,13 @@ if TYPE_CHECKING:
     from starfx.engine.imageio import ImageFile
 
 RAW_SUFFIXES = {".cr2", ".cr3", ".nef", ".arw", ".raf", ".orf", ".rw2", ".dng"}
-DECODE_SETTINGS = {
-    "demosaic": "AHD",
-    "white_balance": "camera",
+# A pipeline's ``decode`` params (``--set decode.demosaic=DCB``), and the values they take.
+DECODE_DEFAULTS = {"demosaic": "AHD", "white_balance": "camera"}
+DECODE_CHOICES = {
+    "demosaic": ("AHD", "AAHD", "DCB", "DHT", "PPG", "VNG", "LINEAR"),  # LibRaw's, GPL-free
+    "white_balance": ("camera", "daylight", "auto"),  # as shot; LibRaw's daylight; grey world
+}
+DECODE_FIXED = {
     "output": "linear 16-bit, sRGB primaries (the camera's RGB without a colour matrix)",
     "highlights": "clipped at the sensor's white level",
 }
@@ -39,9 +43,13 @@ def decoder() -> str:
     return f"rawpy {rawpy.__version__} (LibRaw {rawpy.libraw_version})"
 
 
-def read_raw(path: Path, max_megapixels: float | None = None) -> ImageFile:
-    """The photo decoded as ``DECODE_SETTINGS`` say (upright: LibRaw applies its rotation),
-    with the EXIF fields its TIFF structure shows OpenImageIO, where it has one."""
+def read_raw(
+    path: Path, max_megapixels: float | None = None, decode: dict[str, str] | None = None
+) -> ImageFile:
+    """The photo decoded as ``decode`` (``DECODE_DEFAULTS`` when None) and ``DECODE_FIXED``
+    say, upright (LibRaw applies its rotation), with the EXIF fields its TIFF structure shows
+    OpenImageIO, where it has one."""
+    settings = {**DECODE_DEFAULTS, **(decode or {})}
     from starfx.engine.imageio import ImageFile
 
     rawpy = _rawpy(path)
@@ -54,8 +62,9 @@ def read_raw(path: Path, max_megapixels: float | None = None) -> ImageFile:
                 f" {max_megapixels:g} this run allows (--max-megapixels)"
             )
         pixels = raw.postprocess(
-            demosaic_algorithm=rawpy.DemosaicAlgorithm.AHD,
-            use_camera_wb=True,
+            demosaic_algorithm=getattr(rawpy.DemosaicAlgorithm, settings["demosaic"]),
+            use_camera_wb=settings["white_balance"] == "camera",
+            use_auto_wb=settings["white_balance"] == "auto",
             no_auto_bright=True,
             output_bps=16,
             gamma=(1, 1),
@@ -76,14 +85,15 @@ def read_raw_header(path: Path) -> tuple[int, int, dict[str, object]]:
     return width, height, _exif(path)
 
 
-def decode_record(path: Path) -> dict[str, Any]:
+def decode_record(path: Path, decode: dict[str, str] | None = None) -> dict[str, Any]:
     """What the manifest says of a RAW's decode: the decoder, its settings, the white level."""
     rawpy = _rawpy(path)
     with _opened(path, rawpy) as raw:
         white = _white_levels(raw)
         matrix = bool(np.any(raw.rgb_xyz_matrix[:3]))
     colour = "the camera's matrix to sRGB" if matrix else "the camera's RGB (no colour matrix)"
-    return {"decoder": decoder(), **DECODE_SETTINGS, "colour": colour, "white_level": white}
+    settings = {**DECODE_DEFAULTS, **(decode or {}), **DECODE_FIXED}
+    return {"decoder": decoder(), **settings, "colour": colour, "white_level": white}
 
 
 def _colour_space(raw: Any, rawpy: Any) -> Any:

@@ -47,11 +47,13 @@ class PairSources:
         cache: Cache,
         file_keys: dict[str, str],
         stamps: dict[str, tuple[int, ...]] | None = None,
+        decode: dict[str, str] | None = None,
     ) -> None:
         self.pair = pair
         self.file_keys = {side: file_keys[side] for side in ("base", "match")}
         self.stamps = stamps or {}  # side -> planning.file_stamp when the keys were made
         self.files = files
+        self.decode = decode  # a RAW's decode params (the pipeline's)
         self.max_megapixels = files.max_megapixels
         self.cache = cache
         self.decoded_base_key = node_key(
@@ -109,7 +111,10 @@ class PairSources:
 
     def _decode(self, side: str) -> ImageFile:
         path = getattr(self.pair, side)
-        image = self._base_file() if side == "base" else read_image(path, self.max_megapixels)
+        if side == "base":
+            image = self._base_file()
+        else:
+            image = read_image(path, self.max_megapixels, self.decode)
         if side != "base":
             self._check_unchanged(side)
         height, width = image.pixels.shape[:2]
@@ -136,7 +141,7 @@ class PairSources:
                 return ImageFile(entry.load("pixels"), attributes, attribute_types, pixel_type)
             except DamagedEntry:
                 self.cache.discard(key)
-        image = read_image(path, self.max_megapixels)
+        image = read_image(path, self.max_megapixels, self.decode)
         self._check_unchanged("base")  # before its pixels are stored under the planned key
         # Not float images: the cache keeps them as EXR, slower to read than most photos.
         if self.files.keep_decoded and image.pixels.dtype != np.float32:
