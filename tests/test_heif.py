@@ -4,12 +4,11 @@ starfx writes."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_starfx
 
 from starfx.engine.imageio import read_header, read_image, read_metadata
 
@@ -50,21 +49,8 @@ def test_a_heic_reads_with_its_camera_and_capture_time(phone_shoot: Path):
 @pytest.mark.parametrize("chosen, suffix", [("same", ".tif"), ("jpg", ".jpg")])
 def test_a_heic_pair_runs_end_to_end_into_the_format_chosen(phone_shoot, tmp_path, chosen, suffix):
     out = tmp_path / "out"
-    command = [
-        sys.executable,
-        "-m",
-        "starfx",
-        "run",
-        "--quiet",
-        str(phone_shoot),
-        "-o",
-        str(out),
-        "--cache",
-        str(tmp_path / "cache"),
-        "--format",
-        chosen,
-    ]
-    done = subprocess.run(command, capture_output=True, text=True)
+    args = ("--quiet", str(phone_shoot), "--format", chosen)
+    done = run_starfx(*args, out=out, cache=tmp_path / "cache")
     assert done.returncode == 0, done.stderr
     manifest = json.loads((out / "IMG_0001.json").read_text())
     assert manifest["paired_by"] == "capture time: 1.0 s apart"
@@ -86,19 +72,7 @@ def test_a_damaged_heic_fails_its_pair_alone(phone_shoot, tmp_path):
     (shoot / "broken" / "a.heic").write_bytes((phone_shoot / "IMG_0001.HEIC").read_bytes()[:600])
     (shoot / "broken" / "b.heic").write_bytes(b"")
     out = tmp_path / "out"
-    command = [
-        sys.executable,
-        "-m",
-        "starfx",
-        "run",
-        "--quiet",
-        str(shoot),
-        "-o",
-        str(out),
-        "--cache",
-        str(tmp_path / "cache"),
-    ]
-    done = subprocess.run(command, capture_output=True, text=True)
+    done = run_starfx("--quiet", str(shoot), out=out, cache=tmp_path / "cache")
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
     summary = json.loads((out / "run.json").read_text())["pairs"]
     assert summary["IMG_0001"]["status"] == "ok"

@@ -4,12 +4,11 @@ highlights where the sensor clipped, its stars those of the same scene as a 16-b
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_starfx
 
 from starfx.engine.imageio import read_image, write_image
 
@@ -90,19 +89,7 @@ def shoots(demo_run, tmp_path_factory) -> dict[str, Path]:
 
 def _run(shoot: Path, tmp_path: Path, name: str) -> dict:
     out = tmp_path / name
-    command = [
-        sys.executable,
-        "-m",
-        "starfx",
-        "run",
-        "--quiet",
-        str(shoot),
-        "-o",
-        str(out),
-        "--cache",
-        str(tmp_path / "cache"),
-    ]
-    done = subprocess.run(command, capture_output=True, text=True)
+    done = run_starfx("--quiet", str(shoot), out=out, cache=tmp_path / "cache")
     assert done.returncode == 0, done.stderr
     return json.loads((out / "night.json").read_text())
 
@@ -156,19 +143,7 @@ def test_a_damaged_raw_fails_its_pair_alone(shoots, demo_run, tmp_path, damage):
         bad.write_bytes(Path(demo_run.manifest()["base"]).read_bytes())
     (shoot / "bad_R.cr2").write_bytes(data)
     out = tmp_path / "out"
-    command = [
-        sys.executable,
-        "-m",
-        "starfx",
-        "run",
-        "--quiet",
-        str(shoot),
-        "-o",
-        str(out),
-        "--cache",
-        str(tmp_path / "cache"),
-    ]
-    done = subprocess.run(command, capture_output=True, text=True)
+    done = run_starfx("--quiet", str(shoot), out=out, cache=tmp_path / "cache")
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
     summary = json.loads((out / "run.json").read_text())["pairs"]
     assert summary["good"]["status"] == "ok"
