@@ -17,7 +17,6 @@ from starfx.engine.pipeline import load_pipeline
 from starfx.engine.planning import final_image_node, plan_pair
 from starfx.engine.runner import ALL_CORES, RunOptions, run_shoot
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError, OutputError
-from starfx.report import compare as comparison
 from starfx.report.sheet import write_contact_sheets
 
 
@@ -69,6 +68,8 @@ def compare(args: argparse.Namespace) -> int:
     args.jobs = _jobs(args.jobs)
     if len(args.pipelines) < 2:
         raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
+    from starfx.report import compare as comparison
+
     variants = comparison.load_variants(args.pipelines, args.overrides)
     out_dir = _output_folder(args.out.resolve(), args.dry_run)
     pairs, _, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from joblib import Parallel, delayed, parallel_config
 from tqdm import tqdm
 
 from starfx.engine.artifacts import to_json
@@ -98,6 +97,8 @@ def _computed(
         for plan in plans:
             yield execute_pair(plan, pipeline, cache.root, out_dir, threads, files)
         return
+    from joblib import Parallel, delayed  # only here: a lone pair's run does without it (50 ms)
+
     parent = os.getpid()
     yield from Parallel(n_jobs=workers, return_as="generator_unordered")(
         delayed(_in_worker)(parent, p, pipeline, cache.root, out_dir, threads, files) for p in plans
@@ -141,6 +142,8 @@ def _on_dask(
     scheduler: str,
 ) -> Iterator[dict[str, Any]]:
     """The pairs on a dask.distributed cluster through joblib's dask backend."""
+    from joblib import Parallel, delayed, parallel_config
+
     try:
         from distributed import Client
     except ImportError as error:
