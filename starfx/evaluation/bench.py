@@ -166,10 +166,21 @@ def reference_figure(workspace: Workspace, size: tuple[int, int]) -> dict[str, A
     return {"seconds": sum(steps.values()), "pairs": 1, "steps": steps}
 
 
+# The processes run as an installed starfx does: pip compiles a package's bytecode when it
+# installs it, so a user's Python never compiles starfx's sources. Here Python may keep its
+# bytecode (a PYTHONDONTWRITEBYTECODE of the environment would have every process compile
+# every module again: about 60 ms); the median of the runs is of runs that find it.
+_PROCESS_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
+def _process(command: list[str], **kwargs: Any) -> None:
+    subprocess.run(command, check=True, env=_PROCESS_ENV, **kwargs)
+
+
 def startup_figure() -> dict[str, Any]:
     """A new Python importing starfx's command line: paid once per ``starfx run``."""
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import starfx.cli"], check=True)
+    _process([sys.executable, "-c", "import starfx.cli"])
     return {"seconds": time.perf_counter() - started, "pairs": 1}
 
 
@@ -224,7 +235,7 @@ def cli_figure(
     command += ["-o", str(folder / "out"), "--cache", str(folder / "cache")]
     command += [arg for change in changes for arg in ("--set", change)]
     started = time.perf_counter()
-    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+    _process(command, stdout=subprocess.DEVNULL)
     return {"seconds": time.perf_counter() - started, "pairs": 1}
 
 
@@ -233,7 +244,7 @@ def reference_process_figure(workspace: Workspace, size: tuple[int, int]) -> dic
     pair = _pairs(workspace, size, 1)[0]
     code = "import sys; from starfx.evaluation.bench import reference_main; reference_main()"
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code, str(pair.base), str(pair.match)], check=True)
+    _process([sys.executable, "-c", code, str(pair.base), str(pair.match)])
     return {"seconds": time.perf_counter() - started, "pairs": 1}
 
 
@@ -245,7 +256,7 @@ def reference_main() -> None:
 
 def version_figure() -> dict[str, Any]:
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "starfx", "--version"], check=True, capture_output=True)
+    _process([sys.executable, "-m", "starfx", "--version"], capture_output=True)
     return {"seconds": time.perf_counter() - started, "pairs": 1}
 
 
