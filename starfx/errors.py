@@ -28,3 +28,8 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """``; did you mean 'X'?`` for the choice closest to a mistyped ``word``, else ''."""
     close = difflib.get_close_matches(word, [str(choice) for choice in choices], n=1)
     return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def one_line(error: BaseException) -> str:
+    """A library's error message on one line (some span several), or its type's name."""
+    return " ".join(str(error).split()) or type(error).__name__

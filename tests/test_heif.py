@@ -43,7 +43,8 @@ def test_a_heic_reads_with_its_camera_and_capture_time(phone_shoot: Path):
     width, height, attributes = read_header(phone_shoot / "IMG_0001.HEIC")
     assert (height, width) == image.pixels.shape[:2]
     assert attributes["Make"] == "Apple" and attributes["Exif:DateTimeOriginal"].endswith("01")
-    assert read_metadata(phone_shoot / "IMG_0001.HEIC")[0] == image.attributes
+    metadata = (image.attributes, image.attribute_types, image.pixel_type)
+    assert read_metadata(phone_shoot / "IMG_0001.HEIC") == metadata
 
 
 @pytest.mark.parametrize("chosen, suffix", [("same", ".tif"), ("jpg", ".jpg")])

@@ -119,7 +119,12 @@ def test_a_raw_pair_runs_end_to_end_as_the_tiff_of_its_scene(shoots, tmp_path):
 
 
 def test_a_raw_s_highlights_are_where_the_sensor_clipped(shoots):
-    decoded = read_image(shoots["raw"] / "night_L.dng").pixels
+    from starfx.engine.imageio import read_metadata
+
+    image = read_image(shoots["raw"] / "night_L.dng")
+    metadata = (image.attributes, image.attribute_types, image.pixel_type)
+    assert read_metadata(shoots["raw"] / "night_L.dng") == metadata, "the same, undecoded"
+    decoded = image.pixels
     assert decoded.dtype == np.uint16 and decoded.max() >= 65534
     srgb = read_image(shoots["tiff"] / "night_L.tif").pixels
     clipped = np.all(srgb >= 65534, axis=2)

@@ -30,38 +30,21 @@ def run(args: argparse.Namespace) -> int:
     _refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
     if args.dry_run:
-        from starfx.report.dryrun import dry_run, format_dry_run
+        from starfx.report.dryrun import dry_run
 
         plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
-        document = dry_run(plans, pipeline, cache, out_dir, args.format)
-        print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
-        return EXIT_OK
+        return _print_dry_run(dry_run(plans, pipeline, cache, out_dir, args.format), args.json)
     if args.json:
         raise ConfigError("--json goes with --dry-run")
-    options = RunOptions(
-        args.jobs,
-        not args.quiet,
-        args.max_megapixels,
-        scheduler,
-        args.keep_decoded,
-        args.format,
-    )
     if not args.quiet and args.inputs:
         _say_pairing(pairs, skipped)
+    options = _run_options(args, scheduler)
     manifests = run_shoot(pairs, pipeline, cache, out_dir, options, skipped).manifests
-    unwritten = write_contact_sheets(manifests, out_dir)
-    for manifest in manifests:
-        for warning in manifest["warnings"]:
-            print(f"starfx: {manifest['pair']}: warning: {warning}", file=sys.stderr)
-    failed = [m for m in manifests if m["status"] != "ok"]
-    for manifest in failed:
-        print(f"starfx: {manifest['pair']} failed: {manifest['error']}", file=sys.stderr)
-    for error in unwritten:
-        print(f"starfx: contact sheet not written: {error}", file=sys.stderr)
+    failed = _say_outcome(manifests, write_contact_sheets(manifests, out_dir))
     if not args.quiet:
-        done = len(manifests) - len(failed)
+        done = len(manifests) - sum(m["status"] != "ok" for m in manifests)
         print(f"starfx: {done} of {len(manifests)} pairs rendered into {out_dir}", file=sys.stderr)
-    return EXIT_PAIR_FAILED if failed or unreadable or unwritten else EXIT_OK
+    return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
 
 
 def compare(args: argparse.Namespace) -> int:
@@ -77,38 +60,19 @@ def compare(args: argparse.Namespace) -> int:
         _refuse_overwriting_inputs(pairs, folder)
     cache = Cache(default_cache_root(args.cache))
     if args.dry_run:
-        from starfx.report.dryrun import dry_run_variants, format_dry_run
+        from starfx.report.dryrun import dry_run_variants
 
         planned = [
             (v.name, v.pipeline, [plan_pair(pair, v.pipeline, cache) for pair in pairs])
             for v in variants
         ]
         document = dry_run_variants(planned, cache, out_dir, args.format)
-        print(json.dumps(document, indent=1) if args.json else format_dry_run(document), end="")
-        return EXIT_OK
+        return _print_dry_run(document, args.json)
     if args.json:
         raise ConfigError("--json goes with --dry-run")
-    options = RunOptions(
-        args.jobs,
-        not args.quiet,
-        args.max_megapixels,
-        keep_decoded=args.keep_decoded,
-        result_format=args.format,
-    )
-    runs = comparison.run_variants(variants, pairs, cache, out_dir, options)
+    runs = comparison.run_variants(variants, pairs, cache, out_dir, _run_options(args, None))
     document = comparison.write_comparison(runs, out_dir)
-    failed = 0
-    for run in runs:
-        for manifest in run.manifests:
-            where = f"{run.variant.name}/{manifest['pair']}"
-            for warning in manifest["warnings"]:
-                print(f"starfx: {where}: warning: {warning}", file=sys.stderr)
-            if manifest["status"] != "ok":
-                failed += 1
-                print(f"starfx: {where} failed: {manifest['error']}", file=sys.stderr)
-        for error in run.unwritten:
-            failed += 1
-            print(f"starfx: contact sheet not written: {error}", file=sys.stderr)
+    failed = sum(_say_outcome(run.manifests, run.unwritten, f"{run.variant.name}/") for run in runs)
     print(comparison.summary_table(document), end="")
     if not args.quiet:
         page = out_dir / "compare.html"
@@ -117,6 +81,39 @@ def compare(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
+
+
+def _run_options(args: argparse.Namespace, scheduler: str | None) -> RunOptions:
+    """The RunOptions of ``run`` and ``compare``'s shared flags."""
+    return RunOptions(
+        args.jobs,
+        not args.quiet,
+        args.max_megapixels,
+        scheduler,
+        args.keep_decoded,
+        args.format,
+    )
+
+
+def _print_dry_run(document: dict, as_json: bool) -> int:
+    from starfx.report.dryrun import format_dry_run
+
+    print(json.dumps(document, indent=1) if as_json else format_dry_run(document), end="")
+    return EXIT_OK
+
+
+def _say_outcome(manifests: list[dict], unwritten: list[str], prefix: str = "") -> int:
+    """The pairs' warnings, then their failures and each contact sheet not written, on stderr
+    (pairs named ``prefix`` + name); how many failed."""
+    for manifest in manifests:
+        for warning in manifest["warnings"]:
+            print(f"starfx: {prefix}{manifest['pair']}: warning: {warning}", file=sys.stderr)
+    failed = [m for m in manifests if m["status"] != "ok"]
+    for manifest in failed:
+        print(f"starfx: {prefix}{manifest['pair']} failed: {manifest['error']}", file=sys.stderr)
+    for error in unwritten:
+        print(f"starfx: contact sheet not written: {error}", file=sys.stderr)
+    return len(failed) + len(unwritten)
 
 
 def _scheduler(args: argparse.Namespace) -> str | None:

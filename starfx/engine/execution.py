@@ -238,7 +238,7 @@ def _run_nodes(
                             inputs[slot] = in_memory[source]
                         else:
                             inputs[slot] = _LazyOutputs(entries[source])
-                    file_values = _file_values(node, plan, cache, sources.max_megapixels)
+                    file_values = _file_values(node, plan, cache, sources.files.max_megapixels)
                     outputs = compute_node(node, inputs, file_values)
                     if entry is None:
                         made = {"pair": plan.pair.name, "seconds": time.perf_counter() - started}

@@ -4,14 +4,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from starfx.errors import ConfigError, InputError
-
-if TYPE_CHECKING:
-    from starfx.engine.imageio import ImageFile
+from starfx.engine.imagefile import ImageFile, check_file, check_megapixels
+from starfx.errors import ConfigError, InputError, one_line
 
 HEIF_SUFFIXES = {".heic", ".heif", ".hif"}
 # EXIF tags kept, by the names OpenImageIO gives them (the base IFD, then the Exif IFD).
@@ -27,31 +25,36 @@ def is_heif(path: Path) -> bool:
 def read_heif(path: Path, max_megapixels: float | None = None) -> ImageFile:
     """The photo's pixels (8-bit, or 16-bit for 10/12-bit files), turned as its HEIF
     transforms say (so Orientation is 1), and its camera and capture-time EXIF."""
-    from starfx.engine.imageio import ImageFile
-
     opened = _open(path)
-    width, height = opened.size
-    megapixels = width * height / 1e6
-    if max_megapixels is not None and megapixels > max_megapixels:
-        raise InputError(
-            f"{path}: {width}x{height} is {megapixels:.0f} megapixels, over the"
-            f" {max_megapixels:g} this run allows (--max-megapixels)"
-        )
+    check_megapixels(path, *opened.size, max_megapixels)
     try:
         pixels = np.asarray(opened)
     except (OSError, ValueError, RuntimeError) as error:
-        raise InputError(f"{path}: image data is damaged ({_line(error)})") from error
+        raise InputError(f"{path}: image data is damaged ({one_line(error)})") from error
     if pixels.ndim == 2:
         pixels = pixels[:, :, np.newaxis]
     attributes = _exif(opened.info.get("exif"))
-    pixel_type = "uint16" if pixels.dtype == np.uint16 else "uint8"
-    return ImageFile(np.ascontiguousarray(pixels), attributes, {}, pixel_type)
+    return ImageFile(np.ascontiguousarray(pixels), attributes, {}, _pixel_type(opened))
 
 
 def read_heif_header(path: Path) -> tuple[int, int, dict[str, object]]:
     opened = _open(path)
     width, height = opened.size
     return width, height, _exif(opened.info.get("exif"))
+
+
+def read_heif_metadata(
+    path: Path, max_megapixels: float | None = None
+) -> tuple[dict[str, object], dict[str, str], str]:
+    """What ``read_heif`` gives but the pixels, without decoding them."""
+    opened = _open(path)
+    check_megapixels(path, *opened.size, max_megapixels)
+    return _exif(opened.info.get("exif")), {}, _pixel_type(opened)
+
+
+def _pixel_type(opened: Any) -> str:
+    """uint16 for 10 and 12-bit files (their mode "RGB;16", decoded to 16 bits), else uint8."""
+    return "uint16" if "16" in opened.mode else "uint8"
 
 
 def _open(path: Path) -> Any:
@@ -61,18 +64,11 @@ def _open(path: Path) -> Any:
         raise ConfigError(
             f"{path}: reading HEIC needs pillow-heif: pip install 'starfx[heic]'"
         ) from error
-    if not Path(path).is_file():
-        raise InputError(f"{path}: no such file")
-    if Path(path).stat().st_size == 0:
-        raise InputError(f"{path}: file is empty")
+    check_file(path)
     try:
         return pillow_heif.open_heif(path, convert_hdr_to_8bit=False)
     except (OSError, ValueError, RuntimeError) as error:
-        raise InputError(f"{path}: not a readable HEIC ({_line(error)})") from error
-
-
-def _line(error: Exception) -> str:
-    return " ".join(str(error).split())
+        raise InputError(f"{path}: not a readable HEIC ({one_line(error)})") from error
 
 
 def _exif(blob: bytes | None) -> dict[str, object]:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ import OpenImageIO as oiio
 
 from starfx.engine import heif, png, raw
 from starfx.engine.atomic import write_with
+from starfx.engine.imagefile import ImageFile, check_file, check_megapixels
 from starfx.errors import InputError
 
 # mkstemp makes owner-only files; a finished image gets the permissions the user's umask asks for.
@@ -32,22 +32,6 @@ _TYPEDESCS = {
 }
 
 
-@dataclass(frozen=True)
-class ImageFile:
-    """Decoded pixels plus the metadata to write an image back in the same style."""
-
-    pixels: np.ndarray  # (H, W, C) uint8, uint16 or float32
-    attributes: dict[str, object] = field(default_factory=dict)  # metadata name -> value
-    attribute_types: dict[str, str] = field(default_factory=dict)  # name -> OIIO type
-    pixel_type: str = ""  # as the file stores them (OpenImageIO's name: "uint8", "half", ...)
-
-    @property
-    def orientation(self) -> int:
-        """The EXIF Orientation tag: 1 is upright; 2-8 say how to turn the pixels to show them."""
-        value = self.attributes.get("Orientation", 1)
-        return value if value in _TO_UPRIGHT else 1
-
-
 # EXIF Orientation -> the pixel turn that shows the image upright, and its inverse.
 _TO_UPRIGHT = {
     1: lambda p: p,
@@ -60,6 +44,18 @@ _TO_UPRIGHT = {
     8: lambda p: np.rot90(p, k=1),
 }
 _FROM_UPRIGHT = {**_TO_UPRIGHT, 6: _TO_UPRIGHT[8], 8: _TO_UPRIGHT[6]}
+
+
+def openimageio_suffixes(formats: str) -> set[str]:
+    """The file suffixes of OpenImageIO's formats that read (``formats`` "input_format_list")
+    or write ("output_format_list") files: every one but the null and terminal formats."""
+    named = set(oiio.get_string_attribute(formats).split(",")) - {"null", "term"}
+    return {
+        f".{suffix}"
+        for entry in oiio.get_string_attribute("extension_list").split(";")
+        if entry.partition(":")[0] in named
+        for suffix in entry.partition(":")[2].split(",")
+    }
 
 
 def upright(pixels: np.ndarray, orientation: int) -> np.ndarray:
@@ -78,21 +74,13 @@ def _opened(
 ) -> Iterator[tuple[oiio.ImageInput, oiio.ImageSpec]]:
     """The file opened for reading, its header checked; an ``InputError`` naming it if not."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file")
-    if path.stat().st_size == 0:
-        raise InputError(f"{path}: file is empty")
+    check_file(path)
     image_input = oiio.ImageInput.open(str(path))
     if image_input is None:
         raise InputError(f"{path}: not a readable image ({_last_oiio_error()})")
     try:
         spec = image_input.spec()
-        megapixels = spec.width * spec.height / 1e6
-        if max_megapixels is not None and megapixels > max_megapixels:
-            raise InputError(
-                f"{path}: {spec.width}x{spec.height} is {megapixels:.0f} megapixels, over the"
-                f" {max_megapixels:g} this run allows (--max-megapixels)"
-            )
+        check_megapixels(path, spec.width, spec.height, max_megapixels)
         yield image_input, spec
     finally:
         image_input.close()
@@ -149,9 +137,10 @@ def read_metadata(
 ) -> tuple[dict[str, object], dict[str, str], str]:
     """The attributes, attribute types and pixel type ``read_image`` gives, from the header
     alone, with the same checks."""
-    if heif.is_heif(path) or raw.is_raw(path):
-        image = read_image(path, max_megapixels)
-        return image.attributes, image.attribute_types, image.pixel_type
+    if heif.is_heif(path):
+        return heif.read_heif_metadata(path, max_megapixels)
+    if raw.is_raw(path):
+        return raw.read_raw_metadata(path, max_megapixels)
     with _opened(path, max_megapixels) as (_, spec):
         return (*_metadata(spec), str(spec.format))
 

@@ -11,24 +11,14 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import OpenImageIO as oiio
-
 from starfx.engine.heif import HEIF_SUFFIXES
+from starfx.engine.imageio import openimageio_suffixes
 from starfx.engine.pairing import PAIRING_FILE, Paired, pair_by_capture, pairs_from_file
 from starfx.engine.raw import RAW_SUFFIXES
 from starfx.errors import ConfigError
 
-# Every suffix OpenImageIO reads ("null" and "term" are no files), and HEIC / HEIF.
-IMAGE_SUFFIXES = (
-    {
-        f".{suffix}"
-        for entry in oiio.get_string_attribute("extension_list").split(";")
-        if entry.partition(":")[0] not in ("null", "term")
-        for suffix in entry.partition(":")[2].split(",")
-    }
-    | HEIF_SUFFIXES
-    | RAW_SUFFIXES
-)
+# Every suffix OpenImageIO reads, HEIC / HEIF and camera RAW.
+IMAGE_SUFFIXES = openimageio_suffixes("input_format_list") | HEIF_SUFFIXES | RAW_SUFFIXES
 _NO_SIDE = "its name has no side (NAME_L / NAME_R)"
 _SIDE = re.compile(r"^(?P<name>.+?)[_-](?P<side>l|r|left|right|base|match)$", re.IGNORECASE)
 _BASE_SIDES = {"l", "left", "base"}

@@ -14,6 +14,7 @@ import OpenImageIO as oiio
 from starfx.engine import raw
 from starfx.engine.artifacts import to_json
 from starfx.engine.cache import Cache, file_key, node_key
+from starfx.engine.imageio import openimageio_suffixes
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.errors import ConfigError
@@ -35,12 +36,7 @@ class PairFiles:
 # --format: the result's suffix; "same" keeps the base photo's where OpenImageIO writes it.
 RESULT_FORMATS = {"same": None, "jpg": ".jpg", "png": ".png", "tiff": ".tif", "exr": ".exr"}
 UNWRITABLE_RESULT = ".tif"  # for photos of a format OpenImageIO cannot write (HEIC, RAW)
-WRITABLE_SUFFIXES = {
-    f".{suffix}"
-    for entry in oiio.get_string_attribute("extension_list").split(";")
-    if entry.partition(":")[0] in oiio.get_string_attribute("output_format_list").split(",")
-    for suffix in entry.partition(":")[2].split(",")
-} - {".null", ".nul", ".term"}
+WRITABLE_SUFFIXES = openimageio_suffixes("output_format_list")
 
 
 @dataclass(frozen=True)

@@ -11,14 +11,12 @@ clipped lamps where the sensor clipped, not where a JPEG engine put its 255.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from starfx.errors import ConfigError, InputError
-
-if TYPE_CHECKING:
-    from starfx.engine.imageio import ImageFile
+from starfx.engine.imagefile import ImageFile, check_file, check_megapixels
+from starfx.errors import ConfigError, InputError, one_line
 
 RAW_SUFFIXES = {".cr2", ".cr3", ".nef", ".arw", ".raf", ".orf", ".rw2", ".dng"}
 # A pipeline's ``decode`` params (``--set decode.demosaic=DCB``), and the values they take.
@@ -50,17 +48,9 @@ def read_raw(
     say, upright (LibRaw applies its rotation), with the EXIF fields its TIFF structure shows
     OpenImageIO, where it has one."""
     settings = {**DECODE_DEFAULTS, **(decode or {})}
-    from starfx.engine.imageio import ImageFile
-
     rawpy = _rawpy(path)
     with _opened(path, rawpy) as raw:
-        width, height = raw.sizes.width, raw.sizes.height
-        megapixels = width * height / 1e6
-        if max_megapixels is not None and megapixels > max_megapixels:
-            raise InputError(
-                f"{path}: {width}x{height} is {megapixels:.0f} megapixels, over the"
-                f" {max_megapixels:g} this run allows (--max-megapixels)"
-            )
+        check_megapixels(path, raw.sizes.width, raw.sizes.height, max_megapixels)
         pixels = raw.postprocess(
             demosaic_algorithm=getattr(rawpy.DemosaicAlgorithm, settings["demosaic"]),
             use_camera_wb=settings["white_balance"] == "camera",
@@ -71,8 +61,21 @@ def read_raw(
             output_color=_colour_space(raw, rawpy),
             highlight_mode=rawpy.HighlightMode.Clip,
         )
-        attributes = {**_exif(path), "raw:WhiteLevel": _white_levels(raw)}
+        attributes = _attributes(path, raw)
     return ImageFile(np.ascontiguousarray(pixels), attributes, {}, "uint16")
+
+
+def read_raw_metadata(
+    path: Path, max_megapixels: float | None = None
+) -> tuple[dict[str, object], dict[str, str], str]:
+    """What ``read_raw`` gives but the pixels, without demosaicing them."""
+    with _opened(path, _rawpy(path)) as raw:
+        check_megapixels(path, raw.sizes.width, raw.sizes.height, max_megapixels)
+        return _attributes(path, raw), {}, "uint16"
+
+
+def _attributes(path: Path, raw: Any) -> dict[str, object]:
+    return {**_exif(path), "raw:WhiteLevel": _white_levels(raw)}
 
 
 def read_raw_header(path: Path) -> tuple[int, int, dict[str, object]]:
@@ -124,20 +127,17 @@ class _opened:
         self.path, self.rawpy, self.raw = Path(path), rawpy, None
 
     def __enter__(self) -> Any:
-        if not self.path.is_file():
-            raise InputError(f"{self.path}: no such file")
-        if self.path.stat().st_size == 0:
-            raise InputError(f"{self.path}: file is empty")
+        check_file(self.path)
         try:
             self.raw = self.rawpy.imread(str(self.path))
         except (self.rawpy.LibRawError, OSError, ValueError) as error:
-            raise InputError(f"{self.path}: not a readable RAW ({_line(error)})") from error
+            raise InputError(f"{self.path}: not a readable RAW ({one_line(error)})") from error
         return self.raw
 
     def __exit__(self, kind: type | None, error: BaseException | None, trace: object) -> None:
         self.raw.close()
         if isinstance(error, self.rawpy.LibRawError):  # met unpacking the sensor data
-            raise InputError(f"{self.path}: RAW data is damaged ({_line(error)})") from error
+            raise InputError(f"{self.path}: RAW data is damaged ({one_line(error)})") from error
 
 
 def _exif(path: Path) -> dict[str, object]:
@@ -153,7 +153,3 @@ def _exif(path: Path) -> dict[str, object]:
         }
     except InputError:
         return {}
-
-
-def _line(error: Exception) -> str:
-    return " ".join(str(error).split()) or type(error).__name__

@@ -37,9 +37,10 @@ def run_pairs(
     cache: Cache,
     out_dir: Path,
     n_jobs: int,
-    progress: bool | Any,  # show a bar, or the bar to count on
+    progress: bool,
     files: PairFiles,
     scheduler: str | None = None,
+    bar: Any = None,
 ) -> list[dict[str, Any]]:
     """Run every planned pair; return their manifests in the order of ``plans``.
 
@@ -52,25 +53,25 @@ def run_pairs(
         remove_orphans(folder)
     to_compute = [plan for plan in plans if not plan.complete]
     manifests: dict[str, dict[str, Any]] = {}
-    with _counting(progress, len(plans)) as bar:
+    with _counting(progress, bar, len(plans)) as counter:
         for plan in plans:
             if plan.complete:
                 manifests[plan.pair.name] = execute_pair(
                     plan, pipeline, cache.root, out_dir, min(n_jobs, ALL_CORES), files
                 )
-                bar.update()
+                counter.update()
         for manifest in _computed(to_compute, pipeline, cache, out_dir, n_jobs, files, scheduler):
             manifests[manifest["pair"]] = manifest
-            bar.update()
+            counter.update()
     return [manifests[plan.pair.name] for plan in plans]
 
 
 @contextmanager
-def _counting(progress: bool | Any, pairs: int) -> Iterator[Any]:
-    """The bar that counts the pairs done: ``progress`` itself when it is one (a caller's, as
-    compare's over all its variants), else a new one, hidden unless ``progress``."""
-    if hasattr(progress, "update"):
-        yield progress
+def _counting(progress: bool, bar: Any, pairs: int) -> Iterator[Any]:
+    """The bar that counts the pairs done: ``bar`` when given (a caller's, as compare's over
+    all its variants), else a new one, hidden unless ``progress``."""
+    if bar is not None:
+        yield bar
         return
     with tqdm(total=pairs, unit="pair", disable=not progress, desc="starfx") as bar:
         yield bar
@@ -233,9 +234,10 @@ def run_shoot(
         cache,
         out_dir,
         options.jobs,
-        options.progress_bar or options.progress,
+        options.progress,
         PairFiles(options.max_megapixels, options.keep_decoded, options.result_format),
         options.scheduler,
+        options.progress_bar,
     )
     write_run_summary(out_dir, pipeline, manifests, skipped)
     return ShootRun(plans, manifests, plan_seconds)

@@ -54,7 +54,6 @@ class PairSources:
         self.stamps = stamps or {}  # side -> planning.file_stamp when the keys were made
         self.files = files
         self.decode = decode  # a RAW's decode params (the pipeline's)
-        self.max_megapixels = files.max_megapixels
         self.cache = cache
         self.decoded_base_key = node_key(
             "engine/decode", _DECODER, {}, {"file": self.file_keys["base"]}
@@ -114,7 +113,7 @@ class PairSources:
         if side == "base":
             image = self._base_file()
         else:
-            image = read_image(path, self.max_megapixels, self.decode)
+            image = read_image(path, self.files.max_megapixels, self.decode)
         if side != "base":
             self._check_unchanged(side)
         height, width = image.pixels.shape[:2]
@@ -136,12 +135,12 @@ class PairSources:
         path, key = self.pair.base, self.decoded_base_key
         entry = self.cache.get(key)
         if entry is not None:
-            attributes, attribute_types, pixel_type = read_metadata(path, self.max_megapixels)
+            attributes, attribute_types, pixel_type = read_metadata(path, self.files.max_megapixels)
             try:
                 return ImageFile(entry.load("pixels"), attributes, attribute_types, pixel_type)
             except DamagedEntry:
                 self.cache.discard(key)
-        image = read_image(path, self.max_megapixels, self.decode)
+        image = read_image(path, self.files.max_megapixels, self.decode)
         self._check_unchanged("base")  # before its pixels are stored under the planned key
         # Not float images: the cache keeps them as EXR, slower to read than most photos.
         if self.files.keep_decoded and image.pixels.dtype != np.float32:
