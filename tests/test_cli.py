@@ -102,7 +102,7 @@ def test_a_render_rerun_takes_the_decoded_base_from_the_cache(
         out = tmp_path / f"out-{cache.name}-{strength}"
         out.mkdir()
         files = PairFiles(max_megapixels, keep_decoded=True)
-        return execution.execute_pair(plan, pipeline, cache, out, 1, files)
+        return execution.execute_pair(plan, cache, out, 1, files)
 
     first = run(tmp_path / "warm", 1.5)
     assert first["status"] == "ok" and sorted(decoded) == ["one_L.png", "one_R.png"]
@@ -129,9 +129,7 @@ def test_by_default_the_decoded_base_is_not_kept(demo_run, tmp_path: Path):
     pipeline = load_pipeline("default", [])
     plan = planning.plan_pair(pair, pipeline, Cache(tmp_path / "cache"))
     (tmp_path / "out").mkdir()
-    manifest = execution.execute_pair(
-        plan, pipeline, tmp_path / "cache", tmp_path / "out", 1, PairFiles()
-    )
+    manifest = execution.execute_pair(plan, tmp_path / "cache", tmp_path / "out", 1, PairFiles())
     assert manifest["status"] == "ok"
     assert not list((tmp_path / "cache").glob("entries/*/*/pixels.tif"))
 
@@ -140,7 +138,7 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     """-j 1 keeps a pair on one core; the default -j gives a lone pair every core."""
     threads = []
 
-    def execute_pair(plan, pipeline, cache_root, out_dir, cores, decoding):
+    def execute_pair(plan, cache_root, out_dir, cores, decoding):
         threads.append(cores)
         return {"pair": plan.pair.name}
 
@@ -150,7 +148,7 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     cache = Cache(tmp_path / "cache")
     for jobs in (1, runner.ALL_CORES):
         plans = [planning.plan_pair(pair, pipeline, cache)]
-        runner.run_pairs(plans, pipeline, cache, tmp_path / "out", jobs, False, PairFiles())
+        runner.run_pairs(plans, cache, tmp_path / "out", jobs, False, PairFiles())
     assert threads == [1, runner.ALL_CORES]
 
 
@@ -164,7 +162,7 @@ def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
     (tmp_path / "out").mkdir()
     for cores, expected in ((1, 3), (2, 3), (4, 5)):
         plan = planning.plan_pair(pair, pipeline, Cache(cache))
-        execution.execute_pair(plan, pipeline, cache, tmp_path / "out", cores, PairFiles())
+        execution.execute_pair(plan, cache, tmp_path / "out", cores, PairFiles())
         assert (cv2.getNumThreads(), oiio.get_int_attribute("threads")) == (cores, expected)
     cv2.setNumThreads(runner.ALL_CORES)
     oiio.attribute("threads", execution.openimageio_threads(runner.ALL_CORES))

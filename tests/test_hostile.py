@@ -289,11 +289,11 @@ def test_an_input_changed_during_a_run_never_poisons_the_cache(demo_run, tmp_pat
     plan = plan_pair(pair, pipeline, cache)  # the keys: of the original photo
     other = np.flipud(read_image(pair.base).pixels).copy()
     write_image(pair.base, other)  # another photo arrives before the run decodes it
-    manifest = execute_pair(plan, pipeline, cache.root, tmp_path / "out", 1, PairFiles())
+    manifest = execute_pair(plan, cache.root, tmp_path / "out", 1, PairFiles())
     assert manifest["status"] == "failed" and "changed while the run read it" in manifest["error"]
     pair.base.write_bytes(original)
     again = execute_pair(
-        plan_pair(pair, pipeline, cache), pipeline, cache.root, tmp_path / "out", 1, PairFiles()
+        plan_pair(pair, pipeline, cache), cache.root, tmp_path / "out", 1, PairFiles()
     )
     assert again["status"] == "ok"
     result = read_image(tmp_path / "out" / "a.png").pixels

@@ -6,7 +6,8 @@ from __future__ import annotations
 import json
 import time
 import traceback
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,14 +19,12 @@ from starfx.engine import raw, registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.atomic import write_json
 from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
-from starfx.engine.imageio import (
-    from_upright,
-    read_image,
-    write_image,
-)
+from starfx.engine.imageio import from_upright, read_image, write_image
+from starfx.engine.overrides import edited_highlights
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.engine.planning import (
+    HIGHLIGHTS_STAGE,
     PairFiles,
     PairPlan,
     final_image_node,
@@ -49,20 +48,20 @@ def openimageio_threads(cores: int) -> int:
 
 def execute_pair(
     plan: PairPlan,
-    pipeline: Pipeline,
     cache_root: Path,
     out_dir: Path,
     cores: int,
     files: PairFiles,
 ) -> dict[str, Any]:
-    """Compute the pair's missing nodes, write its final image and manifest; never raises.
+    """Compute the pair's missing nodes (of its plan's pipeline, the pair's overrides in it),
+    write its final image and manifest; never raises.
 
     ``cores`` is how many threads OpenCV, OpenImageIO and the engine's own pools may use (0:
     as they are)."""
     if cores:
         cv2.setNumThreads(cores)
         oiio.attribute("threads", openimageio_threads(cores))
-    pair = plan.pair
+    pair, pipeline = plan.pair, plan.pipeline
     started = time.perf_counter()
     previous = previous_manifest(out_dir, pair)
     manifest: dict[str, Any] = {
@@ -74,6 +73,7 @@ def execute_pair(
         "paired_by": pair.reason,
         "pipeline": str(pipeline.path),
         "cache": str(cache_root),
+        "overrides": plan.overrides.record() if plan.overrides else None,
         "nodes": {},
         "highlights": [],
         "warnings": [],
@@ -113,13 +113,13 @@ def execute_pair(
                 result_current = output_is_current(
                     result_path, plan.keys[final], previous.get("output")
                 )
-                entries, computed = _run_nodes(
-                    plan, pipeline, cache, sources, manifest["nodes"], result_current
-                )
-                manifest["highlights"] = _highlight_records(pipeline, entries)
+                run = _run_nodes(plan, cache, sources, manifest["nodes"], result_current)
+                entries, computed = run.entries, run.computed
+                manifest["highlights"] = _highlight_records(pipeline, entries, run.edited)
                 manifest["warnings"] = (
                     sources.warnings()
                     + repairs
+                    + run.unmatched
                     + [
                         f"{name}: {warning}"
                         for name, entry in entries.items()
@@ -206,19 +206,28 @@ def output_is_current(path: Path, key: str, previous: dict | None) -> bool:
         return False
 
 
+@dataclass
+class _NodesRun:
+    entries: dict[str, Entry]  # node -> its cache entry
+    computed: dict[str, dict[str, Any]]  # node -> its outputs, for the nodes computed
+    edited: dict[str, Mapping[str, Any]]  # highlights node -> its outputs with the light edits
+    unmatched: list[str]  # a line for each light edit that named no light
+
+
 def _run_nodes(
     plan: PairPlan,
-    pipeline: Pipeline,
     cache: Cache,
     sources: PairSources,
     node_records: dict[str, Any],
     result_current: bool,
-) -> tuple[dict[str, Entry], dict[str, dict[str, Any]]]:
+) -> _NodesRun:
     """Every node's cache entry, computing the missing ones; and the outputs of those, still
     in memory. The node whose image only the result file keeps (``result_node``) is computed
-    again when that file is not ``result_current``."""
-    entries: dict[str, Entry] = {}
-    in_memory: dict[str, dict[str, Any]] = {}
+    again when that file is not ``result_current``. The nodes reading a highlights node get
+    its outputs with the pair's light edits."""
+    pipeline = plan.pipeline
+    run = _NodesRun({}, {}, {}, [])
+    in_memory = run.computed
     rebuilt = None if result_current else result_node(pipeline)
     for name, node in pipeline.nodes.items():
         started = time.perf_counter()
@@ -234,10 +243,12 @@ def _run_nodes(
                     for slot, source in node.inputs.items():
                         if source in registry.PAIR_SOURCES:
                             inputs[slot] = sources.pixels(source)
+                        elif source in run.edited:
+                            inputs[slot] = run.edited[source]
                         elif source in in_memory:
                             inputs[slot] = in_memory[source]
                         else:
-                            inputs[slot] = _LazyOutputs(entries[source])
+                            inputs[slot] = _LazyOutputs(run.entries[source])
                     file_values = _file_values(node, plan, cache, sources.files.max_megapixels)
                     outputs = compute_node(node, inputs, file_values)
                     if entry is None:
@@ -246,7 +257,11 @@ def _run_nodes(
                         entry = _store(cache, key, node, outputs, kinds, made)
                     in_memory[name] = outputs
         cached = name not in in_memory
-        entries[name] = entry
+        run.entries[name] = entry
+        if plan.lights and node.stage == HIGHLIGHTS_STAGE:
+            outputs = in_memory.get(name) or _LazyOutputs(entry)
+            run.edited[name], unmatched = edited_highlights(outputs, plan.lights)
+            run.unmatched += [f"{name}: {line}" for line in unmatched]
         node_records[name] = {
             **node_identity(node, plan.keys),
             "cached": cached,
@@ -255,7 +270,7 @@ def _run_nodes(
         }
         if rebuilding:
             node_records[name]["rebuilt"] = RESULT_REBUILT
-    return entries, in_memory
+    return run
 
 
 RESULT_REBUILT = "cached, but its image is kept only as the result file: missing or another"
@@ -324,15 +339,23 @@ class _LazyOutputs(dict):
         return name in self._entry.record["artifacts"]
 
 
-def _highlight_records(pipeline: Pipeline, entries: dict[str, Entry]) -> list[dict[str, Any]]:
+def _highlight_records(
+    pipeline: Pipeline, entries: dict[str, Entry], edited: dict[str, Mapping[str, Any]]
+) -> list[dict[str, Any]]:
+    """The manifest's highlights: the rows of every node with highlight records, merged."""
     merged: list[dict[str, Any]] = []
     for name, node in pipeline.nodes.items():
-        if node.implementation.highlight_records and "records" in entries[name].record["artifacts"]:
+        artifacts = entries[name].record["artifacts"]
+        if name in edited:
+            records = edited[name]["records"]
+        elif node.implementation.highlight_records and "records" in artifacts:
             records = entries[name].load("records")
-            if not merged:
-                merged = [dict(record) for record in records]
-            for target, record in zip(merged, records, strict=True):
-                target.update(record)
+        else:
+            continue
+        if not merged:
+            merged = [dict(record) for record in records]
+        for target, record in zip(merged, records, strict=True):
+            target.update(record)
     return merged
 
 

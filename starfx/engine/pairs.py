@@ -24,6 +24,7 @@ _SIDE = re.compile(r"^(?P<name>.+?)[_-](?P<side>l|r|left|right|base|match)$", re
 _BASE_SIDES = {"l", "left", "base"}
 
 RESERVED_NAMES = ("run", "compare")  # OUT/run.json, OUT/compare.json and .html
+OVERRIDES_FOLDER = "starfx-overrides"  # per-pair overrides (starfx.engine.overrides)
 RUN_SUMMARY = "run.json"  # what a run writes into OUT; a folder holding it is never an input
 
 
@@ -171,9 +172,12 @@ def _listing(folder: Path, unreadable: list[str]) -> list[Path]:
 
 
 def _input_folder(path: Path, unreadable: list[str]) -> bool:
-    """A subfolder that may hold a pair: not one that starfx wrote (its run summary marks it)."""
+    """A subfolder that may hold a pair: not one that starfx wrote (its run summary marks it),
+    nor the shoot's overrides."""
     try:
-        return path.is_dir() and not (path / RUN_SUMMARY).is_file()
+        return (
+            path.is_dir() and path.name != OVERRIDES_FOLDER and not (path / RUN_SUMMARY).is_file()
+        )
     except OSError as error:  # a folder that cannot be searched
         unreadable.append(f"{path}: cannot read ({error.strerror})")
         return False

@@ -17,6 +17,7 @@ merged into the parent's, unless it changes ``impl``, which starts from that imp
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import re
 from collections.abc import Mapping
@@ -76,6 +77,30 @@ def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeli
 
 
 DECODE_KEY = "decode"  # a pipeline's top-level mapping of RAW decode params
+
+
+def with_params(
+    pipeline: Pipeline, params: Mapping[str, Mapping[str, Any]], where: str
+) -> Pipeline:
+    """``pipeline`` with ``params`` (node -> param -> value) over its nodes' own, checked as a
+    pipeline file's are; ``where`` names where they come from in errors."""
+    if not params:
+        return pipeline
+    nodes = dict(pipeline.nodes)
+    for name, values in params.items():
+        if name not in nodes:
+            raise ConfigError(
+                f"{where}: no node {name!r}{did_you_mean(name, nodes)} (nodes: {', '.join(nodes)})"
+            )
+        node = nodes[name]
+        fields = {
+            "stage": node.stage,
+            "impl": node.impl,
+            "inputs": node.inputs,
+            "params": {**node.params, **values},
+        }
+        nodes[name] = _build_node(name, fields, where, pipeline.path.parent)
+    return dataclasses.replace(pipeline, nodes=nodes)
 
 
 def _checked_decode(given: Any, where: str) -> dict[str, str]:

@@ -14,9 +14,17 @@ import OpenImageIO as oiio
 from starfx.engine import raw
 from starfx.engine.artifacts import to_json
 from starfx.engine.cache import Cache, file_key, node_key
+from starfx.engine.codeversion import module_code_hash
 from starfx.engine.imageio import openimageio_suffixes
+from starfx.engine.overrides import (
+    LightEdit,
+    PairOverrides,
+    edits_document,
+    overrides_path,
+    read_overrides,
+)
 from starfx.engine.pairs import Pair
-from starfx.engine.pipeline import Node, Pipeline
+from starfx.engine.pipeline import Node, Pipeline, with_params
 from starfx.errors import ConfigError
 
 ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image and file param
@@ -42,10 +50,16 @@ WRITABLE_SUFFIXES = openimageio_suffixes("output_format_list")
 @dataclass(frozen=True)
 class PairPlan:
     pair: Pair
-    keys: dict[str, str]  # pair image, node or generator node name -> cache key
+    pipeline: Pipeline  # the run's, with the pair's override params
+    keys: dict[str, str]  # pair image, node, generator node or edited view name -> cache key
     cached: dict[str, bool]  # node name -> an entry exists
     stamps: dict[str, tuple[int, ...]] = field(default_factory=dict)  # side -> file_stamp
     error: str | None = None  # why the pair cannot run (an image that cannot be read)
+    overrides: PairOverrides | None = None  # the pair's hand edits, from its overrides file
+
+    @property
+    def lights(self) -> tuple[LightEdit, ...]:
+        return self.overrides.lights if self.overrides else ()
 
     @property
     def complete(self) -> bool:
@@ -61,8 +75,15 @@ def file_stamp(path: Path) -> tuple[int, ...]:
 
 
 def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
-    """The pair's keys and what the cache holds of them; a pair whose images cannot be read
-    gets a plan with its ``error``, and fails alone when it runs."""
+    """The pair's keys and what the cache holds of them, with its overrides file applied; a
+    pair whose images or overrides cannot be read gets a plan with its ``error``, and fails
+    alone when it runs."""
+    try:
+        overrides = read_overrides(overrides_path(pair))
+        if overrides is not None:
+            pipeline = with_params(pipeline, overrides.params, str(overrides.path))
+    except ConfigError as error:
+        return PairPlan(pair, pipeline, {}, {}, error=str(error))
     try:
         # Stamped before hashing: a file changed from then on no longer matches its key, and
         # the run that decodes it says so instead of caching the other picture under the key.
@@ -70,15 +91,47 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
         with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
             base_key, match_key = threads.map(file_key, (pair.base, pair.match))
     except OSError as error:
-        return PairPlan(pair, {}, {}, error=f"{error.filename}: cannot read ({error.strerror})")
-    keys = {
+        reason = f"{error.filename}: cannot read ({error.strerror})"
+        return PairPlan(pair, pipeline, {}, {}, error=reason)
+    sources = {
         "base": source_key(pair.base, base_key, pipeline.decode),
         "match": source_key(pair.match, match_key, pipeline.decode),
     }
+    keys = node_keys(pipeline, sources, overrides.lights if overrides else ())
+    cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
+    return PairPlan(pair, pipeline, keys, cached, stamps, overrides=overrides)
+
+
+def node_keys(
+    pipeline: Pipeline, sources: dict[str, str], lights: tuple[LightEdit, ...] = ()
+) -> dict[str, str]:
+    """Every node's key from the pair images' keys (``sources``); with ``lights``, each
+    highlights node's edited view (``edited_name``) gets a key of its own, which the nodes
+    reading it take as their input's."""
+    keys = dict(sources)
     for node in pipeline.nodes.values():
         _key_node(node, keys)
-    cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
-    return PairPlan(pair, keys, cached, stamps)
+        if lights and node.stage == HIGHLIGHTS_STAGE:
+            keys[edited_name(node.name)] = node_key(
+                "engine/light-edits",
+                module_code_hash("starfx.engine.overrides"),
+                {"lights": edits_document(lights)},
+                {"highlights": keys[node.name]},
+            )
+    return keys
+
+
+HIGHLIGHTS_STAGE = "highlights"  # the stage whose records a pair's light edits change
+
+
+def edited_name(node: str) -> str:
+    """The name, in a plan's keys, of a highlights node's outputs with the light edits."""
+    return f"{node}+lights"
+
+
+def input_key(source: str, keys: dict[str, str]) -> str:
+    """The key of what an input reading ``source`` gets: its edited view where there is one."""
+    return keys.get(edited_name(source), keys[source])
 
 
 def source_key(path: Path, content_key: str, decode: dict[str, str]) -> str:
@@ -92,7 +145,7 @@ def source_key(path: Path, content_key: str, decode: dict[str, str]) -> str:
 def _key_node(node: Node, keys: dict[str, str]) -> str:
     """The node's key, stored in ``keys`` with those of its generator nodes (file params)."""
     implementation = node.implementation
-    input_keys = {slot: keys[source] for slot, source in node.inputs.items()}
+    input_keys = {slot: input_key(source, keys) for slot, source in node.inputs.items()}
     for param, target in node.files.items():
         target_key = file_key(target) if isinstance(target, Path) else _key_node(target, keys)
         input_keys[f"file:{param}"] = target_key
@@ -119,7 +172,7 @@ def node_identity(node: Node, keys: dict[str, str]) -> dict[str, Any]:
         "impl": node.impl,
         "key": keys[node.name],
         "params": to_json(node.params),
-        "inputs": {slot: keys[source] for slot, source in node.inputs.items()},
+        "inputs": {slot: input_key(source, keys) for slot, source in node.inputs.items()},
         "code": node.implementation.code_version,
         "libraries": node_libraries(node),
     }

@@ -33,7 +33,6 @@ ALL_CORES = os.cpu_count() or 1  # the default -j
 
 def run_pairs(
     plans: list[PairPlan],
-    pipeline: Pipeline,
     cache: Cache,
     out_dir: Path,
     n_jobs: int,
@@ -57,10 +56,10 @@ def run_pairs(
         for plan in plans:
             if plan.complete:
                 manifests[plan.pair.name] = execute_pair(
-                    plan, pipeline, cache.root, out_dir, min(n_jobs, ALL_CORES), files
+                    plan, cache.root, out_dir, min(n_jobs, ALL_CORES), files
                 )
                 counter.update()
-        for manifest in _computed(to_compute, pipeline, cache, out_dir, n_jobs, files, scheduler):
+        for manifest in _computed(to_compute, cache, out_dir, n_jobs, files, scheduler):
             manifests[manifest["pair"]] = manifest
             counter.update()
     return [manifests[plan.pair.name] for plan in plans]
@@ -79,7 +78,6 @@ def _counting(progress: bool, bar: Any, pairs: int) -> Iterator[Any]:
 
 def _computed(
     plans: list[PairPlan],
-    pipeline: Pipeline,
     cache: Cache,
     out_dir: Path,
     n_jobs: int,
@@ -88,7 +86,7 @@ def _computed(
 ) -> Iterator[dict[str, Any]]:
     """Manifests of the pairs with work to do, as they finish."""
     if scheduler is not None:
-        yield from _on_dask(plans, pipeline, cache, out_dir, files, scheduler)
+        yield from _on_dask(plans, cache, out_dir, files, scheduler)
         return
     # -j N is the run's core budget: up to N pairs at once, each worker's threads (OpenCV's,
     # the pair's decoding, the PNG deflate) sharing what the pairs leave.
@@ -96,13 +94,13 @@ def _computed(
     threads = max(1, min(n_jobs, ALL_CORES) // workers)
     if workers == 1:
         for plan in plans:
-            yield execute_pair(plan, pipeline, cache.root, out_dir, threads, files)
+            yield execute_pair(plan, cache.root, out_dir, threads, files)
         return
     from joblib import Parallel, delayed  # only here: a lone pair's run does without it (50 ms)
 
     parent = os.getpid()
     yield from Parallel(n_jobs=workers, return_as="generator_unordered")(
-        delayed(_in_worker)(parent, p, pipeline, cache.root, out_dir, threads, files) for p in plans
+        delayed(_in_worker)(parent, p, cache.root, out_dir, threads, files) for p in plans
     )
 
 
@@ -136,7 +134,6 @@ _WATCH_SECONDS = 0.5
 
 def _on_dask(
     plans: list[PairPlan],
-    pipeline: Pipeline,
     cache: Cache,
     out_dir: Path,
     files: PairFiles,
@@ -157,7 +154,7 @@ def _on_dask(
         ) from error
     with client, parallel_config(backend="dask"):
         yield from Parallel(n_jobs=-1, return_as="generator_unordered")(
-            delayed(execute_pair)(p, pipeline, cache.root, out_dir, 1, files) for p in plans
+            delayed(execute_pair)(p, cache.root, out_dir, 1, files) for p in plans
         )
 
 
@@ -230,7 +227,6 @@ def run_shoot(
         write_run_summary(out_dir, pipeline, [], skipped)
     manifests = run_pairs(
         plans,
-        pipeline,
         cache,
         out_dir,
         options.jobs,

@@ -24,7 +24,6 @@ CACHED, COMPUTE = "cached", "would compute"
 
 def dry_run_pair(
     plan: PairPlan,
-    pipeline: Pipeline,
     cache: Cache,
     out_dir: Path,
     made_before: dict[str, str] | None = None,
@@ -42,6 +41,7 @@ def dry_run_pair(
     """
     if plan.error is not None:
         return {"pair": plan.pair.name, "error": plan.error, "nodes": {}}
+    pipeline = plan.pipeline
     made_before = made_before or {}
     entries = {
         name: None if plan.keys[name] in made_before else cache.get(plan.keys[name])
@@ -120,7 +120,7 @@ def dry_run(
     result_format: str = "same",
 ) -> dict:
     """Every pair's verdicts and the totals."""
-    pairs = [dry_run_pair(plan, pipeline, cache, out_dir, None, result_format) for plan in plans]
+    pairs = [dry_run_pair(plan, cache, out_dir, None, result_format) for plan in plans]
     return {
         "pipeline": str(pipeline.path),
         "out": str(out_dir),
@@ -142,7 +142,7 @@ def dry_run_variants(
     for name, pipeline, plans in variants:
         pairs = []
         for plan in plans:
-            pair = dry_run_pair(plan, pipeline, cache, out_dir / name, made_before, result_format)
+            pair = dry_run_pair(plan, cache, out_dir / name, made_before, result_format)
             pairs.append({**pair, "variant": name})
             for node, verdict in pair["nodes"].items():
                 if verdict["verdict"] == COMPUTE:

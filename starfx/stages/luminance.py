@@ -190,6 +190,14 @@ def highlight_depths(
     return depths
 
 
+def hand_luminance(highlight: Mapping, value: float) -> float:
+    """V_S after a photographer's marks on the highlight (``starfx.engine.overrides``): 0 for
+    a star turned off, else times its ``hand_scale``."""
+    if highlight.get("by_hand") == "off":
+        return 0.0
+    return value * highlight.get("hand_scale", 1.0)
+
+
 def faint_star_warnings(values: list[float], c_intensity: float) -> list[str]:
     """A warning when even the strongest V_S is under ``FAINT_LUMINANCE``, with the
     C_intensity that would make it 1.0 (V_S grows in proportion to it)."""
@@ -269,12 +277,15 @@ def paper(
     )
     width = base.shape[1]
     records = []
-    for depth, colour in zip(depths, color["records"], strict=True):
+    for highlight, depth, colour in zip(
+        highlights["records"], depths, color["records"], strict=True
+    ):
         name = color_class(colour["hue_deg"], hue_classes)
         used = depth["disparity_used"]
         value = luminance(
             c_intensity, color_weight(name, color_weights), 100.0 * max(used, 0.0) / width
         )
+        value = hand_luminance(highlight, value)
         records.append({"color_class": name, **depth, "luminance": value})
     values = [record["luminance"] for record in records]
     return {"records": records, "warnings": faint_star_warnings(values, c_intensity)}
@@ -289,7 +300,11 @@ def paper(
 )
 def uniform(highlights: Mapping, *, value: float = 4.0) -> dict:
     """The same V_S for every highlight: the tutorials' uniform-size stars (paper Fig. 8)."""
-    return {"records": [{"luminance": value} for _ in highlights["records"]]}
+    return {
+        "records": [
+            {"luminance": hand_luminance(highlight, value)} for highlight in highlights["records"]
+        ]
+    }
 
 
 @implementation(
@@ -324,9 +339,15 @@ def random_size(
     baseline (Fig. 8), with colour but no depth. ``seed`` makes it repeatable."""
     generator = np.random.default_rng(seed)
     records = []
-    for _, colour in zip(highlights["records"], color["records"], strict=True):
+    for highlight, colour in zip(highlights["records"], color["records"], strict=True):
         name = color_class(colour["hue_deg"], hue_classes)
         drawn = float(generator.uniform(min_disparity_percent, max_disparity_percent))
         value = luminance(c_intensity, color_weight(name, color_weights), drawn)
-        records.append({"color_class": name, "disparity_percent": drawn, "luminance": value})
+        records.append(
+            {
+                "color_class": name,
+                "disparity_percent": drawn,
+                "luminance": hand_luminance(highlight, value),
+            }
+        )
     return {"records": records}

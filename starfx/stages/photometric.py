@@ -41,6 +41,7 @@ from starfx.stages.luminance import (
     color_class,
     color_weight,
     faint_star_warnings,
+    hand_luminance,
     highlight_depths,
     luminance,
 )
@@ -217,7 +218,12 @@ def photometric(
         zip(depths, classes, weights, percents, ratios, strict=True)
     ):
         evidence = 1.0 if ratio is None or not typical else ratio / typical
-        if evidence < min_evidence:
+        by_hand = records_in[index].get("by_hand")
+        if by_hand == "off":
+            rejected = "off by hand"
+        elif by_hand in ("on", "added"):
+            rejected = None
+        elif evidence < min_evidence:
             rejected = "glint"
         elif reflection_of(index, records_in, kinds, measured, height) is not None:
             rejected = "reflection"
@@ -232,8 +238,8 @@ def photometric(
     else:
         values, scale = depth_terms, 1.0
         warnings = faint_star_warnings(values, c_intensity)
-    for record, value in zip(records, values, strict=True):
-        record.update(luminance=value, luminance_scale=scale)
+    for highlight, record, value in zip(records_in, records, values, strict=True):
+        record.update(luminance=hand_luminance(highlight, value), luminance_scale=scale)
     return {
         "records": records,
         "warnings": warnings,

@@ -1,0 +1,243 @@
+"""Per-pair overrides: a photographer's hand edits of one pair, kept beside the shoot and
+honoured by every run of it.
+
+``FOLDER/starfx-overrides/NAME.yaml``, FOLDER holding the pair's base image::
+
+    params:                    # over the pipeline's, for this pair only
+      render: {size_fraction: 0.35}
+    lights:                    # each names a light by a point of it, in image pixels
+      - {x: 812, y: 403, star: off}      # no star on the light there
+      - {x: 120, y: 88, star: on}        # a star on a light the detector rejected
+      - {x: 640, y: 300, scale: 1.5}     # this star's luminance times 1.5
+      - {x: 700, y: 310, star: add, radius_px: 4}   # a star where no light was found
+
+The params enter the keys of the nodes they change; the light edits are an input of every node
+that reads the highlights (``edited_highlights``), so only those nodes compute again.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import ChainMap
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from starfx.engine.atomic import write_text
+from starfx.engine.pairs import OVERRIDES_FOLDER, Pair
+from starfx.errors import ConfigError
+
+STARS = ("on", "off", "add")
+DEFAULT_ADDED_RADIUS_PX = 3.0
+MATCH_MARGIN_PX = 3.0  # a point this far outside a light's radius still names it
+_LIGHT_FIELDS = {"x", "y", "star", "scale", "radius_px"}
+
+
+@dataclass(frozen=True)
+class LightEdit:
+    x: float
+    y: float
+    star: str | None = None  # STARS, or None: only ``scale``
+    scale: float = 1.0  # the star's luminance times this
+    radius_px: float = DEFAULT_ADDED_RADIUS_PX  # of an added light
+
+    def as_yaml(self) -> dict[str, Any]:
+        document: dict[str, Any] = {"x": _round(self.x), "y": _round(self.y)}
+        if self.star is not None:
+            document["star"] = self.star
+        if self.scale != 1.0:
+            document["scale"] = _round(self.scale)
+        if self.star == "add":
+            document["radius_px"] = _round(self.radius_px)
+        return document
+
+
+@dataclass(frozen=True)
+class PairOverrides:
+    path: Path
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)  # node -> param -> value
+    lights: tuple[LightEdit, ...] = ()
+
+    def record(self) -> dict[str, Any]:
+        """What a manifest says of them."""
+        return {
+            "file": str(self.path),
+            "params": self.params,
+            "lights": [light.as_yaml() for light in self.lights],
+        }
+
+
+def _round(value: float) -> float | int:
+    rounded = round(float(value), 2)
+    return int(rounded) if rounded.is_integer() else rounded
+
+
+def overrides_path(pair: Pair) -> Path:
+    """``FOLDER/starfx-overrides/NAME.yaml``, FOLDER holding the pair's base image."""
+    return pair.base.parent / OVERRIDES_FOLDER / f"{pair.name}.yaml"
+
+
+def read_overrides(path: Path) -> PairOverrides | None:
+    """The overrides in ``path``, or None when there is no such file; a ConfigError naming the
+    file and its problem in one line when it is not a valid overrides file."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path}: cannot read the overrides ({error})") from error
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark else ""
+        problem = getattr(error, "problem", None) or " ".join(str(error).split())
+        raise ConfigError(f"{path}{line}: invalid YAML in the overrides: {problem}") from None
+    return parse_overrides(document or {}, path)
+
+
+def parse_overrides(document: Any, path: Path) -> PairOverrides:
+    """Overrides from their YAML document; a one-line ConfigError naming ``path``."""
+    if not isinstance(document, dict) or set(document) - {"params", "lights"}:
+        raise ConfigError(f"{path}: overrides are a mapping of 'params' and 'lights'")
+    params = document.get("params") or {}
+    if not isinstance(params, dict) or not all(
+        isinstance(node, str) and isinstance(values, dict) for node, values in params.items()
+    ):
+        raise ConfigError(f"{path}: 'params' maps node names to {{param: value}}")
+    lights = document.get("lights") or []
+    if not isinstance(lights, list):
+        raise ConfigError(f"{path}: 'lights' is a list of {{x, y, star, scale}}")
+    edits = tuple(_light(item, index, path) for index, item in enumerate(lights))
+    return PairOverrides(path, params, edits)
+
+
+def _light(item: Any, index: int, path: Path) -> LightEdit:
+    where = f"{path}: lights[{index}]"
+    if not isinstance(item, dict) or set(item) - _LIGHT_FIELDS:
+        raise ConfigError(f"{where}: a light is {{x, y, star: on/off/add, scale, radius_px}}")
+    numbers = {}
+    for name in ("x", "y", "scale", "radius_px"):
+        value = item.get(name)
+        if value is None and name in ("x", "y"):
+            raise ConfigError(f"{where}: needs x and y, the light's point in image pixels")
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: {name} must be a number, got {value!r}")
+        if not math.isfinite(value) or value < 0 or (name != "x" and name != "y" and value == 0):
+            raise ConfigError(f"{where}: {name} must be a positive number, got {value!r}")
+        numbers[name] = float(value)
+    star = item.get("star")
+    if star is False:  # YAML 1.1 reads a bare off as false, on as true
+        star = "off"
+    elif star is True:
+        star = "on"
+    if star is not None and star not in STARS:
+        raise ConfigError(f"{where}: star must be one of {', '.join(STARS)}, got {star!r}")
+    if star is None and "scale" not in numbers:
+        raise ConfigError(f"{where}: says nothing: give star (on, off, add) or scale")
+    return LightEdit(
+        numbers["x"],
+        numbers["y"],
+        star,
+        numbers.get("scale", 1.0),
+        numbers.get("radius_px", DEFAULT_ADDED_RADIUS_PX),
+    )
+
+
+def write_overrides(overrides: PairOverrides, pair_name: str) -> None:
+    """Write ``overrides`` to their file, whole or not at all; no params and no lights remove
+    the file."""
+    if not overrides.params and not overrides.lights:
+        overrides.path.unlink(missing_ok=True)
+        return
+    document: dict[str, Any] = {}
+    if overrides.params:
+        document["params"] = overrides.params
+    if overrides.lights:
+        document["lights"] = [light.as_yaml() for light in overrides.lights]
+    header = (
+        f"# starfx overrides for the pair {pair_name}: every `starfx run` of it reads them.\n"
+        "# lights: star on / off / add at a point (image pixels), scale: its luminance times.\n"
+    )
+    body = yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=100)
+    overrides.path.parent.mkdir(parents=True, exist_ok=True)
+    write_text(overrides.path, header + body)
+
+
+def edits_document(lights: tuple[LightEdit, ...]) -> list[dict[str, Any]]:
+    """The light edits as their key and manifest hold them."""
+    return [light.as_yaml() for light in lights]
+
+
+def edited_highlights(
+    highlights: Mapping[str, Any], lights: tuple[LightEdit, ...]
+) -> tuple[Mapping[str, Any], list[str]]:
+    """A highlights node's outputs with the hand edits applied, and a line for each edit that
+    named no light.
+
+    An edit names the light whose centre lies within its radius plus ``MATCH_MARGIN_PX`` of
+    the point, the nearest when several do. ``star: on`` moves a rejected region into the
+    records (marked ``by_hand: on``) or, on a kept one, overrules a later stage's rejection;
+    ``off`` marks a kept one ``by_hand: off``; ``scale`` sets its ``hand_scale``; ``add`` makes
+    a record of a light of ``radius_px`` at the point (``by_hand: added``). Luminance stages
+    honour the marks (``starfx.stages.luminance.hand_luminance``)."""
+    records = [dict(record) for record in highlights["records"]]
+    rejected = [dict(r) for r in (highlights["rejected"] if "rejected" in highlights else [])]
+    unmatched = []
+    for light in lights:
+        if light.star == "add":
+            records.append(_added_record(light))
+            continue
+        kept = _nearest(records, light)
+        if kept is None and light.star == "on":
+            found = _nearest(rejected, light)
+            if found is not None:
+                moved = rejected.pop(found)
+                moved.pop("reason", None)
+                moved.setdefault("radius_px", _bbox_radius(moved["bbox"]))
+                records.append({**moved, "by_hand": "on"})
+                continue
+        if kept is None:
+            unmatched.append(f"override at ({light.x:g}, {light.y:g}): no light there")
+            continue
+        if light.star is not None:
+            records[kept]["by_hand"] = light.star
+        if light.scale != 1.0:
+            records[kept]["hand_scale"] = light.scale
+    return ChainMap({"records": records, "rejected": rejected}, highlights), unmatched
+
+
+def _nearest(records: list[dict[str, Any]], light: LightEdit) -> int | None:
+    best, best_distance = None, math.inf
+    for index, record in enumerate(records):
+        radius = record.get("radius_px") or _bbox_radius(record["bbox"])
+        distance = math.hypot(record["x"] - light.x, record["y"] - light.y)
+        if distance <= radius + MATCH_MARGIN_PX and distance < best_distance:
+            best, best_distance = index, distance
+    return best
+
+
+def _bbox_radius(bbox: list[int]) -> float:
+    return max(1.0, math.hypot(bbox[2] - 1, bbox[3] - 1) / 2)
+
+
+def _added_record(light: LightEdit) -> dict[str, Any]:
+    """A highlight record for a light added by hand: a disc of ``radius_px`` at the point."""
+    radius = light.radius_px
+    side = max(1, round(2 * radius))
+    left, top = round(light.x - radius), round(light.y - radius)
+    return {
+        "x": light.x,
+        "y": light.y,
+        "radius_px": radius,
+        "area_px": round(math.pi * radius * radius),
+        "bbox": [left, top, side, side],
+        "elongation": 1.0,
+        "orientation_deg": 0.0,
+        "by_hand": "added",
+    }
