@@ -69,6 +69,9 @@ EXAMPLES = {
   starfx list render             each render implementation's params and ranges
   starfx list highlights/lights
   starfx list --markdown > docs/parameters.md""",
+    "tune": """examples:
+  starfx tune SHOOT/ -o out        then open the URL it prints; Ctrl-C stops it
+  starfx tune SHOOT/ -o out -p star-filter --port 8800""",
     "pairs": """examples:
   starfx pairs SHOOT/            each pair with why (names, folder, pairs.csv, capture time)
   starfx pairs SHOOT/ --json""",
@@ -164,6 +167,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     listing.add_argument("--json", action="store_true", help="everything it lists, as JSON")
     _add_report_commands(commands)
+
+    tuning = commands.add_parser(
+        "tune",
+        help="a local page to tune the look of each pair by hand (sliders, lights on and off)",
+        epilog=EXAMPLES["tune"],
+    )
+    tuning.add_argument("inputs", nargs="+", type=Path, help="the shoot's folders or images")
+    tuning.add_argument("-p", "--pipeline", default="default", help="the pipeline to start from")
+    tuning.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
+    tuning.add_argument(
+        "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
+    )
+    tuning.add_argument("--port", type=int, default=8765, help="port to serve on (0: any free)")
+    tuning.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to serve on; another than loopback lets anyone who has the URL tune",
+    )
 
     pairing = commands.add_parser(
         "pairs", help="which images pair and why, and which are left out", epilog=EXAMPLES["pairs"]
@@ -296,6 +317,10 @@ def main(argv: list[str] | None = None) -> int:
             from starfx.commands.texture import make
 
             return make(args)
+        if args.command == "tune":
+            from starfx.commands.tune import tune
+
+            return tune(args)
         if args.command == "pairs":
             from starfx.commands.pairs import pairs
 

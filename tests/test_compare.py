@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import PAPER_NODES
+from devtools import CHROMIUM_FLAGS
 
 from starfx.engine.imageio import read_image
 from starfx.report.compare import load_variants
@@ -25,16 +26,6 @@ nodes:
   render:
     params: {size_fraction: 0.5, strength: 1.5}
 """
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 # Once every image has loaded or failed: how many there are, and those the browser could not
 # decode (naturalWidth 0).
 IMAGE_CHECK = """

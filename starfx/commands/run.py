@@ -25,9 +25,9 @@ def run(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
     final_image_node(pipeline)  # a pipeline with no result to write: refused before any work
     scheduler = _scheduler(args)
-    out_dir = _output_folder(args.out.resolve(), args.dry_run)
-    pairs, skipped, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
-    _refuse_overwriting_inputs(pairs, out_dir)
+    out_dir = output_folder(args.out.resolve(), args.dry_run)
+    pairs, skipped, unreadable = input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
     if args.dry_run:
         from starfx.report.dryrun import dry_run
@@ -54,10 +54,10 @@ def compare(args: argparse.Namespace) -> int:
     from starfx.report import compare as comparison
 
     variants = comparison.load_variants(args.pipelines, args.overrides)
-    out_dir = _output_folder(args.out.resolve(), args.dry_run)
-    pairs, _, unreadable = _input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    out_dir = output_folder(args.out.resolve(), args.dry_run)
+    pairs, _, unreadable = input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
     for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
-        _refuse_overwriting_inputs(pairs, folder)
+        refuse_overwriting_inputs(pairs, folder)
     cache = Cache(default_cache_root(args.cache))
     if args.dry_run:
         from starfx.report.dryrun import dry_run_variants
@@ -146,7 +146,7 @@ def _write_demo_pair(folder: Path) -> Pair:
     return pair
 
 
-def _output_folder(folder: Path, dry_run: bool) -> Path:
+def output_folder(folder: Path, dry_run: bool) -> Path:
     """``-o``, made when missing (not by a dry run); a one-line error when it is a file or
     cannot be written, before any work."""
     if folder.is_file():
@@ -165,7 +165,7 @@ def _output_folder(folder: Path, dry_run: bool) -> Path:
     return folder
 
 
-def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
+def refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
     """Outputs never land in a folder that holds input images: nothing there is overwritten."""
     for pair in pairs:
         for image in (pair.base, pair.match):
@@ -176,7 +176,7 @@ def _refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
                 )
 
 
-def _input_pairs(
+def input_pairs(
     inputs: list[Path], out_dir: Path, make_demo: bool = True
 ) -> tuple[list[Pair], dict[str, str], int]:
     """The pairs in the folders and images named, or the demo pair (written into OUT); the

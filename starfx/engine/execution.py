@@ -248,7 +248,7 @@ def _run_nodes(
                         elif source in in_memory:
                             inputs[slot] = in_memory[source]
                         else:
-                            inputs[slot] = _LazyOutputs(run.entries[source])
+                            inputs[slot] = LazyOutputs(run.entries[source])
                     file_values = _file_values(node, plan, cache, sources.files.max_megapixels)
                     outputs = compute_node(node, inputs, file_values)
                     if entry is None:
@@ -259,7 +259,7 @@ def _run_nodes(
         cached = name not in in_memory
         run.entries[name] = entry
         if plan.lights and node.stage == HIGHLIGHTS_STAGE:
-            outputs = in_memory.get(name) or _LazyOutputs(entry)
+            outputs = in_memory.get(name) or LazyOutputs(entry)
             run.edited[name], unmatched = edited_highlights(outputs, plan.lights)
             run.unmatched += [f"{name}: {line}" for line in unmatched]
         node_records[name] = {
@@ -323,7 +323,7 @@ def _file_values(
     return values
 
 
-class _LazyOutputs(dict):
+class LazyOutputs(dict):
     """A cached node's outputs, each read from its entry the first time a consumer asks."""
 
     def __init__(self, entry: Entry):
@@ -337,6 +337,12 @@ class _LazyOutputs(dict):
 
     def __contains__(self, name: object) -> bool:
         return name in self._entry.record["artifacts"]
+
+    def get(self, name: str, default: Any = None) -> Any:
+        """An output, read as ``[name]`` reads it (dict's own get would not read it)."""
+        if name not in self:
+            return default
+        return self[name]
 
 
 def _highlight_records(

@@ -187,7 +187,7 @@ def edited_highlights(
     a record of a light of ``radius_px`` at the point (``by_hand: added``). Luminance stages
     honour the marks (``starfx.stages.luminance.hand_luminance``)."""
     records = [dict(record) for record in highlights["records"]]
-    rejected = [dict(r) for r in (highlights["rejected"] if "rejected" in highlights else [])]
+    rejected = [dict(record) for record in highlights.get("rejected", [])]
     unmatched = []
     for light in lights:
         if light.star == "add":

@@ -1,0 +1,107 @@
+"""The tune page's controls, from the registry, and "save as pipeline"."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from starfx.engine import registry
+from starfx.engine.atomic import write_text
+from starfx.engine.pipeline import Node, Pipeline, load_pipeline
+from starfx.engine.resources import shipped_dir, shipped_names
+
+
+def controls(nodes: list[Node]) -> list[dict[str, Any]]:
+    """Per node, a control for each param a person can set by hand: a slider for a number
+    (its range from the registry's bounds), a choice, a switch, a texture, or a slider per
+    entry of a mapping of numbers (colour weights); list params are left to the YAML."""
+    table = []
+    for node in nodes:
+        implementation = node.implementation
+        params = []
+        for name, value in node.params.items():
+            control = _control(implementation, name, value)
+            if control is not None:
+                description = implementation.descriptions.get(name, "")
+                params.append({"name": name, "value": value, "help": description, **control})
+        table.append({"node": node.name, "stage": node.stage, "impl": node.impl, "params": params})
+    return table
+
+
+def _control(implementation: registry.Implementation, name: str, value: Any) -> dict | None:
+    if name in implementation.files:
+        kind = implementation.files[name]
+        shipped = shipped_names(kind)
+        current = [value] if isinstance(value, str) and value not in shipped else []
+        return {"kind": "choice", "choices": current + shipped} if isinstance(value, str) else None
+    choices = implementation.choices.get(name)
+    if choices is not None:
+        if float in choices:
+            words = [choice for choice in choices if choice is not float]
+            return {"kind": "word-or-number", "choices": words}
+        return {"kind": "choice", "choices": list(choices)}
+    if isinstance(value, bool):
+        return {"kind": "switch"}
+    bounds = registry.param_bounds(implementation, name)
+    if isinstance(value, (int, float)):
+        return {"kind": "number", **slider_range(value, bounds, isinstance(value, int))}
+    if (
+        isinstance(value, dict)
+        and value
+        and all(isinstance(v, (int, float)) for v in value.values())
+    ):
+        sample = max(value.values())
+        return {"kind": "numbers", **slider_range(sample, bounds, False)}
+    return None
+
+
+def slider_range(value: float, bounds: registry.Bounds, integer: bool) -> dict[str, float]:
+    """A slider's low, high and step: the bounds where they are finite; an open end reaches
+    four times the value (or 1)."""
+    low, high = bounds
+    low = 0.0 if low is None else low
+    if high is None:
+        high = max(4.0 * abs(value), low + 1.0)
+    step = 1.0 if integer else (high - low) / 400.0
+    return {"low": low, "high": high, "step": step}
+
+
+def saved_pipeline(pipeline: Pipeline, params: dict[str, dict[str, Any]]) -> dict[str, dict]:
+    """The params that differ from the pipeline's own, node by node."""
+    changed: dict[str, dict[str, Any]] = {}
+    for node_name, values in params.items():
+        node = pipeline.nodes[node_name]
+        for param, value in values.items():
+            if node.params.get(param) != value:
+                changed.setdefault(node_name, {})[param] = value
+    return changed
+
+
+def write_tuned_pipeline(changed: dict[str, dict[str, Any]], path: Path, parent: Pipeline) -> Path:
+    """A pipeline file that ``extends:`` ``parent`` with the ``changed`` params; checked by
+    loading it before it is kept."""
+    document = {
+        "extends": _extends(parent.path, path.parent),
+        "description": f"{parent.path.stem}, tuned by hand with starfx tune",
+        "nodes": {name: {"params": values} for name, values in changed.items()},
+    }
+    header = f"# starfx tune: {parent.path.stem} with the params set on the tune page.\n"
+    text = header + yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=100)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text(path, text)
+    try:
+        load_pipeline(path)
+    except Exception:
+        path.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _extends(parent: Path, folder: Path) -> str:
+    """A shipped pipeline by its name, another by its path relative to ``folder``."""
+    if parent.parent == shipped_dir("pipelines").resolve():
+        return parent.stem
+    return os.path.relpath(parent, folder)

@@ -1,0 +1,276 @@
+"""What the tune page shows of a pair: its look recomputed from the cache for a set of params
+and light edits, at preview size.
+
+The stereo nodes come from the cache (a pair is run once through the engine when first
+opened); the look nodes (``LOOK_STAGES``) are taken from memory, from the cache or computed, by
+their keys, so a change recomputes only the nodes it reaches. The final image is rendered on
+the base photo shrunk to the preview's size, its lights scaled with it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from starfx.engine import registry
+from starfx.engine.artifacts import to_json
+from starfx.engine.cache import Cache
+from starfx.engine.execution import LazyOutputs, compute_node, decoded_file_values
+from starfx.engine.overrides import (
+    LightEdit,
+    PairOverrides,
+    edited_highlights,
+    overrides_path,
+    read_overrides,
+)
+from starfx.engine.pairs import Pair
+from starfx.engine.pipeline import Node, Pipeline, with_params
+from starfx.engine.planning import HIGHLIGHTS_STAGE, PairFiles, final_image_node, node_keys
+from starfx.engine.runner import RunOptions, run_shoot
+from starfx.engine.sources import PairSources
+from starfx.errors import StarfxError
+from starfx.stages._pixels import to_preview
+
+LOOK_STAGES = ("highlights", "color", "luminance", "render")  # the stages after depth
+PREVIEW_SIDE_PX = 1600  # the preview's long side
+_MEMO_ENTRIES = 32  # node outputs kept in memory, the least recently used dropped first
+
+
+@dataclass(frozen=True)
+class OpenedPair:
+    pair: Pair
+    sources: dict[str, str]  # "base", "match" -> their keys
+    base: np.ndarray  # upright full-size pixels, as the engine decodes them
+    preview_base: np.ndarray  # the same, shrunk to the preview's size
+    scale: float  # preview px per image px
+
+
+@dataclass(frozen=True)
+class Preview:
+    jpeg: bytes
+    width: int
+    height: int
+    scale: float
+    lights: list[dict[str, Any]]  # every highlight's merged record, by-hand marks included
+    rejected: list[dict[str, Any]]  # the regions the highlights node rejected, with why
+    computed: list[str]  # the nodes computed for it (not from memory or the cache)
+    seconds: float
+    warnings: list[str]
+
+
+class TuneSession:
+    """The pairs of a shoot, the pipeline they start from, and the look nodes' outputs."""
+
+    def __init__(
+        self,
+        pairs: list[Pair],
+        pipeline: Pipeline,
+        cache: Cache,
+        out_dir: Path,
+        preview_side: int = PREVIEW_SIDE_PX,
+    ) -> None:
+        self.pairs = {pair.name: pair for pair in pairs}
+        self.pipeline = pipeline
+        self.cache = cache
+        self.out_dir = out_dir
+        self.preview_side = preview_side
+        self._opened: dict[str, OpenedPair] = {}
+        self._memo: OrderedDict[Any, Mapping[str, Any]] = OrderedDict()
+        self._lock = threading.Lock()  # one preview at a time: they share the memo and cores
+
+    def look_nodes(self) -> list[Node]:
+        return [node for node in self.pipeline.nodes.values() if node.stage in LOOK_STAGES]
+
+    def overrides_file(self, name: str) -> Path:
+        return overrides_path(self.pair(name))
+
+    def saved(self, name: str) -> PairOverrides | None:
+        """The pair's overrides file as it is now (a ConfigError when malformed)."""
+        return read_overrides(self.overrides_file(name))
+
+    def pair(self, name: str) -> Pair:
+        if name not in self.pairs:
+            raise KeyError(name)
+        return self.pairs[name]
+
+    def preview(
+        self, name: str, params: Mapping[str, Mapping[str, Any]], lights: tuple[LightEdit, ...]
+    ) -> Preview:
+        """The pair's result at preview size with ``params`` (node -> param -> value, over the
+        pipeline's) and ``lights``; a ConfigError for a param the pipeline refuses."""
+        started = time.perf_counter()
+        with self._lock:
+            opened = self._open(name)
+            pipeline = with_params(self.pipeline, params, "the tune page")
+            keys = node_keys(pipeline, opened.sources, lights)
+            computed: list[str] = []
+            outputs: dict[str, Mapping[str, Any]] = {}
+            edited: dict[str, Mapping[str, Any]] = {}
+            warnings: list[str] = []
+            final = final_image_node(pipeline)
+            for node in pipeline.nodes.values():
+                inputs = {
+                    slot: opened.base
+                    if source == "base"
+                    else edited.get(source, outputs.get(source))
+                    for slot, source in node.inputs.items()
+                    if source != "match"
+                }
+                if node.name == final:
+                    outputs[node.name] = self._preview_image(node, keys, inputs, opened, computed)
+                else:
+                    outputs[node.name] = self._outputs(node, keys[node.name], inputs, computed)
+                if lights and node.stage == HIGHLIGHTS_STAGE:
+                    edited[node.name], unmatched = edited_highlights(outputs[node.name], lights)
+                    warnings += unmatched
+            image = to_preview(outputs[final]["image"], self.preview_side)
+        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), _JPEG_QUALITY)
+        if not ok:
+            raise StarfxError(f"{name}: the preview could not be encoded")
+        return Preview(
+            jpeg=jpeg.tobytes(),
+            width=image.shape[1],
+            height=image.shape[0],
+            scale=opened.scale,
+            lights=_merged_lights(pipeline, outputs, edited),
+            rejected=_rejected_regions(pipeline, outputs, edited),
+            computed=computed,
+            seconds=time.perf_counter() - started,
+            warnings=warnings,
+        )
+
+    def _open(self, name: str) -> OpenedPair:
+        """The pair run once through the engine (the cache then holds its stereo nodes), and
+        its base photo decoded."""
+        if name in self._opened:
+            return self._opened[name]
+        pair = self.pair(name)
+        run = run_shoot([pair], self.pipeline, self.cache, self.out_dir, RunOptions(jobs=1))
+        manifest, plan = run.manifests[0], run.plans[0]
+        if manifest["status"] != "ok":
+            raise StarfxError(f"{name}: {manifest['error']}")
+        sources = PairSources(
+            pair, PairFiles(), self.cache, plan.keys, plan.stamps, plan.pipeline.decode
+        )
+        base = sources.pixels("base")
+        scale = min(1.0, self.preview_side / max(base.shape[:2]))
+        size = (max(1, round(base.shape[1] * scale)), max(1, round(base.shape[0] * scale)))
+        shrunk = base if scale == 1.0 else cv2.resize(base, size, interpolation=cv2.INTER_AREA)
+        keys = {side: plan.keys[side] for side in registry.PAIR_SOURCES}
+        self._opened[name] = OpenedPair(pair, keys, base, shrunk, scale)
+        return self._opened[name]
+
+    def _outputs(
+        self, node: Node, key: str, inputs: dict[str, Any], computed: list[str]
+    ) -> Mapping[str, Any]:
+        """The node's outputs for ``key``: from memory, from the cache, or computed."""
+        if key in self._memo:
+            self._memo.move_to_end(key)
+            return self._memo[key]
+        entry = self.cache.get(key)
+        if entry is not None:
+            outputs: Mapping[str, Any] = LazyOutputs(entry)
+        elif node.stage not in LOOK_STAGES:
+            raise StarfxError(f"node {node.name!r}: its cache entry is gone; open the pair again")
+        else:
+            outputs = compute_node(node, inputs, self._file_values(node))
+            computed.append(node.name)
+        self._remember(key, outputs)
+        return outputs
+
+    def _preview_image(
+        self,
+        node: Node,
+        keys: dict[str, str],
+        inputs: dict[str, Any],
+        opened: OpenedPair,
+        computed: list[str],
+    ) -> Mapping[str, Any]:
+        """The final node at preview size: on the shrunk base, its highlights scaled."""
+        memo_key = ("preview", opened.pair.name, keys[node.name])
+        if memo_key in self._memo:
+            self._memo.move_to_end(memo_key)
+            return self._memo[memo_key]
+        shrunk = dict(inputs)
+        if "base" in node.inputs:
+            shrunk["base"] = opened.preview_base
+        for slot, source in node.inputs.items():
+            if (
+                self.pipeline.nodes.get(source)
+                and self.pipeline.nodes[source].stage == HIGHLIGHTS_STAGE
+            ):
+                shrunk[slot] = scaled_highlights(inputs[slot], opened.scale)
+        outputs = compute_node(node, shrunk, self._file_values(node))
+        computed.append(node.name)
+        self._remember(memo_key, outputs)
+        return outputs
+
+    def _file_values(self, node: Node) -> dict[str, Any]:
+        memo_key = ("files", tuple(repr(node.params[param]) for param in node.files))
+        if memo_key not in self._memo:
+            self._remember(memo_key, decoded_file_values(node))
+        return dict(self._memo[memo_key])
+
+    def _remember(self, key: Any, outputs: Mapping[str, Any]) -> None:
+        self._memo[key] = outputs
+        while len(self._memo) > _MEMO_ENTRIES:
+            self._memo.popitem(last=False)
+
+
+_JPEG_QUALITY = [cv2.IMWRITE_JPEG_QUALITY, 90]
+
+
+def scaled_highlights(highlights: Mapping[str, Any], scale: float) -> Mapping[str, Any]:
+    """Highlight records with their positions and sizes in the preview's pixels."""
+    if scale == 1.0:
+        return highlights
+    records = []
+    for record in highlights["records"]:
+        scaled = dict(record)
+        scaled["x"], scaled["y"] = record["x"] * scale, record["y"] * scale
+        scaled["radius_px"] = record["radius_px"] * scale
+        scaled["bbox"] = [round(value * scale) for value in record["bbox"]]
+        records.append(scaled)
+    return {"records": records}
+
+
+def _merged_lights(
+    pipeline: Pipeline, outputs: dict[str, Mapping[str, Any]], edited: dict[str, Mapping]
+) -> list[dict[str, Any]]:
+    """Each highlight's rows of every node with highlight records, merged (as a manifest's)."""
+    merged: list[dict[str, Any]] = []
+    for name, node in pipeline.nodes.items():
+        source = edited.get(name, outputs[name])
+        if not node.implementation.highlight_records or "records" not in source:
+            continue
+        rows = source["records"]
+        if not merged:
+            merged = [dict(row) for row in rows]
+        for target, row in zip(merged, rows, strict=True):
+            target.update(row)
+    return to_json(merged)
+
+
+def _rejected_regions(
+    pipeline: Pipeline, outputs: dict[str, Mapping[str, Any]], edited: dict[str, Mapping]
+) -> list[dict[str, Any]]:
+    """The regions the highlights nodes rejected, with why: the ``_MAX_REJECTED`` largest."""
+    regions = []
+    for name, node in pipeline.nodes.items():
+        source = edited.get(name, outputs[name])
+        if node.stage == HIGHLIGHTS_STAGE and "rejected" in source:
+            regions += source["rejected"]
+    regions.sort(key=lambda region: -region.get("area_px", 1))
+    fields = ("x", "y", "bbox", "reason", "area_px")
+    return to_json([{k: r[k] for k in fields if k in r} for r in regions[:_MAX_REJECTED]])
+
+
+_MAX_REJECTED = 300  # a noisy photo has thousands of rejected specks; the page shows these
