@@ -10,6 +10,7 @@ import contextlib
 import io
 import json
 import math
+import statistics
 
 import pytest
 
@@ -106,3 +107,18 @@ def test_the_cache_footprint_and_its_target_are_reported(quick_bench):
     assert detail["cache_bytes"] > detail["input_bytes"] > 0
     footprint = next(t for t in quick_bench["targets"] if t["target"].startswith("cache of"))
     assert f"{detail['cache_bytes'] / detail['input_bytes']:.2f} x" in footprint["measured"]
+
+
+def test_the_tune_row_is_ten_previews_after_slider_changes(quick_bench):
+    tune = next(f for f in quick_bench["figures"] if f["figure"] == bench.TUNE)
+    assert tune["size"] == "{}x{}".format(*bench.TUNE_SIZE)
+    changes = tune["detail"]["changes"]
+    assert len(changes) == len(bench.TUNE_CHANGES) == 10 and all(map(_positive, changes))
+    assert tune["seconds"] == pytest.approx(statistics.median(changes))
+    computed = tune["detail"]["computed"]
+    assert computed[0] == ["render"], "a render slider recomputes only render"
+    assert computed[3] == ["luminance", "render"]
+    assert computed[7] == ["highlights", "color", "luminance", "render"]
+    assert not any({"features", "disparity", "filtering"} & set(nodes) for nodes in computed)
+    row = next(t for t in quick_bench["targets"] if t["target"].startswith("tune preview"))
+    assert f"{1000 * tune['seconds']:.0f} ms" in row["measured"]

@@ -20,7 +20,10 @@ its peak RSS is that of the largest process, worker processes included.
   too (a new Python that reads the pair and runs it), interleaved with the figures above;
   ``starfx --version`` likewise;
 - PNG: writing the first size's result with OpenImageIO's writer (libpng) and with starfx's
-  encoder, on one core and on two.
+  encoder, on one core and on two;
+- tune: ``starfx tune``'s preview after a slider change, over HTTP as the page asks for it,
+  for the demo scene at 1600 px on the long side (its pair opened first, not timed): the
+  median of ``TUNE_CHANGES`` changes, each on top of the ones before.
 
 Cold runs also measure the cache they leave: its bytes per pair against the pair's files.
 """
@@ -28,6 +31,7 @@ Cold runs also measure the cache they leave: its bytes per pair against the pair
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
 import os
 import resource
@@ -36,7 +40,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+import urllib.request
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -56,6 +62,8 @@ from starfx.engine.pipeline import load_pipeline
 from starfx.engine.runner import ALL_CORES, RunOptions, run_shoot
 from starfx.evaluation import add_pipeline_options
 from starfx.synthetic import night_scene
+from starfx.tune.server import TOKEN_HEADER, TuneServer
+from starfx.tune.session import TuneSession
 
 SIZES = ((2400, 1600), (6000, 4000))
 QUICK_SIZES = ((600, 400), (900, 600))
@@ -280,6 +288,66 @@ def png_figure(workspace: Workspace, size: tuple[int, int], writer: str, cores: 
     return {"seconds": time.perf_counter() - started, "pairs": 1, "bytes": target.stat().st_size}
 
 
+TUNE_SIZE = (1600, 1066)  # the demo scene at 1600 px on the long side
+# A photographer's ten slider moves, each on top of the last: render, luminance, colour and
+# highlight params (a highlight param recomputes every look node).
+TUNE_CHANGES = (
+    ("render", "size_fraction", 0.32),
+    ("render", "size_fraction", 0.34),
+    ("render", "strength", 1.2),
+    ("luminance", "c_intensity", 1.2),
+    ("luminance", "c_intensity", 1.4),
+    ("luminance", "compression", 0.5),
+    ("color", "neighbourhood_factor", 1.8),
+    ("highlights", "min_glow", 0.12),
+    ("render", "strength", 1.4),
+    ("render", "size_fraction", 0.36),
+)
+
+
+def tune_figure(workspace: Workspace) -> dict[str, Any]:
+    """``starfx tune``'s previews after ``TUNE_CHANGES``, each over HTTP as the page asks."""
+    folder = workspace.runs / "tune"
+    shoot = folder / "shoot"
+    shoot.mkdir(parents=True, exist_ok=True)
+    _write_pair(shoot, *TUNE_SIZE, 0)
+    pair = discover_pairs([shoot]).pairs[0]
+    session = TuneSession([pair], load_pipeline("default"), Cache(folder / "cache"), folder / "out")
+    server = TuneServer(session, "127.0.0.1", 0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    params: dict[str, dict[str, Any]] = {}
+    seconds, computed = [], []
+    try:
+        _tune_preview(server, pair.name, params)  # opens the pair: its depth computed once
+        for node, param, value in TUNE_CHANGES:
+            params[node] = {**params.get(node, {}), param: value}
+            started = time.perf_counter()
+            answer = _tune_preview(server, pair.name, params)
+            seconds.append(time.perf_counter() - started)
+            computed.append(answer["computed"])
+    finally:
+        server.shutdown()
+        server.server_close()
+    return {
+        "seconds": statistics.median(seconds),
+        "pairs": 1,
+        "changes": seconds,
+        "slowest": max(seconds),
+        "computed": computed,
+    }
+
+
+def _tune_preview(server: TuneServer, pair: str, params: dict) -> dict[str, Any]:
+    body = json.dumps({"pair": pair, "params": params, "lights": []}).encode()
+    request = urllib.request.Request(
+        f"http://127.0.0.1:{server.port}/api/preview",
+        data=body,
+        headers={TOKEN_HEADER: server.token, "Content-Type": "application/json"},
+    )
+    with urllib.request.urlopen(request, timeout=600) as answer:
+        return json.load(answer)
+
+
 def _peak_rss_bytes() -> int:
     """The larger peak RSS of this process and of its largest reaped child process."""
     processes = (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
@@ -356,6 +424,7 @@ CLI_COLD = "starfx run, cold (process, sheets)"
 CLI_CACHED = "starfx run, fully cached (process)"
 CLI_WARM = "starfx run, warm (process)"
 VERSION = "starfx --version (process)"
+TUNE = "starfx tune, preview after a slider change"
 
 
 def png_name(writer: str, cores: int) -> str:
@@ -397,6 +466,7 @@ def measure(
         for writer in ("oiio", "starfx"):
             for cores in (1, 2):
                 record(png_name(writer, cores), size, png_figure, workspace, size, writer, cores)
+        record(TUNE, TUNE_SIZE, tune_figure, workspace)
     figures = {key: _median_figure(*key, runs) for key, runs in results.items()}
     for (name, size), figure in figures.items():
         if name in (CLI_COLD, CLI_CACHED, CLI_WARM):
@@ -508,6 +578,7 @@ def cli_targets(figures: list[Figure]) -> list[dict[str, Any]]:
     by_name = {(f.figure, f.size): f for f in figures}
     small = next(f.size for f in figures if f.figure == CLI_COLD)
     cold, warm, version = (by_name[(name, small)] for name in (CLI_COLD, CLI_WARM, VERSION))
+    tune = next(f for f in figures if f.figure == TUNE)
     engine_cold = by_name[(COLD, small)]
     footprint = engine_cold.detail["cache_bytes"] / engine_cold.detail["input_bytes"]
     return [
@@ -522,6 +593,11 @@ def cli_targets(figures: list[Figure]) -> list[dict[str, Any]]:
             warm.x_reference <= 0.07,
         ),
         _target("starfx --version <= 0.15 s", f"{version.seconds:.3f} s", version.seconds <= 0.15),
+        _target(
+            "tune preview after a change <= 150 ms",
+            f"{1000 * tune.seconds:.0f} ms (slowest {1000 * tune.detail['slowest']:.0f})",
+            tune.seconds <= 0.15,
+        ),
         _target(
             f"cache of a {small} pair <= 3 x its files",
             f"{footprint:.2f} x ({engine_cold.detail['cache_bytes'] / 2**20:.1f} MB)",

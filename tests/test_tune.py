@@ -1,0 +1,266 @@
+"""``starfx tune``'s server: what it refuses (token, origin, host, paths, other addresses), what
+a change recomputes, what it saves, and that it keeps answering while a preview renders or
+after a tab goes away."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from conftest import copy_demo_pair
+
+from starfx.engine.cache import Cache
+from starfx.engine.overrides import read_overrides
+from starfx.engine.pairs import discover_pairs
+from starfx.engine.pipeline import load_pipeline
+from starfx.engine.planning import plan_pair
+from starfx.tune.server import TOKEN_HEADER, TuneServer
+from starfx.tune.session import TuneSession
+
+STEREO = {"features", "calibration", "disparity", "filtering"}
+
+
+class Tune:
+    def __init__(self, server: TuneServer, shoot: Path, out: Path):
+        self.server, self.shoot, self.out = server, shoot, out
+
+    def ask(
+        self,
+        method: str,
+        path: str,
+        body: dict | None = None,
+        token: str | None = "",
+        headers: dict | None = None,
+    ) -> tuple[int, dict]:
+        """A request as a page would make it: the token in its header unless ``token`` is
+        None (none) or given (another)."""
+        connection = http.client.HTTPConnection("127.0.0.1", self.server.port, timeout=120)
+        sent = dict(headers or {})
+        if token is not None:
+            sent[TOKEN_HEADER] = token or self.server.token
+        payload = None if body is None else json.dumps(body)
+        if payload is not None:
+            sent["Content-Type"] = "application/json"
+        connection.request(method, path, body=payload, headers=sent)
+        answer = connection.getresponse()
+        data = answer.read()
+        connection.close()
+        kind = answer.getheader("Content-Type", "")
+        return answer.status, json.loads(data) if kind.startswith("application/json") else {}
+
+    def preview(self, params=None, lights=None) -> tuple[int, dict]:
+        body = {"pair": "demo", "params": params or {}, "lights": lights or []}
+        return self.ask("POST", "/api/preview", body)
+
+
+def _serve(session: TuneSession, host: str = "127.0.0.1") -> TuneServer:
+    server = TuneServer(session, host, 0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server
+
+
+@pytest.fixture(scope="module")
+def tune(demo_run, tmp_path_factory):
+    """A tune server over a shoot holding the demo pair, its cache the demo run's."""
+    root = tmp_path_factory.mktemp("tune")
+    shoot = copy_demo_pair(demo_run, root / "shoot", "demo")
+    pairs = discover_pairs([shoot]).pairs
+    cache = Cache(demo_run.out.parent / "cache")
+    session = TuneSession(pairs, load_pipeline("default"), cache, root / "out")
+    server = _serve(session)
+    yield Tune(server, shoot, root / "out")
+    server.shutdown()
+    server.server_close()
+
+
+def test_the_page_and_its_state_are_served_with_the_token(tune):
+    status, state = tune.ask("GET", "/api/state")
+    assert status == 200 and [pair["name"] for pair in state["pairs"]] == ["demo"]
+    nodes = [group["node"] for group in state["controls"]]
+    assert nodes == ["highlights", "color", "luminance", "render"]
+    render = next(group for group in state["controls"] if group["node"] == "render")
+    size = next(param for param in render["params"] if param["name"] == "size_fraction")
+    assert size["kind"] == "number" and size["low"] == 0.0 and size["value"] == 0.3
+    texture = next(param for param in render["params"] if param["name"] == "texture")
+    assert "star-filter-6" in texture["choices"]
+    connection = http.client.HTTPConnection("127.0.0.1", tune.server.port, timeout=30)
+    connection.request("GET", f"/?token={tune.server.token}")
+    page = connection.getresponse()
+    assert page.status == 200 and tune.server.token in page.read().decode()
+    assert "default-src 'self'" in page.getheader("Content-Security-Policy")
+
+
+@pytest.mark.parametrize(
+    ("token", "headers", "why"),
+    [
+        (None, {}, "no token"),
+        ("x" * 32, {}, "no token, or another"),
+        ("", {"Origin": "http://evil.example"}, "requests from 'http://evil.example'"),
+        ("", {"Host": "evil.example"}, "does not answer to 'evil.example:"),
+    ],
+)
+def test_requests_without_the_token_or_from_elsewhere_are_refused(tune, token, headers, why):
+    if "Host" in headers:
+        headers = {"Host": f"{headers['Host']}:{tune.server.port}"}
+    for method, path, body in (
+        ("GET", "/api/state", None),
+        ("GET", "/", None),
+        ("POST", "/api/save", {"pair": "demo", "lights": [{"x": 1, "y": 1, "star": "off"}]}),
+    ):
+        status, answer = tune.ask(method, path, body, token=token, headers=headers)
+        assert status == 403 and why in answer["error"], (method, path)
+    assert not (tune.shoot / "starfx-overrides").exists(), "nothing was saved"
+
+
+def test_the_page_own_origin_is_accepted(tune):
+    origin = {"Origin": f"http://127.0.0.1:{tune.server.port}"}
+    assert tune.ask("GET", "/api/state", headers=origin)[0] == 200
+
+
+def test_paths_outside_the_shoot_output_and_cache_are_refused(tune, tmp_path):
+    for path in ("/../../etc/passwd", "/assets/../server.py", "/assets/%2e%2e/session.py"):
+        assert tune.ask("GET", path)[0] == 404, path
+    outside = tmp_path / "texture.png"
+    outside.write_bytes((tune.shoot / "demo_L.png").read_bytes())
+    status, answer = tune.preview({"render": {"texture": str(outside)}})
+    assert status == 400 and "outside the shoot, output and cache" in answer["error"]
+    status, answer = tune.preview({"render": {"texture": "/etc/passwd"}})
+    assert status == 400
+    status, answer = tune.ask("POST", "/api/preview", {"pair": "../demo"})
+    assert status == 404 and "no pair" in answer["error"]
+    for name in ("../escaped", "/tmp/escaped", "a/b", ".hidden"):
+        status, answer = tune.ask("POST", "/api/save-pipeline", {"name": name, "params": {}})
+        assert status == 400, name
+    assert not list(tmp_path.parent.glob("escaped*")) and not Path("/tmp/escaped.yaml").exists()
+    inside = tune.shoot / "my-texture.png"
+    inside.write_bytes((tune.shoot / "demo_L.png").read_bytes())
+    try:
+        assert tune.preview({"render": {"texture": str(inside)}})[0] == 200
+    finally:
+        inside.unlink()
+
+
+def _addresses() -> set[str]:
+    """This machine's IPv4 addresses other than loopback."""
+    found = set()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.connect(("192.0.2.123", 9))  # no packet is sent: the route picks the address
+            found.add(probe.getsockname()[0])
+        except OSError:
+            pass
+    for *_, address in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET):
+        found.add(address[0])
+    return {address for address in found if not address.startswith("127.")}
+
+
+def _reachable(address: str, port: int) -> bool:
+    try:
+        with socket.create_connection((address, port), timeout=3):
+            return True
+    except OSError:
+        return False
+
+
+def test_it_listens_on_loopback_only_unless_host_says_otherwise(tune):
+    assert tune.server.socket.getsockname()[0] == "127.0.0.1"
+    assert _reachable("127.0.0.1", tune.server.port)
+    others = _addresses()
+    for address in others:
+        assert not _reachable(address, tune.server.port), address
+    everywhere = _serve(tune.server.session, host="0.0.0.0")
+    try:
+        assert everywhere.socket.getsockname()[0] == "0.0.0.0"
+        for address in others:  # the check above would have seen a server listening there
+            assert _reachable(address, everywhere.port), address
+    finally:
+        everywhere.shutdown()
+        everywhere.server_close()
+
+
+def test_a_render_change_recomputes_render_alone_and_a_light_edit_the_look(tune):
+    status, first = tune.preview()
+    assert status == 200 and first["image"].startswith("data:image/jpeg;base64,")
+    assert first["width"] == 1200 and not STEREO & set(first["computed"])
+    status, bigger = tune.preview({"render": {"size_fraction": 0.45}})
+    assert status == 200 and bigger["computed"] == ["render"]
+    assert bigger["image"] != first["image"]
+    target = max(first["lights"], key=lambda light: light["luminance"])
+    off = {"x": target["x"], "y": target["y"], "star": "off"}
+    status, edited = tune.preview({"render": {"size_fraction": 0.45}}, [off])
+    assert status == 200 and edited["computed"] == ["color", "luminance", "render"]
+    turned = [light for light in edited["lights"] if light.get("by_hand") == "off"]
+    assert len(turned) == 1 and turned[0]["luminance"] == 0.0
+    assert tune.preview({"render": {"size_fraction": 0.45}}, [off])[1]["computed"] == []
+
+
+def test_a_bad_param_is_a_clear_refusal(tune):
+    status, answer = tune.preview({"render": {"size_fraction": -1}})
+    assert status == 400 and "size_fraction must be" in answer["error"]
+    status, answer = tune.preview({"render": {"sise_fraction": 0.2}})
+    assert status == 400 and "did you mean 'size_fraction'" in answer["error"]
+    status, answer = tune.preview(lights=[{"x": 1, "y": 2, "star": "maybe"}])
+    assert status == 400 and "star must be one of on, off, add" in answer["error"]
+
+
+def test_save_writes_the_overrides_that_a_run_then_plans_with(tune):
+    lights = [{"x": 100.0, "y": 700.0, "star": "add", "radius_px": 3}]
+    body = {"pair": "demo", "params": {"luminance": {"c_intensity": 1.3}}, "lights": lights}
+    status, saved = tune.ask("POST", "/api/save", body)
+    path = tune.shoot / "starfx-overrides" / "demo.yaml"
+    try:
+        assert status == 200 and saved["path"] == str(path) and path.is_file()
+        overrides = read_overrides(path)
+        assert overrides.params == {"luminance": {"c_intensity": 1.3}}
+        assert [light.star for light in overrides.lights] == ["add"]
+        state = tune.ask("GET", "/api/state")[1]
+        assert state["pairs"][0]["saved"]["lights"] == lights
+        pair = discover_pairs([tune.shoot]).pairs[0]
+        plan = plan_pair(pair, load_pipeline("default"), Cache(tune.out / "cache"))
+        assert plan.pipeline.nodes["luminance"].params["c_intensity"] == 1.3 and plan.lights
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def test_save_as_pipeline_writes_a_variant_of_the_pipeline_it_started_from(tune):
+    params = {"render": {"size_fraction": 0.4, "strength": 1.0}, "color": {}}
+    body = {"name": "tuned", "params": params}
+    status, saved = tune.ask("POST", "/api/save-pipeline", body)
+    assert status == 200 and saved["path"] == str(tune.out / "tuned.yaml")
+    text = (tune.out / "tuned.yaml").read_text()
+    assert "extends: default" in text and "strength" not in text, "only what differs"
+    pipeline = load_pipeline(tune.out / "tuned.yaml")
+    assert pipeline.nodes["render"].params["size_fraction"] == 0.4
+
+
+def test_it_answers_while_a_preview_renders_and_after_a_tab_goes_away(tune):
+    session = tune.server.session
+    answers: list[int] = []
+    with session._lock:  # a preview that takes as long as this block
+        waiting = threading.Thread(
+            target=lambda: answers.append(tune.preview({"render": {"strength": 0.7}})[0])
+        )
+        waiting.start()
+        time.sleep(0.3)
+        started = time.monotonic()
+        assert tune.ask("GET", "/api/state")[0] == 200
+        assert time.monotonic() - started < 5 and not answers, "answered while it rendered"
+    waiting.join(60)
+    assert answers == [200]
+    for _ in range(3):  # a tab closed mid-request: its connection ends, the server does not
+        with socket.create_connection(("127.0.0.1", tune.server.port)) as gone:
+            body = json.dumps({"pair": "demo", "params": {"render": {"strength": 0.8}}})
+            head = (
+                f"POST /api/preview HTTP/1.1\r\nHost: 127.0.0.1:{tune.server.port}\r\n"
+                f"{TOKEN_HEADER}: {tune.server.token}\r\nContent-Length: {len(body)}\r\n\r\n"
+            )
+            gone.sendall((head + body).encode())
+    with socket.create_connection(("127.0.0.1", tune.server.port)) as half:
+        half.sendall(b"POST /api/preview HTTP/1.1\r\nContent-Length: 500\r\n\r\n{")
+    assert tune.ask("GET", "/api/state")[0] == 200
+    assert tune.preview({"render": {"strength": 0.9}})[0] == 200
