@@ -5,6 +5,8 @@ pair alone."""
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -89,6 +91,12 @@ def test_a_light_turned_off_loses_its_star_and_only_the_look_nodes_recompute(sho
         assert len(new) == 1 and new[0]["luminance"] > 0
         assert new[0]["depth_source"] == "ring" and "hue_deg" in new[0]
         assert any("(5, 5): no light there" in warning for warning in manifest["warnings"])
+        explained = subprocess.run(
+            [sys.executable, "-m", "starfx", "inspect", str(again.out / "a.json"), "--explain"],
+            capture_output=True,
+            text=True,
+        ).stdout
+        assert f"input highlights: the highlights with the light edits of {path}" in explained
         base = read_image(Path(manifest["base"])).pixels
         after = read_image(again.out / "a.png").pixels
         assert _star_change(before, base, target["x"], target["y"]) > 10

@@ -84,6 +84,11 @@ def test_slider_click_a_light_off_save_and_the_run_honours_it(served, tmp_path):
         browser.click(*_centre(browser, "#save-pair"))
         saved = browser.wait_for("document.body.dataset.saved")
         shot = browser.screenshot(tmp_path / "tune.png")
+        browser.open(url)  # the tab closed and opened again: the server serves it, saved edits in
+        browser.wait_for("document.body.dataset.previews === '1'")
+        edits = browser.evaluate("document.querySelector('#edits-count').textContent")
+        assert edits.startswith("1 light edits")
+        assert browser.evaluate("starfxTune.params.render.size_fraction") == 0.45
     finally:
         browser.close()
     path = shoot / "starfx-overrides" / "demo.yaml"
