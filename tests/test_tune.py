@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from conftest import copy_demo_pair
 
+from starfx.cli import main
 from starfx.engine.cache import Cache
 from starfx.engine.overrides import read_overrides
 from starfx.engine.pairs import discover_pairs
@@ -264,3 +265,13 @@ def test_it_answers_while_a_preview_renders_and_after_a_tab_goes_away(tune):
         half.sendall(b"POST /api/preview HTTP/1.1\r\nContent-Length: 500\r\n\r\n{")
     assert tune.ask("GET", "/api/state")[0] == 200
     assert tune.preview({"render": {"strength": 0.9}})[0] == 200
+
+
+def test_a_missing_shoot_or_a_taken_port_is_one_line(tune, tmp_path, capsys):
+    assert main(["tune", str(tmp_path / "nowhere"), "-o", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "nowhere: no such file or folder" in error
+    taken = ["tune", str(tune.shoot), "-o", str(tmp_path / "out"), "--port", str(tune.server.port)]
+    assert main([*taken, "--cache", str(tmp_path / "cache")]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "cannot serve there" in error and "--port 0" in error

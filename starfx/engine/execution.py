@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 import traceback
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -348,20 +348,30 @@ class LazyOutputs(dict):
 def _highlight_records(
     pipeline: Pipeline, entries: dict[str, Entry], edited: dict[str, Mapping[str, Any]]
 ) -> list[dict[str, Any]]:
-    """The manifest's highlights: the rows of every node with highlight records, merged."""
+    """The manifest's highlights, from the cache entries (a highlights node's with the edits)."""
+
+    def rows_of(name: str) -> list[dict[str, Any]] | None:
+        if name in edited:
+            return edited[name]["records"]
+        return LazyOutputs(entries[name]).get("records")
+
+    return merged_highlight_rows(pipeline, rows_of)
+
+
+def merged_highlight_rows(
+    pipeline: Pipeline, rows_of: Callable[[str], list[dict[str, Any]] | None]
+) -> list[dict[str, Any]]:
+    """Each highlight's rows of every node with highlight records (``rows_of`` a node's
+    records, None when it has none), merged in graph order."""
     merged: list[dict[str, Any]] = []
     for name, node in pipeline.nodes.items():
-        artifacts = entries[name].record["artifacts"]
-        if name in edited:
-            records = edited[name]["records"]
-        elif node.implementation.highlight_records and "records" in artifacts:
-            records = entries[name].load("records")
-        else:
+        rows = rows_of(name) if node.implementation.highlight_records else None
+        if rows is None:
             continue
         if not merged:
-            merged = [dict(record) for record in records]
-        for target, record in zip(merged, records, strict=True):
-            target.update(record)
+            merged = [dict(row) for row in rows]
+        for target, row in zip(merged, rows, strict=True):
+            target.update(row)
     return merged
 
 

@@ -23,7 +23,12 @@ import numpy as np
 from starfx.engine import registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.cache import Cache
-from starfx.engine.execution import LazyOutputs, compute_node, decoded_file_values
+from starfx.engine.execution import (
+    LazyOutputs,
+    compute_node,
+    decoded_file_values,
+    merged_highlight_rows,
+)
 from starfx.engine.overrides import (
     LightEdit,
     PairOverrides,
@@ -245,18 +250,11 @@ def scaled_highlights(highlights: Mapping[str, Any], scale: float) -> Mapping[st
 def _merged_lights(
     pipeline: Pipeline, outputs: dict[str, Mapping[str, Any]], edited: dict[str, Mapping]
 ) -> list[dict[str, Any]]:
-    """Each highlight's rows of every node with highlight records, merged (as a manifest's)."""
-    merged: list[dict[str, Any]] = []
-    for name, node in pipeline.nodes.items():
-        source = edited.get(name, outputs[name])
-        if not node.implementation.highlight_records or "records" not in source:
-            continue
-        rows = source["records"]
-        if not merged:
-            merged = [dict(row) for row in rows]
-        for target, row in zip(merged, rows, strict=True):
-            target.update(row)
-    return to_json(merged)
+    """Each highlight's merged record, as a manifest's highlights."""
+    rows = merged_highlight_rows(
+        pipeline, lambda name: edited.get(name, outputs[name]).get("records")
+    )
+    return to_json(rows)
 
 
 def _rejected_regions(
