@@ -25,7 +25,7 @@ from urllib.parse import parse_qs, urlsplit
 from starfx.engine.overrides import PairOverrides, parse_overrides, write_overrides
 from starfx.engine.pipeline import with_params
 from starfx.engine.resources import shipped_names
-from starfx.errors import ConfigError, StarfxError
+from starfx.errors import ConfigError, StarfxError, one_line
 from starfx.tune.controls import controls, saved_pipeline, write_tuned_pipeline
 from starfx.tune.session import TuneSession
 
@@ -115,6 +115,9 @@ class TuneHandler(BaseHTTPRequestHandler):
             self._json(HTTPStatus.BAD_REQUEST, {"error": str(error)})
         except StarfxError as error:
             self._json(HTTPStatus.UNPROCESSABLE_ENTITY, {"error": str(error)})
+        except Exception as error:  # a bug: the page says it, the terminal gets the traceback
+            self._json(HTTPStatus.INTERNAL_SERVER_ERROR, {"error": one_line(error)})
+            raise
 
     def _checked(self) -> Any:
         """The request's URL when its token, host and origin are this server's; else None,
