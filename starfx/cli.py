@@ -54,6 +54,7 @@ EXAMPLES = {
   starfx run                               the demo pair, into ./starfx-out
   starfx run SHOOT/ -o out                 every pair in SHOOT (NAME_L / NAME_R images)
   starfx compare SHOOT/ -p default -p star-filter -o ab
+  starfx tune SHOOT/ -o out                a local page: the look by hand, light by light
   starfx inspect out/NAME.json --explain   why each node was computed or cached""",
     "run": """examples:
   starfx run                               the demo pair, into ./starfx-out

@@ -62,6 +62,8 @@ def test_slider_click_a_light_off_save_and_the_run_honours_it(served, tmp_path):
         assert "computed: render" in browser.evaluate(
             "document.querySelector('#status').textContent"
         )
+        pair_button = "document.querySelector('#pairs button').textContent"
+        assert browser.evaluate(pair_button) == "demo •", "marked: edits not saved yet"
         # Click the smallest light that has a star, the most glint-like, where it shows.
         light = browser.evaluate(
             "(() => { const p = starfxTune.preview;"
@@ -83,6 +85,7 @@ def test_slider_click_a_light_off_save_and_the_run_honours_it(served, tmp_path):
         assert abs(turned[0]["x"] - light["x"]) < 0.01
         browser.click(*_centre(browser, "#save-pair"))
         saved = browser.wait_for("document.body.dataset.saved")
+        assert browser.evaluate(pair_button) == "demo"
         shot = browser.screenshot(tmp_path / "tune.png")
         browser.open(url)  # the tab closed and opened again: the server serves it, saved edits in
         browser.wait_for("document.body.dataset.previews === '1'")

@@ -11,6 +11,7 @@ const tune = {
   preview: null, // the last preview shown
   picked: null, // {x, y, record, kind} of the light clicked, in image pixels
   previews: 0, // how many previews were shown (tests wait on it)
+  drafts: {}, // pair -> {params, lights}: edits not saved yet, kept while other pairs show
 };
 window.starfxTune = tune;
 
@@ -177,8 +178,48 @@ function edit(change) {
   tune.lights = tune.lights.filter((light) => Math.hypot(light.x - x, light.y - y) > 0.5);
   if (change) tune.lights.push({ x: Math.round(x * 100) / 100, y: Math.round(y * 100) / 100, ...change });
   $("#edits-count").textContent = `${tune.lights.length} light edits in this pair`;
+  changed();
+}
+
+// Edits not saved: marked on their pair's button, kept when another pair opens, and the page
+// asks before it is closed with any.
+function canonical(value) {
+  if (Array.isArray(value)) return value.map(canonical);
+  if (value && typeof value === "object") {
+    return Object.fromEntries(Object.keys(value).sort().map((key) => [key, canonical(value[key])]));
+  }
+  return value;
+}
+
+function unsaved(name) {
+  const draft = tune.drafts[name];
+  if (!draft) return false;
+  const entry = tune.state.pairs.find((pair) => pair.name === name);
+  const saved = entry.saved || {};
+  const same = (a, b) => JSON.stringify(canonical(a)) === JSON.stringify(canonical(b));
+  return !same(draft.params, saved.params || {}) || !same(draft.lights, saved.lights || []);
+}
+
+function markPairs() {
+  for (const button of document.querySelectorAll("#pairs button")) {
+    const name = button.dataset.pair;
+    button.textContent = unsaved(name) ? `${name} •` : name;
+    button.title = unsaved(name) ? "edits not saved" : "";
+  }
+}
+
+function changed() {
+  tune.drafts[tune.pair] = { params: tune.params, lights: tune.lights };
+  markPairs();
   refresh();
 }
+
+window.addEventListener("beforeunload", (event) => {
+  if (Object.keys(tune.drafts).some(unsaved)) {
+    event.preventDefault();
+    event.returnValue = "";
+  }
+});
 
 // The controls: a slider and a number per numeric param, a choice, a switch.
 function value(node, param, fallback) {
@@ -188,7 +229,7 @@ function value(node, param, fallback) {
 
 function setParam(node, param, newValue) {
   tune.params[node] = { ...(tune.params[node] || {}), [param]: newValue };
-  refresh();
+  changed();
 }
 
 function numberControl(node, param, current, onChange) {
@@ -279,9 +320,10 @@ function buildControls() {
 
 function open(name) {
   const entry = tune.state.pairs.find((pair) => pair.name === name);
+  const start = tune.drafts[name] || entry.saved || {};
   tune.pair = name;
-  tune.params = structuredClone((entry.saved && entry.saved.params) || {});
-  tune.lights = structuredClone((entry.saved && entry.saved.lights) || []);
+  tune.params = structuredClone(start.params || {});
+  tune.lights = structuredClone(start.lights || []);
   tune.picked = null;
   showPicked();
   for (const button of document.querySelectorAll("#pairs button")) {
@@ -338,6 +380,7 @@ async function start() {
       const saved = await api("/api/save", { pair: tune.pair, params: tune.params, lights: tune.lights });
       const entry = tune.state.pairs.find((pair) => pair.name === tune.pair);
       entry.saved = { params: structuredClone(tune.params), lights: structuredClone(tune.lights) };
+      markPairs();
       say(saved.exists ? `saved ${saved.path}` : `no edits: ${saved.path} removed`);
       document.body.dataset.saved = saved.path;
     } catch (error) {
