@@ -11,11 +11,14 @@ import threading
 import time
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 from conftest import copy_demo_pair
 
 from starfx.cli import main
 from starfx.engine.cache import Cache
+from starfx.engine.imageio import read_image
 from starfx.engine.overrides import read_overrides
 from starfx.engine.pairs import discover_pairs
 from starfx.engine.pipeline import load_pipeline
@@ -275,3 +278,31 @@ def test_a_missing_shoot_or_a_taken_port_is_one_line(tune, tmp_path, capsys):
     assert main([*taken, "--cache", str(tmp_path / "cache")]) == 2
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "cannot serve there" in error and "--port 0" in error
+
+
+def test_a_large_photo_is_previewed_shrunk_and_looks_like_its_result_shrunk(tune, demo_run):
+    """At preview size the render works on the photo shrunk, its lights scaled: the preview
+    is nearer the full result shrunk than a preview of another look is, and the records stay
+    in image pixels."""
+    pairs = list(tune.server.session.pairs.values())
+    session = TuneSession(pairs, load_pipeline("default"), tune.server.session.cache, tune.out, 600)
+    preview = session.preview("demo", {}, ())
+    assert (preview.width, preview.height, preview.scale) == (600, 400, 0.5)
+    rows = demo_run.manifest()["highlights"]
+    assert [(r["x"], r["y"]) for r in preview.lights] == [(r["x"], r["y"]) for r in rows]
+
+    def shrunk(pixels):
+        return cv2.resize(pixels, (600, 400), interpolation=cv2.INTER_AREA).astype(float)
+
+    result = shrunk(read_image(demo_run.out / "demo.png").pixels)
+    base = shrunk(read_image(pairs[0].base).pixels)
+    star = np.abs(result - base).sum(axis=2) > 30  # where the result's stars show
+    assert star.mean() > 0.002
+
+    def off_by(shown: bytes) -> float:
+        decoded = cv2.imdecode(np.frombuffer(shown, np.uint8), cv2.IMREAD_COLOR)
+        return float(np.abs(cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB) - result)[star].mean())
+
+    assert off_by(preview.jpeg) < 0.4 * np.abs(base - result)[star].mean()
+    for other in ({"size_fraction": 0.45}, {"strength": 0.7}):
+        assert off_by(preview.jpeg) < off_by(session.preview("demo", {"render": other}, ()).jpeg)
