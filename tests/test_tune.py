@@ -306,3 +306,19 @@ def test_a_large_photo_is_previewed_shrunk_and_looks_like_its_result_shrunk(tune
     assert off_by(preview.jpeg) < 0.4 * np.abs(base - result)[star].mean()
     for other in ({"size_fraction": 0.45}, {"strength": 0.7}):
         assert off_by(preview.jpeg) < off_by(session.preview("demo", {"render": other}, ()).jpeg)
+
+
+def test_a_cache_cleared_under_the_page_is_filled_again(tune):
+    """The stereo entries removed (``starfx cache clear`` while tuning): the pair is run again,
+    and its entries are back under the same keys."""
+    session = tune.server.session
+    assert tune.preview()[0] == 200
+    for name in ("features", "calibration", "disparity", "filtering"):
+        manifest = json.loads((tune.out / "demo.json").read_text())
+        session.cache.discard(manifest["nodes"][name]["key"])
+    session._memo.clear()
+    status, again = tune.preview({"render": {"strength": 0.6}})
+    assert status == 200 and again["computed"][-1] == "render"
+    manifest = json.loads((tune.out / "demo.json").read_text())
+    assert not manifest["nodes"]["filtering"]["cached"], "the pair was run again"
+    assert session.cache.get(manifest["nodes"]["filtering"]["key"]) is not None

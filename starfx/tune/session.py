@@ -113,30 +113,13 @@ class TuneSession:
         pipeline's) and ``lights``; a ConfigError for a param the pipeline refuses."""
         started = time.perf_counter()
         with self._lock:
-            opened = self._open(name)
             pipeline = with_params(self.pipeline, params, "the tune page")
-            keys = node_keys(pipeline, opened.sources, lights)
-            computed: list[str] = []
-            outputs: dict[str, Mapping[str, Any]] = {}
-            edited: dict[str, Mapping[str, Any]] = {}
-            warnings: list[str] = []
-            final = final_image_node(pipeline)
-            for node in pipeline.nodes.values():
-                inputs = {
-                    slot: opened.base
-                    if source == "base"
-                    else edited.get(source, outputs.get(source))
-                    for slot, source in node.inputs.items()
-                    if source != "match"
-                }
-                if node.name == final:
-                    outputs[node.name] = self._preview_image(node, keys, inputs, opened, computed)
-                else:
-                    outputs[node.name] = self._outputs(node, keys[node.name], inputs, computed)
-                if lights and node.stage == HIGHLIGHTS_STAGE:
-                    edited[node.name], unmatched = edited_highlights(outputs[node.name], lights)
-                    warnings += unmatched
-            image = to_preview(outputs[final]["image"], self.preview_side)
+            try:
+                opened, outputs, edited, computed, warnings = self._look(name, pipeline, lights)
+            except _EntryGone:  # the cache was cleared under the page: run the pair again
+                self._opened.pop(name, None)
+                opened, outputs, edited, computed, warnings = self._look(name, pipeline, lights)
+            image = to_preview(outputs[final_image_node(pipeline)]["image"], self.preview_side)
         ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), _JPEG_QUALITY)
         if not ok:
             raise StarfxError(f"{name}: the preview could not be encoded")
@@ -151,6 +134,33 @@ class TuneSession:
             seconds=time.perf_counter() - started,
             warnings=warnings,
         )
+
+    def _look(
+        self, name: str, pipeline: Pipeline, lights: tuple[LightEdit, ...]
+    ) -> tuple[OpenedPair, dict, dict, list[str], list[str]]:
+        """Every node's outputs for the preview, the highlights' edited views, the nodes
+        computed and the edits that named no light."""
+        opened = self._open(name)
+        keys = node_keys(pipeline, opened.sources, lights)
+        computed: list[str] = []
+        outputs: dict[str, Mapping[str, Any]] = {}
+        edited: dict[str, Mapping[str, Any]] = {}
+        warnings: list[str] = []
+        final = final_image_node(pipeline)
+        for node in pipeline.nodes.values():
+            inputs = {
+                slot: opened.base if source == "base" else edited.get(source, outputs.get(source))
+                for slot, source in node.inputs.items()
+                if source != "match"
+            }
+            if node.name == final:
+                outputs[node.name] = self._preview_image(node, keys, inputs, opened, computed)
+            else:
+                outputs[node.name] = self._outputs(node, keys[node.name], inputs, computed)
+            if lights and node.stage == HIGHLIGHTS_STAGE:
+                edited[node.name], unmatched = edited_highlights(outputs[node.name], lights)
+                warnings += unmatched
+        return opened, outputs, edited, computed, warnings
 
     def _open(self, name: str) -> OpenedPair:
         """The pair run once through the engine (the cache then holds its stereo nodes), and
@@ -184,7 +194,7 @@ class TuneSession:
         if entry is not None:
             outputs: Mapping[str, Any] = LazyOutputs(entry)
         elif node.stage not in LOOK_STAGES:
-            raise StarfxError(f"node {node.name!r}: its cache entry is gone; open the pair again")
+            raise _EntryGone(node.name)
         else:
             outputs = compute_node(node, inputs, self._file_values(node))
             computed.append(node.name)
@@ -209,7 +219,7 @@ class TuneSession:
             shrunk["base"] = opened.preview_base
         for slot, source in node.inputs.items():
             if (
-                self.pipeline.nodes.get(source)
+                source in self.pipeline.nodes
                 and self.pipeline.nodes[source].stage == HIGHLIGHTS_STAGE
             ):
                 shrunk[slot] = scaled_highlights(inputs[slot], opened.scale)
@@ -231,6 +241,10 @@ class TuneSession:
 
 
 _JPEG_QUALITY = [cv2.IMWRITE_JPEG_QUALITY, 90]
+
+
+class _EntryGone(Exception):
+    """A stereo node's cache entry went missing after its pair was opened."""
 
 
 def scaled_highlights(highlights: Mapping[str, Any], scale: float) -> Mapping[str, Any]:
