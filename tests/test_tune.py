@@ -322,3 +322,19 @@ def test_a_cache_cleared_under_the_page_is_filled_again(tune):
     manifest = json.loads((tune.out / "demo.json").read_text())
     assert not manifest["nodes"]["filtering"]["cached"], "the pair was run again"
     assert session.cache.get(manifest["nodes"]["filtering"]["key"]) is not None
+
+
+def test_save_as_pipeline_takes_a_texture_of_the_shoot_and_refuses_one_elsewhere(tune, tmp_path):
+    inside = tune.shoot / "shoot-texture.png"
+    outside = tmp_path / "texture.png"
+    for path in (inside, outside):
+        path.write_bytes((tune.shoot / "demo_L.png").read_bytes())
+    try:
+        body = {"name": "textured", "params": {"render": {"texture": str(inside)}}}
+        assert tune.ask("POST", "/api/save-pipeline", body)[0] == 200
+        body = {"name": "elsewhere", "params": {"render": {"texture": str(outside)}}}
+        status, answer = tune.ask("POST", "/api/save-pipeline", body)
+        assert status == 400 and "outside the shoot, output and cache" in answer["error"]
+        assert not (tune.out / "elsewhere.yaml").exists()
+    finally:
+        inside.unlink()

@@ -175,8 +175,7 @@ class TuneHandler(BaseHTTPRequestHandler):
         pair = session.pair(name)
         document = {"params": request.get("params") or {}, "lights": request.get("lights") or []}
         edits = parse_overrides(document, Path("the tune page"))
-        session_files = (pair.base.parent, session.out_dir, session.cache.root)
-        check_files(session, edits.params, session_files)
+        check_files(session, edits.params, session.folders([pair]))
         return name, edits
 
     def _preview(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -212,7 +211,7 @@ class TuneHandler(BaseHTTPRequestHandler):
         session = self.server.session
         params = request.get("params") or {}
         document = parse_overrides({"params": params}, Path("the tune page"))
-        check_files(session, document.params, (session.out_dir,))
+        check_files(session, document.params, session.folders(session.pairs.values()))
         tuned = saved_pipeline(session.pipeline, document.params)
         path = write_tuned_pipeline(tuned, session.out_dir / f"{name}.yaml", session.pipeline)
         return {"path": str(path)}
@@ -241,7 +240,9 @@ def _saved_document(saved: PairOverrides | None) -> dict[str, Any] | None:
     return {"path": str(saved.path), **{k: v for k, v in saved.record().items() if k != "file"}}
 
 
-def check_files(session: TuneSession, params: dict[str, dict[str, Any]], inside: tuple) -> None:
+def check_files(
+    session: TuneSession, params: dict[str, dict[str, Any]], inside: list[Path]
+) -> None:
     """A file param (a texture) a request sets must be a shipped name, or a file inside
     ``inside`` (the shoot, output and cache folders): a ValueError for any other path."""
     for node_name, values in params.items():
@@ -253,7 +254,7 @@ def check_files(session: TuneSession, params: dict[str, dict[str, Any]], inside:
             if value in shipped_names(kind) or value == node.params.get(param):
                 continue
             path = Path(value).expanduser().resolve()
-            if not any(path.is_relative_to(Path(folder).resolve()) for folder in inside):
+            if not any(path.is_relative_to(folder.resolve()) for folder in inside):
                 raise ValueError(
                     f"{node_name}.{param}: {value!r} is outside the shoot, output and cache"
                     " folders: refused"

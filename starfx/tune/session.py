@@ -12,7 +12,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -93,6 +93,10 @@ class TuneSession:
 
     def look_nodes(self) -> list[Node]:
         return [node for node in self.pipeline.nodes.values() if node.stage in LOOK_STAGES]
+
+    def folders(self, pairs: Iterable[Pair]) -> list[Path]:
+        """Where a request may name a file: the folders of ``pairs``, the output and the cache."""
+        return [*{pair.base.parent for pair in pairs}, self.out_dir, self.cache.root]
 
     def overrides_file(self, name: str) -> Path:
         return overrides_path(self.pair(name))
