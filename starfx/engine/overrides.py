@@ -66,7 +66,7 @@ class PairOverrides:
         return {
             "file": str(self.path),
             "params": self.params,
-            "lights": [light.as_yaml() for light in self.lights],
+            "lights": edits_document(self.lights),
         }
 
 
@@ -128,7 +128,7 @@ def _light(item: Any, index: int, path: Path) -> LightEdit:
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: {name} must be a number, got {value!r}")
-        if not math.isfinite(value) or value < 0 or (name != "x" and name != "y" and value == 0):
+        if not math.isfinite(value) or value < 0 or (name in ("scale", "radius_px") and value == 0):
             raise ConfigError(f"{where}: {name} must be a positive number, got {value!r}")
         numbers[name] = float(value)
     star = item.get("star")
@@ -159,7 +159,7 @@ def write_overrides(overrides: PairOverrides, pair_name: str) -> None:
     if overrides.params:
         document["params"] = overrides.params
     if overrides.lights:
-        document["lights"] = [light.as_yaml() for light in overrides.lights]
+        document["lights"] = edits_document(overrides.lights)
     header = (
         f"# starfx overrides for the pair {pair_name}: every `starfx run` of it reads them.\n"
         "# lights: star on / off / add at a point (image pixels), scale: its luminance times.\n"

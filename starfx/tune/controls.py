@@ -33,10 +33,10 @@ def controls(nodes: list[Node]) -> list[dict[str, Any]]:
 
 def _control(implementation: registry.Implementation, name: str, value: Any) -> dict | None:
     if name in implementation.files:
-        kind = implementation.files[name]
-        shipped = shipped_names(kind)
-        current = [value] if isinstance(value, str) and value not in shipped else []
-        return {"kind": "choice", "choices": current + shipped} if isinstance(value, str) else None
+        if not isinstance(value, str):
+            return None  # an inline generator: its params stay in the YAML
+        shipped = shipped_names(implementation.files[name])
+        return {"kind": "choice", "choices": ([] if value in shipped else [value]) + shipped}
     choices = implementation.choices.get(name)
     if choices is not None:
         if float in choices:
