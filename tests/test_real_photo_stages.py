@@ -23,6 +23,11 @@ def _lamp(
     """A clipped elliptic core at (x, y) with a glare of ``glare_px`` around it, in place."""
     core = np.zeros(image.shape[:2], np.float32)
     cv2.ellipse(core, (x, y), axes, angle, 0, 360, 1.0, -1)
+    _light(image, core, glare_px)
+
+
+def _light(image: np.ndarray, core: np.ndarray, glare_px: float) -> None:
+    """A clipped ``core`` (a float mask) with a glare of ``glare_px`` around it, in place."""
     glare = cv2.GaussianBlur(core, (0, 0), glare_px) if glare_px else core
     glow = np.clip(glare / max(float(glare.max()), 1e-6) * 1.5, 0, 1)[..., None]
     lit = image * (1 - glow) + glow * np.array([255, 200, 90], np.float32)
@@ -75,6 +80,32 @@ def test_oval_lamps_pass_and_glints_windows_and_plates_are_rejected(street):
             2.0 < oval["elongation"] < 3.0
             and min(abs(oval["orientation_deg"] - a) for a in (10, 170)) < 8
         )
+
+
+def test_lamps_joined_by_their_glare_or_a_lit_wall_are_split_into_their_cores():
+    image = np.full((200, 1200, 3), 20, np.uint8)
+    row = np.zeros(image.shape[:2], np.float32)  # a row of lamps, their cores joined by glare
+    for x in (60, 82, 104):
+        cv2.circle(row, (x, 50), 7, 1.0, -1)
+    row[49:52, 60:104] = 1.0
+    _light(image, row, 6.0)
+    wall = np.zeros(image.shape[:2], np.float32)  # a lamp over the lit wall below it
+    cv2.circle(wall, (250, 40), 7, 1.0, -1)
+    wall[40:120, 246:255] = 1.0
+    _light(image, wall, 6.0)
+    _lamp(image, 345, 154, (45, 4), 3.0)  # a glowing strip: no lamp in it
+    image[170:178, 500:590] = 255  # a sharp one: none either
+    outputs = highlights.lights(image)
+    cores = sorted((round(r["x"]), round(r["y"])) for r in outputs["records"])
+    assert [x for x, _ in cores] == pytest.approx([60, 82, 104, 250], abs=2), cores
+    assert all(abs(y - (50 if x < 200 else 40)) <= 3 for x, y in cores), cores
+    rejected = {round(r["x"] / 100): r for r in outputs["rejected"]}
+    assert rejected[3]["reason"] == rejected[5]["reason"] == "elongated"
+    joined = {rejected[1]["label"], rejected[2]["label"]}
+    assert {r["core_of"] for r in outputs["records"]} == joined
+    for record in outputs["records"]:
+        assert record["elongation"] < 2.0 and record["glow"] >= 0.1
+        assert (outputs["labels"] == record["label"]).sum() == record["area_px"]
 
 
 def test_the_paper_box_test_rejects_the_oval_lamp(street):
@@ -154,6 +185,19 @@ def test_a_streak_below_a_light_and_nearer_is_its_reflection():
     assert photometric.reflection_of(1, found, kinds, [6.0, 2.0], 800) is None, "farther"
     found[1]["elongation"] = 1.1
     assert photometric.reflection_of(1, found, kinds, [6.0, 14.0], 800) is None, "round, far below"
+
+
+def test_a_compact_light_below_another_is_no_reflection():
+    # A car's headlight under a far street lamp: in its column, nearer, but a disc.
+    found = _records([(300, 100, 60, 5), (306, 150, 400, 12)])
+    kinds = [("yellow", False)] * 2
+    assert photometric.reflection_of(1, found, kinds, [3.0, 14.0], 800) is None
+    found[1].update(elongation=2.6, orientation_deg=90.0)
+    assert photometric.reflection_of(1, found, kinds, [3.0, 14.0], 800) == 0
+    # A tall region's radius is half its length, not its width: beside the column it is no
+    # mirror image of the light.
+    found[1].update(x=330, bbox=[324, 120, 12, 60], radius_px=30)
+    assert photometric.reflection_of(1, found, kinds, [3.0, 14.0], 800) is None
 
 
 def test_the_road_a_headlight_lights_is_no_light():

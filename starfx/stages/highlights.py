@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import cv2
 import numpy as np
@@ -261,39 +262,49 @@ def region_shape(labels: np.ndarray, record: dict) -> dict:
     left, top, width, height = record["bbox"]
     window = (labels[top : top + height, left : left + width] == record["label"]).astype(np.uint8)
     moments = cv2.moments(window, binaryImage=True)
-    spread_x, spread_y = moments["mu20"], moments["mu02"]
-    shear = moments["mu11"]
-    half_difference = np.hypot((spread_x - spread_y) / 2.0, shear)
-    major = (spread_x + spread_y) / 2.0 + half_difference
-    minor = (spread_x + spread_y) / 2.0 - half_difference
-    # A pixel is a unit square: its own spread (1/12) keeps a one-pixel-wide line finite.
-    area = moments["m00"]
-    elongation = float(np.sqrt((major + area / 12.0) / (minor + area / 12.0)))
+    spread_x, spread_y, shear = moments["mu20"], moments["mu02"], moments["mu11"]
     orientation = float(np.degrees(0.5 * np.arctan2(2.0 * shear, spread_x - spread_y)) % 180.0)
     rows, cols = np.nonzero(window)
     (_, _), (box_w, box_h), _ = cv2.minAreaRect(np.column_stack([cols, rows]).astype(np.float32))
-    rectangularity = float(area / ((box_w + 1.0) * (box_h + 1.0)))
+    rectangularity = float(moments["m00"] / ((box_w + 1.0) * (box_h + 1.0)))
     return {
-        "elongation": elongation,
+        "elongation": moment_elongation(moments),
         "orientation_deg": orientation,
         "rectangularity": rectangularity,
     }
 
 
-def glow_level(mean_unit: np.ndarray, labels: np.ndarray, record: dict, threshold: float) -> float:
+def moment_elongation(moments: dict) -> float:
+    """The ratio of the axes of a region's second-moment ellipse (``cv2.moments``): 1 for a
+    disc. A pixel is a unit square: its own spread (1/12) keeps a one-pixel-wide line finite."""
+    half_difference = np.hypot((moments["mu20"] - moments["mu02"]) / 2.0, moments["mu11"])
+    mean = (moments["mu20"] + moments["mu02"]) / 2.0 + moments["m00"] / 12.0
+    return float(np.sqrt((mean + half_difference) / (mean - half_difference)))
+
+
+def glow_level(
+    mean_unit: np.ndarray,
+    labels: np.ndarray,
+    record: dict,
+    threshold: float,
+    joined: frozenset[int] = frozenset(),
+) -> float:
     """The glare around a region, above what surrounds it: the mean channel mean
     ``_GLOW_RING_PX`` beyond its edge less the local background, as a share of the clip threshold
     less that background. 1 is glare as bright as the core, 0 none. A light source scatters a
     glow around its clipped core (the lens's veiling glare); a glint, a sign or a reflector ends
     at a sharp edge, also on a lit car body or facade. The background is the darkest of the rings
     ``_BACKGROUND_RINGS_PX`` beyond the edge (each a median): nearer rings hold the glare, the
-    farther ones the neighbours' light."""
+    farther ones the neighbours' light. Pixels of the regions labelled ``joined`` (the rest of
+    the region a core was found in) are neither glare nor background."""
     left, top, width, height = record["bbox"]
     pad = int(np.ceil(_BACKGROUND_RINGS_PX[-1][1])) + 1
     rows = slice(max(0, top - pad), min(labels.shape[0], top + height + pad))
     cols = slice(max(0, left - pad), min(labels.shape[1], left + width + pad))
-    outside = (labels[rows, cols] != record["label"]).astype(np.uint8)
-    distance = cv2.distanceTransform(outside, cv2.DIST_L2, 3)
+    window = labels[rows, cols]
+    distance = cv2.distanceTransform((window != record["label"]).astype(np.uint8), cv2.DIST_L2, 3)
+    if joined:
+        distance[np.isin(window, list(joined))] = 0.0
     around = mean_unit[rows, cols]
     glare = _ring_values(around, distance, _GLOW_RING_PX)
     if glare.size == 0:
@@ -328,10 +339,17 @@ def classify_light_regions(
     and large enough to tell): a lit ``window``, or when also at least twice as long as wide a
     licence ``plate`` or sign. Lamp cores are discs and ellipses. Last, a region whose
     ``glow_level`` is under ``min_glow`` has no glare: a ``glint``, or when large a ``sign``.
+
+    An elongated region with clear glare (twice ``min_glow``) may be lamps that their glare
+    joined, or a lamp over the wall it lights: its ``merged_cores`` are judged as regions of
+    their own, their glare measured outside the whole region.
     """
     labels, records = overexposed_regions(mask)
+    labels = labels.astype(np.int32)
     kept, rejected = [], []
-    for record in records:
+    pending = deque((record, None) for record in records)
+    while pending:
+        record, parent = pending.popleft()
         _, _, width, height = record["bbox"]
         if np.hypot(width - 1, height - 1) / 2 <= min_radius_px:
             rejected.append({**record, "reason": "too small"})
@@ -349,7 +367,8 @@ def classify_light_regions(
         ):
             reason = "plate" if record["elongation"] >= 2.0 else "window"
         else:
-            record["glow"] = glow_level(mean_unit, labels, record, threshold)
+            joined = frozenset(parent["cores"]) | {parent["label"]} if parent else frozenset()
+            record["glow"] = glow_level(mean_unit, labels, record, threshold, joined)
             if record["glow"] >= min_glow:
                 reason = None
             else:
@@ -358,7 +377,68 @@ def classify_light_regions(
             kept.append(record)
         else:
             rejected.append({**record, "reason": reason})
-    return labels, kept, rejected
+            strip = parent is None and record["elongation"] >= max_elongation
+            if strip and glow_level(mean_unit, labels, record, threshold) >= 2 * min_glow:
+                cores = merged_cores(labels, record, int(labels.max()) + 1)
+                record["cores"] = [core["label"] for core in cores]
+                pending.extendleft((core, record) for core in reversed(cores))
+    return labels.astype(np.min_scalar_type(int(labels.max()))), kept, rejected
+
+
+_CORE_OPENING_SHARES = (0.5, 0.7, 0.9)  # opening radii, as shares of the inscribed radius
+_CORE_MAX_ELONGATION = 2.0  # a part this compact is a lamp's core
+
+
+def merged_cores(labels: np.ndarray, record: dict, first_label: int) -> list[dict]:
+    """Lamp cores inside an elongated region: a row of lamps whose glare joined them, a lamp
+    over the lit wall or post below it. A core is a compact part where a disc wider than the
+    region's necks fits: the parts of a morphological opening by a disc of radius
+    ``_CORE_OPENING_SHARES`` of the region's inscribed radius, each smaller radius first and
+    parts still elongated opened again by the next. A strip of even width (a tube, an edge)
+    opens to itself and holds none; so does a box whose dark letters or bars are holes in it
+    (a plate, a window), as its outline is opened with the holes filled. The cores are
+    labelled ``first_label`` on in ``labels`` and recorded with ``core_of``, the region's
+    label."""
+    left, top, width, height = record["bbox"]
+    region = np.pad(labels[top : top + height, left : left + width] == record["label"], 1)
+    outlines, _ = cv2.findContours(
+        region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
+    )
+    filled = cv2.drawContours(np.zeros(region.shape, np.uint8), outlines, -1, 1, cv2.FILLED)
+    inscribed = float(cv2.distanceTransform(filled, cv2.DIST_L2, 5).max())
+    cores, parts = [], [filled]
+    for share in _CORE_OPENING_SHARES:
+        radius = max(1, round(share * inscribed))
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
+        elongated = []
+        for part in parts:
+            opened = cv2.morphologyEx(part, cv2.MORPH_OPEN, disc)
+            count, part_labels = cv2.connectedComponents(opened, connectivity=4)
+            for index in range(1, count):
+                piece = (part_labels == index).astype(np.uint8)
+                compact = moment_elongation(cv2.moments(piece, True)) < _CORE_MAX_ELONGATION
+                (cores if compact else elongated).append(piece)
+        parts = elongated
+    records = []
+    for core in cores:
+        rows, cols = np.nonzero((core.astype(bool) & region)[1:-1, 1:-1])
+        if rows.size == 0:  # all in a hole of the region
+            continue
+        label = first_label + len(records)
+        labels[rows + top, cols + left] = label
+        x0, y0, w, h = cv2.boundingRect(np.column_stack([cols, rows]).astype(np.int32))
+        records.append(
+            {
+                "label": label,
+                "x": float(cols.mean() + left),
+                "y": float(rows.mean() + top),
+                "area_px": int(rows.size),
+                "bbox": [x0 + left, y0 + top, w, h],
+                "aspect": max(w, h) / min(w, h),
+                "core_of": record["label"],
+            }
+        )
+    return records
 
 
 @implementation(

@@ -63,6 +63,7 @@ _LIT_ROAD_DEPTH_FACTOR = 1.5  # the road a light lights lies clearly in front of
 _LIT_ROAD_MIN_STEP_PX = 2.0  # this many times its disparity, and this many px more
 _LIT_ROAD_REACH_RADII = 4.0  # and lies within this many radii (both) below it
 _LIT_ROAD_MIN_LIGHT_RADIUS_PX = 4.0  # a speck lights no road
+_LIT_ROAD_MIN_ELONGATION = 1.8  # a lit road is a pool or a streak, a lamp a disc
 _WHITE_SATURATION = 0.35  # under it a hue says little: white lights and their reflections match
 
 
@@ -80,17 +81,20 @@ def reflection_of(
 ) -> int | None:
     """The light whose reflection region ``index`` is, or None.
 
-    A reflection lies below its light, in the same column (within 1.5 times the larger radius,
-    plus 2 px) and within a third of the image height, of the same kind (``kinds``: colour class
-    and whether near white; two near-white regions match whatever their hue). It is either
+    A reflection lies below its light, in the same column (within 1.5 times the larger half
+    width, plus 2 px: the width, as a tall region's radius is half its length) and within a
+    third of the image height, of the same kind (``kinds``: colour class and whether near white;
+    two near-white regions match whatever their hue). It is either
 
     - a mirror image: stretched along the vertical (second-moment elongation at least
       ``_REFLECTION_MIN_ELONGATION``, within ``_REFLECTION_MAX_TILT_DEG`` of vertical), at least
       ``_REFLECTION_GAP_RADII`` radii of both below the light and, where both depths are known,
       not farther (a mirror image keeps its light's depth, a matcher finds the wet road in front
       of it; a farther light below is the next lamp down a street); or
-    - the road the light lights: below its bottom row, within ``_LIT_ROAD_REACH_RADII`` radii
-      of both, the light no speck (``_LIT_ROAD_MIN_LIGHT_RADIUS_PX``), and clearly nearer
+    - the road the light lights: a pool or a streak, never a disc (elongation at least
+      ``_LIT_ROAD_MIN_ELONGATION``: a car's lamp below a far street lamp is nearer too), below
+      its bottom row, within ``_LIT_ROAD_REACH_RADII`` radii of both, the light no speck
+      (``_LIT_ROAD_MIN_LIGHT_RADIUS_PX``), and clearly nearer
       (disparity at least ``_LIT_ROAD_DEPTH_FACTOR`` times the
       light's and ``_LIT_ROAD_MIN_STEP_PX`` more), as the road in front of a car's headlights.
     """
@@ -100,7 +104,7 @@ def reflection_of(
     for other_index, other in enumerate(records):
         if other_index == index or not _same_kind(kinds[index], kinds[other_index]):
             continue
-        reach = 1.5 * max(region["radius_px"], other["radius_px"]) + 2.0
+        reach = 0.75 * max(region["bbox"][2], other["bbox"][2]) + 2.0
         below = region["y"] - other["y"]
         if abs(region["x"] - other["x"]) > reach or not 0 < below <= height / 3:
             continue
@@ -114,7 +118,8 @@ def reflection_of(
         )
         close = below <= _LIT_ROAD_REACH_RADII * (region["radius_px"] + other["radius_px"])
         lamp = other["radius_px"] >= _LIT_ROAD_MIN_LIGHT_RADIUS_PX
-        if lit_road and close and lamp and region["bbox"][1] >= sum(other["bbox"][1::2]):
+        pool = region.get("elongation", 1.0) >= _LIT_ROAD_MIN_ELONGATION
+        if lit_road and close and lamp and pool and region["bbox"][1] >= sum(other["bbox"][1::2]):
             return other_index
     return None
 
