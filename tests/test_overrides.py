@@ -4,6 +4,7 @@ pair alone."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -190,6 +191,41 @@ def test_an_override_param_the_node_lacks_fails_the_pair_naming_the_file(demo_ru
     _, tuned = _plans(demo_run, tmp_path, params={"render": {"sise_fraction": 0.2}})
     assert tuned.error.startswith(str(tmp_path / "shoot" / "starfx-overrides" / "p.yaml:"))
     assert "unknown param 'sise_fraction'" in tuned.error and "did you mean" in tuned.error
+
+
+def test_params_of_another_implementation_are_left_out_with_a_line(demo_run, tmp_path):
+    params = {"highlights": {"min_glow": 0.3, "min_radius_px": 2.5}}
+    folder = copy_demo_pair(demo_run, tmp_path / "shoot", "p")
+    pair = discover_pairs([folder]).pairs[0]
+    write_overrides(PairOverrides(overrides_path(pair), params), pair.name)
+    cache = Cache(tmp_path / "cache")
+    tuned = plan_pair(pair, load_pipeline("default"), cache)
+    assert tuned.error is None and tuned.left_out == ()
+    assert tuned.pipeline.nodes["highlights"].params["min_glow"] == 0.3
+    paper = plan_pair(pair, load_pipeline("paper"), cache)
+    assert paper.error is None
+    assert paper.pipeline.nodes["highlights"].params["min_radius_px"] == 2.5, "a shared param"
+    (line,) = paper.left_out
+    assert line == (
+        f"{overrides_path(pair)}: highlights.min_glow is no param of highlights/paper, left out"
+    )
+
+
+def test_a_compare_variant_without_an_override_s_param_still_runs_the_pair(demo_run, tmp_path):
+    folder = copy_demo_pair(demo_run, tmp_path / "shoot", "p")
+    pair = discover_pairs([folder]).pairs[0]
+    write_overrides(PairOverrides(overrides_path(pair), {"highlights": {"min_glow": 0.2}}), "p")
+    out = tmp_path / "compare"
+    command = [sys.executable, "-m", "starfx", "compare", str(folder), "-p", "default"]
+    command += ["-p", "paper", "-o", str(out), "--cache", str(tmp_path / "cache")]
+    done = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "highlights.min_glow is no param of highlights/paper, left out" in done.stderr
+    variants = json.loads((out / "compare.json").read_text())["pairs"]["p"]["variants"]
+    assert {name: variant["status"] for name, variant in variants.items()} == {
+        "default": "ok",
+        "paper": "ok",
+    }
 
 
 def test_written_overrides_read_back_the_same(tmp_path):

@@ -119,6 +119,7 @@ def execute_pair(
                 manifest["warnings"] = (
                     sources.warnings()
                     + repairs
+                    + list(plan.left_out)
                     + run.unmatched
                     + [
                         f"{name}: {warning}"

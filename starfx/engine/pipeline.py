@@ -103,6 +103,36 @@ def with_params(
     return dataclasses.replace(pipeline, nodes=nodes)
 
 
+def params_that_apply(
+    pipeline: Pipeline, params: Mapping[str, Mapping[str, Any]], where: str
+) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """``params`` (node -> param -> value) split into those ``pipeline``'s nodes take, and a
+    line for each left out: a node the pipeline lacks, or a param of another implementation of
+    the node's stage (hand edits made on one pipeline, a compare variant using another). A
+    param no implementation of the stage knows is kept, for ``with_params`` to refuse."""
+    kept: dict[str, dict[str, Any]] = {}
+    left_out = []
+    for name, values in params.items():
+        node = pipeline.nodes.get(name)
+        if node is None:
+            left_out.append(f"{where}: no node {name!r} in this pipeline, its params left out")
+            continue
+        own = registry.lookup(node.stage, node.impl).defaults
+        elsewhere = {
+            param
+            for impl in registry.stages()[node.stage]
+            for param in registry.lookup(node.stage, impl).defaults
+        } - set(own)
+        for param, value in values.items():
+            if param in elsewhere:
+                left_out.append(
+                    f"{where}: {name}.{param} is no param of {node.stage}/{node.impl}, left out"
+                )
+            else:
+                kept.setdefault(name, {})[param] = value
+    return kept, left_out
+
+
 def _checked_decode(given: Any, where: str) -> dict[str, str]:
     """The ``decode`` params over their defaults, each one of its choices."""
     if not isinstance(given, dict):

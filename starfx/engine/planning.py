@@ -24,7 +24,7 @@ from starfx.engine.overrides import (
     read_overrides,
 )
 from starfx.engine.pairs import Pair
-from starfx.engine.pipeline import Node, Pipeline, with_params
+from starfx.engine.pipeline import Node, Pipeline, params_that_apply, with_params
 from starfx.errors import ConfigError
 
 ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image and file param
@@ -56,6 +56,7 @@ class PairPlan:
     stamps: dict[str, tuple[int, ...]] = field(default_factory=dict)  # side -> file_stamp
     error: str | None = None  # why the pair cannot run (an image that cannot be read)
     overrides: PairOverrides | None = None  # the pair's hand edits, from its overrides file
+    left_out: tuple[str, ...] = ()  # a line for each override param this pipeline does not take
 
     @property
     def lights(self) -> tuple[LightEdit, ...]:
@@ -78,10 +79,13 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
     """The pair's keys and what the cache holds of them, with its overrides file applied; a
     pair whose images or overrides cannot be read gets a plan with its ``error``, and fails
     alone when it runs."""
+    left_out: list[str] = []
     try:
         overrides = read_overrides(overrides_path(pair))
         if overrides is not None:
-            pipeline = with_params(pipeline, overrides.params, str(overrides.path))
+            where = str(overrides.path)
+            params, left_out = params_that_apply(pipeline, overrides.params, where)
+            pipeline = with_params(pipeline, params, where)
     except ConfigError as error:
         return PairPlan(pair, pipeline, {}, {}, error=str(error))
     try:
@@ -99,7 +103,9 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
     }
     keys = node_keys(pipeline, sources, overrides.lights if overrides else ())
     cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
-    return PairPlan(pair, pipeline, keys, cached, stamps, overrides=overrides)
+    return PairPlan(
+        pair, pipeline, keys, cached, stamps, overrides=overrides, left_out=tuple(left_out)
+    )
 
 
 def node_keys(
