@@ -16,7 +16,7 @@ from starfx.cli import main
 from starfx.engine.execution import compute_node, decoded_file_values
 from starfx.engine.pipeline import load_pipeline
 from starfx.errors import ConfigError
-from starfx.evaluation import real
+from starfx.evaluation import real, variations
 from starfx.evaluation.labels import Label, LabelledPair, PairLabels
 from starfx.synthetic import night_scene
 
@@ -420,3 +420,48 @@ def test_without_the_distractors_module_synthetic_scenes_are_a_clear_error(monke
     monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", None)
     with pytest.raises(ConfigError, match="--no-synthetic"):
         real.synthetic_cases()
+
+
+# --- variations -------------------------------------------------------------------------------
+
+
+def test_variations_move_the_labels_with_the_images():
+    pair = tiny_pair()
+    larger = variations.scaled(pair, 2.0)
+    assert larger.base.shape == (2 * pair.base.shape[0], 2 * pair.base.shape[1], 3)
+    assert larger.match.dtype == pair.match.dtype
+    lamp, bigger = pair.labels.lights[1], larger.labels.lights[1]
+    assert (bigger.x, bigger.y, bigger.radius_px, bigger.kind) == (
+        2 * lamp.x,
+        2 * lamp.y,
+        2 * lamp.radius_px,
+        lamp.kind,
+    )
+    # a lamp's clipped core stays under its label in the smaller pair
+    smaller = variations.scaled(pair, 0.6)
+    label = smaller.labels.lights[0]
+    assert smaller.base[round(label.y), round(label.x)].min() >= 250
+    brighter = variations.exposed(pair)
+    assert brighter.labels == pair.labels and brighter.base.max() == 255
+    assert (brighter.base >= pair.base).all() and (brighter.base > pair.base).any()
+    noisier = variations.noisier(pair)
+    assert np.array_equal(noisier.base, variations.noisier(pair).base), "seeded"
+    assert 3.0 < np.std(noisier.base.astype(float) - pair.base) < 7.0
+    held = variations.hand_held(pair)
+    assert np.array_equal(held.base, pair.base) and not np.array_equal(held.match, pair.match)
+
+
+def test_vary_adds_a_row_per_variation_named_after_it(monkeypatch, tmp_path):
+    module = types.ModuleType("starfx.evaluation.distractors")
+    module.DISTRACTOR_SCENES = {"tiny": tiny_pair}
+    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", module)
+    out = tmp_path / "real.json"
+    argv = ["eval", "real", "--encoding", "png", "--vary", "larger", "--vary", "hand-held"]
+    assert main([*argv, "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [row["name"] for row in rows] == ["tiny", "tiny larger", "tiny hand-held"]
+    assert [row["width"] for row in rows] == [320, 2 * 320, 320]
+    assert all(row["lights"] == 2 and row["stars"] >= 2 for row in rows)
+    assert main(["eval", "real", "--encoding", "png", "--vary", "all", "--json", str(out)]) == 0
+    names = [row["name"] for row in json.loads(out.read_text())["rows"]]
+    assert names == ["tiny", *(f"tiny {name}" for name in variations.VARIATIONS)]

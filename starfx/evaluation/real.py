@@ -41,6 +41,7 @@ from starfx.engine.sources import as_rgb
 from starfx.errors import ConfigError, InputError, StarfxError
 from starfx.evaluation import add_pipeline_options, nearest_matches
 from starfx.evaluation.labels import LABEL_DIR, Label, LabelledPair, PairLabels, load_labels
+from starfx.evaluation.variations import VARIATIONS
 from starfx.stages._pixels import full_scale, to_uint8
 
 ENCODINGS = ("png", "jpeg")
@@ -472,6 +473,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="png: as read; jpeg: after a quality-90 JPEG round trip (repeatable; default both)",
     )
     parser.add_argument(
+        "--vary",
+        dest="variations",
+        action="append",
+        choices=[*VARIATIONS, "all"],
+        help="also run each pair varied: smaller, larger, brighter, noisier, hand-held, or all"
+        " (repeatable)",
+    )
+    parser.add_argument(
         "--no-synthetic", action="store_true", help="skip the labelled synthetic scenes"
     )
     parser.add_argument("--json", type=Path, help="also write the rows and targets as JSON")
@@ -517,6 +526,27 @@ def cases(args: argparse.Namespace) -> list[tuple[str, Callable[[], LabelledPair
     return found
 
 
+def varied(
+    todo: list[tuple[str, Callable[[], LabelledPair]]], names: list[str]
+) -> list[tuple[str, Callable[[], LabelledPair]]]:
+    """Each case as read, then as each variation ``names`` lists (``all``: every one), named
+    ``NAME VARIATION``."""
+    chosen = list(VARIATIONS) if "all" in names else list(dict.fromkeys(names))
+    return [
+        (f"{name} {variation}" if variation else name, _varied_loader(load, variation))
+        for name, load in todo
+        for variation in [None, *chosen]
+    ]
+
+
+def _varied_loader(
+    load: Callable[[], LabelledPair], variation: str | None
+) -> Callable[[], LabelledPair]:
+    if variation is None:
+        return load
+    return lambda: VARIATIONS[variation](load())
+
+
 def _message(error: Exception) -> str:
     if isinstance(error, StarfxError):
         return str(error)
@@ -527,7 +557,7 @@ def run(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
     files = decoded_file_values(render_node(pipeline))
     encodings = list(dict.fromkeys(args.encodings or ENCODINGS))
-    todo = cases(args)
+    todo = varied(cases(args), args.variations or [])
     if args.save is not None:
         args.save.mkdir(parents=True, exist_ok=True)
     width = max([16, *(len(name) for name, _ in todo)])
