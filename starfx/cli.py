@@ -126,15 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
     run.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
     _add_batch_options(run)
-    run.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="NODE.PARAM=VALUE",
-        help="override a param, or one entry of one (NODE.PARAM.KEY=VALUE), or NODE.impl=NAME;"
-        " VALUE is YAML; repeatable",
-    )
+    run.add_argument("--set", **_set_option(""))
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_dry_run_options(run)
     run.add_argument(
@@ -176,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tuning.add_argument("inputs", nargs="+", type=Path, help="the shoot's folders or images")
     tuning.add_argument("-p", "--pipeline", default="default", help="the pipeline to start from")
+    tuning.add_argument("--set", **_set_option(", to start from"))
     tuning.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
     tuning.add_argument(
         "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
@@ -395,16 +388,21 @@ def _size_bytes(text: str) -> int:
     return int(value)
 
 
-def _add_report_commands(commands: argparse._SubParsersAction) -> None:
-    """``compare``, ``inspect`` and ``graph``."""
-    overrides = {
+def _set_option(where: str) -> dict:
+    """The keywords of a ``--set`` option; ``where`` says where it applies."""
+    return {
         "dest": "overrides",
         "action": "append",
         "default": [],
         "metavar": "NODE.PARAM=VALUE",
         "help": "override a param, or one entry of one (NODE.PARAM.KEY=VALUE), or"
-        " NODE.impl=NAME, in every pipeline; VALUE is YAML; repeatable",
+        f" NODE.impl=NAME{where}; VALUE is YAML; repeatable",
     }
+
+
+def _add_report_commands(commands: argparse._SubParsersAction) -> None:
+    """``compare``, ``inspect`` and ``graph``."""
+    overrides = _set_option(", in every pipeline")
     comparing = commands.add_parser(
         "compare",
         help="run pipeline variants over the same pairs and compare them (A/B)",

@@ -16,13 +16,14 @@ import numpy as np
 import pytest
 from conftest import copy_demo_pair
 
-from starfx.cli import main
+from starfx.cli import build_parser, main
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image
 from starfx.engine.overrides import read_overrides
 from starfx.engine.pairs import discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.planning import plan_pair
+from starfx.tune import controls
 from starfx.tune.server import TOKEN_HEADER, TuneServer
 from starfx.tune.session import TuneSession
 
@@ -240,6 +241,26 @@ def test_save_as_pipeline_writes_a_variant_of_the_pipeline_it_started_from(tune)
     assert "extends: default" in text and "strength" not in text, "only what differs"
     pipeline = load_pipeline(tune.out / "tuned.yaml")
     assert pipeline.nodes["render"].params["size_fraction"] == 0.4
+
+
+def test_a_tuned_pipeline_keeps_what_tune_s_set_changed(tmp_path):
+    started_from = load_pipeline("default")
+    pipeline = load_pipeline(
+        "default", ["disparity.block_size=7", "luminance.impl=paper", "render.strength=1.2"]
+    )
+    nodes = controls.saved_nodes(started_from, pipeline, {"render": {"size_fraction": 0.4}})
+    assert nodes["disparity"] == {"params": {"block_size": 7}}
+    assert nodes["render"] == {"params": {"size_fraction": 0.4, "strength": 1.2}}
+    assert nodes["luminance"]["impl"] == "paper"
+    assert set(nodes) == {"disparity", "luminance", "render"}
+    path = controls.write_tuned_pipeline(nodes, tmp_path / "tuned.yaml", started_from)
+    tuned = load_pipeline(path)
+    for name, node in pipeline.nodes.items():
+        if name != "render":
+            assert (tuned.nodes[name].impl, tuned.nodes[name].params) == (node.impl, node.params)
+    assert tuned.nodes["render"].params == {**pipeline.nodes["render"].params, "size_fraction": 0.4}
+    args = build_parser().parse_args(["tune", "shoot", "--set", "render.strength=1.2"])
+    assert args.overrides == ["render.strength=1.2"]
 
 
 def test_it_answers_while_a_preview_renders_and_after_a_tab_goes_away(tune):

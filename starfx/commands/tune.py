@@ -14,7 +14,7 @@ from starfx.tune.session import TuneSession
 
 
 def tune(args: argparse.Namespace) -> int:
-    pipeline = load_pipeline(args.pipeline)
+    pipeline = load_pipeline(args.pipeline, args.overrides)
     out_dir = output_folder(args.out.resolve(), dry_run=False)
     pairs, _, _ = input_pairs(args.inputs, out_dir)
     refuse_overwriting_inputs(pairs, out_dir)

@@ -69,24 +69,35 @@ def slider_range(value: float, bounds: registry.Bounds, integer: bool) -> dict[s
     return {"low": low, "high": high, "step": step}
 
 
-def saved_pipeline(pipeline: Pipeline, params: dict[str, dict[str, Any]]) -> dict[str, dict]:
-    """The params that differ from the pipeline's own, node by node."""
-    changed: dict[str, dict[str, Any]] = {}
-    for node_name, values in params.items():
-        node = pipeline.nodes[node_name]
-        for param, value in values.items():
-            if node.params.get(param) != value:
-                changed.setdefault(node_name, {})[param] = value
-    return changed
+def saved_nodes(
+    started_from: Pipeline, pipeline: Pipeline, params: dict[str, dict[str, Any]]
+) -> dict[str, dict[str, Any]]:
+    """The nodes of a pipeline file that extends ``started_from`` (the file tune was given) to
+    ``pipeline`` (that file with tune's ``--set``) with the page's ``params`` over it: per node,
+    the params that differ from the file's, or with another implementation that one and all its
+    params."""
+    nodes: dict[str, dict[str, Any]] = {}
+    for name, node in pipeline.nodes.items():
+        values = {**node.params, **params.get(name, {})}
+        own = started_from.nodes.get(name)
+        if own is None or own.impl != node.impl:
+            nodes[name] = {"impl": node.impl, "params": values}
+            continue
+        changed = {
+            param: value for param, value in values.items() if own.params.get(param) != value
+        }
+        if changed:
+            nodes[name] = {"params": changed}
+    return nodes
 
 
-def write_tuned_pipeline(changed: dict[str, dict[str, Any]], path: Path, parent: Pipeline) -> Path:
-    """A pipeline file that ``extends:`` ``parent`` with the ``changed`` params; checked by
-    loading it before it is kept."""
+def write_tuned_pipeline(nodes: dict[str, dict[str, Any]], path: Path, parent: Pipeline) -> Path:
+    """A pipeline file that ``extends:`` ``parent`` with ``nodes`` (``saved_nodes``); checked
+    by loading it before it is kept."""
     document = {
         "extends": _extends(parent.path, path.parent),
         "description": f"{parent.path.stem}, tuned by hand with starfx tune",
-        "nodes": {name: {"params": values} for name, values in changed.items()},
+        "nodes": nodes,
     }
     header = f"# starfx tune: {parent.path.stem} with the params set on the tune page.\n"
     text = header + yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=100)

@@ -23,10 +23,10 @@ from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from starfx.engine.overrides import PairOverrides, parse_overrides, write_overrides
-from starfx.engine.pipeline import with_params
+from starfx.engine.pipeline import load_pipeline, with_params
 from starfx.engine.resources import shipped_names
 from starfx.errors import ConfigError, StarfxError, one_line
-from starfx.tune.controls import controls, saved_pipeline, write_tuned_pipeline
+from starfx.tune.controls import controls, saved_nodes, write_tuned_pipeline
 from starfx.tune.session import TuneSession
 
 TOKEN_HEADER = "X-Starfx-Token"
@@ -212,8 +212,9 @@ class TuneHandler(BaseHTTPRequestHandler):
         params = request.get("params") or {}
         document = parse_overrides({"params": params}, Path("the tune page"))
         check_files(session, document.params, session.folders(session.pairs.values()))
-        tuned = saved_pipeline(session.pipeline, document.params)
-        path = write_tuned_pipeline(tuned, session.out_dir / f"{name}.yaml", session.pipeline)
+        started_from = load_pipeline(session.pipeline.path)
+        tuned = saved_nodes(started_from, session.pipeline, document.params)
+        path = write_tuned_pipeline(tuned, session.out_dir / f"{name}.yaml", started_from)
         return {"path": str(path)}
 
     def _json(self, status: HTTPStatus, document: dict[str, Any]) -> None:
