@@ -40,6 +40,24 @@ def test_subfolder_with_two_images_is_a_pair_sorted_by_name(tmp_path: Path):
     )
 
 
+def test_left_and_right_folders_pair_their_images_of_the_same_name(tmp_path: Path):
+    _touch(tmp_path, "drive/left/00001.png", "drive/right/00001.png", "drive/left/00002.png")
+    _touch(tmp_path, "drive/right/00002.jpg", "drive/left/00003.png", "drive/right/00004.png")
+    _touch(tmp_path, "drive/disp_gt/00001.png", "rig/BASE/a.tif", "rig/Match/a.tif")
+    found = discover_pairs([tmp_path / "drive", tmp_path / "rig"])
+    assert [(p.name, str(p.base.relative_to(tmp_path)), p.match.name) for p in found.pairs] == [
+        ("00001", "drive/left/00001.png", "00001.png"),
+        ("00002", "drive/left/00002.png", "00002.jpg"),
+        ("a", "rig/BASE/a.tif", "a.tif"),
+    ]
+    assert found.pairs[0].match == tmp_path / "drive/right/00001.png"
+    assert found.pairs[0].reason == "folders left/ and right/"
+    skipped = {str(path.relative_to(tmp_path)): why for path, why in found.unpaired.items()}
+    assert skipped["drive/left/00003.png"] == "pair '00003' has no match image"
+    assert skipped["drive/right/00004.png"] == "pair '00004' has no base image"
+    assert "no side" in skipped["drive/disp_gt/00001.png"], "another subfolder: as before"
+
+
 def test_unpaired_files_are_reported_and_skipped(tmp_path: Path):
     _touch(tmp_path, "a_L.png", "a_R.png", "lonely_L.png", "holiday.png", "notes.txt")
     found = discover_pairs([tmp_path])

@@ -29,7 +29,8 @@ def pairs(args: argparse.Namespace) -> int:
         return EXIT_OK
     width = max(len(pair.name) for pair in discovery.pairs)
     for pair in discovery.pairs:
-        print(f"{pair.name:<{width}}  {pair.base} + {pair.match.name}  ({pair.reason})")
+        match = pair.match.name if pair.match.parent == pair.base.parent else pair.match
+        print(f"{pair.name:<{width}}  {pair.base} + {match}  ({pair.reason})")
     for image, why in discovery.unpaired.items():
         print(f"skipped {image}: {why}")
     for problem in discovery.unreadable:

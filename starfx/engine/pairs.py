@@ -22,6 +22,7 @@ IMAGE_SUFFIXES = openimageio_suffixes("input_format_list") | HEIF_SUFFIXES | RAW
 _NO_SIDE = "its name has no side (NAME_L / NAME_R)"
 _SIDE = re.compile(r"^(?P<name>.+?)[_-](?P<side>l|r|left|right|base|match)$", re.IGNORECASE)
 _BASE_SIDES = {"l", "left", "base"}
+_SIDE_FOLDERS = (("left", "right"), ("base", "match"), ("l", "r"))  # a stereo dataset's cameras
 
 RESERVED_NAMES = ("run", "compare")  # OUT/run.json, OUT/compare.json and .html
 OVERRIDES_FOLDER = "starfx-overrides"  # per-pair overrides (starfx.engine.overrides)
@@ -55,7 +56,8 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
     The images named directly are one group, each folder's and subfolder's another. In a group,
     names pair first (``NAME_L`` / ``NAME_R``); a subfolder of exactly two images is a pair; a
     folder's ``pairs.csv``, or else capture times, pair images whose names say nothing
-    (``starfx.engine.pairing``).
+    (``starfx.engine.pairing``). Subfolders ``left/`` and ``right/`` (or ``base/`` and
+    ``match/``) pair their images of the same name.
     """
     given: list[Path] = []
     pairs: list[Pair] = []
@@ -103,14 +105,28 @@ def _folder(
     unreadable: list[str],
     in_folders: set[Path],
 ) -> None:
-    """The pairs of a folder's own images and of its subfolders (one level down)."""
+    """The pairs of a folder's own images, of its side folders (``_side_folders``) and of its
+    other subfolders (one level down)."""
     children = _listing(folder, unreadable)
     images = [child for child in children if is_image(child)]
     in_folders.update(image.absolute() for image in images)
     group_pairs, group_unpaired = _group(images, folder)
     pairs += group_pairs
     unpaired.update(group_unpaired)
-    for sub in (child for child in children if _input_folder(child, unreadable)):
+    sides = _side_folders(children)
+    if sides is not None:
+        side_pairs, side_unpaired = _side_folder_pairs(*sides, unreadable)
+        pairs += side_pairs
+        unpaired.update(side_unpaired)
+        in_folders.update(image.absolute() for image in side_unpaired)
+        in_folders.update(
+            side.absolute() for pair in side_pairs for side in (pair.base, pair.match)
+        )
+    for sub in (
+        child
+        for child in children
+        if _input_folder(child, unreadable) and (sides is None or child not in sides)
+    ):
         sub_images = [child for child in _listing(sub, unreadable) if is_image(child)]
         in_folders.update(image.absolute() for image in sub_images)
         two = len(sub_images) == 2 and not _by_suffix(sub_images)[0]
@@ -120,6 +136,43 @@ def _folder(
         group_pairs, group_unpaired = _group(sub_images, sub)
         pairs += group_pairs
         unpaired.update(group_unpaired)
+
+
+def _side_folders(children: list[Path]) -> tuple[Path, Path] | None:
+    """The base and match folders among ``children``: one folder named for each side (``left``
+    and ``right``, ``base`` and ``match``, ``l`` and ``r``, in any case), as stereo datasets
+    keep their two cameras; None when there are not exactly one of each."""
+    folders = [child for child in children if child.is_dir()]
+    for base_name, match_name in _SIDE_FOLDERS:
+        bases = [f for f in folders if f.name.lower() == base_name]
+        matches = [f for f in folders if f.name.lower() == match_name]
+        if len(bases) == 1 and len(matches) == 1:
+            return bases[0], matches[0]
+    return None
+
+
+def _side_folder_pairs(
+    base_folder: Path, match_folder: Path, unreadable: list[str]
+) -> tuple[list[Pair], dict[Path, str]]:
+    """``BASE/NAME.ext`` with ``MATCH/NAME.ext`` (any image suffix each), named NAME."""
+    reason = f"folders {base_folder.name}/ and {match_folder.name}/"
+    found = {}
+    for folder in (base_folder, match_folder):
+        found[folder] = {}
+        for image in filter(is_image, _listing(folder, unreadable)):
+            found[folder].setdefault(image.stem, []).append(image)
+    pairs, unpaired = [], {}
+    for name, bases in found[base_folder].items():
+        matches = found[match_folder].get(name, [])
+        if len(bases) == 1 and len(matches) == 1:
+            pairs.append(Pair(name, bases[0], matches[0], reason))
+        else:
+            why = _unpaired_reason(name, bases, matches)
+            unpaired.update((image, why) for image in bases + matches)
+    for name, matches in found[match_folder].items():
+        if name not in found[base_folder]:
+            unpaired.update((image, _unpaired_reason(name, [], matches)) for image in matches)
+    return pairs, unpaired
 
 
 def _group(images: list[Path], folder: Path | None) -> tuple[list[Pair], dict[Path, str]]:

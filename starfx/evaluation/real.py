@@ -34,7 +34,7 @@ from starfx.engine.artifacts import to_json
 from starfx.engine.atomic import write_json
 from starfx.engine.execution import compute_node, decoded_file_values, run_in_memory
 from starfx.engine.imageio import read_image, upright, write_image
-from starfx.engine.pairs import Pair, discover_pairs, is_image
+from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
 from starfx.engine.planning import final_image_node
 from starfx.engine.sources import as_rgb
@@ -99,32 +99,12 @@ TARGETS = (
 
 
 def find_pairs(inputs: list[Path]) -> list[Pair]:
-    """The pairs of each input: the ``left/`` + ``right/`` layout (pair name: the file's stem),
-    else whatever ``discover_pairs`` finds there. A missing input is a ConfigError."""
-    pairs: list[Pair] = []
+    """The pairs of the inputs, as ``starfx run`` finds them (``left/`` + ``right/`` included,
+    named by the file's stem). A missing input is a ConfigError."""
     for given in inputs:
-        path = Path(given)
-        if not path.exists():
-            raise ConfigError(f"{path}: no such folder")
-        pairs.extend(side_folder_pairs(path) or discover_pairs([path]).pairs)
-    names = [pair.name for pair in pairs]
-    clashes = sorted({name for name in names if names.count(name) > 1})
-    if clashes:
-        raise ConfigError(f"two pairs share the name {clashes[0]!r}: their labels would collide")
-    return pairs
-
-
-def side_folder_pairs(folder: Path) -> list[Pair]:
-    """``folder/left/NAME.ext`` + ``folder/right/NAME.ext`` (the Oxford RobotCar layout)."""
-    left, right = folder / "left", folder / "right"
-    if not (left.is_dir() and right.is_dir()):
-        return []
-    matches = {path.stem: path for path in sorted(right.iterdir()) if is_image(path)}
-    return [
-        Pair(path.stem, path, matches[path.stem])
-        for path in sorted(left.iterdir())
-        if is_image(path) and path.stem in matches
-    ]
+        if not Path(given).exists():
+            raise ConfigError(f"{given}: no such folder")
+    return discover_pairs(inputs).pairs
 
 
 def read_rgb(path: Path) -> np.ndarray:
