@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import run_in_memory
 
-from starfx.stages import highlights, photometric, rectification
+from starfx.stages import highlights, lights, photometric, rectification
 from starfx.synthetic import night_scene
 
 
@@ -47,26 +47,24 @@ def street() -> np.ndarray:
 
 def test_auto_clip_level_finds_the_lamps_of_a_jpeg(street):
     for image in (street, _jpeg(street)):
-        mask, threshold = highlights.clipped_mask(highlights.channel_mean(image), "auto")
+        mask, threshold = lights.clipped_mask(lights.channel_mean(image), "auto")
         assert 0.9 <= threshold <= 0.97
         assert mask[100, 100] and mask[100, 250]
     # The paper's R = G = B = G_max finds far less of the JPEG's cores.
     jpeg = _jpeg(street)
     exact = highlights.overexposed_mask(jpeg, 1.0)
-    assert (
-        exact.sum() < 0.8 * highlights.clipped_mask(highlights.channel_mean(jpeg), "auto")[0].sum()
-    )
+    assert exact.sum() < 0.8 * lights.clipped_mask(lights.channel_mean(jpeg), "auto")[0].sum()
 
 
 def test_a_dark_photo_has_no_highlight(street):
     dim = (street * 0.5).astype(np.uint8)
-    mask, _ = highlights.clipped_mask(highlights.channel_mean(dim), "auto")
+    mask, _ = lights.clipped_mask(lights.channel_mean(dim), "auto")
     assert not mask.any()
 
 
 def test_oval_lamps_pass_and_glints_windows_and_plates_are_rejected(street):
     for image in (street, _jpeg(street)):
-        outputs = highlights.lights(image)
+        outputs = lights.lights(image)
         kept = {(round(r["x"] / 50), round(r["y"] / 50)) for r in outputs["records"]}
         assert kept == {(2, 2), (5, 2)}, outputs["records"]
         reasons = {
@@ -95,7 +93,7 @@ def test_lamps_joined_by_their_glare_or_a_lit_wall_are_split_into_their_cores():
     _light(image, wall, 6.0)
     _lamp(image, 345, 154, (45, 4), 3.0)  # a glowing strip: no lamp in it
     image[170:178, 500:590] = 255  # a sharp one: none either
-    outputs = highlights.lights(image)
+    outputs = lights.lights(image)
     cores = sorted((round(r["x"]), round(r["y"])) for r in outputs["records"])
     assert [x for x, _ in cores] == pytest.approx([60, 82, 104, 250], abs=2), cores
     assert all(abs(y - (50 if x < 200 else 40)) <= 3 for x, y in cores), cores
@@ -142,7 +140,7 @@ def test_a_speck_on_a_lit_surface_has_no_glare():
     image = np.full((120, 240, 3), 120, np.uint8)  # a lit car body or facade
     image[56:63, 56:63] = 255  # a reflector: a sharp-edged clipped dot on it
     _lamp(image, 180, 60, (4, 4), 6.0)
-    outputs = highlights.lights(image)
+    outputs = lights.lights(image)
     assert [round(r["x"]) for r in outputs["records"]] == [180]
     assert [r["reason"] for r in outputs["rejected"] if round(r["x"]) == 59] == ["glint"]
 

@@ -1,6 +1,7 @@
-"""The paper's eight stages and the star-texture generator, one module each (``photometric``:
-the luminance stage for real photos); importing this package registers them. ``matching`` and
-``rectification`` hold calibration's algorithms, ``_pixels`` what several stages share."""
+"""The paper's eight stages and the star-texture generator, one module each (``lights`` and
+``photometric``: the highlights and luminance stages for real photos); importing this package
+registers them. ``matching`` and ``rectification`` hold calibration's algorithms, ``_pixels``
+what several stages share."""
 
 from starfx.stages import (  # noqa: F401
     calibration,
@@ -9,6 +10,7 @@ from starfx.stages import (  # noqa: F401
     features,
     filtering,
     highlights,
+    lights,
     luminance,
     photometric,
     render,
