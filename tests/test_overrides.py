@@ -209,6 +209,23 @@ def test_params_of_another_implementation_are_left_out_with_a_line(demo_run, tmp
     assert line == (
         f"{overrides_path(pair)}: highlights.min_glow is no param of highlights/paper, left out"
     )
+    write_overrides(PairOverrides(overrides_path(pair), {"sharpen": {"amount": 1.0}}), pair.name)
+    lacking = plan_pair(pair, load_pipeline("default"), cache)
+    assert lacking.error is None and lacking.keys == _keys_without_overrides(pair, cache)
+    assert lacking.left_out == (
+        f"{overrides_path(pair)}: no node 'sharpen' in this pipeline, its params left out",
+    )
+
+
+def _keys_without_overrides(pair, cache):
+    """The pair's keys with its overrides file moved away for the moment."""
+    path = overrides_path(pair)
+    kept = path.read_bytes()
+    path.unlink()
+    try:
+        return plan_pair(pair, load_pipeline("default"), cache).keys
+    finally:
+        path.write_bytes(kept)
 
 
 def test_a_compare_variant_without_an_override_s_param_still_runs_the_pair(demo_run, tmp_path):
