@@ -132,28 +132,32 @@ def test_a_raw_s_highlights_are_where_the_sensor_clipped(shoots):
     assert np.median(decoded[clipped].min(axis=1)) >= 65534, "white, at full scale"
 
 
-@pytest.mark.parametrize("damage", ["truncated", "empty", "a JPEG renamed"])
-def test_a_damaged_raw_fails_its_pair_alone(shoots, demo_run, tmp_path, damage):
+DAMAGES = ("truncated", "empty", "jpeg")  # the last: a JPEG renamed .cr2
+
+
+def test_a_damaged_raw_fails_its_pair_alone(shoots, demo_run, tmp_path):
     shoot = tmp_path / "shoot"
     shoot.mkdir()
     for side in "LR":
         (shoot / f"good_{side}.dng").write_bytes((shoots["raw"] / f"night_{side}.dng").read_bytes())
-    bad = shoot / "bad_L.cr2"
     data = (shoots["raw"] / "night_L.dng").read_bytes()
-    if damage == "truncated":
-        bad.write_bytes(data[:4000])
-    elif damage == "empty":
-        bad.write_bytes(b"")
-    else:
-        bad.write_bytes(Path(demo_run.manifest()["base"]).read_bytes())
-    (shoot / "bad_R.cr2").write_bytes(data)
+    damaged = {
+        "truncated": data[:4000],
+        "empty": b"",
+        "jpeg": Path(demo_run.manifest()["base"]).read_bytes(),
+    }
+    for damage in DAMAGES:
+        (shoot / f"{damage}_L.cr2").write_bytes(damaged[damage])
+        (shoot / f"{damage}_R.cr2").write_bytes(data)
     out = tmp_path / "out"
     done = run_starfx("--quiet", str(shoot), out=out, cache=tmp_path / "cache")
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
     summary = json.loads((out / "run.json").read_text())["pairs"]
     assert summary["good"]["status"] == "ok"
-    assert summary["bad"]["status"] == "failed" and summary["bad"]["error"].startswith(str(bad))
-    assert "\n" not in summary["bad"]["error"]
+    for damage in DAMAGES:
+        error = summary[damage]["error"]
+        assert summary[damage]["status"] == "failed", damage
+        assert error.startswith(str(shoot / f"{damage}_L.cr2")) and "\n" not in error, error
 
 
 def test_the_decode_params_are_a_pipeline_s_and_part_of_the_keys(shoots, tmp_path):
