@@ -37,7 +37,7 @@ import numpy as np
 
 from starfx.evaluation import scenes
 from starfx.evaluation.labels import Label, LabelledPair, PairLabels
-from starfx.synthetic import _LAMP_SPECS, GLOW_EXTENT_RADII, Scene
+from starfx.synthetic import GLOW_EXTENT_RADII, LAMP_SPECS, Scene
 
 _Sdf = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -52,7 +52,7 @@ _WINDOW_WARM = (1.0, 0.8, 0.5)
 _AMBER = (255.0, 150.0, 30.0)
 _RED_RIM = (230.0, 40.0, 30.0)
 
-# The synthetic street's lamp fixtures (``synthetic._LAMP_SPECS``, in ``Scene.lamps`` order).
+# The synthetic street's lamp fixtures (``synthetic.LAMP_SPECS``, in ``Scene.lamps`` order).
 _FIXTURE_KINDS = {
     "street": "street-lamp",
     "signal_top": "signal",
@@ -497,8 +497,8 @@ class _Painter:
 
 def _synthetic_kinds(scene: Scene) -> list[str]:
     """Kinds of the synthetic street's lamps by their fixture (else by colour class)."""
-    if len(_LAMP_SPECS) == len(scene.lamps):
-        return [_FIXTURE_KINDS[spec.fixture] for spec in _LAMP_SPECS]
+    if len(LAMP_SPECS) == len(scene.lamps):
+        return [_FIXTURE_KINDS[spec.fixture] for spec in LAMP_SPECS]
     return [_CLASS_KINDS[lamp.color_class] for lamp in scene.lamps]
 
 
