@@ -160,6 +160,16 @@ def test_a_malformed_override_file_fails_only_its_pair_in_one_line(shoot):
         ("params: [1]", "'params' maps node names"),
         ("colour: red", "overrides are a mapping of 'params' and 'lights'"),
         ("lights: [x: 1", "invalid YAML in the overrides"),
+        ("lights: []\nlights: [{x: 1, y: 2, star: off}]", ":2: duplicate key 'lights'"),
+        (
+            "a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n"
+            + "".join(
+                f"{chr(98 + i)}: &{chr(98 + i)} [*{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)},"
+                f" *{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}]\n"
+                for i in range(6)
+            ),
+            "expands to over",
+        ),
     ],
 )
 def test_each_malformed_file_is_named_with_its_problem(tmp_path, text, problem):
@@ -169,6 +179,14 @@ def test_each_malformed_file_is_named_with_its_problem(tmp_path, text, problem):
         read_overrides(path)
     message = str(raised.value)
     assert message.startswith(str(path)) and problem in message and "\n" not in message
+
+
+def test_overrides_read_numbers_as_pipeline_files_do(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text("params:\n  render: {strength: 7e-1}\nlights: [{x: 1, y: 2, scale: 2E0}]\n")
+    overrides = read_overrides(path)
+    assert overrides.params == {"render": {"strength": 0.7}}
+    assert overrides.lights[0].scale == 2.0
 
 
 def _plans(demo_run, tmp_path, params=None, lights=()):

@@ -28,6 +28,7 @@ import yaml
 
 from starfx.engine.atomic import write_text
 from starfx.engine.pairs import OVERRIDES_FOLDER, Pair
+from starfx.engine.yamlfile import read_yaml
 from starfx.errors import ConfigError
 
 STARS = ("on", "off", "add")
@@ -83,19 +84,9 @@ def overrides_path(pair: Pair) -> Path:
 def read_overrides(path: Path) -> PairOverrides | None:
     """The overrides in ``path``, or None when there is no such file; a ConfigError naming the
     file and its problem in one line when it is not a valid overrides file."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
+    document = read_yaml(path, "overrides", missing_ok=True)
+    if document is None and not path.is_file():
         return None
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{path}: cannot read the overrides ({error})") from error
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark else ""
-        problem = getattr(error, "problem", None) or " ".join(str(error).split())
-        raise ConfigError(f"{path}{line}: invalid YAML in the overrides: {problem}") from None
     return parse_overrides(document or {}, path)
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ import yaml
 from starfx.engine import raw, registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.resources import shipped_file, shipped_names
+from starfx.engine.yamlfile import MAX_VALUES, LinedDict, expanded_size, parse_yaml, read_yaml
 from starfx.errors import ConfigError, did_you_mean
 
 _NODE_FIELDS = ("stage", "impl", "inputs", "params")
@@ -170,87 +170,11 @@ def resolve_pipeline(name_or_path: str | Path, relative_to: Path) -> Path:
     raise ConfigError(f"pipeline {text!r}: no such file, and no shipped pipeline of that name")
 
 
-class _LineLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
-    """Safe YAML (libyaml's parser when PyYAML has it: 10 x faster) that remembers the line
-    of every mapping key and refuses duplicate keys."""
-
-
-class _LinedDict(dict):
-    lines: dict[str, int]
-
-
-def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode) -> _LinedDict:
-    mapping = _LinedDict()
-    mapping.lines = {}
-    for key_node, value_node in node.value:
-        key = loader.construct_object(key_node, deep=True)
-        line = key_node.start_mark.line + 1
-        if key in mapping:
-            raise ConfigError(f"{loader.name}:{line}: duplicate key {key!r}")
-        mapping[key] = loader.construct_object(value_node, deep=True)
-        mapping.lines[key] = line
-    return mapping
-
-
-_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-# YAML 1.2's floats, which 1.1 (PyYAML's) reads as strings: 3e4, 1E-3, 5.e2 (no dot needed).
-_LineLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
-
-
-def _parse_yaml(text: str, name: str) -> Any:
-    """A YAML document read as pipeline files are (duplicate keys refused, YAML 1.2 numbers);
-    its problems raise ``yaml.YAMLError``."""
-    loader = _LineLoader(text)
-    loader.name = name
-    try:
-        return loader.get_single_data()
-    finally:
-        loader.dispose()
-
-
-def _read_yaml(path: Path) -> _LinedDict:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{path}: cannot read pipeline ({error})") from error
-    try:
-        document = _parse_yaml(text, str(path))
-    except yaml.MarkedYAMLError as error:
-        mark = error.problem_mark or error.context_mark
-        line = f":{mark.line + 1}" if mark else ""
-        raise ConfigError(
-            f"{path}{line}: invalid YAML: {error.problem or error.context}"
-        ) from error
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: invalid YAML: {' '.join(str(error).split())}") from error
-    if not isinstance(document, _LinedDict):
+def _read_yaml(path: Path) -> LinedDict:
+    document = read_yaml(path, "pipeline")
+    if not isinstance(document, LinedDict):
         raise ConfigError(f"{path}: a pipeline is a mapping with a 'nodes' key")
-    if _expanded_size(document, _MAX_VALUES) > _MAX_VALUES:
-        raise ConfigError(
-            f"{path}: expands to over {_MAX_VALUES} values (aliases of aliases?): not a pipeline"
-        )
     return document
-
-
-_MAX_VALUES = 100_000  # a pipeline has a few hundred; YAML aliases can nest to billions
-
-
-def _expanded_size(value: Any, budget: int) -> int:
-    """How many values ``value`` holds once its aliases are expanded, counted up to just past
-    ``budget`` (so an alias bomb costs ``budget`` steps, not billions)."""
-    count, todo = 0, [value]
-    while todo and count <= budget:
-        item = todo.pop()
-        count += 1
-        if isinstance(item, dict):
-            todo.extend(item.values())
-        elif isinstance(item, list):
-            todo.extend(item)
-    return count
 
 
 _RawNodes = dict[str, tuple[dict[str, Any], str]]  # node name -> (fields, "file:line")
@@ -312,9 +236,9 @@ def _load_nodes(path: Path, chain: tuple[Path, ...]) -> tuple[_RawNodes, dict[st
     return nodes, decode
 
 
-def _field_location(path: Path, fields: _LinedDict, node_where: str) -> str:
+def _field_location(path: Path, fields: LinedDict, node_where: str) -> str:
     """Where the node's params live, for errors about params; else the node itself."""
-    if "params" in fields and isinstance(fields["params"], _LinedDict) and fields["params"]:
+    if "params" in fields and isinstance(fields["params"], LinedDict) and fields["params"]:
         return f"{path}:{min(fields['params'].lines.values())}"
     return node_where
 
@@ -333,11 +257,11 @@ def _apply_override(nodes: _RawNodes, override: str) -> None:
             f" (nodes: {', '.join(nodes)})"
         )
     try:
-        value = _parse_yaml(text, where) if text.strip() else ""
+        value = parse_yaml(text, where) if text.strip() else ""
     except yaml.YAMLError as error:
         raise ConfigError(f"{where}: value is not YAML ({' '.join(str(error).split())})") from None
-    if _expanded_size(value, _MAX_VALUES) > _MAX_VALUES:
-        raise ConfigError(f"{where}: expands to over {_MAX_VALUES} values: not a param value")
+    if expanded_size(value) > MAX_VALUES:
+        raise ConfigError(f"{where}: expands to over {MAX_VALUES} values: not a param value")
     fields, _ = nodes[node_name]
     fields = dict(fields)
     if field_name in ("impl", "stage"):

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from starfx.engine.yamlfile import read_yaml
 from starfx.errors import ConfigError
 
 LIGHT_KINDS = ("street-lamp", "wall-lamp", "headlight", "tail-light", "signal", "other-light")
@@ -62,10 +62,7 @@ class LabelledPair:
 
 def load_labels(path: Path) -> dict[str, PairLabels]:
     """Pair name -> its labels, from a label file; a malformed file is a ConfigError."""
-    try:
-        document = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f"{path}: cannot read the labels ({error})") from error
+    document = read_yaml(Path(path), "labels")
     if not isinstance(document, dict) or not isinstance(document.get("pairs"), dict):
         raise ConfigError(f"{path}: not a label file (no 'pairs' mapping)")
     return {
