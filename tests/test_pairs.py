@@ -73,7 +73,11 @@ def test_files_named_directly(tmp_path: Path):
 
 @pytest.mark.parametrize(
     "layout, words",
-    [((), "no stereo pairs"), (("only_L.png",), "no stereo pairs")],
+    [
+        ((), "no stereo pairs found"),
+        (("only_L.png",), r"no stereo pairs .*; only_L.png: pair 'only' has no match image$"),
+        (("photo.png",), r"; photo.png: its name has no side"),
+    ],
 )
 def test_folders_without_pairs_are_a_clear_error(tmp_path: Path, layout, words):
     _touch(tmp_path, *layout)

@@ -90,9 +90,11 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
         if unreadable:
             raise ConfigError(unreadable[0])
         shown = ", ".join(str(p) for p in inputs)
+        first = next(iter(sorted(unpaired.items())), None)
+        why = f"; {first[0].name}: {first[1]}" if first else ""
         raise ConfigError(
             f"{shown}: no stereo pairs found (NAME_L/NAME_R images, shots a moment apart, or"
-            f" a {PAIRING_FILE})"
+            f" a {PAIRING_FILE}){why}"
         )
     pairs.sort(key=lambda pair: pair.name)
     return Discovery(pairs, dict(sorted(unpaired.items())), unreadable)
