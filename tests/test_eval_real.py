@@ -16,7 +16,7 @@ from starfx.cli import main
 from starfx.engine.execution import compute_node, decoded_file_values
 from starfx.engine.pipeline import load_pipeline
 from starfx.errors import ConfigError
-from starfx.evaluation import real, variations
+from starfx.evaluation import reach, real, variations
 from starfx.evaluation.labels import Label, LabelledPair, PairLabels
 from starfx.synthetic import night_scene
 
@@ -38,35 +38,35 @@ def no_clipping() -> np.ndarray:
 def test_a_cross_reaches_as_far_as_its_longest_arm():
     diff = np.zeros((HEIGHT, WIDTH), np.float32)
     cross(diff, 80, 60, arm_x=30, arm_y=15)
-    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == pytest.approx(30.0)
+    assert reach.reach_px(diff, no_clipping(), 80.0, 60.0) == pytest.approx(30.0)
     # off the pixel grid: the farthest arm pixel from the sub-pixel centre
-    assert real.reach_px(diff, no_clipping(), 80.4, 60.0) == pytest.approx(30.4)
+    assert reach.reach_px(diff, no_clipping(), 80.4, 60.0) == pytest.approx(30.4)
 
 
 def test_a_neighbouring_star_does_not_lend_its_reach():
     diff = np.zeros((HEIGHT, WIDTH), np.float32)
     cross(diff, 40, 60, arm_x=10, arm_y=10)
     cross(diff, 110, 60, arm_x=25, arm_y=25)  # its left arm ends at 85, the first's right at 50
-    assert real.reach_px(diff, no_clipping(), 40.0, 60.0) == pytest.approx(10.0)
-    assert real.reach_px(diff, no_clipping(), 110.0, 60.0) == pytest.approx(25.0)
+    assert reach.reach_px(diff, no_clipping(), 40.0, 60.0) == pytest.approx(10.0)
+    assert reach.reach_px(diff, no_clipping(), 110.0, 60.0) == pytest.approx(25.0)
     # rays that overlap join the stars into one component: what rendering alone avoids
     diff[60, 50:86] = 40.0
-    assert real.reach_px(diff, no_clipping(), 40.0, 60.0) == pytest.approx(95.0)
+    assert reach.reach_px(diff, no_clipping(), 40.0, 60.0) == pytest.approx(95.0)
 
 
 def test_a_diagonal_ray_is_one_8_connected_component():
     diff = np.zeros((HEIGHT, WIDTH), np.float32)
     for step in range(21):
         diff[60 + step, 80 + step] = 40.0
-    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == pytest.approx(20 * np.sqrt(2))
+    assert reach.reach_px(diff, no_clipping(), 80.0, 60.0) == pytest.approx(20 * np.sqrt(2))
 
 
 def test_nothing_16_levels_up_has_no_reach():
     diff = np.full((HEIGHT, WIDTH), 15.9, np.float32)
-    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
+    assert reach.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
     cross(diff, 20, 20, arm_x=5, arm_y=5)  # a star elsewhere is not this one's
-    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
-    assert real.reach_px(diff, no_clipping(), 20.0, 20.0) == pytest.approx(5.0)
+    assert reach.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
+    assert reach.reach_px(diff, no_clipping(), 20.0, 20.0) == pytest.approx(5.0)
 
 
 def test_a_clipped_core_of_the_base_does_not_stop_the_component():
@@ -76,8 +76,8 @@ def test_a_clipped_core_of_the_base_does_not_stop_the_component():
     cross(diff, 80, 60, arm_x=30, arm_y=30, value=50.0)
     diff[radius <= 6] = 0.0  # the base is already at full scale there: the star adds nothing
     core = radius <= 6.5
-    assert real.reach_px(diff, core, 80.0, 60.0) == pytest.approx(30.0)
-    assert real.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
+    assert reach.reach_px(diff, core, 80.0, 60.0) == pytest.approx(30.0)
+    assert reach.reach_px(diff, no_clipping(), 80.0, 60.0) == 0.0
 
 
 def test_a_halo_clipped_in_red_and_green_bridges_to_the_rays():
@@ -91,30 +91,30 @@ def test_a_halo_clipped_in_red_and_green_bridges_to_the_rays():
     diff = np.zeros((HEIGHT, WIDTH), np.float32)
     cross(diff, 80, 60, arm_x=35, arm_y=20, value=30.0)
     diff[radius <= 12] = 5.0  # only the blue channel has room, and the star adds little blue
-    assert real.reach_px(diff, real.clipped(base), 80.0, 60.0) == pytest.approx(35.0)
+    assert reach.reach_px(diff, reach.clipped(base), 80.0, 60.0) == pytest.approx(35.0)
 
 
 def test_raised_levels_and_clipping_in_every_pixel_type():
     base8 = np.full((4, 4, 3), 100, np.uint8)
     star8 = base8.copy()
     star8[1, 1] = (100, 130, 110)
-    assert real.raise_levels(star8, base8)[1, 1] == pytest.approx(30.0)
+    assert reach.raise_levels(star8, base8)[1, 1] == pytest.approx(30.0)
     base16 = base8.astype(np.uint16) * 257
     star16 = base16.copy()
     star16[1, 1, 2] += 20 * 257
-    assert real.raise_levels(star16, base16)[1, 1] == pytest.approx(20.0)
-    assert real.raise_levels(star16, base16)[0, 0] == 0.0
+    assert reach.raise_levels(star16, base16)[1, 1] == pytest.approx(20.0)
+    assert reach.raise_levels(star16, base16)[0, 0] == 0.0
     base_float = np.full((4, 4, 3), 0.2, np.float32)
     star_float = base_float.copy()
     star_float[2, 2, 0] = 0.3
-    assert real.raise_levels(star_float, base_float)[2, 2] == pytest.approx(25.5, abs=1e-3)
+    assert reach.raise_levels(star_float, base_float)[2, 2] == pytest.approx(25.5, abs=1e-3)
     base16[0, 0] = (64250, 0, 0)  # 250/255 of full scale is 64250.0
     base16[0, 1] = (64249, 64249, 64249)
-    assert real.clipped(base16)[0, 0] and not real.clipped(base16)[0, 1]
+    assert reach.clipped(base16)[0, 0] and not reach.clipped(base16)[0, 1]
     base8[0, 0] = (255, 255, 60)  # a sodium halo: red and green clipped
     base8[0, 1] = (249, 249, 249)
-    assert real.clipped(base8)[0, 0] and not real.clipped(base8)[0, 1]
-    assert not real.clipped(base8)[3, 3]
+    assert reach.clipped(base8)[0, 0] and not reach.clipped(base8)[0, 1]
+    assert not reach.clipped(base8)[3, 3]
 
 
 # --- labels against stars ---------------------------------------------------------------------
@@ -136,7 +136,7 @@ def test_a_label_without_a_star_has_no_reach_and_its_rejection_is_named():
         lights=(Label(50, 50, "street-lamp"), Label(100, 20, "signal")),
         non_sources=(Label(200, 80, "glint", 4),),
     )
-    stars = [real.Star(51, 50, 2.0, 0.05, 0.06), real.Star(150, 150, 1.0, 0.03, 0.03)]
+    stars = [reach.Star(51, 50, 2.0, 0.05, 0.06), reach.Star(150, 150, 1.0, 0.03, 0.03)]
     # a long streak: its centroid far from the label, its bounding box over it
     rejected = [
         {"x": 180.0, "y": 80.0, "bbox": [150, 79, 60, 3], "reason": "elongated"},
@@ -171,7 +171,7 @@ def test_the_targets_name_the_rows_that_miss_them():
 
 def test_a_star_rendered_alone_is_that_star_only():
     pipeline = load_pipeline("default")
-    node = real.render_node(pipeline)
+    node = reach.render_node(pipeline)
     base = np.full((240, 320, 3), 20, np.uint8)
     records = [{"x": 80.0, "y": 60.0}, {"x": 240.0, "y": 180.0}]
     colour = [{"hue_deg": 40.0, "saturation": 0.6}] * 2
@@ -182,12 +182,12 @@ def test_a_star_rendered_alone_is_that_star_only():
         "luminance": {"records": [{"luminance": 1.0}, {"luminance": 1.0}]},
     }
     files = decoded_file_values(node)
-    first = real.raise_levels(real.render_alone(node, inputs, files, 0), base)
-    second = real.raise_levels(real.render_alone(node, inputs, files, 1), base)
+    first = reach.raise_levels(reach.render_alone(node, inputs, files, 0), base)
+    second = reach.raise_levels(reach.render_alone(node, inputs, files, 1), base)
     assert first[60, 80] > 100 and first[180, 240] == 0
     assert second[180, 240] > 100 and second[60, 80] == 0
     assert len(inputs["highlights"]["records"]) == 2, "the inputs are not changed"
-    both = real.raise_levels(compute_node(node, inputs, files)["image"], base)
+    both = reach.raise_levels(compute_node(node, inputs, files)["image"], base)
     assert np.array_equal(both >= 16, (first >= 16) | (second >= 16))
 
 
