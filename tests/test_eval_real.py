@@ -14,6 +14,7 @@ import yaml
 
 from starfx.cli import main
 from starfx.engine.execution import compute_node, decoded_file_values
+from starfx.engine.pairs import discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.errors import ConfigError
 from starfx.evaluation import reach, real, variations
@@ -225,7 +226,7 @@ def test_the_left_right_layout_and_the_suffix_layout_are_found(tmp_path):
     suffixed = tmp_path / "suffixed"
     write_rgb(suffixed / "street_L.png", image)
     write_rgb(suffixed / "street_R.png", image)
-    pairs = real.find_pairs([oxford, suffixed])
+    pairs = discover_pairs([oxford, suffixed]).pairs
     assert [pair.name for pair in pairs] == ["00001", "00094", "street"]
     assert pairs[1].base == oxford / "left" / "00094.png"
     assert pairs[1].match == oxford / "right" / "00094.png"
@@ -235,7 +236,7 @@ def test_the_left_right_layout_and_the_suffix_layout_are_found(tmp_path):
 def test_a_missing_folder_is_a_one_line_config_error(tmp_path, capsys):
     missing = tmp_path / "nowhere"
     with pytest.raises(ConfigError, match="nowhere") as error:
-        real.find_pairs([missing])
+        discover_pairs([missing])
     assert "\n" not in str(error.value)
     assert main(["eval", "real", "--no-synthetic", str(missing)]) == 2
     message = capsys.readouterr().err.strip()

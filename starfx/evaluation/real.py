@@ -95,15 +95,6 @@ TARGETS = (
 # --- pairs and encodings ---------------------------------------------------------------------
 
 
-def find_pairs(inputs: list[Path]) -> list[Pair]:
-    """The pairs of the inputs, as ``starfx run`` finds them (``left/`` + ``right/`` included,
-    named by the file's stem). A missing input is a ConfigError."""
-    for given in inputs:
-        if not Path(given).exists():
-            raise ConfigError(f"{given}: no such folder")
-    return discover_pairs(inputs).pairs
-
-
 def read_rgb(path: Path) -> np.ndarray:
     """The image's pixels, upright, as 3-channel RGB (as ``starfx run`` hands them to stages)."""
     image = read_image(path)
@@ -356,7 +347,7 @@ def cases(args: argparse.Namespace) -> list[tuple[str, Callable[[], LabelledPair
     """(name, loader) of every labelled pair to evaluate."""
     found: list[tuple[str, Callable[[], LabelledPair]]] = []
     if args.inputs:
-        pairs = find_pairs(args.inputs)
+        pairs = discover_pairs(args.inputs).pairs
         labels_path = args.labels or DEFAULT_LABELS
         labels = load_labels(labels_path)
         for pair in pairs:
