@@ -88,6 +88,11 @@ def _moved_mean(mean: float, count: int, shift: int) -> float:
     return (round(mean * count) + shift * count) / count
 
 
+def box_radius_bound(bbox: list[int]) -> float:
+    """The most R_S can be for a region of this box: half its diagonal (pixel centres)."""
+    return float(np.hypot(bbox[2] - 1, bbox[3] - 1) / 2)
+
+
 def region_circumradius(labels: np.ndarray, record: dict) -> float:
     """R_S of the region of ``record`` in the label map."""
     left, top, width, height = record["bbox"]
@@ -112,7 +117,7 @@ def classify_regions(
         # Cheap bounds first: R_S lies between half the longer box side and half its diagonal.
         if record["aspect"] >= max_aspect:
             reason = "elongated"
-        elif np.hypot(width - 1, height - 1) / 2 <= min_radius_px:
+        elif box_radius_bound(record["bbox"]) <= min_radius_px:
             reason = "too small"
         elif (max(width, height) - 1) / 2 >= max_radius_px:
             reason = "too large"

@@ -19,6 +19,7 @@ from starfx.stages._pixels import full_scale, percentiles_u8
 from starfx.stages.highlights import (
     HIGHLIGHT_CAPTIONS,
     HIGHLIGHT_OUTPUTS,
+    box_radius_bound,
     highlight_outputs,
     overexposed_regions,
     region_circumradius,
@@ -160,8 +161,7 @@ def classify_light_regions(
     pending = deque((record, None) for record in records)
     while pending:
         record, parent = pending.popleft()
-        _, _, width, height = record["bbox"]
-        if np.hypot(width - 1, height - 1) / 2 <= min_radius_px:
+        if box_radius_bound(record["bbox"]) <= min_radius_px:
             rejected.append({**record, "reason": "too small"})
             continue
         record.update(region_shape(labels, record), radius_px=region_circumradius(labels, record))
