@@ -90,7 +90,7 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
         if unreadable:
             raise ConfigError(unreadable[0])
         shown = ", ".join(str(p) for p in inputs)
-        first = next(iter(sorted(unpaired.items())), None)
+        first = min(unpaired.items(), default=None)
         why = f"; {first[0].name}: {first[1]}" if first else ""
         raise ConfigError(
             f"{shown}: no stereo pairs found (NAME_L/NAME_R images, shots a moment apart, or"

@@ -117,7 +117,7 @@ def params_that_apply(
         if node is None:
             left_out.append(f"{where}: no node {name!r} in this pipeline, its params left out")
             continue
-        own = registry.lookup(node.stage, node.impl).defaults
+        own = node.implementation.defaults
         elsewhere = {
             param
             for impl in registry.stages()[node.stage]
