@@ -1,5 +1,6 @@
-"""``starfx eval real``: star reach, label matching, the JPEG round trip, the pair layouts, and a
-whole run on a small synthetic pair written as files with its labels."""
+"""``starfx eval real``: star reach (rendered alone, and along rays), label matching, the JPEG
+round trip, the pair layouts, a whole run on a small synthetic pair written as files with its
+labels, and the lone photos of a ``labels.json`` folder: their holding rule, totals and run."""
 
 from __future__ import annotations
 
@@ -17,8 +18,15 @@ from starfx.engine.execution import compute_node, decoded_file_values
 from starfx.engine.pairs import discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.errors import ConfigError
-from starfx.evaluation import reach, real, variations
-from starfx.evaluation.labels import Label, LabelledPair, PairLabels
+from starfx.evaluation import night_photos, reach, real, variations
+from starfx.evaluation.labels import (
+    Label,
+    LabelledPair,
+    PairLabels,
+    load_photo_labels,
+    match_labels,
+    photo_source,
+)
 from starfx.synthetic import night_scene
 
 HEIGHT, WIDTH = 120, 160
@@ -118,6 +126,75 @@ def test_raised_levels_and_clipping_in_every_pixel_type():
     assert not reach.clipped(base8)[3, 3]
 
 
+# --- reach along rays (lone photos) -----------------------------------------------------------
+
+
+def flat_star(arm_px: int, centre=(81, 61), core_radius: float = 0.0):
+    """A flat photo at 30 levels and its result with a star of four arms ``arm_px`` long
+    (raised by 40 levels); within ``core_radius`` the photo is clipped white and the result
+    the same (a star cannot raise it). The difference D and the photo's clipped components."""
+    x, y = centre
+    photo = np.full((HEIGHT, WIDTH, 3), 30, np.uint8)
+    result = photo.copy()
+    result[y, x - arm_px : x + arm_px + 1] += 40
+    result[y - arm_px : y + arm_px + 1, x] += 40
+    rows, cols = np.mgrid[:HEIGHT, :WIDTH]
+    disc = np.hypot(cols - x, rows - y) <= core_radius
+    photo[disc] = result[disc] = 255
+    difference = reach.raise_levels(result, photo)
+    return difference, reach.clipped_components(reach.clipped(photo))
+
+
+def test_a_drawn_star_reaches_as_far_as_its_arms_along_the_rays():
+    # the centre and arms put every arm's end on an odd pixel: the half-step sample past an
+    # end rounds (to even) onto the next pixel, not back onto the end's own
+    difference, components = flat_star(30)
+    assert reach.ray_reach_px(difference, components, 81, 61) == 30.0
+    difference, components = flat_star(20)
+    assert reach.ray_reach_px(difference, components, 81, 61) == 20.0
+    assert reach.ray_reach_px(difference, components, 81, 61) / WIDTH == 0.125
+    nothing = np.zeros((HEIGHT, WIDTH), np.float32)
+    assert reach.ray_reach_px(nothing, components, 81, 61) == 0.0
+
+
+def test_a_raised_pixel_beyond_a_gap_does_not_count():
+    difference, components = flat_star(20)
+    difference[61, 102:104] = 0.0  # a 2 px gap after the right arm's end at 101
+    difference[61, 104:140] = 40.0  # raised again beyond it, farther than any arm
+    assert reach.ray_reach_px(difference, components, 81, 61) == 20.0
+    difference[61, 102:104] = 15.9  # under 16 levels is a gap too
+    assert reach.ray_reach_px(difference, components, 81, 61) == 20.0
+    difference[61, 102:104] = 16.0
+    assert reach.ray_reach_px(difference, components, 81, 61) == 58.0
+
+
+def test_the_light_s_clipped_core_is_skipped_but_not_counted():
+    difference, components = flat_star(24, core_radius=6.0)
+    assert difference[61, 81] == 0.0, "the core cannot be raised"
+    assert reach.ray_reach_px(difference, components, 81, 61) == 24.0
+    # without the core the first sample is neither raised nor core: the ray stops at once
+    unclipped = np.zeros_like(components)
+    assert reach.ray_reach_px(difference, unclipped, 81, 61) == 0.0
+    # a core that is raised (its blue not clipped, say) is still no reach
+    raised_core = np.where(components > 0, 40.0, 0.0).astype(np.float32)
+    assert reach.ray_reach_px(raised_core, components, 81, 61) == 0.0
+    # the core is the clipped component within 2 px of the label (a square), not farther: from
+    # 8 px below the centre (the disc's edge 2 px up) the ray up runs through it to the top
+    # end (row 37); from 9 px below the disc stops it, and the arm down (to row 85) is longest
+    assert reach.ray_reach_px(difference, components, 81, 61 + 8) == 32.0
+    assert reach.ray_reach_px(difference, components, 81, 61 + 9) == 15.0
+
+
+def test_another_light_s_clipped_core_stops_the_ray():
+    difference = np.zeros((HEIGHT, WIDTH), np.float32)
+    difference[61, 81:112] = 40.0  # one arm, to the right, 30 px
+    clipped = np.zeros((HEIGHT, WIDTH), bool)
+    assert reach.ray_reach_px(difference, reach.clipped_components(clipped), 81, 61) == 30.0
+    clipped[55:68, 102:108] = True  # another lamp across it, which the star cannot raise
+    difference[55:68, 102:108] = 0.0
+    assert reach.ray_reach_px(difference, reach.clipped_components(clipped), 81, 61) == 20.0
+
+
 # --- labels against stars ---------------------------------------------------------------------
 
 
@@ -125,11 +202,11 @@ def test_a_label_takes_the_nearest_star_within_its_radius_once():
     labels = [Label(10, 10, "street-lamp", 5), Label(13, 10, "glint", 5)]
     stars = [(12.0, 10.0), (30.0, 30.0)]
     # the star is 1 px from the second label, 2 px from the first: the second takes it
-    assert real.match_labels(labels, stars) == {1: 0}
+    assert match_labels(labels, stars) == {1: 0}
     stars = [(12.0, 10.0), (8.0, 10.0), (30.0, 30.0)]
-    assert real.match_labels(labels, stars) == {1: 0, 0: 1}
-    assert real.match_labels([Label(10, 10, "street-lamp", 3)], [(14.0, 10.0)]) == {}
-    assert real.match_labels([Label(10, 10, "street-lamp", 5)], [(14.0, 10.0)]) == {0: 0}
+    assert match_labels(labels, stars) == {1: 0, 0: 1}
+    assert match_labels([Label(10, 10, "street-lamp", 3)], [(14.0, 10.0)]) == {}
+    assert match_labels([Label(10, 10, "street-lamp", 5)], [(14.0, 10.0)]) == {0: 0}
 
 
 def test_a_label_without_a_star_has_no_reach_and_its_rejection_is_named():
@@ -466,3 +543,226 @@ def test_vary_adds_a_row_per_variation_named_after_it(monkeypatch, tmp_path):
     assert main(["eval", "real", "--encoding", "png", "--vary", "all", "--json", str(out)]) == 0
     names = [row["name"] for row in json.loads(out.read_text())["rows"]]
     assert names == ["tiny", *(f"tiny {name}" for name in variations.VARIATIONS)]
+
+
+# --- lone photos ------------------------------------------------------------------------------
+
+
+def test_the_development_set_s_photos_are_named_by_their_collection():
+    assert photo_source("DSC00701.JPG") == "night-enhancement"
+    assert photo_source("DSC01713") == "night-enhancement"
+    assert photo_source("038_real_B.png") == "nighttime-dehaze"
+    assert photo_source("37021269170_7bc5e8905e_b_real_B.png") == "nighttime-dehaze"
+    assert photo_source("0640.jpg") == "nighttime-dehaze"
+    assert photo_source("15007930006_f5475f5ef1_b.jpg") == "nighttime-dehaze"
+    assert photo_source("llvip_190001.jpg") == "llvip"
+    assert photo_source("IMG_0412.JPG") == "other"
+    assert photo_source("06400.jpg") == "other"
+
+
+def photo_labels(sources=(), non=()) -> PairLabels:
+    return PairLabels(
+        tuple(Label(10.0 * i, 0.0, kind, 5.0) for i, kind in enumerate(sources)),
+        tuple(Label(10.0 * i, 50.0, kind, 5.0) for i, kind in enumerate(non)),
+    )
+
+
+def test_a_photo_holds_with_90_percent_of_its_sources_visible_and_no_non_source_starred():
+    ten = photo_labels(["lamp"] * 10, ["glint", "sign"])
+    # 9 of 10 visible (median 0.03); non-sources at half the median or under are not starred
+    reaches = [0.03] * 9 + [0.01, 0.015, 0.014]
+    row = night_photos.score_photo(ten, reaches, [], [])
+    assert (row["visible"], row["starred"], row["holds"]) == (9, 0, True)
+    assert row["median_source_reach"] == 0.03
+    assert [label["starred"] for label in row["labels"][10:]] == [False, False]
+    row = night_photos.score_photo(ten, [0.03] * 8 + [0.01] * 2 + [0.0, 0.0], [], [])
+    assert (row["visible"], row["holds"]) == (8, False)
+    # a non-source visible and over half the median is starred: the photo does not hold
+    row = night_photos.score_photo(ten, [0.03] * 10 + [0.0151, 0.0], [], [])
+    assert (row["starred"], row["holds"]) == (1, False)
+    # visible but under half a large median: not starred
+    row = night_photos.score_photo(ten, [0.1] * 10 + [0.04, 0.0], [], [])
+    assert (row["starred"], row["holds"]) == (0, True)
+    # without sources any visible star on a label is one too many
+    none = photo_labels([], ["surface", "window"])
+    row = night_photos.score_photo(none, [0.0149, 0.0], [], [])
+    assert (row["sources"], row["starred"], row["holds"]) == (0, 0, True)
+    assert np.isnan(row["median_source_reach"])
+    row = night_photos.score_photo(none, [0.015, 0.0], [], [])
+    assert (row["starred"], row["holds"]) == (1, False)
+
+
+def test_a_photo_label_names_its_highlight_and_the_rejection_under_it():
+    two = photo_labels(["lamp", "signal"], ["glint"])  # at (0, 0), (10, 0); (0, 50)
+    records = [{"x": 12.0, "y": 1.0}, {"x": 30.0, "y": 30.0}]
+    rejected = [{"x": 1.0, "y": 52.0, "bbox": [0, 51, 3, 3], "reason": "too small"}]
+    row = night_photos.score_photo(two, [0.0, 0.02, 0.0], records, rejected)
+    assert [label["highlight"] for label in row["labels"]] == [None, [12.0, 1.0], None]
+    assert [label["rejected"] for label in row["labels"]] == [None, None, "too small"]
+    assert [label["role"] for label in row["labels"]] == ["source", "source", "non-source"]
+    assert [label["kind"] for label in row["labels"]] == ["lamp", "signal", "glint"]
+
+
+def test_the_totals_sum_the_photos_by_kind_and_by_collection():
+    def row(name, source, sources, non, reaches):
+        figures = night_photos.score_photo(photo_labels(sources, non), reaches, [], [])
+        return {"name": name, "source": source, "encoding": "png", **figures}
+
+    rows = [
+        row("a", "llvip", ["lamp", "signal"], ["glint"], [0.05, 0.05, 0.0]),  # holds
+        row("b", "llvip", ["lamp", "bulb"], ["glint", "sign"], [0.05, 0.0, 0.04, 0.0]),
+        row("c", "night-enhancement", [], ["surface"], [0.0]),  # holds
+        {"name": "d", "source": "night-enhancement", "encoding": "png", "error": "damaged"},
+    ]
+    total = night_photos.totals(rows)
+    assert (total["photos"], total["holding"], total["holding_share"]) == (4, 2, 0.5)
+    assert (total["sources"], total["visible"], total["visible_share"]) == (4, 3, 0.75)
+    assert (total["non_sources"], total["starred"], total["starred_share"]) == (4, 1, 0.25)
+    assert total["failed"] == ["d"]
+    assert total["by_kind"]["source"] == {
+        "bulb": {"labels": 1, "visible": 0, "share": 0.0},
+        "lamp": {"labels": 2, "visible": 2, "share": 1.0},
+        "signal": {"labels": 1, "visible": 1, "share": 1.0},
+    }
+    assert total["by_kind"]["non-source"]["glint"] == {"labels": 2, "starred": 1, "share": 0.5}
+    assert total["by_kind"]["non-source"]["surface"]["starred"] == 0
+    llvip, night = total["by_source"]["llvip"], total["by_source"]["night-enhancement"]
+    assert (llvip["photos"], llvip["holding"], llvip["visible_share"]) == (2, 1, 0.75)
+    assert (night["photos"], night["holding"], night["sources"]) == (2, 1, 0)
+    assert np.isnan(night["visible_share"])
+    met = {t.key: t.holds(total[t.key]) for t in real.PHOTO_TARGETS}
+    assert met == {"visible_share": False, "starred_share": False, "holding_share": False}
+
+
+@pytest.fixture(scope="module")
+def photo_folder(tmp_path_factory):
+    """A folder with labels.json and one made-up night photo, 320 x 240: three clipped lamps
+    (a white one) with a glow, a lit panel and a dark corner as non-sources; and a photo
+    without sources, one dark frame."""
+    folder = tmp_path_factory.mktemp("photos")
+    rng = np.random.default_rng(5)
+    photo = rng.normal(20, 2, (240, 320, 3)).clip(0, 255).astype(np.uint8)
+    lamps = [(80, 60, 5, (255, 220, 150)), (240, 70, 4, (255, 255, 255)), (160, 150, 6, (255,) * 3)]
+    for x, y, radius, colour in lamps:
+        cv2.circle(photo, (x, y), radius + 4, tuple(c // 2 for c in colour), -1, cv2.LINE_AA)
+        cv2.circle(photo, (x, y), radius, colour, -1, cv2.LINE_AA)
+    photo[200:230, 20:60] = (120, 120, 110)
+    write_rgb(folder / "DSC00001.png", photo)
+    write_rgb(folder / "llvip_000001.png", np.full((240, 320, 3), 12, np.uint8))
+    document = {
+        "DSC00001": {
+            "file": "DSC00001.png",
+            "size": [320, 240],
+            "sources": [[x, y, "lamp"] for x, y, _, _ in lamps],
+            "non": [[40, 215, "surface"], [300, 220, "glint"]],
+        },
+        "llvip_000001": {"file": "llvip_000001.png", "size": [320, 240], "non": [[5, 5, "sign"]]},
+    }
+    (folder / "labels.json").write_text(json.dumps(document))
+    return folder
+
+
+def test_a_run_on_labelled_photos_measures_every_label_per_encoding(photo_folder, tmp_path, capsys):
+    out, saved = tmp_path / "real.json", tmp_path / "saved"
+    argv = ["eval", "real", "--no-synthetic", "--photos", str(photo_folder), "--json", str(out)]
+    assert main([*argv, "--save", str(saved)]) == 0
+    captured = capsys.readouterr()
+    assert "eval real: DSC00001 jpeg" in captured.err
+    document = json.loads(out.read_text())
+    assert "rows" not in document, "no pairs ran"
+    photos = document["photos"]
+    assert [(row["name"], row["encoding"]) for row in photos["rows"]] == [
+        ("DSC00001", "png"),
+        ("DSC00001", "jpeg"),
+        ("llvip_000001", "png"),
+        ("llvip_000001", "jpeg"),
+    ]
+    for row in photos["rows"]:
+        assert row["width"] == 320 and row["file"].endswith(".png")
+        assert row["holds"] == night_photos.holds(row["sources"], row["visible"], row["starred"])
+        assert all(0.0 <= label["reach"] <= 1.0 for label in row["labels"])
+        assert cv2.imread(str(saved / f"{row['name']}-{row['encoding']}.png")).shape == (
+            240,
+            320,
+            3,
+        )
+    png = photos["rows"][0]
+    assert (png["source"], png["sources"], png["non_sources"]) == ("night-enhancement", 3, 2)
+    white = png["labels"][1]
+    assert white["highlight"] is not None and white["reach"] >= 0.015, "a lone white lamp shows"
+    assert [label["reach"] for label in png["labels"][3:]] == [0.0, 0.0], "nothing lit there"
+    dark = photos["rows"][2]
+    assert (dark["source"], dark["sources"], dark["starred"], dark["holds"]) == (
+        "llvip",
+        0,
+        0,
+        True,
+    )
+    totals = {total["encoding"]: total for total in photos["totals"]}
+    for encoding, total in totals.items():
+        rows = [row for row in photos["rows"] if row["encoding"] == encoding]
+        assert total["photos"] == 2 and total["sources"] == 3 and total["non_sources"] == 3
+        assert total["visible"] == sum(row["visible"] for row in rows)
+        assert total["holding"] == sum(row["holds"] for row in rows)
+        assert set(total["by_source"]) == {"llvip", "night-enhancement"}
+        assert set(total["met"]) == {"visible_share", "starred_share", "holding_share"}
+    assert [target["figure"] for target in photos["targets"]] == [
+        "visible_share",
+        "starred_share",
+        "holding_share",
+    ]
+    assert "sources visible by kind, png: lamp" in captured.out
+    assert "share of photos that hold >= 0.8" in captured.out
+    missed = any(target["missed_by"] for target in photos["targets"])
+    assert main([*argv, "--check"]) == (1 if missed else 0)
+
+
+def test_a_photo_not_the_size_it_was_labelled_at_is_a_failed_row(photo_folder, tmp_path, capsys):
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    write_rgb(folder / "DSC00001.png", cv2.imread(str(photo_folder / "DSC00001.png"))[:200])
+    document = {"DSC00001": {"file": "DSC00001.png", "size": [320, 240], "sources": []}}
+    (folder / "labels.json").write_text(json.dumps(document))
+    out = tmp_path / "real.json"
+    argv = ["eval", "real", "--no-synthetic", "--photos", str(folder), "--encoding", "png"]
+    assert main([*argv, "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["photos"]["rows"]
+    assert "320 x 200 px, labelled at 320 x 240" in row["error"]
+    assert "failed: " in capsys.readouterr().out
+    assert main([*argv, "--check"]) == 1
+
+
+def test_a_malformed_photo_label_names_the_file_the_photo_and_the_entry(tmp_path):
+    document = {"a": {"file": "a.png", "size": [8, 8], "sources": [[1, 2, "lamp"], [3, 4, "sun"]]}}
+    (tmp_path / "labels.json").write_text(json.dumps(document))
+    with pytest.raises(ConfigError, match=r"labels.json: photo 'a', sources\[1\]: kind 'sun'"):
+        load_photo_labels(tmp_path)
+    document["a"]["sources"] = [[1, "lamp"]]
+    (tmp_path / "labels.json").write_text(json.dumps(document))
+    with pytest.raises(ConfigError, match=r"sources\[0\]: must be \[x, y, kind\]"):
+        load_photo_labels(tmp_path)
+    (photo,) = load_photo_labels(
+        _labelled(tmp_path / "ok", {"b": {"file": "b.png", "size": [8, 8]}})
+    )
+    assert (photo.name, photo.size, photo.labels.lights, photo.source) == ("b", (8, 8), (), "other")
+
+
+def _labelled(folder, document):
+    folder.mkdir()
+    (folder / "labels.json").write_text(json.dumps(document))
+    return folder
+
+
+def test_an_absent_photo_folder_is_skipped_with_a_one_line_note(monkeypatch, tmp_path, capsys):
+    module = types.ModuleType("starfx.evaluation.distractors")
+    module.DISTRACTOR_SCENES = {"tiny": tiny_pair}
+    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", module)
+    missing, out = tmp_path / "night-photos", tmp_path / "real.json"
+    argv = ["eval", "real", "--encoding", "png", "--photos", str(missing), "--json", str(out)]
+    assert main(argv) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if "photos" in line]
+    assert len(notes) == 1 and str(missing) in notes[0] and "skipped" in notes[0]
+    document = json.loads(out.read_text())
+    assert [row["name"] for row in document["rows"]] == ["tiny"] and "photos" not in document
+    assert main(["eval", "real", "--no-synthetic", "--photos", str(missing)]) == 2
+    assert "nothing to evaluate" in capsys.readouterr().err

@@ -1,8 +1,14 @@
 """How far each star reaches on a result: a pipeline run in memory, every star rendered alone.
 
-A star's reach is how far from its centre the star, rendered alone on the base image, still
-raises a pixel by 16 levels of 8, counting only what is connected to the centre through the
-star's own light or the base's clipped core (``docs/evaluation-real.md``).
+Two measures, both on D, how many 8-bit levels a result lies above its photo
+(``docs/evaluation-real.md``, ``docs/evaluation.md``):
+
+- ``reach_px`` (the labelled pairs): how far from its centre the star, rendered alone on the
+  base image, still raises a pixel by 16 levels, counting only what is connected to the centre
+  through the star's own light or the base's clipped core;
+- ``ray_reach_px`` (the labelled lone photos): along 180 rays from a label in the composite
+  result, how far the result stays 16 levels above the photo beyond the light's own clipped
+  core.
 """
 
 from __future__ import annotations
@@ -24,6 +30,10 @@ from starfx.stages._pixels import full_scale
 RAISE_LEVELS = 16.0  # a pixel the star raises by this many 8-bit levels shows the star
 CLIP_FRACTION = 250.0 / 255.0  # a base pixel with a channel this near full scale is clipped
 CENTRE_PX = 3.0  # the star's component is the one holding the pixels this near its centre
+VISIBLE_REACH = 0.015  # a light is visible with a star of this reach (of W) or more
+RAYS = 180  # rays from a label, evenly spread over the full turn
+RAY_STEP_PX = 0.5  # the distance between two samples along a ray
+CORE_PX = 2  # a light's core: the clipped components this near its label (a square)
 
 
 def levels(image: np.ndarray) -> np.ndarray:
@@ -56,6 +66,91 @@ def reach_px(difference: np.ndarray, clipped_base: np.ndarray, x: float, y: floa
     there is none."""
     strong = difference >= RAISE_LEVELS
     return _reach(_components(strong | clipped_base), strong, x, y)
+
+
+def clipped_components(clipped_base: np.ndarray) -> np.ndarray:
+    """(H, W) int32: the 8-connected components of the clipped pixels (``clipped``), numbered
+    from 1, 0 where not clipped; computed once per photo for ``ray_reach_px``."""
+    return _components(clipped_base)
+
+
+def core_ids(components: np.ndarray, x: float, y: float) -> np.ndarray:
+    """The light's own clipped core: the numbers of the clipped components (of
+    ``clipped_components``) with a pixel within ``CORE_PX`` of the label's pixel, the
+    (2 CORE_PX + 1)^2 square around (round(x), round(y)) cut at the image's edge."""
+    height, width = components.shape
+    column, row = int(round(x)), int(round(y))
+    window = components[
+        max(0, row - CORE_PX) : min(height, row + CORE_PX + 1),
+        max(0, column - CORE_PX) : min(width, column + CORE_PX + 1),
+    ]
+    touching = np.unique(window)
+    return touching[touching > 0]
+
+
+def ray_reach_px(
+    difference: np.ndarray,
+    components: np.ndarray,
+    x: float,
+    y: float,
+    rays: int = RAYS,
+    step_px: float = RAY_STEP_PX,
+) -> float:
+    """The reach in px of the light labelled at (x, y), along rays in the composite result.
+
+    Ray k leaves (x, y) at the angle 2 pi k / ``rays``. It is sampled every ``step_px`` from
+    distance 0 to the image's diagonal, each sample at its nearest pixel (``np.round``),
+    samples outside the image left out. A sample is *raised* when D >= 16 (``RAISE_LEVELS``)
+    there and the pixel is not in the light's core (``core_ids``). The ray runs on over raised
+    and core pixels and stops at the first pixel that is neither; its reach is the distance of
+    its last raised sample before that stop (0 with none). The light's reach is its longest
+    ray's. So a raised pixel beyond a gap does not count (a ray fading out and in over texture
+    does not make the star look longer), and the light's clipped core, which its star cannot
+    raise, neither stops a ray nor counts as reach.
+
+    Parameters
+    ----------
+    difference : (H, W) float array
+        D: how many 8-bit levels the result lies above the photo (``raise_levels``).
+    components : (H, W) int array
+        The photo's clipped components (``clipped_components``).
+    x, y : float
+        The label, in pixels (x right, y down), inside the image.
+    rays : int
+        The number of rays, >= 1.
+    step_px : float
+        The sampling step along a ray in px, > 0.
+
+    Returns
+    -------
+    float
+        The reach in px; divide by the width W for the share the targets use.
+    """
+    height, width = difference.shape
+    core = core_ids(components, x, y)
+    angles = 2.0 * np.pi * np.arange(rays) / rays
+    cosines, sines = np.cos(angles), np.sin(angles)
+    distances = np.arange(0.0, math.hypot(width, height), step_px)
+    reach = np.zeros(rays)
+    running = np.arange(rays)  # the rays not stopped yet
+    begin, size = 0, 64
+    # most rays stop within a few px: sample the running rays in blocks of doubling length
+    while len(running) and begin < len(distances):
+        along = distances[begin : begin + size]
+        columns = np.round(x + along[None, :] * cosines[running, None]).astype(np.intp)
+        rows = np.round(y + along[None, :] * sines[running, None]).astype(np.intp)
+        inside = (columns >= 0) & (columns < width) & (rows >= 0) & (rows < height)
+        columns, rows = np.where(inside, columns, 0), np.where(inside, rows, 0)
+        in_core = np.isin(components[rows, columns], core) & inside
+        raised = (difference[rows, columns] >= RAISE_LEVELS) & ~in_core & inside
+        # a sample outside the image neither stops the ray nor counts, as if left out
+        stops = inside & ~raised & ~in_core
+        before_stop = np.cumsum(stops, axis=1) == 0
+        counted = np.where(raised & before_stop, along[None, :], 0.0).max(axis=1)
+        reach[running] = np.maximum(reach[running], counted)
+        running = running[before_stop[:, -1]]
+        begin, size = begin + size, 2 * size
+    return float(reach.max(initial=0.0))
 
 
 def _components(mask: np.ndarray) -> np.ndarray:

@@ -13,7 +13,13 @@ Measured per pair and encoding, against three targets:
 - the largest reach of a non-source against the lights' median reach;
 - the reach of the strongest star of the image.
 
-``docs/evaluation-real.md`` explains the definitions and the label format.
+With ``--photos DIR``, a folder of lone night photos labelled in ``DIR/labels.json`` (the
+development set's layout) runs too, each photo as a lone shot in both encodings, measured by
+``starfx.evaluation.night_photos``: per photo the sources visible and the non-sources starred,
+and per encoding the shares of sources visible, non-sources starred and photos that hold,
+against three targets of their own (``PHOTO_TARGETS``).
+
+``docs/evaluation-real.md`` explains the definitions and the label formats.
 """
 
 from __future__ import annotations
@@ -35,22 +41,35 @@ from starfx.engine.atomic import write_json
 from starfx.engine.execution import decoded_file_values
 from starfx.engine.imageio import read_image, upright, write_image
 from starfx.engine.pairs import Pair, discover_pairs
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.pipeline import Pipeline, load_pipeline
 from starfx.engine.sources import as_rgb
 from starfx.errors import ConfigError, InputError, StarfxError
-from starfx.evaluation import add_pipeline_options, nearest_matches
-from starfx.evaluation.labels import LABEL_DIR, Label, LabelledPair, PairLabels, load_labels
-from starfx.evaluation.reach import Star, measure_stars, render_node
+from starfx.evaluation import add_pipeline_options, night_photos
+from starfx.evaluation.labels import (
+    LABEL_DIR,
+    PHOTO_LABELS,
+    LabelledPair,
+    LabelledPhoto,
+    PairLabels,
+    load_labels,
+    load_photo_labels,
+    match_labels,
+    rejection,
+)
+from starfx.evaluation.reach import VISIBLE_REACH, Star, measure_stars, render_node
 from starfx.evaluation.variations import VARIATIONS
 from starfx.stages._pixels import to_uint8
 
 ENCODINGS = ("png", "jpeg")
 JPEG_QUALITY = 90
 DEFAULT_LABELS = LABEL_DIR / "oxford-night.yaml"
-VISIBLE_REACH = 0.015  # a principal light is visible with a star of this reach (of W) or more
 MIN_VISIBLE_SHARE = 0.90
 MAX_NON_SOURCE_RATIO = 0.5  # largest non-source reach / the lights' median reach
 MIN_STRONGEST_REACH = 0.04
+MIN_PHOTO_VISIBLE_SHARE = 0.90  # of all the photos' sources
+MAX_PHOTO_STARRED_SHARE = 0.10  # of all the photos' non-sources
+MIN_PHOTO_HOLDING_SHARE = 0.80  # of the photos
+PHOTO_NAME_WIDTH = 32  # a longer photo name is cut to this in the table (the JSON has it whole)
 
 
 @dataclass(frozen=True)
@@ -92,6 +111,28 @@ TARGETS = (
 )
 
 
+PHOTO_TARGETS = (
+    Target(
+        "visible_share",
+        f"share of sources visible >= {MIN_PHOTO_VISIBLE_SHARE}",
+        MIN_PHOTO_VISIBLE_SHARE,
+        at_most=False,
+    ),
+    Target(
+        "starred_share",
+        f"share of non-sources starred <= {MAX_PHOTO_STARRED_SHARE}",
+        MAX_PHOTO_STARRED_SHARE,
+        at_most=True,
+    ),
+    Target(
+        "holding_share",
+        f"share of photos that hold >= {MIN_PHOTO_HOLDING_SHARE}",
+        MIN_PHOTO_HOLDING_SHARE,
+        at_most=False,
+    ),
+)
+
+
 # --- pairs and encodings ---------------------------------------------------------------------
 
 
@@ -122,25 +163,6 @@ def encoded(image: np.ndarray, encoding: str) -> np.ndarray:
 
 
 # --- labels against stars ---------------------------------------------------------------------
-
-
-def match_labels(labels: list[Label], stars: list[tuple[float, float]]) -> dict[int, int]:
-    """Label index -> star index: nearest pairs first, a star's centre within the label's
-    radius_px, each star and each label used at most once."""
-    return nearest_matches([(label.x, label.y, label.radius_px) for label in labels], stars)
-
-
-def rejection(label: Label, rejected: list[dict]) -> str | None:
-    """The reason the highlights node rejected the region the label lies on (its bounding box
-    holds the label, or its centroid is within radius_px), the nearest such region's; or None."""
-    best: tuple[float, str] | None = None
-    for region in rejected:
-        left, top, w, h = region["bbox"]
-        inside = left - 0.5 <= label.x <= left + w - 0.5 and top - 0.5 <= label.y <= top + h - 0.5
-        distance = float(np.hypot(region["x"] - label.x, region["y"] - label.y))
-        if (inside or distance <= label.radius_px) and (best is None or distance < best[0]):
-            best = (distance, str(region["reason"]))
-    return None if best is None else best[1]
 
 
 def score(
@@ -236,12 +258,12 @@ def row_name(row: dict) -> str:
 
 
 def draw_labels(result: np.ndarray, row: dict) -> np.ndarray:
-    """The result as 8-bit RGB with its labels: green circle a light, red a non-source, in white
-    the reach in % of W."""
+    """The result as 8-bit RGB with its labels: green circle a light (a source), red a
+    non-source, in white the reach in % of W."""
     picture = np.ascontiguousarray(to_uint8(result))
     for label in row["labels"]:
         centre = (int(round(label["x"])), int(round(label["y"])))
-        colour = (0, 255, 0) if label["role"] == "light" else (255, 0, 0)
+        colour = (255, 0, 0) if label["role"] == "non-source" else (0, 255, 0)
         radius = max(4, int(round(label["radius_px"])))
         cv2.circle(picture, centre, radius, colour, 1, cv2.LINE_AA)
         text = f"{100 * label['reach']:.1f}"
@@ -266,6 +288,67 @@ def _fixed(value: float | None, width: int = 6) -> str:
 
 def _met(value: bool | None) -> str:
     return {True: "yes", False: "NO", None: "-"}[value]
+
+
+def photo_header(name_width: int = 16) -> str:
+    return (
+        f"{'photo':{name_width}} {'source':17} {'enc':4} {'sources':>7} {'visible':>7}"
+        f" {'non-src':>7} {'starred':>7} {'median':>6}  holds"
+    )
+
+
+def format_photo_row(row: dict, name_width: int = 16) -> str:
+    name = row["name"] if len(row["name"]) <= name_width else row["name"][: name_width - 2] + ".."
+    start = f"{name:{name_width}} {row['source']:17} {row['encoding']:4}"
+    if "error" in row:
+        return f"{start} failed: {row['error']}"
+    return (
+        f"{start} {row['sources']:7d} {row['visible']:7d} {row['non_sources']:7d}"
+        f" {row['starred']:7d} {_fixed(row['median_source_reach'])}  {_met(row['holds'])}"
+    )
+
+
+def format_photo_totals(totals: list[dict]) -> str:
+    """Per encoding: the shares over all photos and over each collection's, the shares by
+    label kind, then each target against each encoding's figure."""
+    lines = [
+        f"{'photos of':17} {'enc':4} {'photos':>6} {'hold':>5} {'share':>6} {'sources':>7}"
+        f" {'visible':>7} {'share':>6} {'non-src':>7} {'starred':>7} {'share':>6}"
+    ]
+    for total in totals:
+        groups = [("all", total), *total["by_source"].items()]
+        for group, figures in groups:
+            lines.append(
+                f"{group:17} {total['encoding']:4} {figures['photos']:6d} {figures['holding']:5d}"
+                f" {_fixed(figures['holding_share'])} {figures['sources']:7d}"
+                f" {figures['visible']:7d} {_fixed(figures['visible_share'])}"
+                f" {figures['non_sources']:7d} {figures['starred']:7d}"
+                f" {_fixed(figures['starred_share'])}"
+            )
+    for total in totals:
+        for role, field, title in (
+            ("source", "visible", "sources visible"),
+            ("non-source", "starred", "non-sources starred"),
+        ):
+            kinds = total["by_kind"][role]
+            counts = ", ".join(
+                f"{kind} {tally[field]}/{tally['labels']} {tally['share']:.3f}"
+                for kind, tally in kinds.items()
+            )
+            lines.append(f"{title} by kind, {total['encoding']}: {counts or '-'}")
+        if total["failed"]:
+            lines.append(f"failed, {total['encoding']}: {', '.join(total['failed'])}")
+    lines.append("")
+    lines.append(
+        f"{'target (photos)':45}"
+        + "".join(f" {total['encoding']:>6}     " for total in totals).rstrip()
+    )
+    for target in PHOTO_TARGETS:
+        cells = "".join(
+            f" {_fixed(total[target.key])} {_met(total['met'][target.key]):4}" for total in totals
+        )
+        lines.append(f"{target.text:45}{cells}".rstrip())
+    return "\n".join(lines)
 
 
 def header(name_width: int = 16) -> str:
@@ -323,6 +406,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-synthetic", action="store_true", help="skip the labelled synthetic scenes"
     )
+    parser.add_argument(
+        "--photos",
+        type=Path,
+        metavar="DIR",
+        help=f"also a folder of lone night photos labelled in DIR/{PHOTO_LABELS}, each run as a"
+        " lone shot (skipped with a note when absent)",
+    )
     parser.add_argument("--json", type=Path, help="also write the rows and targets as JSON")
     parser.add_argument(
         "--save", type=Path, metavar="DIR", help="write each result with its labels drawn"
@@ -361,9 +451,32 @@ def cases(args: argparse.Namespace) -> list[tuple[str, Callable[[], LabelledPair
             found.append((pair.name, lambda p=pair: read_pair(p, labels[p.name])))
     if not args.no_synthetic:
         found.extend(synthetic_cases())
-    if not found:
-        raise ConfigError("nothing to evaluate: no labelled pair (and --no-synthetic)")
     return found
+
+
+def photo_cases(folder: Path | None) -> list[LabelledPhoto]:
+    """The labelled lone photos of ``folder``: none without ``--photos``, and none, with a
+    one-line note on stderr, when the folder or its labels.json is absent."""
+    if folder is None:
+        return []
+    if not (folder / PHOTO_LABELS).is_file():
+        print(
+            f"eval real: no {folder / PHOTO_LABELS}: the labelled photos are skipped",
+            file=sys.stderr,
+        )
+        return []
+    return load_photo_labels(folder)
+
+
+def read_photo(photo: LabelledPhoto) -> np.ndarray:
+    """The photo as RGB, upright; an InputError when it is not the size it was labelled at."""
+    image = read_rgb(photo.path)
+    height, width = image.shape[:2]
+    if (width, height) != photo.size:
+        raise InputError(
+            f"{photo.path}: {width} x {height} px, labelled at {photo.size[0]} x {photo.size[1]}"
+        )
+    return image
 
 
 def varied(
@@ -395,11 +508,39 @@ def _message(error: Exception) -> str:
 
 def run(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
-    files = decoded_file_values(render_node(pipeline))
     encodings = list(dict.fromkeys(args.encodings or ENCODINGS))
     todo = varied(cases(args), args.variations or [])
+    photos = photo_cases(args.photos)
+    if not todo and not photos:
+        raise ConfigError("nothing to evaluate: no labelled pair or photo (and --no-synthetic)")
     if args.save is not None:
         args.save.mkdir(parents=True, exist_ok=True)
+    document: dict[str, Any] = {"pipeline": str(pipeline.path)}
+    missed = False
+    if todo:
+        rows, checked = evaluate_pairs(pipeline, todo, encodings, args.save)
+        document.update(rows=rows, targets=checked)
+        missed = any(target["missed_by"] for target in checked)
+    if photos:
+        if todo:
+            print()
+        document["photos"] = evaluate_photos(pipeline, photos, encodings, args.save)
+        document["photos"]["folder"] = str(args.photos)
+        missed = missed or any(target["missed_by"] for target in document["photos"]["targets"])
+    if args.json is not None:
+        write_json(args.json, to_json(document))
+    return 1 if args.check and missed else 0
+
+
+def evaluate_pairs(
+    pipeline: Pipeline,
+    todo: list[tuple[str, Callable[[], LabelledPair]]],
+    encodings: list[str],
+    save: Path | None,
+) -> tuple[list[dict], list[dict]]:
+    """Every labelled pair in every encoding, a row each printed as it comes, then the targets;
+    the rows and the targets."""
+    files = decoded_file_values(render_node(pipeline))
     width = max([16, *(len(name) for name, _ in todo)])
     print(header(width))
     rows = []
@@ -424,16 +565,63 @@ def run(args: argparse.Namespace) -> int:
             row.update(score(pair.labels, stars, rejected, base.shape[1]))
             rows.append(row)
             print(format_row(row, width), flush=True)
-            if args.save is not None:
+            if save is not None:
                 picture = draw_labels(result, row)
-                write_image(args.save / f"{file_stem(name)}-{encoding}.png", picture)
+                write_image(save / f"{file_stem(name)}-{encoding}.png", picture)
     checked = targets(rows)
     print(f"\n{'target':70} {'worst':>6}  met")
     for target in checked:
         met = f"NO: {', '.join(target['missed_by'])}" if target["missed_by"] else "yes"
         print(f"{target['target']:70} {_fixed(target['worst'])}  {met}")
-    if args.json is not None:
-        document = {"pipeline": str(pipeline.path), "rows": rows, "targets": checked}
-        write_json(args.json, to_json(document))
-    missed = any(target["missed_by"] for target in checked)
-    return 1 if args.check and missed else 0
+    return rows, checked
+
+
+def evaluate_photos(
+    pipeline: Pipeline, photos: list[LabelledPhoto], encodings: list[str], save: Path | None
+) -> dict[str, Any]:
+    """Every labelled photo as a lone shot in every encoding, a row each printed as it comes,
+    then the totals per encoding and the targets: {"rows", "totals", "targets"}."""
+    width = min(PHOTO_NAME_WIDTH, max([16, *(len(photo.name) for photo in photos)]))
+    print(photo_header(width))
+    rows = []
+    for photo in photos:
+        identity = {"name": photo.name, "file": photo.path.name, "source": photo.source}
+        try:
+            image = read_photo(photo)
+        except Exception as error:  # a photo that cannot be read must not stop the others
+            for encoding in encodings:
+                rows.append({**identity, "encoding": encoding, "error": _message(error)})
+                print(format_photo_row(rows[-1], width))
+            continue
+        for encoding in encodings:
+            print(f"eval real: {photo.name} {encoding} ...", file=sys.stderr, flush=True)
+            try:
+                figures, result = night_photos.measure_photo(
+                    pipeline, photo.labels, encoded(image, encoding)
+                )
+            except Exception as error:  # as `starfx run`: a failing photo, the others go on
+                rows.append({**identity, "encoding": encoding, "error": _message(error)})
+                print(format_photo_row(rows[-1], width))
+                continue
+            row = {**identity, "encoding": encoding, **figures}
+            rows.append(row)
+            print(format_photo_row(row, width), flush=True)
+            if save is not None:
+                picture = draw_labels(result, row)
+                write_image(save / f"{file_stem(photo.name)}-{encoding}.png", picture)
+    totals = []
+    for encoding in encodings:
+        total = night_photos.totals([row for row in rows if row["encoding"] == encoding])
+        total["met"] = {target.key: target.holds(total[target.key]) for target in PHOTO_TARGETS}
+        totals.append({"encoding": encoding, **total})
+    checked = [
+        {
+            "target": target.text,
+            "figure": target.key,
+            "missed_by": [t["encoding"] for t in totals if t["met"][target.key] is False],
+        }
+        for target in PHOTO_TARGETS
+    ]
+    print()
+    print(format_photo_totals(totals))
+    return {"rows": rows, "totals": totals, "targets": checked}
