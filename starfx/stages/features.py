@@ -142,25 +142,28 @@ def orb(
     stretch between ``stretch_percentiles`` (``[0, 100]`` leaves the images as they are).
 
     Images whose longer side exceeds ``max_side_px`` (0: no limit) are shrunk to it first;
-    keypoints are given in full-size pixels either way.
+    keypoints are given in full-size pixels either way. Two identical images (a lone shot, its
+    own match) are detected once: both sides get the same keypoints and descriptors.
     """
     low, high = stretch_percentiles
     height, width = base.shape[:2]
     scale = min(1.0, max_side_px / max(width, height)) if max_side_px > 0 else 1.0
     small = (max(1, round(width * scale)), max(1, round(height * scale)))
-    (base_keypoints, base_descriptors), (match_keypoints, match_descriptors) = (
-        detect_orb(
+
+    def detect(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        keypoints, descriptors = detect_orb(
             stretch_contrast(shrunk_gray8(image, small), low, high),
             n_features,
             scale_factor,
             n_levels,
             fast_threshold,
         )
-        for image in (base, match)
-    )
-    base_keypoints, match_keypoints = (
-        to_full_size(keypoints, small[0] / width, small[1] / height)
-        for keypoints in (base_keypoints, match_keypoints)
+        return to_full_size(keypoints, small[0] / width, small[1] / height), descriptors
+
+    base_keypoints, base_descriptors = detect(base)
+    identical = match is base or (match.shape == base.shape and np.array_equal(match, base))
+    match_keypoints, match_descriptors = (
+        (base_keypoints, base_descriptors) if identical else detect(match)
     )
     return {
         "base_keypoints": base_keypoints,
