@@ -33,7 +33,7 @@ __all__ = ["EXIT_OK", "EXIT_PAIR_FAILED", "EXIT_USAGE", "build_parser", "main"]
 DEFAULT_MAX_MEGAPIXELS = 100.0
 TEXTURE_GAMMA = 0.6  # the texture stage's and the shipped textures' tone (a test keeps them equal)
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
-EVALUATIONS = ("depth", "highlights", "real", "bench")
+EVALUATIONS = ("depth", "highlights", "real", "lightmodel", "bench")
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter):
@@ -58,7 +58,9 @@ EXAMPLES = {
   starfx inspect out/NAME.json --explain   why each node was computed or cached""",
     "run": """examples:
   starfx run                               the demo pair, into ./starfx-out
-  starfx run SHOOT/ -o out                 every pair in SHOOT
+  starfx run SHOOT/ -o out                 every pair in SHOOT, and every lone shot
+  starfx run IMG.jpg -o out                one photo: a lone shot, stars sized without depth
+  starfx run SHOOT/ -o out --lone skip     the pairs only
   starfx run SHOOT/ -o out -p star-filter --set render.strength=1.5
   starfx run SHOOT/ -o out -n              what a run would compute, and why
   starfx run SHOOT/ -o out --set luminance.color_weights.red=0.5""",
@@ -74,7 +76,8 @@ EXAMPLES = {
   starfx tune SHOOT/ -o out        then open the URL it prints; Ctrl-C stops it
   starfx tune SHOOT/ -o out -p star-filter --port 8800""",
     "pairs": """examples:
-  starfx pairs SHOOT/            each pair with why (names, folder, pairs.csv, capture time)
+  starfx pairs SHOOT/            each pair with why (names, folder, pairs.csv, capture time),
+                                 each lone shot with why it paired with nothing
   starfx pairs SHOOT/ --json""",
     "inspect": """examples:
   starfx inspect out/NAME.json             every node: key, cached or computed, seconds
@@ -120,12 +123,15 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = commands.add_parser(
-        "run", help="render star effects for stereo pairs (or the demo)", epilog=EXAMPLES["run"]
+        "run",
+        help="render star effects for stereo pairs and lone shots (or the demo)",
+        epilog=EXAMPLES["run"],
     )
     run.add_argument("inputs", nargs="*", type=Path, help="folders or images; none: the demo")
     run.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
     run.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
     _add_batch_options(run)
+    _add_lone_option(run)
     run.add_argument("--set", **_set_option(""))
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_dry_run_options(run)
@@ -167,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXAMPLES["tune"],
     )
     tuning.add_argument("inputs", nargs="+", type=Path, help="the shoot's folders or images")
+    _add_lone_option(tuning)
     tuning.add_argument("-p", "--pipeline", default="default", help="the pipeline to start from")
     tuning.add_argument("--set", **_set_option(", to start from"))
     tuning.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
@@ -181,9 +188,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     pairing = commands.add_parser(
-        "pairs", help="which images pair and why, and which are left out", epilog=EXAMPLES["pairs"]
+        "pairs",
+        help="which images pair and why, which are lone shots and why",
+        epilog=EXAMPLES["pairs"],
     )
     pairing.add_argument("inputs", nargs="+", type=Path, help="folders or images")
+    _add_lone_option(pairing)
     pairing.add_argument("--json", action="store_true", help="the same as JSON")
 
     cache = commands.add_parser(
@@ -271,6 +281,32 @@ def _add_batch_options(parser: argparse.ArgumentParser) -> None:
         help="also cache each base photo's decoded pixels: reruns of the image stages skip"
         " decoding it (about 60 ms per 4 MP PNG) for a cache one uncompressed photo larger",
     )
+
+
+def _add_lone_option(parser: argparse.ArgumentParser) -> None:
+    """``--lone``, of every command that finds pairs in the user's folders: whether an image
+    that pairs with nothing runs alone, without depth (``args.lone_shots`` True), or is
+    skipped."""
+    parser.add_argument(
+        "--lone",
+        dest="lone_shots",
+        type=_lone_choice,
+        default=True,
+        metavar="{run,skip}",
+        help="an image that pairs with nothing: run, the default, renders it as a lone shot"
+        " (stars sized without depth); skip leaves it out, with why",
+    )
+
+
+_LONE_CHOICES = {"run": True, "skip": False}
+
+
+def _lone_choice(text: str) -> bool:
+    if text not in _LONE_CHOICES:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: choose run or skip" + did_you_mean(text, list(_LONE_CHOICES))
+        )
+    return _LONE_CHOICES[text]
 
 
 def _add_dry_run_options(parser: argparse.ArgumentParser) -> None:
@@ -421,6 +457,7 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
         "-o", "--out", type=Path, default=Path("starfx-compare"), help="output folder"
     )
     _add_batch_options(comparing)
+    _add_lone_option(comparing)
     comparing.add_argument("--set", **overrides)
     comparing.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_dry_run_options(comparing)

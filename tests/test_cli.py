@@ -253,6 +253,12 @@ def test_an_output_folder_holding_input_images_is_refused(demo_run, tmp_path: Pa
     shutil.copy(demo_run.manifest()["base"], tmp_path / "x_L.png")
     shutil.copy(demo_run.manifest()["match"], tmp_path / "x_R.png")
     before = {path.name: path.read_bytes() for path in tmp_path.iterdir()}
+    for lone in ("skip", "run"):  # x.png skipped, whose name pair x's result takes; or alone
+        run = run_starfx(str(tmp_path), "--lone", lone, out=tmp_path, cache=tmp_path / "cache")
+        assert run.returncode == 2, run.stderr
+        assert ("holds input images" if lone == "skip" else "share the name 'x'") in run.stderr
+    (tmp_path / "x.png").rename(tmp_path / "holiday.png")  # a lone shot that clashes with none
+    before["holiday.png"] = before.pop("x.png")
     run = run_starfx(str(tmp_path), out=tmp_path, cache=tmp_path / "cache")
     assert run.returncode == 2 and "holds input images" in run.stderr
     assert {path.name: path.read_bytes() for path in tmp_path.glob("*.png")} == before

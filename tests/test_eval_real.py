@@ -303,7 +303,7 @@ def test_the_left_right_layout_and_the_suffix_layout_are_found(tmp_path):
     suffixed = tmp_path / "suffixed"
     write_rgb(suffixed / "street_L.png", image)
     write_rgb(suffixed / "street_R.png", image)
-    pairs = discover_pairs([oxford, suffixed]).pairs
+    pairs = discover_pairs([oxford, suffixed], lone_shots=False).pairs
     assert [pair.name for pair in pairs] == ["00001", "00094", "street"]
     assert pairs[1].base == oxford / "left" / "00094.png"
     assert pairs[1].match == oxford / "right" / "00094.png"

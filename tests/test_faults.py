@@ -81,13 +81,16 @@ def test_a_batch_with_bad_pairs_renders_every_good_one(batch):
     folder, run = batch
     out = folder / "out"
     assert run.returncode == 1
-    results = [path for path in out.glob("*.png") if not path.name.endswith(".sheet.png")]
-    assert len(results) == 15 and all(path.name.startswith("good") for path in results)
+    results = [path.stem for path in out.glob("*.png") if not path.name.endswith(".sheet.png")]
+    assert sorted(results) == [f"good{seed:02d}" for seed in range(15)] + ["lonely_L"]
     summary = json.loads((out / "run.json").read_text())
-    assert len(summary["pairs"]) == 20
+    assert len(summary["pairs"]) == 21
     statuses = {name: pair["status"] for name, pair in summary["pairs"].items()}
     assert {name for name, status in statuses.items() if status == "failed"} == set(BAD)
-    assert "lonely_L.png: pair 'lonely' has no match image" in run.stderr
+    assert summary["pairs"]["lonely_L"]["lone"] is True  # its match missing, it runs alone
+    assert (
+        "lonely_L: warning: a lone shot (no match image: pair 'lonely' has no match" in run.stderr
+    )
 
 
 @pytest.mark.parametrize("name", sorted(BAD))

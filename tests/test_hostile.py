@@ -231,7 +231,8 @@ def test_linked_inputs_still_keep_outputs_out_of_their_folder(demo_run, tmp_path
         (shoot / f"x_{side}.png").symlink_to(elsewhere / f"x_{side}.png")
     photo = shoot / "x.png"
     photo.write_bytes(b"a photo of the user's")
-    done = _starfx("run", str(shoot), "-o", str(shoot), cwd=tmp_path)
+    # Not an input (else a lone shot, whose name clashes with the pair's): only the links are.
+    done = _starfx("run", str(shoot), "-o", str(shoot), "--lone", "skip", cwd=tmp_path)
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert "output folder holds input images" in done.stderr.strip().splitlines()[-1]
     assert photo.read_bytes() == b"a photo of the user's"

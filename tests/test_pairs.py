@@ -44,7 +44,10 @@ def test_left_and_right_folders_pair_their_images_of_the_same_name(tmp_path: Pat
     _touch(tmp_path, "drive/left/00001.png", "drive/right/00001.png", "drive/left/00002.png")
     _touch(tmp_path, "drive/right/00002.jpg", "drive/left/00003.png", "drive/right/00004.png")
     _touch(tmp_path, "drive/disp_gt/00001.png", "rig/BASE/a.tif", "rig/Match/a.tif")
-    found = discover_pairs([tmp_path / "drive", tmp_path / "rig"])
+    folders = [tmp_path / "drive", tmp_path / "rig"]
+    with pytest.raises(ConfigError, match=r"share the name '00001'.*00001.png; --lone skip"):
+        discover_pairs(folders)  # the lone shot disp_gt/00001.png would overwrite pair 00001
+    found = discover_pairs(folders, lone_shots=False)
     assert [(p.name, str(p.base.relative_to(tmp_path)), p.match.name) for p in found.pairs] == [
         ("00001", "drive/left/00001.png", "00001.png"),
         ("00002", "drive/left/00002.png", "00002.jpg"),
@@ -55,14 +58,42 @@ def test_left_and_right_folders_pair_their_images_of_the_same_name(tmp_path: Pat
     skipped = {str(path.relative_to(tmp_path)): why for path, why in found.unpaired.items()}
     assert skipped["drive/left/00003.png"] == "pair '00003' has no match image"
     assert skipped["drive/right/00004.png"] == "pair '00004' has no base image"
-    assert "no side" in skipped["drive/disp_gt/00001.png"], "another subfolder: as before"
+    assert skipped["drive/disp_gt/00001.png"] == "the only image in its folder", "another subfolder"
 
 
-def test_unpaired_files_are_reported_and_skipped(tmp_path: Path):
+def test_unpaired_files_are_lone_shots_or_reported_and_skipped(tmp_path: Path):
     _touch(tmp_path, "a_L.png", "a_R.png", "lonely_L.png", "holiday.png", "notes.txt")
     found = discover_pairs([tmp_path])
-    assert [p.name for p in found.pairs] == ["a"]
-    assert sorted(p.name for p in found.unpaired) == ["holiday.png", "lonely_L.png"]
+    assert [(p.name, p.base.name, p.match.name, p.lone) for p in found.pairs] == [
+        ("a", "a_L.png", "a_R.png", False),
+        ("holiday", "holiday.png", "holiday.png", True),
+        ("lonely_L", "lonely_L.png", "lonely_L.png", True),
+    ]
+    assert found.pairs[1].reason == "lone shot: its name has no side (NAME_L / NAME_R)"
+    assert found.pairs[2].reason == "lone shot: pair 'lonely' has no match image"
+    assert found.unpaired == {}
+    skipping = discover_pairs([tmp_path], lone_shots=False)
+    assert [p.name for p in skipping.pairs] == ["a"]
+    assert sorted(p.name for p in skipping.unpaired) == ["holiday.png", "lonely_L.png"]
+
+
+def test_an_image_alone_is_a_lone_shot_that_says_so(tmp_path: Path):
+    _touch(tmp_path, "shoot/IMG_0412.JPG", "one/photo.png")
+    (named,) = discover_pairs([tmp_path / "shoot" / "IMG_0412.JPG"]).pairs
+    (in_folder,) = discover_pairs([tmp_path / "one"]).pairs
+    assert (named.name, named.lone, named.reason) == (
+        "IMG_0412",
+        True,
+        "lone shot: the only image named",
+    )
+    assert in_folder.reason == "lone shot: the only image in its folder"
+    assert named.lone_warning == (
+        "a lone shot (no match image: the only image named): stars sized from each light's own"
+        " evidence, without depth"
+    )
+    assert discover_pairs([tmp_path / "shoot"]).pairs[0].lone_warning is not None
+    _touch(tmp_path, "x_L.png", "x_R.png")
+    assert discover_pairs([tmp_path / "x_L.png", tmp_path / "x_R.png"]).pairs[0].lone is False
 
 
 def test_files_named_directly(tmp_path: Path):
@@ -76,12 +107,19 @@ def test_files_named_directly(tmp_path: Path):
     [
         ((), "no stereo pairs found"),
         (("only_L.png",), r"no stereo pairs .*; only_L.png: pair 'only' has no match image$"),
-        (("photo.png",), r"; photo.png: its name has no side"),
+        (("photo.png",), r"; photo.png: the only image in its folder$"),
+        (("photo.png", "photo_L.png"), r"; photo.png: its name has no side"),
     ],
 )
-def test_folders_without_pairs_are_a_clear_error(tmp_path: Path, layout, words):
+def test_folders_without_pairs_skipping_lone_shots_are_a_clear_error(tmp_path: Path, layout, words):
     _touch(tmp_path, *layout)
     with pytest.raises(ConfigError, match=words):
+        discover_pairs([tmp_path], lone_shots=False)
+
+
+def test_a_folder_without_images_is_a_clear_error(tmp_path: Path):
+    _touch(tmp_path, "notes.txt")
+    with pytest.raises(ConfigError, match=r": no images found \(of the formats OpenImageIO"):
         discover_pairs([tmp_path])
 
 
@@ -92,8 +130,14 @@ def test_missing_path_is_named(tmp_path: Path):
 
 def test_clashing_pair_names_are_refused(tmp_path: Path):
     _touch(tmp_path, "one/a_L.png", "one/a_R.png", "two/a_L.png", "two/a_R.png")
-    with pytest.raises(ConfigError, match="share the name 'a'"):
+    with pytest.raises(ConfigError, match="share the name 'a': rename one, outputs would collide$"):
         discover_pairs([tmp_path / "one", tmp_path / "two"])
+    _touch(tmp_path, "three/holiday.png", "three/holiday.jpg", "four/run.png")
+    with pytest.raises(ConfigError, match=r"'holiday'.*\(lone shots: holiday.jpg, holiday.png;"):
+        discover_pairs([tmp_path / "three"])
+    with pytest.raises(ConfigError, match="run.png: a lone shot named 'run' would overwrite"):
+        discover_pairs([tmp_path / "four"])
+    assert discover_pairs([tmp_path / "one", tmp_path / "three"], lone_shots=False).pairs
 
 
 def test_each_skipped_image_says_why_it_pairs_with_nothing(tmp_path: Path):
@@ -101,7 +145,8 @@ def test_each_skipped_image_says_why_it_pairs_with_nothing(tmp_path: Path):
         (tmp_path / name).write_bytes(b"x")
     for name in ("x_L.png", "x_R.png"):
         (tmp_path / name).write_bytes(b"x")
-    reasons = {path.name: why for path, why in discover_pairs([tmp_path]).unpaired.items()}
+    found = discover_pairs([tmp_path], lone_shots=False)
+    reasons = {path.name: why for path, why in found.unpaired.items()}
     two_bases = "2 images claim to be the base of pair 'a' (a_L.jpg, a_L.png); keep one"
     assert reasons == {
         "a_L.jpg": two_bases,
@@ -143,7 +188,7 @@ def test_a_camera_card_pairs_by_capture_time_as_documented(tmp_path: Path, capsy
     from starfx.cli import main
 
     card = _card(tmp_path / "card")
-    assert main(["pairs", str(card), "--json"]) == 0
+    assert main(["pairs", str(card), "--json", "--lone", "skip"]) == 0
     found = json.loads(capsys.readouterr().out)
     pairs = {
         p["name"]: (Path(p["base"]).name, Path(p["match"]).name, p["reason"])
@@ -161,9 +206,30 @@ def test_a_camera_card_pairs_by_capture_time_as_documented(tmp_path: Path, capsy
     }
     skipped = {Path(path).name: why for path, why in found["skipped"].items()}
     assert skipped == {
-        "IMG_0003.JPG": "a lone shot: no other of the same camera and size within 5 s",
+        "IMG_0003.JPG": "no other shot of the same camera and size within 5 s",
         "IMG_0006.JPG": "in a burst of 3: IMG_0004.JPG and IMG_0005.JPG are its pair",
     }
+    assert main(["pairs", str(card), "--json"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    lone = {p["name"]: (p["base"], p["match"], p["reason"]) for p in found["pairs"] if p["lone"]}
+    assert lone == {
+        "IMG_0003": (
+            str(card / "IMG_0003.JPG"),
+            None,
+            "lone shot: no other shot of the same camera and size within 5 s",
+        ),
+        "IMG_0006": (
+            str(card / "IMG_0006.JPG"),
+            None,
+            "lone shot: in a burst of 3: IMG_0004.JPG and IMG_0005.JPG are its pair",
+        ),
+    }
+    assert len(found["pairs"]) == 6 and found["skipped"] == {}
+    assert main(["pairs", str(card)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    lone_line = "(lone shot: no other shot of the same camera and size within 5 s)"
+    assert f"IMG_0003  {card / 'IMG_0003.JPG'}  {lone_line}" in lines
+    assert f"IMG_0001  {card / 'IMG_0001.JPG'} + IMG_0002.JPG  (capture time: 1.2 s apart)" in lines
 
 
 def test_a_pairing_file_overrides_and_a_bad_line_is_named(tmp_path: Path, capsys):
@@ -174,12 +240,20 @@ def test_a_pairing_file_overrides_and_a_bad_line_is_named(tmp_path: Path, capsys
         "# name, base, match\nstreet, IMG_0003.JPG, IMG_0001.JPG\n\n"
         "bridge,IMG_0010.JPG,IMG_0009.JPG\n"
     )
-    found = discover_pairs([card])
+    found = discover_pairs([card], lone_shots=False)
     assert [(p.name, p.base.name, p.match.name, p.reason) for p in found.pairs] == [
         ("bridge", "IMG_0010.JPG", "IMG_0009.JPG", "pairs.csv line 4"),
         ("street", "IMG_0003.JPG", "IMG_0001.JPG", "pairs.csv line 2"),
     ]
     assert found.unpaired[card / "IMG_0002.JPG"] == f"not listed in {card / 'pairs.csv'}"
+    lone = {p.name: p.reason for p in discover_pairs([card]).pairs if p.lone}
+    assert sorted(lone) == ["IMG_0002", "IMG_0004", "IMG_0005", "IMG_0006", "IMG_0007", "IMG_0008"]
+    assert lone["IMG_0002"] == f"lone shot: not listed in {card / 'pairs.csv'}"
+    (card / "pairs.csv").write_text(
+        "street, IMG_0003.JPG, IMG_0001.JPG\nalone,IMG_0002.JPG,IMG_0002.JPG\n"
+    )
+    (listed,) = [p for p in discover_pairs([card], lone_shots=False).pairs if p.lone]
+    assert (listed.name, listed.reason) == ("alone", "pairs.csv line 2")
     (card / "pairs.csv").write_text("street, IMG_0003.JPG, IMG_0001.JPG\nbroken IMG_0004.JPG\n")
     assert main(["pairs", str(card)]) == 2
     error = capsys.readouterr().err.strip().splitlines()
@@ -211,10 +285,16 @@ def test_a_run_says_how_each_pair_was_found_and_what_it_skipped(demo_run, tmp_pa
         stamp = f"2026:12:01 21:00:{[0, 1, 40][number - 1]:02d}"
         pixels = read_image(demo_run.manifest()[side]).pixels
         write_image(card / f"IMG_{number:04d}.JPG", pixels, {"Exif:DateTimeOriginal": stamp})
-    run = run_starfx(str(card), out=tmp_path / "out", cache=tmp_path / "cache")
+    run = run_starfx(str(card), "--lone", "skip", out=tmp_path / "out", cache=tmp_path / "cache")
     assert run.returncode == 0, run.stderr
-    assert "starfx: 1 pairs (1 by capture time), 1 images skipped" in run.stderr
+    assert (
+        "starfx: 1 pairs (1 by capture time), 0 lone shots, 1 images skipped;"
+        " `starfx pairs` says why"
+    ) in run.stderr
+    assert f"starfx: skipped {card / 'IMG_0003.JPG'}: no other shot of the same" in run.stderr
     summary = json.loads((tmp_path / "out" / "run.json").read_text())
     assert summary["pairs"]["IMG_0001"]["paired_by"] == "capture time: 1.0 s apart"
+    assert summary["pairs"]["IMG_0001"]["lone"] is False
     assert list(summary["skipped"]) == [str(card / "IMG_0003.JPG")]
     assert run.manifest("IMG_0001")["paired_by"] == "capture time: 1.0 s apart"
+    assert "starfx: 1 of 1 pairs rendered into" in run.stderr

@@ -1,4 +1,5 @@
-"""``starfx pairs SHOOT/``: which images pair, why, and which are left out and why."""
+"""``starfx pairs SHOOT/``: which images pair, why, which run as lone shots and why, and which
+are left out and why."""
 
 from __future__ import annotations
 
@@ -10,14 +11,15 @@ from starfx.errors import EXIT_OK
 
 
 def pairs(args: argparse.Namespace) -> int:
-    discovery = discover_pairs(args.inputs)
+    discovery = discover_pairs(args.inputs, args.lone_shots)
     if args.json:
         document = {
             "pairs": [
                 {
                     "name": pair.name,
                     "base": str(pair.base),
-                    "match": str(pair.match),
+                    "match": None if pair.lone else str(pair.match),
+                    "lone": pair.lone,
                     "reason": pair.reason,
                 }
                 for pair in discovery.pairs
@@ -29,6 +31,9 @@ def pairs(args: argparse.Namespace) -> int:
         return EXIT_OK
     width = max(len(pair.name) for pair in discovery.pairs)
     for pair in discovery.pairs:
+        if pair.lone:
+            print(f"{pair.name:<{width}}  {pair.base}  ({pair.reason})")
+            continue
         match = pair.match.name if pair.match.parent == pair.base.parent else pair.match
         print(f"{pair.name:<{width}}  {pair.base} + {match}  ({pair.reason})")
     for image, why in discovery.unpaired.items():

@@ -26,7 +26,9 @@ def run(args: argparse.Namespace) -> int:
     final_image_node(pipeline)  # a pipeline with no result to write: refused before any work
     scheduler = _scheduler(args)
     out_dir = output_folder(args.out.resolve(), args.dry_run)
-    pairs, skipped, unreadable = input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    pairs, skipped, unreadable = input_pairs(
+        args.inputs, out_dir, make_demo=not args.dry_run, lone_shots=args.lone_shots
+    )
     refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
     if args.dry_run:
@@ -43,7 +45,11 @@ def run(args: argparse.Namespace) -> int:
     failed = _say_outcome(manifests, write_contact_sheets(manifests, out_dir))
     if not args.quiet:
         done = len(manifests) - sum(m["status"] != "ok" for m in manifests)
-        print(f"starfx: {done} of {len(manifests)} pairs rendered into {out_dir}", file=sys.stderr)
+        lone = sum(pair.lone for pair in pairs)
+        counted = f" ({len(pairs) - lone} pairs, {lone} lone shots)" if lone else " pairs"
+        print(
+            f"starfx: {done} of {len(manifests)}{counted} rendered into {out_dir}", file=sys.stderr
+        )
     return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
 
 
@@ -55,7 +61,9 @@ def compare(args: argparse.Namespace) -> int:
 
     variants = comparison.load_variants(args.pipelines, args.overrides)
     out_dir = output_folder(args.out.resolve(), args.dry_run)
-    pairs, _, unreadable = input_pairs(args.inputs, out_dir, make_demo=not args.dry_run)
+    pairs, _, unreadable = input_pairs(
+        args.inputs, out_dir, make_demo=not args.dry_run, lone_shots=args.lone_shots
+    )
     for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
         refuse_overwriting_inputs(pairs, folder)
     cache = Cache(default_cache_root(args.cache))
@@ -177,11 +185,11 @@ def refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
 
 
 def input_pairs(
-    inputs: list[Path], out_dir: Path, make_demo: bool = True
+    inputs: list[Path], out_dir: Path, make_demo: bool = True, lone_shots: bool = True
 ) -> tuple[list[Pair], dict[str, str], int]:
-    """The pairs in the folders and images named, or the demo pair (written into OUT); the
-    images skipped (path -> why, each said); and how many folders could not be read (each
-    said, and the run then exits 1)."""
+    """The pairs in the folders and images named, with the lone shots (``lone_shots``), or the
+    demo pair (written into OUT); the images skipped (path -> why, each said); and how many
+    folders could not be read (each said, and the run then exits 1)."""
     if not inputs and not make_demo:
         demo = Pair(
             "demo", out_dir / "demo-pair" / "demo_L.png", out_dir / "demo-pair" / "demo_R.png"
@@ -191,7 +199,7 @@ def input_pairs(
         return [demo], {}, 0
     if not inputs:
         return [_write_demo_pair(out_dir / "demo-pair")], {}, 0
-    discovery = discover_pairs(inputs)
+    discovery = discover_pairs(inputs, lone_shots)
     for image, reason in discovery.unpaired.items():
         print(f"starfx: skipped {image}: {reason}", file=sys.stderr)
     for problem in discovery.unreadable:
@@ -201,15 +209,19 @@ def input_pairs(
 
 
 def _say_pairing(pairs: list[Pair], skipped: dict[str, str]) -> None:
-    """One line at the start of a run: how the pairs were found, and how many images not."""
+    """One line at the start of a run: how the pairs were found, how many images are lone
+    shots and how many were skipped."""
     kinds: dict[str, int] = {}
     for pair in pairs:
-        kind = pair.reason.split(":")[0].split(" line ")[0]
-        kinds[kind] = kinds.get(kind, 0) + 1
+        if not pair.lone:
+            kind = pair.reason.split(":")[0].split(" line ")[0]
+            kinds[kind] = kinds.get(kind, 0) + 1
     shown = ", ".join(f"{count} by {kind}" for kind, count in kinds.items())
+    lone = sum(pair.lone for pair in pairs)
     print(
-        f"starfx: {len(pairs)} pairs ({shown}), {len(skipped)} images skipped"
-        + ("; `starfx pairs` says why" if skipped else ""),
+        f"starfx: {len(pairs) - lone} pairs{f' ({shown})' if shown else ''}, {lone} lone shots,"
+        f" {len(skipped)} images skipped"
+        + ("; `starfx pairs` says why" if skipped or lone else ""),
         file=sys.stderr,
     )
 

@@ -16,7 +16,7 @@ from starfx.tune.session import TuneSession
 def tune(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
     out_dir = output_folder(args.out.resolve(), dry_run=False)
-    pairs, _, _ = input_pairs(args.inputs, out_dir)
+    pairs, _, _ = input_pairs(args.inputs, out_dir, lone_shots=args.lone_shots)
     refuse_overwriting_inputs(pairs, out_dir)
     session = TuneSession(pairs, pipeline, Cache(default_cache_root(args.cache)), out_dir)
     try:

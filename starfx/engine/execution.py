@@ -69,7 +69,8 @@ def execute_pair(
         "status": "ok",
         "error": None,
         "base": str(pair.base.resolve()),
-        "match": str(pair.match.resolve()),
+        "match": None if pair.lone else str(pair.match.resolve()),
+        "lone": pair.lone,  # a lone shot: no match image, no depth
         "paired_by": pair.reason,
         "pipeline": str(pipeline.path),
         "cache": str(cache_root),
@@ -95,7 +96,7 @@ def execute_pair(
         manifest["decode"] = {
             side: raw.decode_record(path, pipeline.decode)
             for side, path in (("base", pair.base), ("match", pair.match))
-            if raw.is_raw(path)
+            if raw.is_raw(path) and not (pair.lone and side == "match")
         }
         sources.prefetch(
             {
@@ -117,7 +118,8 @@ def execute_pair(
                 entries, computed = run.entries, run.computed
                 manifest["highlights"] = _highlight_records(pipeline, entries, run.edited)
                 manifest["warnings"] = (
-                    sources.warnings()
+                    ([pair.lone_warning] if pair.lone else [])
+                    + sources.warnings()
                     + repairs
                     + list(plan.left_out)
                     + run.unmatched

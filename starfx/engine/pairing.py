@@ -4,14 +4,16 @@ A camera card holds ``IMG_0412.JPG``, ``IMG_0413.JPG``, ...: the two hand-held s
 are taken a moment apart. In a folder without ``NAME_L`` / ``NAME_R`` names:
 
 - ``pairs.csv`` in the folder, when there, says the pairs: one ``NAME,BASE,MATCH`` line each
-  (files relative to the folder; ``#`` starts a comment). Its images not listed are skipped.
+  (files relative to the folder; ``#`` starts a comment). Its images not listed are left out.
 - Else shots are sorted by their EXIF capture time (DateTimeOriginal, with SubSecTimeOriginal
   where the camera wrote it). Shots at most ``CAPTURE_GAP_S`` apart from the same camera, of
   the same size and orientation, form a run. A run of two is a pair (the earlier is the base);
-  of three or more, a burst, its first two are the pair and the rest are skipped; of one, a
-  lone shot, it is skipped.
+  of three or more, a burst, its first two are the pair and the rest are left out; of one, a
+  lone shot, it is left out.
 - Images without a capture time are paired in file-name order, two by two (of the same size),
   and reported as paired by file order.
+
+What is left out here, with why, ``starfx.engine.pairs`` runs as lone shots or skips.
 """
 
 from __future__ import annotations
@@ -91,7 +93,7 @@ def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:
     for run in _runs(timed):
         if len(run) == 1:
             left_out[run[0].path] = (
-                f"a lone shot: no other of the same camera and size within {CAPTURE_GAP_S:g} s"
+                f"no other shot of the same camera and size within {CAPTURE_GAP_S:g} s"
             )
             continue
         apart = run[1].seconds - run[0].seconds

@@ -3,6 +3,11 @@
 A pair is ``NAME_L.ext`` + ``NAME_R.ext`` (also ``_left``/``_right``, ``_base``/``_match``, any
 case), or a folder holding exactly two images (sorted by name, the first is the base), or two
 images a folder's ``pairs.csv`` or their capture times pair (``starfx.engine.pairing``).
+
+An image that pairs with nothing is a lone shot: a ``Pair`` whose match is its base, named by
+its stem, its reason saying why it paired with nothing. It runs without depth (self-calibration
+finds no baseline between an image and itself, and the stages fall back to sizing stars from
+each light's own evidence).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from starfx.errors import ConfigError
 # Every suffix OpenImageIO reads, HEIC / HEIF and camera RAW.
 IMAGE_SUFFIXES = openimageio_suffixes("input_format_list") | HEIF_SUFFIXES | RAW_SUFFIXES
 _NO_SIDE = "its name has no side (NAME_L / NAME_R)"
+_ALONE = ("the only image named", "the only image in its folder")  # a group of one
 _SIDE = re.compile(r"^(?P<name>.+?)[_-](?P<side>l|r|left|right|base|match)$", re.IGNORECASE)
 _BASE_SIDES = {"l", "left", "base"}
 _SIDE_FOLDERS = (("left", "right"), ("base", "match"), ("l", "r"))  # a stereo dataset's cameras
@@ -27,20 +33,42 @@ _SIDE_FOLDERS = (("left", "right"), ("base", "match"), ("l", "r"))  # a stereo d
 RESERVED_NAMES = ("run", "compare")  # OUT/run.json, OUT/compare.json and .html
 OVERRIDES_FOLDER = "starfx-overrides"  # per-pair overrides (starfx.engine.overrides)
 RUN_SUMMARY = "run.json"  # what a run writes into OUT; a folder holding it is never an input
+LONE_SHOT = "lone shot"  # how a lone shot's reason starts: "lone shot: WHY"
 
 
 @dataclass(frozen=True)
 class Pair:
     name: str
     base: Path
-    match: Path
+    match: Path  # the base itself for a lone shot
     reason: str = "names: _L / _R"  # or a folder of two, pairs.csv, capture time, file order
+
+    @property
+    def lone(self) -> bool:
+        """A lone shot: one photo, its own match; it runs without depth."""
+        return self.base == self.match
+
+    @property
+    def lone_warning(self) -> str | None:
+        """What a lone shot's manifest warns of (None for a pair)."""
+        if not self.lone:
+            return None
+        why = self.reason.removeprefix(f"{LONE_SHOT}: ")
+        return (
+            f"a lone shot (no match image: {why}): stars sized from each light's own evidence,"
+            " without depth"
+        )
+
+
+def lone_shot(image: Path, why: str) -> Pair:
+    """The lone shot of an image that paired with nothing (``why``), named by its stem."""
+    return Pair(image.stem, image, image, f"{LONE_SHOT}: {why}")
 
 
 @dataclass(frozen=True)
 class Discovery:
-    pairs: list[Pair]
-    unpaired: dict[Path, str]  # image -> why it pairs with nothing (it is said and skipped)
+    pairs: list[Pair]  # the lone shots among them (``Pair.lone``) unless they were skipped
+    unpaired: dict[Path, str]  # image -> why it pairs with nothing, when lone shots are skipped
     unreadable: list[str]  # "FOLDER: cannot read (why)" for folders that cannot be listed
 
 
@@ -50,8 +78,10 @@ def is_image(path: Path) -> bool:
     )
 
 
-def discover_pairs(inputs: list[Path]) -> Discovery:
-    """Pairs from folders and files; a missing path or an input with no pair is a ConfigError.
+def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
+    """Pairs from folders and files, and each image that pairs with nothing as a lone shot
+    (``lone_shot``), or with ``lone_shots`` False skipped, with why; a missing path, inputs
+    without an image to run or names that would collide are a ConfigError.
 
     The images named directly are one group, each folder's and subfolder's another. In a group,
     names pair first (``NAME_L`` / ``NAME_R``); a subfolder of exactly two images is a pair; a
@@ -85,11 +115,16 @@ def discover_pairs(inputs: list[Path]) -> Discovery:
     pairs = list({(pair.base.absolute(), pair.match.absolute()): pair for pair in pairs}.values())
     paired = {image.absolute() for pair in pairs for image in (pair.base, pair.match)}
     unpaired = {image: why for image, why in unpaired.items() if image.absolute() not in paired}
+    if lone_shots:
+        pairs += [lone_shot(image, why) for image, why in unpaired.items()]
+        unpaired = {}
     _check_names(pairs)
     if not pairs:
         if unreadable:
             raise ConfigError(unreadable[0])
         shown = ", ".join(str(p) for p in inputs)
+        if lone_shots:
+            raise ConfigError(f"{shown}: no images found (of the formats OpenImageIO reads)")
         first = min(unpaired.items(), default=None)
         why = f"; {first[0].name}: {first[1]}" if first else ""
         raise ConfigError(
@@ -188,6 +223,9 @@ def _group(images: list[Path], folder: Path | None) -> tuple[list[Pair], dict[Pa
             if image.absolute() not in in_file
         }
     named, unpaired = _by_suffix(images)
+    if len(images) == 1:
+        alone = _ALONE[folder is not None]
+        return named, {image: alone if why == _NO_SIDE else why for image, why in unpaired.items()}
     sideless = [image for image, why in unpaired.items() if why == _NO_SIDE]
     if named or len(sideless) < 2:
         return named, unpaired
@@ -206,14 +244,18 @@ def _check_names(pairs: list[Pair]) -> None:
     names = [pair.name for pair in pairs]
     clashes = sorted({name for name in names if names.count(name) > 1})
     if clashes:
+        sharing = [pair for pair in pairs if pair.name == clashes[0]]
+        lone = [pair.base.name for pair in sharing if pair.lone]
         raise ConfigError(
             f"two pairs share the name {clashes[0]!r}: rename one, outputs would collide"
+            + (f" (lone shots: {', '.join(lone)}; --lone skip skips them)" if lone else "")
         )
     for pair in pairs:
         if pair.name.lower() in RESERVED_NAMES or pair.name.lower().endswith(".sheet"):
             raise ConfigError(
-                f"{pair.base}: a pair named {pair.name!r} would overwrite the run's own files"
-                f" in OUT (run.json, compare.*, NAME.sheet.png): rename its images"
+                f"{pair.base}: a {'lone shot' if pair.lone else 'pair'} named {pair.name!r}"
+                " would overwrite the run's own files in OUT (run.json, compare.*,"
+                " NAME.sheet.png): rename its images"
             )
 
 

@@ -92,8 +92,11 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
         # Stamped before hashing: a file changed from then on no longer matches its key, and
         # the run that decodes it says so instead of caching the other picture under the key.
         stamps = {side: file_stamp(getattr(pair, side)) for side in ("base", "match")}
-        with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
-            base_key, match_key = threads.map(file_key, (pair.base, pair.match))
+        if pair.lone:  # one file, hashed once
+            base_key = match_key = file_key(pair.base)
+        else:
+            with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
+                base_key, match_key = threads.map(file_key, (pair.base, pair.match))
     except OSError as error:
         reason = f"{error.filename}: cannot read ({error.strerror})"
         return PairPlan(pair, pipeline, {}, {}, error=reason)

@@ -164,8 +164,9 @@ def write_run_summary(
     manifests: list[dict[str, Any]],
     skipped: dict[str, str] | None = None,
 ) -> Path:
-    """``OUT/run.json``: each pair's status, error, warnings, seconds and why its two images
-    are a pair; and the input images skipped, with why."""
+    """``OUT/run.json``: each pair's status, error, warnings, seconds, whether it is a lone
+    shot and why its two images are a pair (or why the lone shot paired with nothing); and the
+    input images skipped, with why."""
     summary = {
         "pipeline": str(pipeline.path),
         "pairs": {
@@ -174,6 +175,7 @@ def write_run_summary(
                 "error": m["error"],
                 "warnings": m["warnings"],
                 "seconds": m["seconds"],
+                "lone": m.get("lone", False),
                 "paired_by": m.get("paired_by"),
             }
             for m in manifests

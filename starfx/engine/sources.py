@@ -30,7 +30,8 @@ MIN_SIDE_PX = 64  # smaller sides leave the features, matchers and filters nothi
 
 
 class PairSources:
-    """The pair's two images, decoded on first use as upright 3-channel RGB.
+    """The pair's two images, decoded on first use as upright 3-channel RGB; a lone shot's one
+    image decoded once, the very same array its base and its match.
 
     With ``keep_decoded`` the base image's decoded pixels are kept in the cache too (an
     integer image, as an uncompressed TIFF): every image stage and the render read it, and
@@ -65,7 +66,7 @@ class PairSources:
         """What decoding changed in each image: from this run's decoding, or as the run that
         decoded it kept in the cache."""
         said = []
-        for side in ("base", "match"):
+        for side in self._sides({"base", "match"}):
             if side in self._notes:
                 said.extend(self._notes[side])
             elif (entry := self.cache.get(_notes_key(self.file_keys[side]))) is not None:
@@ -94,14 +95,20 @@ class PairSources:
     def prefetch(self, sides: set[str]) -> None:
         """Decode ``sides`` now, both at once when both are needed and the core budget allows
         (decoding releases the GIL): the first node that needs the pair then finds it ready."""
+        sides = self._sides(sides)
         if len(sides) < 2 or cv2.getNumThreads() < 2:
             return
         with ThreadPoolExecutor(len(sides)) as threads:
-            decoded = list(threads.map(self._decode, sorted(sides)))  # base first: its error
-        self._images.update(zip(sorted(sides), decoded, strict=True))
+            decoded = list(threads.map(self._decode, sides))  # base first: its error
+        self._images.update(zip(sides, decoded, strict=True))
         self._check_sizes()
 
+    def _sides(self, sides: set[str]) -> list[str]:
+        """The images to decode for ``sides``, base first: a lone shot's match is its base."""
+        return sorted({"base" if self.pair.lone else side for side in sides})
+
     def _read(self, side: str) -> ImageFile:
+        (side,) = self._sides({side})
         if side not in self._images:
             self._images[side] = self._decode(side)
             if len(self._images) == 2:

@@ -188,7 +188,8 @@ def _source_name(manifest: dict[str, Any], slot: str, key: str) -> str:
 def _run_line(manifest: dict[str, Any]) -> str:
     status = manifest["status"] if manifest["status"] == "ok" else f"failed: {manifest['error']}"
     seconds = manifest.get("seconds", 0.0)
-    return f"pair {manifest['pair']}: {status}, {seconds:.2f} s, pipeline {manifest['pipeline']}"
+    kind = "lone shot" if manifest.get("lone") else "pair"
+    return f"{kind} {manifest['pair']}: {status}, {seconds:.2f} s, pipeline {manifest['pipeline']}"
 
 
 def _summary(value: Any) -> str:
