@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from conftest import run_starfx
 
+from starfx import load
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pairs import discover_pairs
@@ -55,6 +56,8 @@ def test_a_lone_image_renders_stars_and_its_manifest_says_lone(scene, tmp_path: 
         (Path(manifest["nodes"]["calibration"]["artifacts"]["summary"])).read_text()
     )
     assert calibration["ok"] is False
+    filtered = load(run.out / "night.json", "filtering")["disparity"]
+    assert filtered.shape == scene.base.shape[:2] and not np.isfinite(filtered).any()
     stars = [h for h in manifest["highlights"] if h.get("luminance")]
     assert len(stars) >= 3
     assert all(h["disparity"] is None and h["depth_fallback"] for h in stars)

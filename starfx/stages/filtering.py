@@ -246,8 +246,17 @@ def filter_at_map_size(
     noise too, so the colour sigmas are multiplied by ``sigma_gain``, the stretched guide's
     noise over ``NOISE_REFERENCE`` (at least 1): an edge must stand out of the noise. Guided
     upsampling is invariant to the stretch but for its epsilon, divided by the squared gain.
+
+    A map with nothing known (self-calibration failed, or a lone shot) comes back unknown at
+    once, at the base image's size: smoothing and filling it would give the same.
     """
     disparity = disparity_outputs["disparity"]
+    if not np.isfinite(disparity).any():  # no depth at all: nothing to filter
+        unknown = np.full(base.shape[:2], np.nan, np.float32)
+        return {
+            "disparity": unknown,
+            "preview": to_preview(colorize_disparity(preview_size(disparity))),
+        }
     match_left = disparity_outputs["summary"].get("camera_order") == "match-left"
     guide = shrink(base, (disparity.shape[1], disparity.shape[0]))
     gray = to_gray8(guide)
