@@ -437,7 +437,7 @@ def cases(args: argparse.Namespace) -> list[tuple[str, Callable[[], LabelledPair
     """(name, loader) of every labelled pair to evaluate."""
     found: list[tuple[str, Callable[[], LabelledPair]]] = []
     if args.inputs:
-        pairs = discover_pairs(args.inputs).pairs
+        pairs = discover_pairs(args.inputs, lone_shots=False).pairs
         labels_path = args.labels or DEFAULT_LABELS
         labels = load_labels(labels_path)
         for pair in pairs:

@@ -1,6 +1,7 @@
-"""The paper's eight stages and the star-texture generator, one module each (``lights`` and
-``photometric``: the highlights and luminance stages for real photos); importing this package
-registers them. ``matching`` and ``rectification`` hold calibration's algorithms, ``_pixels``
+"""The paper's eight stages and the star-texture generator, one module each (``lights``,
+``light_sources`` and ``photometric``: the highlights and luminance stages for real photos);
+importing this package registers them. ``matching`` and ``rectification`` hold calibration's
+algorithms, ``light_candidates`` and ``light_model`` those of ``light_sources``, ``_pixels``
 what several stages share."""
 
 from starfx.stages import (  # noqa: F401
@@ -10,6 +11,7 @@ from starfx.stages import (  # noqa: F401
     features,
     filtering,
     highlights,
+    light_sources,
     lights,
     luminance,
     photometric,

@@ -134,6 +134,15 @@ def trusted_share(evidence: float, depth_trust: float) -> float:
     return min(max(1.0, evidence / depth_trust), evidence * depth_trust)
 
 
+def unsure_star(value: float, highlight: Mapping, sure: float, unsure_value: float) -> float:
+    """V_S of a light by how sure its highlights node is of it: as it is from ``sure`` on (and
+    for a node that gives no ``source_probability``, or a light marked by hand), else at most
+    ``unsure_value``."""
+    if highlight.get("source_probability", 1.0) >= sure or highlight.get("by_hand"):
+        return value
+    return min(value, unsure_value)
+
+
 def normalised(values: list[float], strongest: float, compression: float) -> tuple[list, float]:
     """Every V scaled so the largest is ``strongest``, compressed as (V / V_max)^compression;
     and the scale that maps V_max to ``strongest``."""
@@ -148,7 +157,12 @@ def normalised(values: list[float], strongest: float, compression: float) -> tup
     "photometric",
     outputs={"records": "table", "warnings": "table", "preview": "preview"},
     choices={"normalise": NORMALISATIONS},
-    bounds={**HALO_BOUNDS, "min_evidence": (0.0, 1.0)},
+    bounds={
+        **HALO_BOUNDS,
+        "min_evidence": (0.0, 1.0),
+        "sure_probability": (0.0, 1.0),
+        "unsure_luminance": (0.0, None),
+    },
     descriptions={
         **HALO_PARAMS,
         "normalise": "pair: the strongest star of each pair gets strongest_luminance; none:"
@@ -157,6 +171,9 @@ def normalised(values: list[float], strongest: float, compression: float) -> tup
         "compression": "with normalise pair: the others get (V / V_max) to this power of it",
         "min_evidence": "a light under this share of the pair's median evidence is a glint",
         "depth_trust": "depth stands where it agrees with the light's evidence within this factor",
+        "sure_probability": "a light the highlights deem less likely a source than this (their"
+        " source_probability) gets a star of at most unsure_luminance",
+        "unsure_luminance": "the V_S of an unsure light's star: visible, well under the lamps'",
     },
     captions={"preview": "green ring: a star, sized by V_S; red cross: no source, and why"},
     highlight_records=True,
@@ -181,6 +198,8 @@ def photometric(
     halo_level: float = 0.5,
     halo_max_radius_fraction: float = 0.05,
     monocular_disparity_per_halo_px: float = 2.0,
+    sure_probability: float = 0.7,
+    unsure_luminance: float = 0.12,
 ) -> dict:
     """Per highlight: colour class, depth (as ``luminance/paper``), ``evidence`` (rho_S over the
     pair's median rho), ``rejected`` (``glint``, ``reflection`` or None) and V_S.
@@ -193,7 +212,8 @@ def photometric(
     (the strongest V_S of the pair is ``strongest_luminance`` times C_intensity, the rest
     compressed by ``compression``), or ``none`` (Eq. 11's V_S as it is, one C_intensity for a
     whole shoot). Each record holds ``luminance_scale``, the factor the normalisation applied
-    to the depth term.
+    to the depth term. A highlight with a ``source_probability`` under ``sure_probability``
+    (``light-sources``) gets at most ``unsure_luminance`` (``unsure_star``).
     """
     records_in = highlights["records"]
     depths = highlight_depths(
@@ -244,6 +264,7 @@ def photometric(
         values, scale = depth_terms, 1.0
         warnings = faint_star_warnings(values, c_intensity)
     for highlight, record, value in zip(records_in, records, values, strict=True):
+        value = unsure_star(value, highlight, sure_probability, unsure_luminance * c_intensity)
         record.update(luminance=hand_luminance(highlight, value), luminance_scale=scale)
     return {
         "records": records,

@@ -1,0 +1,193 @@
+"""Fit the light model of the ``light-sources`` highlights on labelled night photos.
+
+Every candidate core under a label (``starfx.stages.light_candidates``) is a sample: a source
+label's core a source, a non-source label's a non-source (unlabelled cores are left out: a
+photo with many lights has only its largest labelled). Each photo counts as read and after a
+JPEG round trip at quality 90. The labelled folders are lone photos with a ``labels.json``
+(``labels.load_photo_labels``) and, optionally, stereo pairs with a label file (their base
+images). Before fitting on all of them, the model is fitted leaving out one collection at a
+time (``labels.photo_source``; the pairs are a collection of their own) and tested on it: the
+honest estimate of how it does on photos from elsewhere. The project's synthetic scenes
+(``starfx.evaluation.scenes``, base views) are a collection too: their truth names every lamp,
+so there every other core is a non-source. ``--write`` stores the model in the
+package (``light_model.LIGHT_MODEL``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from starfx.engine.atomic import write_json
+from starfx.engine.pairs import discover_pairs
+from starfx.errors import EXIT_OK
+from starfx.evaluation.labels import Label, PairLabels, load_labels, load_photo_labels
+from starfx.evaluation.real import DEFAULT_LABELS, ENCODINGS, encoded, read_rgb
+from starfx.evaluation.scenes import SCENES
+from starfx.stages.light_candidates import (
+    FEATURE_NAMES,
+    brightness,
+    candidate_cores,
+    core_features,
+    white_level,
+)
+from starfx.stages.light_model import LIGHT_MODEL, fit_logistic, source_probability
+
+L2 = 1.0  # the penalty on the standardised weights: measured best of 0.1-100 leaving one out
+MATCH_PX = 3  # a label is its core's when the core has a pixel this near it
+PAIRS_SOURCE = "pairs"  # the collection name of the labelled stereo pairs
+SCENES_SOURCE = "synthetic"  # and of the synthetic scenes
+THRESHOLDS = (0.3, 0.5, 0.7)
+
+
+@dataclass(frozen=True)
+class Samples:
+    source: str  # the collection the photo comes from
+    features: np.ndarray  # (N, len(FEATURE_NAMES)) of its labelled cores
+    targets: np.ndarray  # (N,) 1 source, 0 non-source
+    kinds: tuple[str, ...]  # each sample's label kind
+
+
+def core_under(labels: np.ndarray, x: float, y: float) -> int | None:
+    """The index of the core with a pixel nearest (x, y), within ``MATCH_PX``; or None."""
+    height, width = labels.shape
+    col, row = int(round(x)), int(round(y))
+    top, left = max(0, row - MATCH_PX), max(0, col - MATCH_PX)
+    window = labels[top : min(height, row + MATCH_PX + 1), left : min(width, col + MATCH_PX + 1)]
+    rows, cols = np.nonzero(window)
+    if not len(rows):
+        return None
+    nearest = np.argmin((rows + top - row) ** 2 + (cols + left - col) ** 2)
+    return int(window[rows[nearest], cols[nearest]]) - 1
+
+
+def photo_samples(
+    image: np.ndarray, labels: PairLabels, source: str, complete: bool = False
+) -> Samples:
+    """The features of the cores under the labels; a core under a source label is a source.
+    With ``complete`` labels every other core is a non-source too."""
+    peak, low, mean = brightness(image)
+    white = white_level(peak)
+    core_labels, cores = candidate_cores(peak, white, mean)
+    features, _ = core_features(image, peak, low, core_labels, cores, white)
+    targets: dict[int, tuple[int, str]] = (
+        {index: (0, "other") for index in range(len(cores))} if complete else {}
+    )
+    for target, group in ((0, labels.non_sources), (1, labels.lights)):
+        for label in group:
+            index = core_under(core_labels, label.x, label.y)
+            if index is not None and targets.get(index, (0,))[0] <= target:
+                targets[index] = (target, label.kind)
+    chosen = sorted(targets)
+    return Samples(
+        source,
+        features[chosen].reshape(len(chosen), len(FEATURE_NAMES)),
+        np.array([targets[i][0] for i in chosen], float),
+        tuple(targets[i][1] for i in chosen),
+    )
+
+
+def scene_samples() -> list[Samples]:
+    """The samples of the synthetic scenes' base views, as made and as JPEG: their lamps are
+    sources, every other core not."""
+    samples = []
+    for make in SCENES.values():
+        scene = make()
+        lamps = tuple(Label(lamp.x, lamp.y, "lamp") for lamp in scene.lamps)
+        for encoding in ENCODINGS:
+            image = encoded(scene.base, encoding)
+            samples.append(photo_samples(image, PairLabels(lamps, ()), SCENES_SOURCE, True))
+    return samples
+
+
+def collect(photos: Path | None, pairs: Path | None, pair_labels: Path) -> list[Samples]:
+    """The samples of every labelled photo and pair base, as read and as JPEG, and of the
+    synthetic scenes."""
+    images: list[tuple[Path, PairLabels, str]] = []
+    if photos is not None:
+        images += [(p.path, p.labels, p.source) for p in load_photo_labels(photos)]
+    if pairs is not None:
+        labelled = load_labels(pair_labels)
+        found = discover_pairs([pairs], lone_shots=False).pairs
+        images += [(p.base, labelled[p.name], PAIRS_SOURCE) for p in found if p.name in labelled]
+    samples = scene_samples()
+    for path, labels, source in images:
+        image = read_rgb(path)
+        samples += [photo_samples(encoded(image, e), labels, source) for e in ENCODINGS]
+    return samples
+
+
+def stacked(samples: list[Samples]) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    features = np.vstack([s.features for s in samples])
+    return (
+        features,
+        np.concatenate([s.targets for s in samples]),
+        sum((s.kinds for s in samples), ()),
+    )
+
+
+def held_out_report(samples: list[Samples]) -> list[str]:
+    """Per collection left out: the share of its sources and non-sources at each of
+    ``THRESHOLDS``, by a model fitted on the others."""
+    lines = []
+    sources = sorted({s.source for s in samples})
+    for held in sources:
+        train = [s for s in samples if s.source != held]
+        test = [s for s in samples if s.source == held]
+        if not train or not any(s.targets.any() for s in train):
+            continue
+        model = fit_logistic(*stacked(train)[:2], FEATURE_NAMES, L2)
+        features, targets, _ = stacked(test)
+        probability = source_probability(features, FEATURE_NAMES, model)
+        lines.append(f"{held:18s} " + _shares(probability, targets))
+    return lines
+
+
+def _shares(probability: np.ndarray, targets: np.ndarray) -> str:
+    cells = []
+    for threshold in THRESHOLDS:
+        above = probability >= threshold
+        sources = above[targets == 1].mean() if (targets == 1).any() else float("nan")
+        others = above[targets == 0].mean() if (targets == 0).any() else float("nan")
+        cells.append(f"p>={threshold}: sources {sources:.2f} non-sources {others:.2f}")
+    return f"n={len(targets):4d}  " + "  ".join(cells)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--photos", type=Path, help="a folder of lone night photos with a labels.json"
+    )
+    parser.add_argument(
+        "--pairs", type=Path, help="a folder of stereo pairs labelled in --labels (optional)"
+    )
+    parser.add_argument(
+        "--labels", type=Path, default=DEFAULT_LABELS, help="the label file of --pairs"
+    )
+    parser.add_argument(
+        "--write", action="store_true", help=f"store the model fitted on all in {LIGHT_MODEL.name}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    samples = collect(args.photos, args.pairs, args.labels)
+    features, targets, _ = stacked(samples)
+    print(f"{len(targets)} labelled cores ({int(targets.sum())} sources) in {len(samples)} images")
+    print("left out, tested on it:")
+    for line in held_out_report(samples):
+        print("  " + line)
+    model = fit_logistic(features, targets, FEATURE_NAMES, L2)
+    print("all, tested on itself:")
+    print("  " + _shares(source_probability(features, FEATURE_NAMES, model), targets))
+    if args.write:
+        model["fitted_on"] = {
+            "cores": len(targets),
+            "sources": int(targets.sum()),
+            "images": len(samples),
+            "l2": L2,
+        }
+        write_json(LIGHT_MODEL, model)
+        print(f"wrote {LIGHT_MODEL} ({LIGHT_MODEL.stat().st_size} bytes)")
+    return EXIT_OK
