@@ -33,7 +33,7 @@ __all__ = ["EXIT_OK", "EXIT_PAIR_FAILED", "EXIT_USAGE", "build_parser", "main"]
 DEFAULT_MAX_MEGAPIXELS = 100.0
 TEXTURE_GAMMA = 0.6  # the texture stage's and the shipped textures' tone (a test keeps them equal)
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
-EVALUATIONS = ("depth", "highlights", "real", "bench")
+EVALUATIONS = ("depth", "highlights", "real", "lightmodel", "bench")
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter):
