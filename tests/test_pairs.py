@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from starfx.engine.imageio import write_image
+from starfx.engine.pairing import NO_CAPTURE_TIME
 from starfx.engine.pairs import discover_pairs, is_image
 from starfx.errors import ConfigError
 
@@ -158,7 +159,7 @@ def test_each_skipped_image_says_why_it_pairs_with_nothing(tmp_path: Path):
 
 
 def _card(folder: Path) -> Path:
-    """A camera card: ten JPEGs holding two pairs, a lone shot, a burst of three and a pair
+    """A camera card: ten JPEGs holding three pairs, a lone shot, a burst of three and two shots
     without EXIF, their capture times written through OpenImageIO."""
     folder.mkdir()
     shots = {  # file: seconds after 21:00:00 (None: no EXIF capture time)
@@ -202,12 +203,13 @@ def test_a_camera_card_pairs_by_capture_time_as_documented(tmp_path: Path, capsy
             "capture time: 1.0 s apart, the first two of a burst of 3",
         ),
         "IMG_0007": ("IMG_0007.JPG", "IMG_0008.JPG", "capture time: 0.5 s apart"),
-        "IMG_0009": ("IMG_0009.JPG", "IMG_0010.JPG", "file order: neither has a capture time"),
     }
     skipped = {Path(path).name: why for path, why in found["skipped"].items()}
     assert skipped == {
         "IMG_0003.JPG": "no other shot of the same camera and size within 5 s",
         "IMG_0006.JPG": "in a burst of 3: IMG_0004.JPG and IMG_0005.JPG are its pair",
+        "IMG_0009.JPG": NO_CAPTURE_TIME,
+        "IMG_0010.JPG": NO_CAPTURE_TIME,
     }
     assert main(["pairs", str(card), "--json"]) == 0
     found = json.loads(capsys.readouterr().out)
@@ -223,8 +225,12 @@ def test_a_camera_card_pairs_by_capture_time_as_documented(tmp_path: Path, capsy
             None,
             "lone shot: in a burst of 3: IMG_0004.JPG and IMG_0005.JPG are its pair",
         ),
+        **{
+            name: (str(card / f"{name}.JPG"), None, f"lone shot: {NO_CAPTURE_TIME}")
+            for name in ("IMG_0009", "IMG_0010")
+        },
     }
-    assert len(found["pairs"]) == 6 and found["skipped"] == {}
+    assert len(found["pairs"]) == 7 and found["skipped"] == {}
     assert main(["pairs", str(card)]) == 0
     lines = capsys.readouterr().out.splitlines()
     lone_line = "(lone shot: no other shot of the same camera and size within 5 s)"

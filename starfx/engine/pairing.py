@@ -10,8 +10,11 @@ are taken a moment apart. In a folder without ``NAME_L`` / ``NAME_R`` names:
   the same size and orientation, form a run. A run of two is a pair (the earlier is the base);
   of three or more, a burst, its first two are the pair and the rest are left out; of one, a
   lone shot, it is left out.
-- Images without a capture time are paired in file-name order, two by two (of the same size),
-  and reported as paired by file order.
+- Images without a capture time are left out (``NO_CAPTURE_TIME`` says why): photos off the
+  web or exported without EXIF are as often unrelated as two views of one scene, and names or
+  file order say nothing of which. A wrong pair loses a result and gives stars an unrelated
+  photo's depth; a lone shot still renders, and ``NAME_L`` / ``NAME_R`` names, ``pairs.csv``
+  or a subfolder of the two pair them.
 
 What is left out here, with why, ``starfx.engine.pairs`` runs as lone shots or skips.
 """
@@ -29,6 +32,10 @@ from starfx.errors import ConfigError, InputError
 
 PAIRING_FILE = "pairs.csv"
 CAPTURE_GAP_S = 5.0  # the most two shots of one scene are apart: a breath between frames
+NO_CAPTURE_TIME = (
+    "no capture time to pair it by (EXIF DateTimeOriginal); NAME_L / NAME_R names, a pairs.csv"
+    " or a subfolder of the two pair it"
+)
 
 
 @dataclass(frozen=True)
@@ -79,8 +86,8 @@ def capture_seconds(attributes: dict[str, object]) -> float | None:
 
 
 def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:
-    """Pairs of the images from their capture times (file order where there are none), and
-    every image left out with why."""
+    """Pairs of the images from their capture times, and every image left out with why (those
+    without a capture time among them)."""
     pairs: list[Paired] = []
     left_out: dict[Path, str] = {}
     shots = []
@@ -106,15 +113,7 @@ def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:
                     " are its pair"
                 )
         pairs.append(Paired(run[0].path.stem, run[0].path, run[1].path, reason))
-    untimed = sorted((s for s in shots if s.seconds is None), key=lambda s: s.path.name)
-    while untimed:
-        first = untimed.pop(0)
-        if untimed and untimed[0].size == first.size:
-            second = untimed.pop(0)
-            reason = "file order: neither has a capture time"
-            pairs.append(Paired(first.path.stem, first.path, second.path, reason))
-        else:
-            left_out[first.path] = "no capture time, and the next file by name is no match for it"
+    left_out.update((s.path, NO_CAPTURE_TIME) for s in shots if s.seconds is None)
     return pairs, left_out
 
 

@@ -1,8 +1,10 @@
 """Finding stereo pairs in the folders and files a user names.
 
 A pair is ``NAME_L.ext`` + ``NAME_R.ext`` (also ``_left``/``_right``, ``_base``/``_match``, any
-case), or a folder holding exactly two images (sorted by name, the first is the base), or two
-images a folder's ``pairs.csv`` or their capture times pair (``starfx.engine.pairing``).
+case), or a subfolder holding exactly two images (sorted by name, the first is the base), or
+two images a folder's ``pairs.csv`` or their capture times pair (``starfx.engine.pairing``).
+The folder named itself is a shoot, not a pair: two loose images there, without those names,
+a ``pairs.csv`` or capture times, are two lone shots (as likely unrelated photos as one scene).
 
 An image that pairs with nothing is a lone shot: a ``Pair`` whose match is its base, named by
 its stem, its reason saying why it paired with nothing. It runs without depth (self-calibration
@@ -41,7 +43,7 @@ class Pair:
     name: str
     base: Path
     match: Path  # the base itself for a lone shot
-    reason: str = "names: _L / _R"  # or a folder of two, pairs.csv, capture time, file order
+    reason: str = "names: _L / _R"  # or a folder of two, pairs.csv, capture time
 
     @property
     def lone(self) -> bool:
@@ -86,8 +88,8 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
     The images named directly are one group, each folder's and subfolder's another. In a group,
     names pair first (``NAME_L`` / ``NAME_R``); a subfolder of exactly two images is a pair; a
     folder's ``pairs.csv``, or else capture times, pair images whose names say nothing
-    (``starfx.engine.pairing``). Subfolders ``left/`` and ``right/`` (or ``base/`` and
-    ``match/``) pair their images of the same name.
+    (``starfx.engine.pairing``; one without a capture time pairs no other way). Subfolders
+    ``left/`` and ``right/`` (or ``base/`` and ``match/``) pair their images of the same name.
     """
     given: list[Path] = []
     pairs: list[Pair] = []
