@@ -199,3 +199,20 @@ def test_a_lone_shot_is_decoded_hashed_and_detected_once(scene, tmp_path: Path, 
     assert len(detected) == 2
     for name in ("base_keypoints", "base_descriptors", "match_keypoints", "match_descriptors"):
         assert np.array_equal(copy[name], alone[name]), name
+
+
+def test_photos_without_capture_times_each_render_as_a_lone_shot(scene, tmp_path: Path):
+    """Two views without EXIF in one folder: nothing says they are a pair, so each gets its own
+    result instead of one result with the other's depth."""
+    shoot = tmp_path / "exported"
+    shoot.mkdir()
+    write_image(shoot / "harbour.png", scene.base)
+    write_image(shoot / "street.png", scene.match)
+    run = run_starfx(str(shoot), out=tmp_path / "out", cache=tmp_path / "cache")
+    assert run.returncode == 0, run.stderr
+    assert "starfx: 0 pairs, 2 lone shots, 0 images skipped" in run.stderr
+    for name in ("harbour", "street"):
+        manifest = run.manifest(name)
+        assert (manifest["status"], manifest["lone"]) == ("ok", True)
+        assert manifest["paired_by"].startswith("lone shot: no capture time to pair it by")
+        assert (run.out / f"{name}.png").is_file()

@@ -304,3 +304,68 @@ def test_a_run_says_how_each_pair_was_found_and_what_it_skipped(demo_run, tmp_pa
     assert list(summary["skipped"]) == [str(card / "IMG_0003.JPG")]
     assert run.manifest("IMG_0001")["paired_by"] == "capture time: 1.0 s apart"
     assert "starfx: 1 of 1 pairs rendered into" in run.stderr
+
+
+def _photos(folder: Path, names: list[str], stamps: dict[str, str] | None = None) -> Path:
+    """Unrelated 512 x 512 JPEGs, as downloaded or exported: no EXIF unless ``stamps`` gives a
+    file its DateTimeOriginal."""
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(1)
+    for name in names:
+        exif = {"Exif:DateTimeOriginal": stamps[name]} if stamps and name in stamps else {}
+        write_image(folder / name, rng.integers(0, 255, (512, 512, 3)).astype(np.uint8), exif)
+    return folder
+
+
+def test_photos_without_capture_times_are_each_a_lone_shot_saying_why(tmp_path: Path, capsys):
+    from starfx.cli import main
+
+    names = [f"night{number:02d}.jpg" for number in range(10)]
+    folder = _photos(tmp_path / "downloads", names)
+    found = discover_pairs([folder])
+    assert [(p.name, p.base.name, p.lone, p.reason) for p in found.pairs] == [
+        (Path(name).stem, name, True, f"lone shot: {NO_CAPTURE_TIME}") for name in names
+    ]
+    assert found.unpaired == {}
+    with pytest.raises(ConfigError, match=r"no stereo pairs found .*; night00.jpg: no capture"):
+        discover_pairs([folder], lone_shots=False)
+    assert main(["pairs", str(folder)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == [
+        f"{Path(name).stem}  {folder / name}  (lone shot: no capture time to pair it by (EXIF"
+        " DateTimeOriginal); NAME_L / NAME_R names, a pairs.csv or a subfolder of the two pair"
+        " it)"
+        for name in names
+    ]
+
+
+def test_two_loose_photos_pair_by_names_capture_times_pairs_csv_or_a_subfolder(tmp_path: Path):
+    def found(folder: Path) -> list[tuple[str, str, str, str]]:
+        pairs = discover_pairs([folder]).pairs
+        return [(p.name, p.base.name, p.match.name, p.reason) for p in pairs]
+
+    untimed = _photos(tmp_path / "untimed", ["a.jpg", "b.jpg"])
+    assert found(untimed) == [
+        ("a", "a.jpg", "a.jpg", f"lone shot: {NO_CAPTURE_TIME}"),
+        ("b", "b.jpg", "b.jpg", f"lone shot: {NO_CAPTURE_TIME}"),
+    ]
+    named = [untimed / "a.jpg", untimed / "b.jpg"]  # named directly: no better a pair
+    assert [p.lone for p in discover_pairs(named).pairs] == [True, True]
+    stamps = {"a.jpg": "2026:12:01 21:00:00", "b.jpg": "2026:12:01 21:00:03"}
+    timed = _photos(tmp_path / "timed", ["a.jpg", "b.jpg"], stamps)
+    assert found(timed) == [("a", "a.jpg", "b.jpg", "capture time: 3.0 s apart")]
+    one_timed = _photos(tmp_path / "one-timed", ["a.jpg", "b.jpg"], {"a.jpg": stamps["a.jpg"]})
+    assert [reason for *_, reason in found(one_timed)] == [
+        "lone shot: no other shot of the same camera and size within 5 s",
+        f"lone shot: {NO_CAPTURE_TIME}",
+    ]
+    listed = _photos(tmp_path / "listed", ["a.jpg", "b.jpg", "c.jpg"], {"c.jpg": stamps["a.jpg"]})
+    (listed / "pairs.csv").write_text("street,b.jpg,a.jpg\n")
+    assert found(listed) == [
+        ("c", "c.jpg", "c.jpg", f"lone shot: not listed in {listed / 'pairs.csv'}"),
+        ("street", "b.jpg", "a.jpg", "pairs.csv line 1"),
+    ]
+    sided = _photos(tmp_path / "sided", ["a_L.jpg", "a_R.jpg"])
+    assert found(sided) == [("a", "a_L.jpg", "a_R.jpg", "names: _L / _R")]
+    shoot = _photos(tmp_path / "shoot" / "street", ["b.jpg", "a.jpg"]).parent
+    assert found(shoot) == [("street", "a.jpg", "b.jpg", "folder of two images")]
