@@ -121,15 +121,16 @@ def test_matchers_keep_pixels_near_the_sides_that_the_match_view_sees():
 
 
 def test_the_search_range_reaches_near_content_without_features(demo_scene, demo_outputs):
-    """The demo's matches sit on far, textured facades (99th percentile ~35 px); the road
-    and near lamps go to ~70 px. The coarse pass widens the range to hold them."""
+    """The demo's matches sit mostly on far, textured facades (median ~12 px, 99th percentile
+    ~60 px); the road and near lamps go to ~71 px. The coarse pass widens the range to hold
+    them."""
     summary = demo_outputs["disparity"]["summary"]
     nearest = np.nanpercentile(demo_scene.disparity, 99.5)
     assert summary["max_disparity_px"] >= nearest
     assert summary["max_disparity_px"] == pytest.approx(
         summary["min_disparity_px"] + summary["num_disparities"] / summary["working_scale"]
     )
-    assert demo_outputs["calibration"]["summary"]["match_disparity_px"][2] < 0.6 * nearest
+    assert demo_outputs["calibration"]["summary"]["match_disparity_px"][2] < 0.9 * nearest
     low, count = disparity_stage.search_range((3.0, 12.0, 51.0), 1200, 0.25, 16, 90.0)
     assert low <= 3 - 12 and low + count >= 90 + disparity_stage.COARSE_FACTOR
 

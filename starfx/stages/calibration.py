@@ -231,9 +231,11 @@ def self_calibrate(
         check_sideways_baseline(
             found.base_inliers,
             found.match_inliers,
-            found.fundamental,
+            found.filtered[:, :2],
+            found.filtered[:, 2:],
             size,
             match_filter.min_parallax_px,
+            match_filter.ransac_threshold_px,
         )
         base_h, match_h, canvas = rectify(found, size)
         outputs = calibration_outputs(base, match, found, base_h, match_h, canvas, method)

@@ -14,11 +14,17 @@ MIN_MATCHES = 8  # the eight-point algorithm's minimum
 def fundamental_ransac(
     base_points: np.ndarray, match_points: np.ndarray, threshold_px: float, confidence: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """F with x_m^T F x_b = 0 by RANSAC, and the inlier mask."""
+    """F with x_m^T F x_b = 0 by RANSAC, and the inlier mask.
+
+    OpenCV's USAC (RANSAC with local optimisation and a test for degenerate samples), seeded
+    so it repeats: plain RANSAC, on a pair whose matches lie mostly on one far plane (a night
+    street seen by hand), often returns an F of that plane with a random epipole and drops
+    the near matches as outliers (Oxford 00001 shot by hand: 1281 inliers against 1707).
+    """
     if len(base_points) < MIN_MATCHES:
         raise InputError(f"only {len(base_points)} matches survive the filter (need {MIN_MATCHES})")
     fundamental, mask = cv2.findFundamentalMat(
-        base_points, match_points, cv2.FM_RANSAC, threshold_px, confidence
+        base_points, match_points, cv2.USAC_DEFAULT, threshold_px, confidence
     )
     if fundamental is None or fundamental.shape != (3, 3):
         raise InputError("no fundamental matrix fits the matches (degenerate geometry)")
@@ -142,14 +148,6 @@ def _similarity_about(
     return from_centre @ similarity @ to_centre
 
 
-def base_epipole(fundamental: np.ndarray) -> np.ndarray | None:
-    """The epipole e_b (F e_b = 0) in base-image pixels, or None when it lies at infinity."""
-    homogeneous = np.linalg.svd(fundamental)[2][-1]
-    if abs(homogeneous[2]) < 1e-12 * np.abs(homogeneous[:2]).max():
-        return None
-    return homogeneous[:2] / homogeneous[2]
-
-
 def homography_parallax_px(base_points: np.ndarray, match_points: np.ndarray) -> float:
     """The 90th percentile of how far the matches stray from the homography that fits most of
     them: what a camera that only turned, or shots of one plane, leave is noise alone."""
@@ -162,27 +160,151 @@ def homography_parallax_px(base_points: np.ndarray, match_points: np.ndarray) ->
     return float(np.percentile(np.hypot(*(moved - base_points).T), 90))
 
 
+# A step forward is named when an epipole in the frame fits more than this many matches, and
+# this share of them, better than any sideways one (see forward_motion_evidence). Measured on
+# Oxford pairs and synthetic streets: a step forward gives 59 or more and 1.9 % or more,
+# hand-held sideways pairs -25 or less, one homography -38 to 0; 50 matches give noise.
+FORWARD_MIN_EVIDENCE = 20.0
+FORWARD_EVIDENCE_SHARE = 0.005
+_IRLS_ROUNDS = 3
+_SEARCH_MATCHES = 600  # the epipoles are searched on about this many of the matches
+_CANDIDATES_X_MATCHES = 50_000  # epipoles x matches fitted at once: bounds the memory
+
+
+def _cross_matrices(vectors: np.ndarray) -> np.ndarray:
+    """[v]_x for each row v of (K, 3): [v]_x w = v x w."""
+    x, y, z = vectors.T
+    zero = np.zeros_like(x)
+    return np.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=1).reshape(-1, 3, 3)
+
+
+def _epipole_costs(
+    epipoles: np.ndarray, base_h: np.ndarray, match_h: np.ndarray, tolerance: float
+) -> np.ndarray:
+    """For each candidate base epipole (K, 3), the cost sum_i min(s_i^2, t^2) / t^2 of the
+    best F with that epipole: s_i is match i's Sampson distance to F, t the ``tolerance``.
+
+    F e = 0 exactly when F = M Q^T [e]_x, with Q (3 x 2) spanning the plane orthogonal to e
+    and M any 3 x 2 matrix; each match gives x_m^T M (Q^T [e]_x x_b) = 0, linear in M's six
+    entries. M is solved by least squares, reweighted by the Sampson denominators with the
+    matches beyond 2 t left out (``_IRLS_ROUNDS`` rounds). Points are homogeneous (N, 3).
+    """
+    unit = epipoles / np.linalg.norm(epipoles, axis=1, keepdims=True)
+    helper = np.eye(3)[np.argmin(np.abs(unit), axis=1)]
+    first = np.cross(unit, helper)
+    first /= np.linalg.norm(first, axis=1, keepdims=True)
+    basis = np.stack([first, np.cross(unit, first)], axis=1)  # Q^T, (K, 2, 3)
+    projection = basis @ _cross_matrices(unit)  # Q^T [e]_x
+    base_h, match_h = base_h.astype(np.float32), match_h.astype(np.float32)
+    along = base_h @ projection.transpose(0, 2, 1).astype(np.float32)  # (K, N, 2)
+    design = (match_h[None, :, :, None] * along[:, :, None, :]).reshape(len(unit), -1, 6)
+    weighted = design
+    for _ in range(_IRLS_ROUNDS):
+        normal = (weighted.transpose(0, 2, 1) @ weighted).astype(np.float64)
+        m = np.linalg.eigh(normal)[1][:, :, 0]
+        fundamental = (m.reshape(-1, 3, 2) @ projection).astype(np.float32)
+        f_base = base_h @ fundamental.transpose(0, 2, 1)  # F x_b, (K, N, 3)
+        f_match = match_h @ fundamental[:, :, :2]  # the first two of F^T x_m
+        denominator = np.sqrt(
+            f_base[..., 0] ** 2 + f_base[..., 1] ** 2 + f_match[..., 0] ** 2 + f_match[..., 1] ** 2
+        )
+        denominator = np.maximum(denominator, np.float32(1e-30))
+        sampson = np.einsum("kni,ni->kn", f_base, match_h) / denominator
+        weighted = design * ((np.abs(sampson) < 2 * tolerance) / denominator)[..., None]
+    return np.minimum(sampson**2, tolerance**2).sum(axis=1, dtype=np.float64) / tolerance**2
+
+
+def forward_motion_evidence(
+    base_points: np.ndarray, match_points: np.ndarray, size: tuple[int, int], tolerance_px: float
+) -> tuple[float, np.ndarray]:
+    """How much better the matches fit an epipole inside the frame than any at infinity, and
+    the best epipole inside the frame (base-image pixels).
+
+    Whatever the camera did besides moving, the match image is the base image under one
+    homography (a turn, a zoom, a shifted crop) plus parallax along the lines through the
+    base epipole, in proportion to inverse depth. A sideways step puts that epipole at
+    infinity: the parallax is parallel. A step forward or back puts it inside the frame: the
+    parallax radiates from it, growing with depth differences, and no homography removes it.
+    So F is fitted twice with its epipole held: the best of the directions at infinity
+    (every 5 deg, then every 1 deg about the best) and the best point in the frame (a 9 x 7
+    grid, then three finer 5 x 5 grids about the best), each scored by the truncated Sampson
+    cost of ``_epipole_costs`` (``tolerance_px``: an inlier's distance from its epipolar
+    line). The search sees every k-th match (about ``_SEARCH_MATCHES``); the two epipoles it
+    finds are scored on all. The evidence is the sideways cost minus the forward one, in
+    matches: above 0 the frame wins. F's own epipole is no guide: on a hand-held pair whose
+    matches are mostly far and on one plane, it lands anywhere, often inside the frame.
+    """
+    size_array = np.array(size, np.float64)
+    centre, scale = size_array / 2.0, 2.0 / size_array.max()
+
+    def homogeneous(points: np.ndarray) -> np.ndarray:
+        return np.column_stack([(points - centre) * scale, np.ones(len(points))])
+
+    base_h, match_h = homogeneous(base_points), homogeneous(match_points)
+    tolerance = tolerance_px * scale
+    every = max(1, len(base_h) // _SEARCH_MATCHES)
+
+    def cost(epipoles: np.ndarray, step: int = every) -> np.ndarray:
+        base_seen, match_seen = base_h[::step], match_h[::step]
+        batch = max(1, _CANDIDATES_X_MATCHES // len(base_seen))
+        return np.concatenate(
+            [
+                _epipole_costs(epipoles[start : start + batch], base_seen, match_seen, tolerance)
+                for start in range(0, len(epipoles), batch)
+            ]
+        )
+
+    def at_infinity(angles_deg: np.ndarray) -> np.ndarray:
+        angles = np.deg2rad(angles_deg)
+        return np.column_stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])
+
+    coarse = np.arange(0.0, 180.0, 5.0)
+    fine = coarse[np.argmin(cost(at_infinity(coarse)))] + np.arange(-5.0, 5.5, 1.0)
+    sideways = at_infinity(fine)[np.argmin(cost(at_infinity(fine)))]
+
+    half = size_array * scale / 2.0
+    grid_x, grid_y = np.meshgrid(np.linspace(-1, 1, 9), np.linspace(-1, 1, 7))
+    candidates = np.column_stack([grid_x.ravel(), grid_y.ravel()]) * half
+    step = half / np.array([4.0, 3.0]) / 2.0  # half the coarse spacing
+    offsets = np.stack(np.meshgrid(np.arange(-2, 3), np.arange(-2, 3)), -1).reshape(-1, 2)
+    for _ in range(4):
+        best = candidates[np.argmin(cost(np.column_stack([candidates, np.ones(len(candidates))])))]
+        candidates = np.vstack([best, np.clip(best + offsets * step, -half, half)])
+        step = step / 2.5
+    forward = np.append(best, 1.0)
+    sideways_cost, forward_cost = cost(np.stack([sideways, forward]), step=1)
+    return float(sideways_cost - forward_cost), best / scale + centre
+
+
 def check_sideways_baseline(
+    inlier_base: np.ndarray,
+    inlier_match: np.ndarray,
     base_points: np.ndarray,
     match_points: np.ndarray,
-    fundamental: np.ndarray,
     size: tuple[int, int],
     min_parallax_px: float,
+    tolerance_px: float,
 ) -> None:
-    """An InputError when the shots cannot give depth by disparity: the camera only turned
-    (every match within ``2 * min_parallax_px`` of one homography, identical shots included;
-    F is then meaningless, so this is tested first), or it moved along its axis (the epipole
-    inside the frame: a car's consecutive frames)."""
-    parallax = homography_parallax_px(base_points, match_points)
+    """An InputError when the shots cannot give depth by disparity: the camera moved along its
+    axis (a car's consecutive frames: the matches ``base_points``, ``match_points`` fit an
+    epipole inside the frame better than any sideways one, by more than
+    ``FORWARD_MIN_EVIDENCE`` and ``FORWARD_EVIDENCE_SHARE`` of them; see
+    ``forward_motion_evidence``), or it only turned
+    (every RANSAC inlier within ``2 * min_parallax_px`` of one homography, identical shots
+    included). Forward motion is tested first: a step toward a far scene leaves little
+    parallax beyond a homography, and is named for what it is; shots that differ by one
+    homography fit every epipole alike, so they give no evidence either way."""
+    evidence, epipole = forward_motion_evidence(base_points, match_points, size, tolerance_px)
+    if evidence > max(FORWARD_MIN_EVIDENCE, FORWARD_EVIDENCE_SHARE * len(base_points)):
+        raise InputError(
+            f"the camera moved forward or back between the shots (the parallax radiates from"
+            f" {epipole[0]:.0f}, {epipole[1]:.0f} inside the frame: that epipole fits"
+            f" {evidence:.0f} of {len(base_points)} matches better than any sideways step),"
+            " not sideways"
+        )
+    parallax = homography_parallax_px(inlier_base, inlier_match)
     if parallax < 2 * min_parallax_px:
         raise InputError(
             f"the shots differ by one homography (parallax {parallax:.2f} px beyond it: the"
             " camera turned, zoomed or stayed put), not by a sideways step"
-        )
-    epipole = base_epipole(fundamental)
-    width, height = size
-    if epipole is not None and 0 <= epipole[0] < width and 0 <= epipole[1] < height:
-        raise InputError(
-            f"the camera moved forward or back between the shots (epipole inside the frame at"
-            f" {epipole[0]:.0f}, {epipole[1]:.0f}), not sideways"
         )
