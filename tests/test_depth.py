@@ -149,7 +149,9 @@ def test_refined_matches_undo_orbs_pyramid_grid():
 
 
 def _flat_pair():
-    return flat_lamp_image(), flat_lamp_image()
+    """Two textureless shots, the lamp 1 px apart: a pair (not a lone shot) with no matches."""
+    base = flat_lamp_image()
+    return base, np.roll(base, 1, axis=1)
 
 
 def test_a_pair_without_texture_falls_back_and_says_so():
@@ -171,9 +173,37 @@ def test_on_depth_failure_error_fails_the_pair():
 
 
 def test_two_shots_from_one_spot_have_no_parallax():
+    """The same view twice, each with its own sensor noise."""
     scene = night_scene(**SIZE, roll_deg=0.0, shift_y_px=0.0, zoom=1.0)
-    outputs = run_in_memory(scene.base, scene.base.copy(), DEPTH_NODES)
+    noise = np.random.default_rng(2).normal(0.0, 2.0, scene.base.shape)
+    again = np.clip(scene.base + noise, 0, 255).astype(np.uint8)
+    outputs = run_in_memory(scene.base, again, DEPTH_NODES)
     assert "not by a sideways step" in outputs["calibration"]["summary"]["fallback"]
+
+
+@pytest.mark.parametrize("own_match", [lambda base: base, np.copy], ids=["same", "equal"])
+def test_a_lone_shot_takes_the_depth_fallback_at_once(own_match):
+    """A lone photo runs as its own match (the very array, or an equal one): nothing is
+    matched, whatever ``on_depth_failure`` says, and the outputs are those of any pair
+    without depth, the one warning saying why."""
+    scene = night_scene(**SIZE)
+    outputs = run_in_memory(scene.base, own_match(scene.base), DEPTH_NODES)
+    calibrated = outputs["calibration"]
+    reason = "a lone shot: no match image; stars are sized without depth"
+    assert calibrated["summary"]["fallback"] == reason and not calibrated["summary"]["ok"]
+    assert calibrated["warnings"] == [reason]
+    assert len(calibrated["matches"]) == 0 and len(calibrated["filtered"]) == 0
+    assert np.isnan(outputs["filtering"]["disparity"]).all()
+    failed = run_in_memory(*_flat_pair(), ["features", "calibration"])["calibration"]
+    assert calibrated.keys() == failed.keys() and calibrated["summary"].keys() == (
+        failed["summary"].keys()
+    )
+    for name, value in failed.items():
+        if isinstance(value, np.ndarray) and "preview" not in name:
+            assert calibrated[name].shape == value.shape and calibrated[name].dtype == value.dtype
+    # No features are looked at, and the error setting does not fail a lone shot.
+    alone = calibration.align_rows(scene.base, scene.base, {}, on_depth_failure="error")
+    assert alone["summary"]["fallback"] == reason
 
 
 def test_a_rectification_that_tears_the_image_is_a_failure_of_self_calibration():

@@ -167,22 +167,13 @@ CALIBRATION_BOUNDS = {
 }
 
 
-def with_depth_fallback(
-    calibrate: Callable[[], dict],
-    on_depth_failure: str,
-    base: np.ndarray,
-    match: np.ndarray,
-    method: str,
-) -> dict:
-    """``calibrate()``, or when the pair defeats self-calibration (too few matches, degenerate
-    geometry) and ``on_depth_failure`` is ``fallback``: outputs that say so, with identity
-    homographies, so the pair still renders, its stars sized without depth."""
-    try:
-        return calibrate()
-    except InputError as error:
-        if on_depth_failure == "error":
-            raise InputError(f"self-calibration failed: {error}") from error
-        reason = f"self-calibration failed ({error}); stars are sized without depth"
+LONE_SHOT = "a lone shot: no match image"
+
+
+def without_depth(reason: str, base: np.ndarray, match: np.ndarray, method: str) -> dict:
+    """The outputs of a pair that gets no depth, for ``reason`` (the summary's fallback and the
+    one warning): no matches, identity homographies, so it still renders, its stars sized
+    without depth."""
     empty = np.zeros((0, 4), np.float64)
     size = (base.shape[1], base.shape[0])
     previews = PairPreviews.of(base, match)
@@ -207,6 +198,24 @@ def with_depth_fallback(
     }
 
 
+def with_depth_fallback(
+    calibrate: Callable[[], dict],
+    on_depth_failure: str,
+    base: np.ndarray,
+    match: np.ndarray,
+    method: str,
+) -> dict:
+    """``calibrate()``, or when the pair defeats self-calibration (too few matches, degenerate
+    geometry) and ``on_depth_failure`` is ``fallback``: ``without_depth`` outputs that say so."""
+    try:
+        return calibrate()
+    except InputError as error:
+        if on_depth_failure == "error":
+            raise InputError(f"self-calibration failed: {error}") from error
+        reason = f"self-calibration failed ({error}); stars are sized without depth"
+    return without_depth(reason, base, match, method)
+
+
 def self_calibrate(
     base: np.ndarray,
     match: np.ndarray,
@@ -216,8 +225,14 @@ def self_calibrate(
     rectify: Callable[[FilteredMatches, tuple[int, int]], tuple],
     on_depth_failure: str,
 ) -> dict:
-    """Matches, F and the homographies ``rectify`` makes of them, with the depth fallback."""
+    """Matches, F and the homographies ``rectify`` makes of them, with the depth fallback.
+
+    A lone shot (the base handed in as its own match) has nothing to calibrate: it takes the
+    fallback at once, whatever ``on_depth_failure`` says, as it is no pair that failed.
+    """
     size = (base.shape[1], base.shape[0])
+    if match is base or (match.shape == base.shape and np.array_equal(match, base)):
+        return without_depth(f"{LONE_SHOT}; stars are sized without depth", base, match, method)
 
     def calibrate() -> dict:
         found = match_filter.apply(features, size)
