@@ -3,14 +3,14 @@
 Every candidate core under a label (``starfx.stages.light_candidates``) is a sample: a source
 label's core a source, a non-source label's a non-source (unlabelled cores are left out: a
 photo with many lights has only its largest labelled). Each photo counts as read and after a
-JPEG round trip at quality 90. The labelled folders are lone photos with a ``labels.json``
-(``labels.load_photo_labels``) and, optionally, stereo pairs with a label file (their base
-images). Before fitting on all of them, the model is fitted leaving out one collection at a
-time (``labels.photo_source``; the pairs are a collection of their own) and tested on it: the
-honest estimate of how it does on photos from elsewhere. The project's synthetic scenes
-(``starfx.evaluation.scenes``, base views) are a collection too: their truth names every lamp,
-so there every other core is a non-source. ``--write`` stores the model in the
-package (``light_model.LIGHT_MODEL``).
+JPEG round trip at quality 90, each also at 0.6 and 2 times its size. The labelled folders
+are lone photos with a ``labels.json`` (``labels.load_photo_labels``) and, optionally, stereo
+pairs with a label file (their base images). The project's synthetic scenes
+(``starfx.evaluation.scenes``, base views) are a collection too: their truth names every
+lamp, so there every other core is a non-source. Before fitting on all of them, the model is
+fitted leaving out one collection at a time (``labels.photo_source``; the pairs are one of
+their own) and tested on it: the honest estimate of how it does on photos from elsewhere.
+``--write`` stores the model in the package (``light_model.LIGHT_MODEL``).
 """
 
 from __future__ import annotations
@@ -24,23 +24,27 @@ import numpy as np
 from starfx.engine.atomic import write_json
 from starfx.engine.pairs import discover_pairs
 from starfx.errors import EXIT_OK
-from starfx.evaluation.labels import Label, PairLabels, load_labels, load_photo_labels
+from starfx.evaluation.labels import (
+    Label,
+    LabelledPair,
+    PairLabels,
+    load_labels,
+    load_photo_labels,
+)
 from starfx.evaluation.real import DEFAULT_LABELS, ENCODINGS, encoded, read_rgb
 from starfx.evaluation.scenes import SCENES
-from starfx.stages.light_candidates import (
-    FEATURE_NAMES,
-    brightness,
-    candidate_cores,
-    core_features,
-    white_level,
-)
+from starfx.evaluation.variations import LARGER, SMALLER, scaled
+from starfx.stages.light_candidates import FEATURE_NAMES, measured_cores
 from starfx.stages.light_model import LIGHT_MODEL, fit_logistic, source_probability
 
-L2 = 1.0  # the penalty on the standardised weights: measured best of 0.1-100 leaving one out
+L2 = 3.0  # the penalty on the standardised weights: measured best of 0.3-30 leaving one out
 MATCH_PX = 3  # a label is its core's when the core has a pixel this near it
 PAIRS_SOURCE = "pairs"  # the collection name of the labelled stereo pairs
 SCENES_SOURCE = "synthetic"  # and of the synthetic scenes
 THRESHOLDS = (0.3, 0.5, 0.7)
+# each labelled photo also smaller and larger (``variations.scaled``): other cameras' photos
+# come at other sizes, and their lamps' cores and glare with them
+SCALES = (1.0, SMALLER, LARGER)
 
 
 @dataclass(frozen=True)
@@ -69,12 +73,9 @@ def photo_samples(
 ) -> Samples:
     """The features of the cores under the labels; a core under a source label is a source.
     With ``complete`` labels every other core is a non-source too."""
-    peak, low, mean = brightness(image)
-    white = white_level(peak)
-    core_labels, cores = candidate_cores(peak, white, mean)
-    features, _ = core_features(image, peak, low, core_labels, cores, white)
+    core_labels, features, _ = measured_cores(image)
     targets: dict[int, tuple[int, str]] = (
-        {index: (0, "other") for index in range(len(cores))} if complete else {}
+        {index: (0, "other") for index in range(len(features))} if complete else {}
     )
     for target, group in ((0, labels.non_sources), (1, labels.lights)):
         for label in group:
@@ -115,8 +116,12 @@ def collect(photos: Path | None, pairs: Path | None, pair_labels: Path) -> list[
         images += [(p.base, labelled[p.name], PAIRS_SOURCE) for p in found if p.name in labelled]
     samples = scene_samples()
     for path, labels, source in images:
-        image = read_rgb(path)
-        samples += [photo_samples(encoded(image, e), labels, source) for e in ENCODINGS]
+        photo = read_rgb(path)
+        for scale in SCALES:
+            resized = scaled(LabelledPair(path.stem, photo, photo, labels), scale)
+            samples += [
+                photo_samples(encoded(resized.base, e), resized.labels, source) for e in ENCODINGS
+            ]
     return samples
 
 

@@ -51,6 +51,17 @@ FEATURE_NAMES = (
     "glare_16px",
     "glare_white_2px",
     "surround_texture",
+    "glare_anisotropy",
+    "y_share",
+    "log_area_rank",
+    "hue_cos",
+    "hue_sin",
+    "context_mean",
+    "log_cores",
+    "log_halo_px",
+    "log_halo_radii",
+    "log_photo_contrast",
+    "log_bright_fraction",
 )
 
 
@@ -148,10 +159,12 @@ def core_features(
     road under a lamp).
     """
     height, width = peak.shape
+    step = max(1, int(np.sqrt(peak.size / 250_000)))
+    peak_small = peak[::step, ::step]
+    photo_median = max(float(np.median(peak_small)), 1e-3)
     centres = []
     records = []
     rows_features = []
-    context_levels = {}
     for core in cores:
         left, top, w, h = core.bbox
         radius = max(np.sqrt(core.area_px / np.pi), 0.5)
@@ -185,11 +198,11 @@ def core_features(
             for start, end in ((0.0, 1.5), (1.5, 2.5), (3.0, 5.0), (6.0, 10.0), (12.0, 20.0))
         ]
         profile = [v if np.isfinite(v) else 0.0 for v in profile]
+        halo = _halo_px(values, distance, 0.5 * core.level)
         core_rgb = image[r0:r1, c0:c1][window].astype(np.float64) / full_scale(image.dtype)
         mean_rgb = core_rgb.mean(axis=0)
         chroma = float((mean_rgb.max() - mean_rgb.min()) / max(mean_rgb.max(), 1e-6))
         white_share = float((low[r0:r1, c0:c1][window] >= 0.9 * white).mean())
-        context_levels.setdefault(core.level, None)
         records.append(
             {
                 "x": float(cols.mean() + c0),
@@ -232,6 +245,16 @@ def core_features(
                 *profile,
                 _ring_mean(low[r0:r1, c0:c1], distance, 1.0, 3.0) / core.level,
                 float(surround_ring.std()) / core.level if surround_ring.size else 0.0,
+                _anisotropy(values, distance, rows, cols, radius),
+                (rows.mean() + r0) / height,
+                0.0,
+                *_hue_vector(mean_rgb, chroma),
+                _context_mean(peak, records[-1]["x"], records[-1]["y"], width) / core.level,
+                np.log(len(cores)),
+                np.log(halo),
+                np.log(halo / radius),
+                np.log(core.level / photo_median),
+                np.log(max(float((peak_small >= 0.5 * core.level).mean()), 1e-6)),
             ]
         )
     features = np.asarray(rows_features, np.float64).reshape(len(cores), len(FEATURE_NAMES))
@@ -240,7 +263,64 @@ def core_features(
         near_counts, below = _neighbourhood(centres, width)
         features[:, FEATURE_NAMES.index("log_neighbours")] = np.log1p(near_counts)
         features[:, FEATURE_NAMES.index("below_share")] = below
+        areas = np.array([core.area_px for core in cores], float)
+        features[:, FEATURE_NAMES.index("log_area_rank")] = np.log(areas / np.median(areas))
     return features, records
+
+
+def measured_cores(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+    """Every candidate core of the photo: its label map (core i is label i + 1), its features
+    (``core_features``) and its records, each with its ``label``."""
+    peak, low, mean = brightness(image)
+    white = white_level(peak)
+    labels, cores = candidate_cores(peak, white, mean)
+    features, records = core_features(image, peak, low, labels, cores, white)
+    for core, record in zip(cores, records, strict=True):
+        record["label"] = core.label
+    return labels, features, records
+
+
+def _anisotropy(
+    values: np.ndarray, distance: np.ndarray, rows: np.ndarray, cols: np.ndarray, radius: float
+) -> float:
+    """How unevenly the glare just outside the core spreads around it: the spread of the mean
+    level over eight sectors of the ring 1 to 1 + max(3, R) px out, over their mean."""
+    ring = (distance > 1.0) & (distance <= 1.0 + max(3.0, radius))
+    ring_rows, ring_cols = np.nonzero(ring)
+    if ring_rows.size < 8:
+        return 0.0
+    angle = np.arctan2(ring_rows - rows.mean(), ring_cols - cols.mean())
+    sector = ((angle + np.pi) / (2 * np.pi) * 8).astype(int) % 8
+    level = values[ring_rows, ring_cols]
+    sums = np.bincount(sector, level, 8)
+    counts = np.bincount(sector, minlength=8)
+    means = sums[counts > 0] / counts[counts > 0]
+    return float(means.std() / max(means.mean(), 1e-3))
+
+
+def _halo_px(values: np.ndarray, distance: np.ndarray, level: float) -> float:
+    """How far out (px beyond the core's edge) the glare stays above ``level``: the first ring
+    of 1 px whose mean falls under it."""
+    for start in range(0, int(distance.max())):
+        ring = values[(distance > start) & (distance <= start + 1)]
+        if ring.size and ring.mean() < level:
+            return start + 0.5
+    return float(distance.max())
+
+
+def _hue_vector(mean_rgb: np.ndarray, chroma: float) -> tuple[float, float]:
+    """The core's hue as a vector on the colour circle, its length the chroma."""
+    r, g, b = mean_rgb
+    angle = np.arctan2(np.sqrt(3.0) * (g - b), 2 * r - g - b)
+    return chroma * float(np.cos(angle)), chroma * float(np.sin(angle))
+
+
+def _context_mean(peak: np.ndarray, x: float, y: float, width: int) -> float:
+    """The mean level in a square 10 % of the width across, centred on the core."""
+    half = max(4, int(0.05 * width))
+    row, col = int(y), int(x)
+    block = peak[max(0, row - half) : row + half + 1, max(0, col - half) : col + half + 1]
+    return float(block.mean())
 
 
 def _share(value: float, surround: float, span: float) -> float:

@@ -3,7 +3,9 @@
 The model (``LIGHT_MODEL``, a small JSON file in the package) is fitted by ``starfx eval
 fit-lights`` on labelled night photos: the candidate cores under each label
 (``starfx.stages.light_candidates``), sources against non-sources. It holds the feature names
-it was fitted on, their means and spreads, and the coefficients of the standardised features.
+it was fitted on, the range each is clipped to (its 2nd to 98th percentile in the fit: one
+odd value weighs no more than a common extreme), their means and spreads, and the
+coefficients of the standardised features.
 """
 
 from __future__ import annotations
@@ -17,16 +19,18 @@ import numpy as np
 from starfx.errors import ConfigError
 
 LIGHT_MODEL = Path(__file__).with_name("models") / "light-sources.json"
+CLIP_PERCENT = 2.0  # each feature is clipped to its 2nd-98th percentile of the fit
 
 
 @cache
 def load_model(path: Path = LIGHT_MODEL) -> dict:
-    """The fitted model: ``features`` (names), ``mean``, ``scale``, ``intercept``, ``weights``."""
+    """The fitted model: ``features`` (names), ``low``, ``high``, ``mean``, ``scale``,
+    ``intercept``, ``weights``."""
     try:
         model = json.loads(Path(path).read_text())
     except (OSError, ValueError) as error:
         raise ConfigError(f"{path}: cannot read the light model ({error})") from error
-    missing = {"features", "mean", "scale", "intercept", "weights"} - set(model)
+    missing = {"features", "low", "high", "mean", "scale", "intercept", "weights"} - set(model)
     if missing:
         raise ConfigError(f"{path}: not a light model (no {', '.join(sorted(missing))})")
     return model
@@ -40,7 +44,8 @@ def source_probability(features: np.ndarray, names: tuple[str, ...], model: dict
         columns = [names.index(name) for name in model["features"]]
     except ValueError as error:
         raise ConfigError(f"the light model needs a feature the stage lacks: {error}") from error
-    standard = (features[:, columns] - np.asarray(model["mean"])) / np.asarray(model["scale"])
+    clipped = np.clip(features[:, columns], model["low"], model["high"])
+    standard = (clipped - np.asarray(model["mean"])) / np.asarray(model["scale"])
     logit = model["intercept"] + standard @ np.asarray(model["weights"])
     return 1.0 / (1.0 + np.exp(-np.clip(logit, -40.0, 40.0)))
 
@@ -48,8 +53,10 @@ def source_probability(features: np.ndarray, names: tuple[str, ...], model: dict
 def fit_logistic(
     features: np.ndarray, targets: np.ndarray, names: tuple[str, ...], l2: float = 1.0
 ) -> dict:
-    """A logistic model of ``targets`` (1 source, 0 not) on standardised ``features``, by
-    Newton's method with an L2 penalty ``l2`` on the weights (not the intercept)."""
+    """A logistic model of ``targets`` (1 source, 0 not) on clipped, standardised ``features``,
+    by Newton's method with an L2 penalty ``l2`` on the weights (not the intercept)."""
+    low, high = np.percentile(features, [CLIP_PERCENT, 100 - CLIP_PERCENT], axis=0)
+    features = np.clip(features, low, high)
     mean = features.mean(axis=0)
     scale = features.std(axis=0) + 1e-9
     design = np.column_stack([np.ones(len(features)), (features - mean) / scale])
@@ -65,6 +72,8 @@ def fit_logistic(
             break
     return {
         "features": list(names),
+        "low": low.tolist(),
+        "high": high.tolist(),
         "mean": mean.tolist(),
         "scale": scale.tolist(),
         "intercept": float(beta[0]),

@@ -14,13 +14,7 @@ import numpy as np
 
 from starfx.engine.registry import implementation
 from starfx.stages.highlights import HIGHLIGHT_CAPTIONS, HIGHLIGHT_OUTPUTS, highlight_outputs
-from starfx.stages.light_candidates import (
-    FEATURE_NAMES,
-    brightness,
-    candidate_cores,
-    core_features,
-    white_level,
-)
+from starfx.stages.light_candidates import FEATURE_NAMES, measured_cores
 from starfx.stages.light_model import load_model, source_probability
 
 _KEPT_REJECTS = 200  # the likeliest rejected cores the manifest lists, with their probability
@@ -29,13 +23,10 @@ _LISTED_PROBABILITY = 0.05  # rejected cores less likely than this are not liste
 
 def scored_cores(base: np.ndarray) -> tuple[np.ndarray, list[dict], np.ndarray]:
     """Every candidate core of the photo: its label map, records and P(source)."""
-    peak, low, mean = brightness(base)
-    white = white_level(peak)
-    labels, cores = candidate_cores(peak, white, mean)
-    features, records = core_features(base, peak, low, labels, cores, white)
+    labels, features, records = measured_cores(base)
     probability = source_probability(features, FEATURE_NAMES, load_model())
-    for core, record, p in zip(cores, records, probability, strict=True):
-        record.update(label=core.label, source_probability=float(p))
+    for record, p in zip(records, probability, strict=True):
+        record["source_probability"] = float(p)
     return labels, records, probability
 
 
