@@ -185,13 +185,14 @@ def test_two_shots_from_one_spot_have_no_parallax():
 def test_a_lone_shot_takes_the_depth_fallback_at_once(own_match):
     """A lone photo runs as its own match (the very array, or an equal one): nothing is
     matched, whatever ``on_depth_failure`` says, and the outputs are those of any pair
-    without depth, the one warning saying why."""
+    without depth. The very array is the run's lone shot, whose manifest says so: the node
+    warns only of an equal copy (two files of one picture)."""
     scene = night_scene(**SIZE)
     outputs = run_in_memory(scene.base, own_match(scene.base), DEPTH_NODES)
     calibrated = outputs["calibration"]
     reason = "a lone shot: no match image; stars are sized without depth"
     assert calibrated["summary"]["fallback"] == reason and not calibrated["summary"]["ok"]
-    assert calibrated["warnings"] == [reason]
+    assert calibrated["warnings"] == ([] if own_match(scene.base) is scene.base else [reason])
     assert len(calibrated["matches"]) == 0 and len(calibrated["filtered"]) == 0
     assert np.isnan(outputs["filtering"]["disparity"]).all()
     failed = run_in_memory(*_flat_pair(), ["features", "calibration"])["calibration"]

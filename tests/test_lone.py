@@ -50,6 +50,7 @@ def test_a_lone_image_renders_stars_and_its_manifest_says_lone(scene, tmp_path: 
         "a lone shot (no match image: the only image named): stars sized from each light's own"
         " evidence, without depth"
     )
+    assert not any(w.startswith("calibration:") for w in manifest["warnings"])  # said once
     assert "night: warning: a lone shot (no match image" in run.stderr
     # No depth: the calibration fell back, every light sized from its own evidence.
     calibration = json.loads(

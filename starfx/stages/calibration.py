@@ -170,10 +170,12 @@ CALIBRATION_BOUNDS = {
 LONE_SHOT = "a lone shot: no match image"
 
 
-def without_depth(reason: str, base: np.ndarray, match: np.ndarray, method: str) -> dict:
-    """The outputs of a pair that gets no depth, for ``reason`` (the summary's fallback and the
-    one warning): no matches, identity homographies, so it still renders, its stars sized
-    without depth."""
+def without_depth(
+    reason: str, base: np.ndarray, match: np.ndarray, method: str, warn: bool = True
+) -> dict:
+    """The outputs of a pair that gets no depth, for ``reason`` (the summary's fallback and,
+    with ``warn``, the one warning): no matches, identity homographies, so it still renders,
+    its stars sized without depth."""
     empty = np.zeros((0, 4), np.float64)
     size = (base.shape[1], base.shape[0])
     previews = PairPreviews.of(base, match)
@@ -194,7 +196,7 @@ def without_depth(reason: str, base: np.ndarray, match: np.ndarray, method: str)
         "matches_preview": previews.matches(empty[:, :2], empty[:, 2:]),
         "filtered_preview": previews.matches(empty[:, :2], empty[:, 2:]),
         "rectified_preview": previews.rectified(np.eye(3), np.eye(3), size),
-        "warnings": [reason],
+        "warnings": [reason] if warn else [],
     }
 
 
@@ -228,11 +230,14 @@ def self_calibrate(
     """Matches, F and the homographies ``rectify`` makes of them, with the depth fallback.
 
     A lone shot (the base handed in as its own match) has nothing to calibrate: it takes the
-    fallback at once, whatever ``on_depth_failure`` says, as it is no pair that failed.
+    fallback at once, whatever ``on_depth_failure`` says, as it is no pair that failed. Handed
+    the very same array (the engine's lone shot, whose manifest says so), the node adds no
+    warning of its own; two files of one picture get it.
     """
     size = (base.shape[1], base.shape[0])
     if match is base or (match.shape == base.shape and np.array_equal(match, base)):
-        return without_depth(f"{LONE_SHOT}; stars are sized without depth", base, match, method)
+        reason = f"{LONE_SHOT}; stars are sized without depth"
+        return without_depth(reason, base, match, method, warn=match is not base)
 
     def calibrate() -> dict:
         found = match_filter.apply(features, size)
