@@ -10,6 +10,7 @@ luminance stage sizes the uncertain ones small.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation
@@ -21,13 +22,40 @@ _KEPT_REJECTS = 200  # the likeliest rejected cores the manifest lists, with the
 _LISTED_PROBABILITY = 0.05  # rejected cores less likely than this are not listed
 
 
-def scored_cores(base: np.ndarray) -> tuple[np.ndarray, list[dict], np.ndarray]:
-    """Every candidate core of the photo: its label map, records and P(source)."""
+def scored_cores(
+    base: np.ndarray, working_max_side_px: int = 0
+) -> tuple[np.ndarray, list[dict], np.ndarray]:
+    """Every candidate core of the photo: its label map, records and P(source).
+
+    A photo whose longer side exceeds ``working_max_side_px`` (0: none does) is measured
+    shrunk to it (area-averaged), the size the model was fitted at; its records and label map
+    are brought back to the photo's pixels."""
+    height, width = base.shape[:2]
+    scale = 1.0
+    if working_max_side_px and max(height, width) > working_max_side_px:
+        scale = working_max_side_px / max(height, width)
+        size = (max(1, round(width * scale)), max(1, round(height * scale)))
+        base = cv2.resize(base, size, interpolation=cv2.INTER_AREA)
     labels, features, records = measured_cores(base)
     probability = source_probability(features, FEATURE_NAMES, load_model())
     for record, p in zip(records, probability, strict=True):
         record["source_probability"] = float(p)
+        if scale != 1.0:
+            _to_full_size(record, scale)
+    if scale != 1.0:
+        labels = cv2.resize(labels, (width, height), interpolation=cv2.INTER_NEAREST)
     return labels, records, probability
+
+
+def _to_full_size(record: dict, scale: float) -> None:
+    """A record measured on the photo shrunk by ``scale``, in the photo's own pixels."""
+    record["x"] = (record["x"] + 0.5) / scale - 0.5
+    record["y"] = (record["y"] + 0.5) / scale - 0.5
+    record["bbox"] = [int(v / scale) for v in record["bbox"][:2]] + [
+        max(1, round(v / scale)) for v in record["bbox"][2:]
+    ]
+    record["area_px"] = max(1, round(record["area_px"] / scale**2))
+    record["radius_px"] = record["radius_px"] / scale
 
 
 @implementation(
@@ -40,6 +68,7 @@ def scored_cores(base: np.ndarray) -> tuple[np.ndarray, list[dict], np.ndarray]:
         "min_probability": (0.0, 1.0),
         "max_lights": (1, None),
         "spacing_fraction": (0.0, 1.0),
+        "working_max_side_px": (0, None),
     },
     descriptions={
         "min_probability": "a bright core the light model deems less likely a source than this"
@@ -47,6 +76,8 @@ def scored_cores(base: np.ndarray) -> tuple[np.ndarray, list[dict], np.ndarray]:
         "max_lights": "at most this many stars, the likeliest sources first",
         "spacing_fraction": "a core nearer a likelier light than this share of the width is"
         " part of its glare, or clutter beside it: no star",
+        "working_max_side_px": "a larger photo is measured shrunk to this longer side (0: never):"
+        " the sizes the light model was fitted at, and 10 x faster at 24 MP",
     },
 )
 def light_sources(
@@ -55,12 +86,13 @@ def light_sources(
     min_probability: float = 0.3,
     max_lights: int = 100,
     spacing_fraction: float = 0.01,
+    working_max_side_px: int = 2048,
 ) -> dict:
     """The photo's cores with P(source) at least ``min_probability`` (Eq. 6 centroids), the
     likeliest first, each at least ``spacing_fraction`` of the width from a likelier one, at
     most ``max_lights``; the likeliest of the others as rejects, with their probability and
     why (``no source``, ``beside a light``, ``too many``)."""
-    labels, records, _ = scored_cores(base)
+    labels, records, _ = scored_cores(base, working_max_side_px)
     spacing = spacing_fraction * base.shape[1]
     kept, rejected = [], []
     for record in sorted(records, key=lambda r: -r["source_probability"]):
@@ -78,5 +110,5 @@ def light_sources(
     rejected = rejected[:_KEPT_REJECTS]
     keep = np.zeros(len(records) + 1, bool)
     keep[[r["label"] for r in kept]] = True
-    kept_labels = np.where(keep[labels], labels, 0)
+    kept_labels = np.where(keep[labels], labels, 0).astype(np.min_scalar_type(len(records)))
     return highlight_outputs(base, labels > 0, kept_labels, kept, rejected)
