@@ -8,10 +8,11 @@ nodes:
   highlights:
     impl: light-sources
     params:
-      min_probability: 0.3      # bright cores the light model deems less likely sources: no star
+      min_probability: 0.2      # bright cores the light model deems less likely sources: no star
       max_lights: 100           # the likeliest first
       spacing_fraction: 0.01    # a core this near a likelier light (share of the width): none
   luminance:
     params:
+      compression: 0.1          # without depth, the sure lights' stars near one size
       sure_probability: 0.7     # less likely sources get a small star,
       unsure_luminance: 0.12    #   of at most this V_S

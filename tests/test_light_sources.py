@@ -143,3 +143,18 @@ def test_fitting_command_reports_each_collection_left_out(tmp_path, capsys):
     printed = capsys.readouterr().out
     for collection in ("llvip", "night-enhancement", "nighttime-dehaze", "synthetic"):
         assert collection in printed
+
+
+def test_unlabelled_cores_count_as_weak_non_sources():
+    from starfx.evaluation.labels import Label, PairLabels
+    from starfx.evaluation.lightmodel import UNLABELLED, photo_samples
+
+    labels = PairLabels((Label(60, 60, "lamp"),), (Label(230, 145, "window"),))
+    labelled = photo_samples(night_frame(), labels, "test")
+    assert sorted(labelled.kinds) == ["lamp", "window"]
+    assert labelled.weights.tolist() == [1.0, 1.0]
+    every = photo_samples(night_frame(), labels, "test", unlabelled=0.3)
+    assert len(every.kinds) == 4  # the signal and the small lamp too, as non-sources
+    weak = [kind == UNLABELLED for kind in every.kinds]
+    assert every.weights[weak].tolist() == [0.3, 0.3]
+    assert every.targets[weak].tolist() == [0.0, 0.0]

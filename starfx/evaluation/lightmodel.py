@@ -41,10 +41,16 @@ L2 = 3.0  # the penalty on the standardised weights: measured best of 0.3-30 lea
 MATCH_PX = 3  # a label is its core's when the core has a pixel this near it
 PAIRS_SOURCE = "pairs"  # the collection name of the labelled stereo pairs
 SCENES_SOURCE = "synthetic"  # and of the synthetic scenes
-THRESHOLDS = (0.3, 0.5, 0.7)
+THRESHOLDS = (0.2, 0.5, 0.7)  # min_probability and sure_probability of -p photos among them
 # each labelled photo also smaller and larger (``variations.scaled``): other cameras' photos
 # come at other sizes, and their lamps' cores and glare with them
 SCALES = (1.0, SMALLER, LARGER)
+UNLABELLED = "unlabelled"  # the kind of a core under no label
+# A photo with fewer labelled sources than the labels keep at most has every source labelled
+# (but spots under 3 px or too ambiguous to call): its other cores count as non-sources,
+# weakly.
+MOST_SOURCES = 25
+UNLABELLED_WEIGHT = 0.3
 
 
 @dataclass(frozen=True)
@@ -52,7 +58,8 @@ class Samples:
     source: str  # the collection the photo comes from
     features: np.ndarray  # (N, len(FEATURE_NAMES)) of its labelled cores
     targets: np.ndarray  # (N,) 1 source, 0 non-source
-    kinds: tuple[str, ...]  # each sample's label kind
+    kinds: tuple[str, ...]  # each sample's label kind, UNLABELLED for a core under none
+    weights: np.ndarray  # (N,) how much each counts in the fit
 
 
 def core_under(labels: np.ndarray, x: float, y: float) -> int | None:
@@ -69,13 +76,15 @@ def core_under(labels: np.ndarray, x: float, y: float) -> int | None:
 
 
 def photo_samples(
-    image: np.ndarray, labels: PairLabels, source: str, complete: bool = False
+    image: np.ndarray, labels: PairLabels, source: str, unlabelled: float = 0.0
 ) -> Samples:
     """The features of the cores under the labels; a core under a source label is a source.
-    With ``complete`` labels every other core is a non-source too."""
+    Every other core is a non-source of weight ``unlabelled`` (0: left out)."""
     core_labels, features, _ = measured_cores(image)
+    # a weight of 1 is complete truth (the synthetic scenes): their other cores are labelled
+    other = UNLABELLED if unlabelled < 1.0 else "other"
     targets: dict[int, tuple[int, str]] = (
-        {index: (0, "other") for index in range(len(features))} if complete else {}
+        {index: (0, other) for index in range(len(features))} if unlabelled else {}
     )
     for target, group in ((0, labels.non_sources), (1, labels.lights)):
         for label in group:
@@ -83,11 +92,13 @@ def photo_samples(
             if index is not None and targets.get(index, (0,))[0] <= target:
                 targets[index] = (target, label.kind)
     chosen = sorted(targets)
+    kinds = tuple(targets[i][1] for i in chosen)
     return Samples(
         source,
         features[chosen].reshape(len(chosen), len(FEATURE_NAMES)),
         np.array([targets[i][0] for i in chosen], float),
-        tuple(targets[i][1] for i in chosen),
+        kinds,
+        np.array([unlabelled if kind == UNLABELLED else 1.0 for kind in kinds]),
     )
 
 
@@ -100,38 +111,47 @@ def scene_samples() -> list[Samples]:
         lamps = tuple(Label(lamp.x, lamp.y, "lamp") for lamp in scene.lamps)
         for encoding in ENCODINGS:
             image = encoded(scene.base, encoding)
-            samples.append(photo_samples(image, PairLabels(lamps, ()), SCENES_SOURCE, True))
+            samples.append(photo_samples(image, PairLabels(lamps, ()), SCENES_SOURCE, 1.0))
     return samples
 
 
 def collect(photos: Path | None, pairs: Path | None, pair_labels: Path) -> list[Samples]:
     """The samples of every labelled photo and pair base, as read and as JPEG, and of the
     synthetic scenes."""
-    images: list[tuple[Path, PairLabels, str]] = []
+    images: list[tuple[Path, PairLabels, str, float]] = []
     if photos is not None:
-        images += [(p.path, p.labels, p.source) for p in load_photo_labels(photos)]
+        images += [
+            (p.path, p.labels, p.source, UNLABELLED_WEIGHT * (len(p.labels.lights) < MOST_SOURCES))
+            for p in load_photo_labels(photos)
+        ]
     if pairs is not None:
         labelled = load_labels(pair_labels)
         found = discover_pairs([pairs], lone_shots=False).pairs
-        images += [(p.base, labelled[p.name], PAIRS_SOURCE) for p in found if p.name in labelled]
+        images += [
+            (p.base, labelled[p.name], PAIRS_SOURCE, 0.0) for p in found if p.name in labelled
+        ]
     samples = scene_samples()
-    for path, labels, source in images:
+    for path, labels, source, unlabelled in images:
         photo = read_rgb(path)
         for scale in SCALES:
             resized = scaled(LabelledPair(path.stem, photo, photo, labels), scale)
             samples += [
-                photo_samples(encoded(resized.base, e), resized.labels, source) for e in ENCODINGS
+                photo_samples(encoded(resized.base, e), resized.labels, source, unlabelled)
+                for e in ENCODINGS
             ]
     return samples
 
 
-def stacked(samples: list[Samples]) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+def stacked(samples: list[Samples], labelled: bool = False) -> tuple[np.ndarray, ...]:
+    """Features, targets and weights of the samples; with ``labelled``, of those under a
+    label only (what the figures are measured on)."""
     features = np.vstack([s.features for s in samples])
-    return (
-        features,
-        np.concatenate([s.targets for s in samples]),
-        sum((s.kinds for s in samples), ()),
-    )
+    targets = np.concatenate([s.targets for s in samples])
+    weights = np.concatenate([s.weights for s in samples])
+    if labelled:
+        under = np.array([kind != UNLABELLED for s in samples for kind in s.kinds], bool)
+        return features[under], targets[under], weights[under]
+    return features, targets, weights
 
 
 def held_out_report(samples: list[Samples]) -> list[str]:
@@ -144,8 +164,9 @@ def held_out_report(samples: list[Samples]) -> list[str]:
         test = [s for s in samples if s.source == held]
         if not train or not any(s.targets.any() for s in train):
             continue
-        model = fit_logistic(*stacked(train)[:2], FEATURE_NAMES, L2)
-        features, targets, _ = stacked(test)
+        features, targets, weights = stacked(train)
+        model = fit_logistic(features, targets, FEATURE_NAMES, L2, weights)
+        features, targets, _ = stacked(test, labelled=True)
         probability = source_probability(features, FEATURE_NAMES, model)
         lines.append(f"{held:18s} " + _shares(probability, targets))
     return lines
@@ -178,13 +199,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     samples = collect(args.photos, args.pairs, args.labels)
-    features, targets, _ = stacked(samples)
-    print(f"{len(targets)} labelled cores ({int(targets.sum())} sources) in {len(samples)} images")
+    features, targets, weights = stacked(samples)
+    print(f"{len(targets)} cores ({int(targets.sum())} sources) in {len(samples)} images")
     print("left out, tested on it:")
     for line in held_out_report(samples):
         print("  " + line)
-    model = fit_logistic(features, targets, FEATURE_NAMES, L2)
+    model = fit_logistic(features, targets, FEATURE_NAMES, L2, weights)
     print("all, tested on itself:")
+    features, targets, _ = stacked(samples, labelled=True)
     print("  " + _shares(source_probability(features, FEATURE_NAMES, model), targets))
     if args.write:
         model["fitted_on"] = {

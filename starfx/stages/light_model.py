@@ -51,10 +51,16 @@ def source_probability(features: np.ndarray, names: tuple[str, ...], model: dict
 
 
 def fit_logistic(
-    features: np.ndarray, targets: np.ndarray, names: tuple[str, ...], l2: float = 1.0
+    features: np.ndarray,
+    targets: np.ndarray,
+    names: tuple[str, ...],
+    l2: float = 1.0,
+    sample_weights: np.ndarray | None = None,
 ) -> dict:
     """A logistic model of ``targets`` (1 source, 0 not) on clipped, standardised ``features``,
-    by Newton's method with an L2 penalty ``l2`` on the weights (not the intercept)."""
+    each sample counted by its weight (default 1), by Newton's method with an L2 penalty
+    ``l2`` on the weights (not the intercept)."""
+    counts = np.ones(len(targets)) if sample_weights is None else np.asarray(sample_weights)
     low, high = np.percentile(features, [CLIP_PERCENT, 100 - CLIP_PERCENT], axis=0)
     features = np.clip(features, low, high)
     mean = features.mean(axis=0)
@@ -64,8 +70,8 @@ def fit_logistic(
     beta = np.zeros(design.shape[1])
     for _ in range(100):
         p = 1.0 / (1.0 + np.exp(-np.clip(design @ beta, -40.0, 40.0)))
-        gradient = design.T @ (p - targets) + penalty @ beta
-        hessian = (design * (p * (1 - p))[:, None]).T @ design + penalty
+        gradient = design.T @ (counts * (p - targets)) + penalty @ beta
+        hessian = (design * (counts * p * (1 - p))[:, None]).T @ design + penalty
         step = np.linalg.solve(hessian, gradient)
         beta -= step
         if np.abs(step).max() < 1e-8:
