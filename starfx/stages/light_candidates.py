@@ -16,12 +16,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from starfx.stages._pixels import full_scale, percentiles_u8
+from starfx.stages import lights
+from starfx.stages._pixels import full_scale
 
 # Levels, as shares of the photo's white level, at which cores are cut: a core is a region
 # above one of them holding no pixel above the next higher one (a peak of its own there).
 CORE_LEVELS = (0.96, 0.88, 0.78, 0.66)
-_WHITE_PERCENTILE = 99.99  # the white level: what the brightest 0.01 % of pixels reach
 _MIN_WHITE = 0.5  # of full scale: a photo darker than this has its lights at its own white
 MAX_CANDIDATES = 1000  # the brightest cores by peak and area: a city at night has no more lamps
 _CONTEXT_LEVEL = 0.5  # the bright area around a core: above this share of the core's level
@@ -90,8 +90,7 @@ def brightness(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def white_level(peak: np.ndarray) -> float:
     """Where the photo's lights clip or peak: the channel maximum its brightest 0.01 % of
     pixels reach, at least ``_MIN_WHITE``."""
-    levels = np.clip(peak * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return max(float(percentiles_u8(levels, [_WHITE_PERCENTILE])[0]) / 255.0, _MIN_WHITE)
+    return lights.white_level(peak, _MIN_WHITE)
 
 
 def candidate_cores(
@@ -175,7 +174,7 @@ def core_features(
         inside = window.astype(np.uint8)
         rows, cols = np.nonzero(window)
         moments = cv2.moments(inside, binaryImage=True)
-        elongation = _elongation(moments)
+        elongation = lights.moment_elongation(moments)
         points = np.column_stack([cols, rows]).astype(np.float32)
         (_, _), (box_w, box_h), _ = cv2.minAreaRect(points)
         rectangularity = core.area_px / ((box_w + 1.0) * (box_h + 1.0))
@@ -325,12 +324,6 @@ def _context_mean(peak: np.ndarray, x: float, y: float, width: int) -> float:
 
 def _share(value: float, surround: float, span: float) -> float:
     return 0.0 if not np.isfinite(value) else float(np.clip((value - surround) / span, -1, 2))
-
-
-def _elongation(moments: dict) -> float:
-    half_difference = np.hypot((moments["mu20"] - moments["mu02"]) / 2.0, moments["mu11"])
-    mean = (moments["mu20"] + moments["mu02"]) / 2.0 + moments["m00"] / 12.0
-    return float(np.sqrt((mean + half_difference) / (mean - half_difference)))
 
 
 def _context_ratios(peak: np.ndarray, labels: np.ndarray, cores: list[Core]) -> np.ndarray:

@@ -43,11 +43,12 @@ def channel_mean(image: np.ndarray) -> np.ndarray:
     return mean.reshape(image.shape[:2]) / np.float32(full_scale(image.dtype))
 
 
-def white_level(mean_unit: np.ndarray) -> float:
-    """Where the image clips, in units of full scale: the channel mean its brightest 0.01 % of
-    pixels reach, at least ``_MIN_WHITE``."""
+def white_level(mean_unit: np.ndarray, floor: float = _MIN_WHITE) -> float:
+    """Where the image clips, in units of full scale: the level its brightest 0.01 % of pixels
+    reach (of a map of full scale 1: the channels' mean, or their maximum), at least
+    ``floor``."""
     levels = np.clip(mean_unit * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return max(float(percentiles_u8(levels, [_WHITE_PERCENTILE])[0]) / 255.0, _MIN_WHITE)
+    return max(float(percentiles_u8(levels, [_WHITE_PERCENTILE])[0]) / 255.0, floor)
 
 
 def clipped_mask(mean_unit: np.ndarray, clip_level: float | str) -> tuple[np.ndarray, float]:
