@@ -1,7 +1,8 @@
 # The paper's method, stage by stage (Sect. 3: features and self-calibrated stereo; Sect. 4:
 # highlights, colour, luminance; Sect. 5: rendering), made for real photos: highlights found
 # where a PNG or JPEG actually clips, with shape tests lamps pass, and star sizes from depth
-# checked against each light's own photometric evidence. `-p paper` is the method as published. Every param a node does not list keeps its implementation's default;
+# checked against each light's own photometric evidence; a lone shot's lights found by the
+# fitted light model. `-p paper` is the method as published. Every param a node does not list keeps its implementation's default;
 # `starfx list` names the implementations; `starfx list STAGE` gives their params.
 description: Star effects for real night photos, depth-aware star sizes
 nodes:
@@ -96,3 +97,19 @@ nodes:
       texture: aperture-6
       size_fraction: 0.3
       strength: 1.0
+# A lone shot (a photo with no match: no depth) runs these changes: a phone's, an action
+# camera's or a web photo's lights found by the fitted light model (`starfx eval lightmodel`),
+# which finds signals clipped in one channel and lamps of a few pixels, the lights it is unsure
+# of given a small star only.
+lone:
+  highlights:
+    impl: light-sources
+    params:
+      min_probability: 0.2      # bright cores the light model deems less likely sources: no star
+      max_lights: 100           # the likeliest first
+      spacing_fraction: 0.01    # a core this near a likelier light (share of the width): none
+  luminance:
+    params:
+      compression: 0.1          # without depth, the sure lights' stars near one size
+      sure_probability: 0.7     # less likely sources get a small star,
+      unsure_luminance: 0.12    #   of at most this V_S

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from starfx.engine.pipeline import load_pipeline
+from starfx.errors import ConfigError
 from starfx.evaluation.highlights import match_lamps
 from starfx.evaluation.scenes import synthetic_scene
 from starfx.stages.light_candidates import (
@@ -115,10 +116,33 @@ def test_unsure_lights_get_small_stars(highlight, expected):
     assert unsure_star(1.2, highlight, 0.7, 0.12) == pytest.approx(expected)
 
 
-def test_the_photos_pipeline_runs_the_light_model():
-    pipeline = load_pipeline("photos")
-    assert pipeline.nodes["highlights"].impl == "light-sources"
-    assert pipeline.nodes["luminance"].params["unsure_luminance"] == pytest.approx(0.12)
+def test_a_lone_shot_runs_the_light_model_where_a_pair_keeps_lights():
+    pipeline = load_pipeline("default")
+    lone = pipeline.for_lone_shot()
+    assert pipeline.nodes["highlights"].impl == "lights"
+    assert lone.nodes["highlights"].impl == "light-sources"
+    assert lone.nodes["luminance"].params["unsure_luminance"] == pytest.approx(0.12)
+    assert lone.nodes["render"] == pipeline.nodes["render"]
+    # a variant inherits the lone changes; one that picks a node's impl keeps it for lone shots
+    assert load_pipeline("star-filter").for_lone_shot().nodes["highlights"].impl == "light-sources"
+    assert load_pipeline("uniform-size").for_lone_shot().nodes["highlights"].impl == (
+        "all-overexposed"
+    )
+    assert load_pipeline("paper").lone is None
+
+
+def test_lone_changes_are_checked_as_nodes_are(tmp_path):
+    variant = tmp_path / "v.yaml"
+    variant.write_text("extends: default\nlone:\n  highlights:\n    params: {min_probability: 2}\n")
+    with pytest.raises(ConfigError, match="min_probability"):
+        load_pipeline(variant)
+    variant.write_text("extends: default\nlone:\n  nowhere:\n    params: {a: 1}\n")
+    with pytest.raises(ConfigError, match="lone: no node 'nowhere'"):
+        load_pipeline(variant)
+    variant.write_text("extends: default\nlone:\n  highlights:\n    params: {max_lights: 5}\n")
+    lone = load_pipeline(variant).for_lone_shot()
+    assert lone.nodes["highlights"].params["max_lights"] == 5
+    assert lone.nodes["highlights"].params["min_probability"] == pytest.approx(0.2)
 
 
 def test_fitting_command_reports_each_collection_left_out(tmp_path, capsys):

@@ -51,6 +51,7 @@ def test_a_lone_image_renders_stars_and_its_manifest_says_lone(scene, tmp_path: 
         " evidence, without depth"
     )
     assert not any(w.startswith("calibration:") for w in manifest["warnings"])  # said once
+    assert manifest["nodes"]["highlights"]["impl"] == "light-sources"  # the lone changes
     assert "night: warning: a lone shot (no match image" in run.stderr
     # No depth: the calibration fell back, every light sized from its own evidence.
     calibration = json.loads(

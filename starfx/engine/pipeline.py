@@ -12,6 +12,11 @@ A pipeline file::
 
 A node of an extending file overrides the node of the same name field by field; its params are
 merged into the parent's, unless it changes ``impl``, which starts from that impl's defaults.
+
+A top-level ``lone:`` mapping has node changes of the same form for a lone shot (a photo with
+no match, so no depth): its ``Pipeline.lone`` is the pipeline with them, which planning runs
+such a shot through. An extending file inherits them and may change them as it does nodes; a
+node whose ``impl`` it sets drops the inherited lone changes of that node.
 """
 
 from __future__ import annotations
@@ -54,6 +59,11 @@ class Pipeline:
     path: Path
     nodes: dict[str, Node]  # in topological order
     decode: dict[str, str] = field(default_factory=lambda: dict(raw.DECODE_DEFAULTS))  # RAW
+    lone: Pipeline | None = None  # what a lone shot runs: this with the file's ``lone`` changes
+
+    def for_lone_shot(self) -> Pipeline:
+        """The pipeline a lone shot runs: ``lone``, or this one where the file has none."""
+        return self.lone or self
 
     def consumers(self, name: str) -> list[str]:
         return [node.name for node in self.nodes.values() if name in node.inputs.values()]
@@ -62,12 +72,23 @@ class Pipeline:
 def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeline:
     """Load, merge ``extends``, apply ``--set NODE.FIELD=VALUE`` overrides and validate."""
     path = resolve_pipeline(name_or_path, relative_to=Path.cwd())
-    raw_nodes, decode = _load_nodes(path, chain=())
+    raw_nodes, decode, lone_changes = _load_nodes(path, chain=())
     for override in overrides:
         if override.partition(".")[0].strip() == DECODE_KEY:
             decode = _decode_override(decode, override)
         else:
             _apply_override(raw_nodes, override)
+    pipeline = _built(path, raw_nodes, decode)
+    if not lone_changes:
+        return pipeline
+    lone_nodes = copy.deepcopy(raw_nodes)
+    for name, (fields, where) in lone_changes.items():
+        inherited, _ = lone_nodes.get(name, ({}, where))
+        lone_nodes[name] = (_merged_node(inherited, fields), where)
+    return dataclasses.replace(pipeline, lone=_built(path, lone_nodes, decode))
+
+
+def _built(path: Path, raw_nodes: _RawNodes, decode: dict[str, str]) -> Pipeline:
     nodes = {
         name: _build_node(name, fields, where, path.parent)
         for name, (fields, where) in raw_nodes.items()
@@ -180,11 +201,13 @@ def _read_yaml(path: Path) -> LinedDict:
 _RawNodes = dict[str, tuple[dict[str, Any], str]]  # node name -> (fields, "file:line")
 
 
-_TOP_LEVEL = ("extends", "nodes", "description", DECODE_KEY)
+LONE_KEY = "lone"  # a pipeline's top-level node changes for a lone shot
+_TOP_LEVEL = ("extends", "nodes", "description", DECODE_KEY, LONE_KEY)
 
 
-def _load_nodes(path: Path, chain: tuple[Path, ...]) -> tuple[_RawNodes, dict[str, str]]:
-    """The file's nodes over those it extends, and its decode params over theirs."""
+def _load_nodes(path: Path, chain: tuple[Path, ...]) -> tuple[_RawNodes, dict[str, str], _RawNodes]:
+    """The file's nodes over those it extends, its decode params over theirs, and its lone
+    shot's node changes over theirs."""
     if path in chain:
         raise ConfigError(f"{path}: 'extends' loops back to itself")
     document = _read_yaml(path)
@@ -196,20 +219,39 @@ def _load_nodes(path: Path, chain: tuple[Path, ...]) -> tuple[_RawNodes, dict[st
             f"{did_you_mean(key, _TOP_LEVEL)}"
         )
     nodes: _RawNodes = {}
+    lone: _RawNodes = {}
     decode = dict(raw.DECODE_DEFAULTS)
     if "extends" in document:
         where = f"{path}:{document.lines['extends']}"
         if not isinstance(document["extends"], str):
             raise ConfigError(f"{where}: 'extends' names one pipeline")
         parent = resolve_pipeline(document["extends"], relative_to=path.parent)
-        nodes, decode = _load_nodes(parent, chain + (path,))
+        nodes, decode, lone = _load_nodes(parent, chain + (path,))
     if DECODE_KEY in document:
         where = f"{path}:{document.lines[DECODE_KEY]}"
         given = document[DECODE_KEY]
         decode = _checked_decode({**decode, **given} if isinstance(given, dict) else given, where)
+    # a file that picks a node's impl picks it for a lone shot too, unless its lone says more
     declared = document.get("nodes", {})
+    for name in declared if isinstance(declared, dict) else {}:
+        if isinstance(declared[name], dict) and "impl" in declared[name]:
+            lone.pop(name, None)
+    _merge_nodes(nodes, document, "nodes", path)
+    _merge_nodes(lone, document, LONE_KEY, path)
+    if not nodes:
+        raise ConfigError(f"{path}: the pipeline has no nodes")
+    unknown_lone = sorted(set(lone) - set(nodes))
+    if unknown_lone:
+        where = f"{path}:{document.lines.get(LONE_KEY, 1)}"
+        raise ConfigError(f"{where}: lone: no node {unknown_lone[0]!r} in the pipeline")
+    return nodes, decode, lone
+
+
+def _merge_nodes(nodes: _RawNodes, document: LinedDict, key: str, path: Path) -> None:
+    """The node changes under ``document[key]`` merged into ``nodes``, field by field."""
+    declared = document.get(key, {})
     if not isinstance(declared, dict):
-        raise ConfigError(f"{path}:{document.lines.get('nodes', 1)}: 'nodes' must be a mapping")
+        raise ConfigError(f"{path}:{document.lines.get(key, 1)}: '{key}' must be a mapping")
     for name, fields in declared.items():
         where = f"{path}:{declared.lines[name]}"
         if not isinstance(fields, dict):
@@ -224,16 +266,19 @@ def _load_nodes(path: Path, chain: tuple[Path, ...]) -> tuple[_RawNodes, dict[st
                     f"{did_you_mean(field_name, _NODE_FIELDS)}"
                 )
         inherited, _ = nodes.get(name, ({}, where))
-        merged = {**inherited, **fields}
-        changes_impl = "impl" in fields and fields["impl"] != inherited.get("impl")
-        if "params" in fields and isinstance(fields["params"], dict) and not changes_impl:
-            merged["params"] = {**inherited.get("params", {}), **fields["params"]}
-        elif changes_impl and "params" not in fields:
-            merged.pop("params", None)
-        nodes[name] = (merged, _field_location(path, fields, where))
-    if not nodes:
-        raise ConfigError(f"{path}: the pipeline has no nodes")
-    return nodes, decode
+        nodes[name] = (_merged_node(inherited, fields), _field_location(path, fields, where))
+
+
+def _merged_node(inherited: Mapping[str, Any], fields: Mapping[str, Any]) -> dict[str, Any]:
+    """A node's fields changed by ``fields``: params merged, unless ``impl`` changes, which
+    starts from that impl's defaults."""
+    merged = {**inherited, **fields}
+    changes_impl = "impl" in fields and fields["impl"] != inherited.get("impl")
+    if "params" in fields and isinstance(fields["params"], dict) and not changes_impl:
+        merged["params"] = {**inherited.get("params", {}), **fields["params"]}
+    elif changes_impl and "params" not in fields:
+        merged.pop("params", None)
+    return merged
 
 
 def _field_location(path: Path, fields: LinedDict, node_where: str) -> str:

@@ -76,10 +76,13 @@ def file_stamp(path: Path) -> tuple[int, ...]:
 
 
 def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
-    """The pair's keys and what the cache holds of them, with its overrides file applied; a
-    pair whose images or overrides cannot be read gets a plan with its ``error``, and fails
-    alone when it runs."""
+    """The pair's keys and what the cache holds of them, with its overrides file applied (a lone
+    shot: of the pipeline's lone shot variant, ``Pipeline.for_lone_shot``); a pair whose
+    images or overrides cannot be read gets a plan with its ``error``, and fails alone when it
+    runs."""
     left_out: list[str] = []
+    if pair.lone:
+        pipeline = pipeline.for_lone_shot()
     try:
         overrides = read_overrides(overrides_path(pair))
         if overrides is not None:

@@ -41,7 +41,7 @@ L2 = 3.0  # the penalty on the standardised weights: measured best of 0.3-30 lea
 MATCH_PX = 3  # a label is its core's when the core has a pixel this near it
 PAIRS_SOURCE = "pairs"  # the collection name of the labelled stereo pairs
 SCENES_SOURCE = "synthetic"  # and of the synthetic scenes
-THRESHOLDS = (0.2, 0.5, 0.7)  # min_probability and sure_probability of -p photos among them
+THRESHOLDS = (0.2, 0.5, 0.7)  # the default lone shot's min_probability and sure_probability too
 # each labelled photo also smaller and larger (``variations.scaled``): other cameras' photos
 # come at other sizes, and their lamps' cores and glare with them
 SCALES = (1.0, SMALLER, LARGER)

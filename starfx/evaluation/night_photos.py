@@ -45,7 +45,8 @@ def measure_photo(
     pipeline: Pipeline, labels: PairLabels, photo: np.ndarray
 ) -> tuple[dict[str, Any], np.ndarray]:
     """The photo's figures and per-label detail (``score_photo``), and the result image: the
-    pipeline run on the photo as a lone shot (base and match the same RGB array)."""
+    pipeline's lone shot variant run on the photo (base and match the same RGB array)."""
+    pipeline = pipeline.for_lone_shot()
     outputs = run_in_memory(pipeline, photo, photo)
     result = outputs[final_image_node(pipeline)]["image"]
     highlights = outputs[render_node(pipeline).inputs["highlights"]]

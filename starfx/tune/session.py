@@ -37,7 +37,7 @@ from starfx.engine.overrides import (
     read_overrides,
 )
 from starfx.engine.pairs import Pair
-from starfx.engine.pipeline import Node, Pipeline, with_params
+from starfx.engine.pipeline import Node, Pipeline, params_that_apply, with_params
 from starfx.engine.planning import HIGHLIGHTS_STAGE, PairFiles, final_image_node, node_keys
 from starfx.engine.runner import RunOptions, run_shoot
 from starfx.engine.sources import PairSources
@@ -114,10 +114,15 @@ class TuneSession:
         self, name: str, params: Mapping[str, Mapping[str, Any]], lights: tuple[LightEdit, ...]
     ) -> Preview:
         """The pair's result at preview size with ``params`` (node -> param -> value, over the
-        pipeline's) and ``lights``; a ConfigError for a param the pipeline refuses."""
+        pipeline's, or for a lone shot its lone shot variant's) and ``lights``; a ConfigError
+        for a param the pipeline refuses."""
         started = time.perf_counter()
         with self._lock:
-            pipeline = with_params(self.pipeline, params, "the tune page")
+            pipeline = self.pipeline
+            if self.pair(name).lone:  # as a run renders it; a control of another impl left out
+                pipeline = pipeline.for_lone_shot()
+                params, _ = params_that_apply(pipeline, params, "the tune page")
+            pipeline = with_params(pipeline, params, "the tune page")
             try:
                 opened, outputs, edited, computed, warnings = self._look(name, pipeline, lights)
             except _EntryGone:  # the cache was cleared under the page: run the pair again
