@@ -641,11 +641,13 @@ def photo_folder(tmp_path_factory):
     without sources, one dark frame."""
     folder = tmp_path_factory.mktemp("photos")
     rng = np.random.default_rng(5)
-    photo = rng.normal(20, 2, (240, 320, 3)).clip(0, 255).astype(np.uint8)
+    photo = rng.normal(20, 2, (240, 320, 3)).clip(0, 255)
     lamps = [(80, 60, 5, (255, 220, 150)), (240, 70, 4, (255, 255, 255)), (160, 150, 6, (255,) * 3)]
-    for x, y, radius, colour in lamps:
-        cv2.circle(photo, (x, y), radius + 4, tuple(c // 2 for c in colour), -1, cv2.LINE_AA)
-        cv2.circle(photo, (x, y), radius, colour, -1, cv2.LINE_AA)
+    for x, y, radius, colour in lamps:  # each a clipped core in its lens glare
+        light = np.zeros_like(photo)
+        cv2.circle(light, (x, y), radius, colour, -1, cv2.LINE_AA)
+        photo += light + 3.0 * cv2.GaussianBlur(light, (0, 0), 2.0 * radius)
+    photo = photo.clip(0, 255).astype(np.uint8)
     photo[200:230, 20:60] = (120, 120, 110)
     write_rgb(folder / "DSC00001.png", photo)
     write_rgb(folder / "llvip_000001.png", np.full((240, 320, 3), 12, np.uint8))

@@ -129,6 +129,8 @@ def test_a_lone_shot_runs_the_light_model_where_a_pair_keeps_lights():
         "all-overexposed"
     )
     assert load_pipeline("paper").lone is None
+    picked = load_pipeline("default", ["highlights.impl=paper"]).for_lone_shot()
+    assert picked.nodes["highlights"].impl == "paper"  # as --set asked, for lone shots too
 
 
 def test_lone_changes_are_checked_as_nodes_are(tmp_path):

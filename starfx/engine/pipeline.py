@@ -16,7 +16,8 @@ merged into the parent's, unless it changes ``impl``, which starts from that imp
 A top-level ``lone:`` mapping has node changes of the same form for a lone shot (a photo with
 no match, so no depth): its ``Pipeline.lone`` is the pipeline with them, which planning runs
 such a shot through. An extending file inherits them and may change them as it does nodes; a
-node whose ``impl`` it sets drops the inherited lone changes of that node.
+node whose ``impl`` it (or a ``--set NODE.impl=NAME``) sets drops the inherited lone changes
+of that node.
 """
 
 from __future__ import annotations
@@ -82,10 +83,18 @@ def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeli
     if not lone_changes:
         return pipeline
     lone_nodes = copy.deepcopy(raw_nodes)
+    # ``--set NODE.impl=NAME`` picks the node's impl for lone shots too, as a file's impl does
+    picked = {o.partition("=")[0].strip().rpartition(".")[0] for o in overrides if _sets_impl(o)}
     for name, (fields, where) in lone_changes.items():
+        if name in picked:
+            continue
         inherited, _ = lone_nodes.get(name, ({}, where))
         lone_nodes[name] = (_merged_node(inherited, fields), where)
     return dataclasses.replace(pipeline, lone=_built(path, lone_nodes, decode))
+
+
+def _sets_impl(override: str) -> bool:
+    return override.partition("=")[0].strip().endswith(".impl")
 
 
 def _built(path: Path, raw_nodes: _RawNodes, decode: dict[str, str]) -> Pipeline:
