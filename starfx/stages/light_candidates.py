@@ -190,14 +190,15 @@ def core_features(
         surround_ring = values[(distance > 4 * radius + 2) & (distance <= 8 * radius + 6)]
         surround = float(np.median(surround_ring)) if surround_ring.size else 0.0
         span = max(core.level - surround, 1e-3)
-        edge_in = float(values[window & (cv2.erode(inside, None) == 0)].mean())
+        edge = values[window & (cv2.erode(inside, None) == 0)]
+        edge_in = float(edge.mean()) if edge.size else core_peak
         edge_out = _ring_mean(values, distance, 0.0, 1.5)
         profile = [
             _ring_mean(values, distance, start, end) / core.level
             for start, end in ((0.0, 1.5), (1.5, 2.5), (3.0, 5.0), (6.0, 10.0), (12.0, 20.0))
         ]
         profile = [v if np.isfinite(v) else 0.0 for v in profile]
-        halo = _halo_px(values, distance, 0.5 * core.level)
+        halo = max(_halo_px(values, distance, 0.5 * core.level), 0.5)
         core_rgb = image[r0:r1, c0:c1][window].astype(np.float64) / full_scale(image.dtype)
         mean_rgb = core_rgb.mean(axis=0)
         chroma = float((mean_rgb.max() - mean_rgb.min()) / max(mean_rgb.max(), 1e-6))
