@@ -84,17 +84,14 @@ def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeli
         return pipeline
     lone_nodes = copy.deepcopy(raw_nodes)
     # ``--set NODE.impl=NAME`` picks the node's impl for lone shots too, as a file's impl does
-    picked = {o.partition("=")[0].strip().rpartition(".")[0] for o in overrides if _sets_impl(o)}
+    keys = (override.partition("=")[0].strip() for override in overrides)
+    picked = {key.removesuffix(".impl") for key in keys if key.endswith(".impl")}
     for name, (fields, where) in lone_changes.items():
         if name in picked:
             continue
         inherited, _ = lone_nodes.get(name, ({}, where))
         lone_nodes[name] = (_merged_node(inherited, fields), where)
     return dataclasses.replace(pipeline, lone=_built(path, lone_nodes, decode))
-
-
-def _sets_impl(override: str) -> bool:
-    return override.partition("=")[0].strip().endswith(".impl")
 
 
 def _built(path: Path, raw_nodes: _RawNodes, decode: dict[str, str]) -> Pipeline:

@@ -1,11 +1,13 @@
 """Fit the light model of the ``light-sources`` highlights on labelled night photos.
 
 Every candidate core under a label (``starfx.stages.light_candidates``) is a sample: a source
-label's core a source, a non-source label's a non-source (unlabelled cores are left out: a
-photo with many lights has only its largest labelled). Each photo counts as read and after a
-JPEG round trip at quality 90, each also at 0.6 and 2 times its size. The labelled folders
-are lone photos with a ``labels.json`` (``labels.load_photo_labels``) and, optionally, stereo
-pairs with a label file (their base images). The project's synthetic scenes
+label's core a source, a non-source label's a non-source. The other cores of a photo with
+fewer than ``MOST_SOURCES`` sources labelled are non-sources of weight ``UNLABELLED_WEIGHT``;
+a photo with more has only its largest labelled, and its other cores are left out. Each photo
+counts as read and after a JPEG round trip at quality 90, each also at 0.6 and 2 times its
+size. The labelled folders are lone photos with a ``labels.json``
+(``labels.load_photo_labels``) and, optionally, stereo pairs with a label file (their base
+images). The project's synthetic scenes
 (``starfx.evaluation.scenes``, base views) are a collection too: their truth names every
 lamp, so there every other core is a non-source. Before fitting on all of them, the model is
 fitted leaving out one collection at a time (``labels.photo_source``; the pairs are one of
@@ -56,7 +58,7 @@ UNLABELLED_WEIGHT = 0.3
 @dataclass(frozen=True)
 class Samples:
     source: str  # the collection the photo comes from
-    features: np.ndarray  # (N, len(FEATURE_NAMES)) of its labelled cores
+    features: np.ndarray  # (N, len(FEATURE_NAMES)) of its sampled cores
     targets: np.ndarray  # (N,) 1 source, 0 non-source
     kinds: tuple[str, ...]  # each sample's label kind, UNLABELLED for a core under none
     weights: np.ndarray  # (N,) how much each counts in the fit

@@ -18,6 +18,7 @@ import numpy as np
 
 from starfx.stages import lights
 from starfx.stages._pixels import full_scale
+from starfx.stages.highlights import circumradius
 
 # Levels, as shares of the photo's white level, at which cores are cut: a core is a region
 # above one of them holding no pixel above the next higher one (a peak of its own there).
@@ -144,8 +145,8 @@ def core_features(
     cores: list[Core],
     white: float,
 ) -> tuple[np.ndarray, list[dict]]:
-    """(N, len(FEATURE_NAMES)) float64 features of the cores, and a record per core (centroid,
-    box, area, radius, shape) in the form the highlights node writes.
+    """(N, len(FEATURE_NAMES)) float64 features of the cores, and a record per core (label,
+    centroid, box, area, radius, shape) in the form the highlights node writes.
 
     Sizes are measured in px and as a share of the width (``log_radius_share``); levels as shares
     of ``white``. The glare profile is the mean channel maximum in rings around the core, scaled
@@ -173,11 +174,8 @@ def core_features(
         window = labels[r0:r1, c0:c1] == core.label
         inside = window.astype(np.uint8)
         rows, cols = np.nonzero(window)
-        moments = cv2.moments(inside, binaryImage=True)
-        elongation = lights.moment_elongation(moments)
+        shape = lights.window_shape(inside)
         points = np.column_stack([cols, rows]).astype(np.float32)
-        (_, _), (box_w, box_h), _ = cv2.minAreaRect(points)
-        rectangularity = core.area_px / ((box_w + 1.0) * (box_h + 1.0))
         hull = cv2.convexHull(points)
         solidity = core.area_px / max(
             cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True) + 1.0, 1.0
@@ -205,20 +203,14 @@ def core_features(
         white_share = float((low[r0:r1, c0:c1][window] >= 0.9 * white).mean())
         records.append(
             {
+                "label": core.label,
                 "x": float(cols.mean() + c0),
                 "y": float(rows.mean() + r0),
                 "area_px": core.area_px,
                 "bbox": [left, top, w, h],
                 "aspect": max(w, h) / min(w, h),
-                "radius_px": float(cv2.minEnclosingCircle(points)[1]) if len(points) > 1 else 0.5,
-                "elongation": elongation,
-                "orientation_deg": float(
-                    np.degrees(
-                        0.5 * np.arctan2(2 * moments["mu11"], moments["mu20"] - moments["mu02"])
-                    )
-                    % 180.0
-                ),
-                "rectangularity": float(rectangularity),
+                "radius_px": max(circumradius(points), 0.5),
+                **shape,
                 "level": core.level,
             }
         )
@@ -227,8 +219,8 @@ def core_features(
             [
                 np.log(core.area_px),
                 np.log(radius / width),
-                elongation,
-                rectangularity,
+                shape["elongation"],
+                shape["rectangularity"],
                 solidity,
                 core.level / white,
                 core.level,
@@ -270,13 +262,11 @@ def core_features(
 
 def measured_cores(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[dict]]:
     """Every candidate core of the photo: its label map (core i is label i + 1), its features
-    (``core_features``) and its records, each with its ``label``."""
+    and its records (``core_features``)."""
     peak, low, mean = brightness(image)
     white = white_level(peak)
     labels, cores = candidate_cores(peak, white, mean)
     features, records = core_features(image, peak, low, labels, cores, white)
-    for core, record in zip(cores, records, strict=True):
-        record["label"] = core.label
     return labels, features, records
 
 
@@ -300,12 +290,14 @@ def _anisotropy(
 
 def _halo_px(values: np.ndarray, distance: np.ndarray, level: float) -> float:
     """How far out (px beyond the core's edge) the glare stays above ``level``: the first ring
-    of 1 px whose mean falls under it."""
-    for start in range(0, int(distance.max())):
-        ring = values[(distance > start) & (distance <= start + 1)]
-        if ring.size and ring.mean() < level:
-            return start + 0.5
-    return float(distance.max())
+    of 1 px, (k, k + 1], whose mean falls under it."""
+    outside = distance > 0
+    rings = np.ceil(distance[outside]).astype(int) - 1
+    counts = np.bincount(rings)
+    sums = np.bincount(rings, values[outside])
+    last = int(distance.max())
+    dim = np.flatnonzero((counts[:last] > 0) & (sums[:last] < level * counts[:last]))
+    return dim[0] + 0.5 if dim.size else float(distance.max())
 
 
 def _hue_vector(mean_rgb: np.ndarray, chroma: float) -> tuple[float, float]:

@@ -1,7 +1,7 @@
 """How likely a candidate core is a light source: a logistic model of its features.
 
 The model (``LIGHT_MODEL``, a small JSON file in the package) is fitted by ``starfx eval
-fit-lights`` on labelled night photos: the candidate cores under each label
+lightmodel`` on labelled night photos (``starfx.evaluation.lightmodel``): the candidate cores
 (``starfx.stages.light_candidates``), sources against non-sources. It holds the feature names
 it was fitted on, the range each is clipped to (its 2nd to 98th percentile in the fit: one
 odd value weighs no more than a common extreme), their means and spreads, and the

@@ -22,10 +22,9 @@ _KEPT_REJECTS = 200  # the likeliest rejected cores the manifest lists, with the
 _LISTED_PROBABILITY = 0.05  # rejected cores less likely than this are not listed
 
 
-def scored_cores(
-    base: np.ndarray, working_max_side_px: int = 0
-) -> tuple[np.ndarray, list[dict], np.ndarray]:
-    """Every candidate core of the photo: its label map, records and P(source).
+def scored_cores(base: np.ndarray, working_max_side_px: int = 0) -> tuple[np.ndarray, list[dict]]:
+    """Every candidate core of the photo: its label map, and its records, each with its
+    ``source_probability``.
 
     A photo whose longer side exceeds ``working_max_side_px`` (0: none does) is measured
     shrunk to it (area-averaged), the size the model was fitted at; its records and label map
@@ -44,7 +43,7 @@ def scored_cores(
             _to_full_size(record, scale)
     if scale != 1.0:
         labels = cv2.resize(labels, (width, height), interpolation=cv2.INTER_NEAREST)
-    return labels, records, probability
+    return labels, records
 
 
 def _to_full_size(record: dict, scale: float) -> None:
@@ -92,7 +91,7 @@ def light_sources(
     likeliest first, each at least ``spacing_fraction`` of the width from a likelier one, at
     most ``max_lights``; the likeliest of the others as rejects, with their probability and
     why (``no source``, ``beside a light``, ``too many``)."""
-    labels, records, _ = scored_cores(base, working_max_side_px)
+    labels, records = scored_cores(base, working_max_side_px)
     spacing = spacing_fraction * base.shape[1]
     kept, rejected = [], []
     for record in sorted(records, key=lambda r: -r["source_probability"]):

@@ -67,12 +67,17 @@ def clipped_mask(mean_unit: np.ndarray, clip_level: float | str) -> tuple[np.nda
 
 
 def region_shape(labels: np.ndarray, record: dict) -> dict:
-    """Second-moment shape of a region: ``elongation`` (the ratio of its ellipse's axes, 1 for a
-    disc, motion blur and tilt included), ``orientation_deg`` of the long axis (0 = along x,
-    90 = vertical) and ``rectangularity`` (its area over that of its smallest rotated box: 1 for
-    a box, pi / 4 for a disc)."""
+    """Second-moment shape of a region (``window_shape``) of the label map."""
     left, top, width, height = record["bbox"]
     window = (labels[top : top + height, left : left + width] == record["label"]).astype(np.uint8)
+    return window_shape(window)
+
+
+def window_shape(window: np.ndarray) -> dict:
+    """Second-moment shape of the region a uint8 mask holds: ``elongation`` (the ratio of its
+    ellipse's axes, 1 for a disc, motion blur and tilt included), ``orientation_deg`` of the
+    long axis (0 = along x, 90 = vertical) and ``rectangularity`` (its area over that of its
+    smallest rotated box: 1 for a box, pi / 4 for a disc)."""
     moments = cv2.moments(window, binaryImage=True)
     spread_x, spread_y, shear = moments["mu20"], moments["mu02"], moments["mu11"]
     orientation = float(np.degrees(0.5 * np.arctan2(2.0 * shear, spread_x - spread_y)) % 180.0)
