@@ -10,10 +10,16 @@ import pytest
 from starfx.evaluation.distractors import DISTRACTOR_SCENES
 from starfx.evaluation.labels import LIGHT_KINDS, NON_SOURCE_KINDS, Label, LabelledPair
 
+_MADE: dict[str, LabelledPair] = {}  # each scene made once per worker, looked up by its name
 
-@pytest.fixture(scope="module", params=sorted(DISTRACTOR_SCENES))
+
+@pytest.fixture(params=sorted(DISTRACTOR_SCENES))
 def pair(request) -> LabelledPair:
-    return DISTRACTOR_SCENES[request.param]()
+    """The scene of the test's own param, by name: a module-scoped parametrized fixture once
+    handed a test of one scene the other scene's pair under pytest-xdist's work stealing."""
+    if request.param not in _MADE:
+        _MADE[request.param] = DISTRACTOR_SCENES[request.param]()
+    return _MADE[request.param]
 
 
 def _clipped(image: np.ndarray) -> np.ndarray:
