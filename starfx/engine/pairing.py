@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from starfx.engine.imageio import read_header
+from starfx.engine.names import name_problem, shoot_path_problem
 from starfx.errors import ConfigError, InputError
 
 PAIRING_FILE = "pairs.csv"
@@ -152,7 +153,13 @@ def pairs_from_file(folder: Path) -> list[Paired]:
         if len(fields) != 3 or not all(fields):
             raise ConfigError(f"{where}: expected NAME,BASE,MATCH, got {content!r}")
         name, base, match = fields
+        problem = name_problem(name)
+        if problem:
+            raise ConfigError(f"{where}: the name {name!r} {problem}")
         for image in (base, match):
+            problem = shoot_path_problem(image)
+            if problem:
+                raise ConfigError(f"{where}: {image!r} {problem}")
             if not (folder / image).is_file():
                 raise ConfigError(f"{where}: {image}: no such file in {folder}")
         pairs.append(Paired(name, folder / base, folder / match, f"{PAIRING_FILE} line {number}"))

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from starfx.engine.heif import HEIF_SUFFIXES
 from starfx.engine.imageio import openimageio_suffixes
+from starfx.engine.names import name_problem
 from starfx.engine.pairing import PAIRING_FILE, Paired, pair_by_capture, pairs_from_file
 from starfx.engine.raw import RAW_SUFFIXES
 from starfx.errors import ConfigError
@@ -253,6 +254,10 @@ def _check_names(pairs: list[Pair]) -> None:
             + (f" (lone shots: {', '.join(lone)}; --lone skip skips them)" if lone else "")
         )
     for pair in pairs:
+        problem = name_problem(pair.name)
+        if problem:
+            what = "lone shot" if pair.lone else "pair"
+            raise ConfigError(f"{pair.base}: the {what} name {pair.name!r} {problem}")
         if pair.name.lower() in RESERVED_NAMES or pair.name.lower().endswith(".sheet"):
             raise ConfigError(
                 f"{pair.base}: a {'lone shot' if pair.lone else 'pair'} named {pair.name!r}"

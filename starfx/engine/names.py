@@ -1,0 +1,58 @@
+"""The names of the files starfx writes for a pair, and the paths a shoot's own files may name.
+
+A pair's name becomes file names: ``OUT/NAME.<ext>``, ``OUT/NAME.json``, ``OUT/NAME.sheet.png``
+and ``FOLDER/starfx-overrides/NAME.yaml``. So it must be one file name, the same on every
+disk: not a path (no ``/``, not ``.`` or ``..``), not hidden (starfx's temporaries start with a
+dot), no control characters (a NUL, a newline), UTF-8 text, and short enough that
+``NAME.sheet.png`` fits in a file name's 255 bytes. ``name_problem`` says what is wrong with
+a name; pair discovery refuses such a pair before any work, naming its file.
+
+A file of the shoot (``pairs.csv``) names images in its folder: ``shoot_path_problem`` refuses
+an absolute path or one that climbs out with ``..``.
+"""
+
+from __future__ import annotations
+
+import unicodedata
+from pathlib import PurePath
+
+FILE_NAME_BYTES = 255  # the most a file name holds on Linux, macOS and Windows file systems
+LONGEST_SUFFIX = ".sheet.png"  # of the files named after a pair
+MAX_NAME_BYTES = FILE_NAME_BYTES - len(LONGEST_SUFFIX)  # 245
+
+
+def name_problem(name: str) -> str | None:
+    """What keeps ``name`` from naming a pair's files, or None when it can."""
+    if not name:
+        return "is empty"
+    if name in (".", ".."):
+        return f"is {name!r}: a pair's name is one file name in OUT, not a folder"
+    if "/" in name:
+        return "holds a '/': a pair's name is one file name in OUT, not a path"
+    if name.startswith("."):
+        return "starts with a dot: its files would be hidden"
+    if any(unicodedata.category(character) == "Cc" for character in name):
+        return "holds a control character (a NUL byte, a newline, a tab)"
+    try:
+        size = len(name.encode("utf-8"))
+    except UnicodeEncodeError:
+        return "is not UTF-8 text (a file name from another system's encoding): rename it"
+    if size > MAX_NAME_BYTES:
+        return (
+            f"is {size} bytes long: at most {MAX_NAME_BYTES}, for NAME{LONGEST_SUFFIX} to fit"
+            f" in a file name's {FILE_NAME_BYTES} bytes"
+        )
+    return None
+
+
+def shoot_path_problem(text: str) -> str | None:
+    """What keeps ``text``, a path a shoot's file gives, from naming a file inside the shoot's
+    folder, or None when it does."""
+    if any(unicodedata.category(character) == "Cc" for character in text):
+        return "holds a control character (a NUL byte, a newline, a tab)"
+    path = PurePath(text)
+    if path.is_absolute() or text.startswith("~"):
+        return "is not inside the folder: give a path relative to it"
+    if ".." in path.parts:
+        return "climbs out of the folder ('..'): give a path inside it"
+    return None
