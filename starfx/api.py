@@ -14,7 +14,8 @@ from typing import Any
 
 from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
 from starfx.engine.imageio import read_image, upright
-from starfx.errors import ConfigError, StarfxError
+from starfx.engine.userfiles import nesting_problem, read_user_bytes
+from starfx.errors import ConfigError, StarfxError, one_line
 
 
 def load(manifest_path: str | Path, node: str, cache: str | Path | None = None) -> dict[str, Any]:
@@ -70,9 +71,14 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
     """The manifest ``OUT/NAME.json`` that ``starfx run`` wrote, checked to have the shape
     ``inspect`` and ``load`` read (a compare.json, a run.json or an edited file has not)."""
     try:
-        manifest = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as error:
-        raise ConfigError(f"{path}: cannot read the manifest ({error})") from error
+        manifest = json.loads(read_user_bytes(Path(path), "manifest"))
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read the manifest ({error.strerror})") from None
+    except (ValueError, RecursionError) as error:
+        raise ConfigError(f"{path}: cannot read the manifest ({one_line(error)})") from None
+    problem = nesting_problem(manifest)
+    if problem:
+        raise ConfigError(f"{path}: the manifest is {problem}")
     if not isinstance(manifest, dict) or not isinstance(manifest.get("nodes"), dict):
         raise ConfigError(f"{path}: not a pair's manifest (OUT/NAME.json): no 'nodes'")
     for field in ("pair", "status", "pipeline"):

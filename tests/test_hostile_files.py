@@ -4,6 +4,7 @@ server's limits. Each class ends in a one-line error, or fails only what it touc
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -14,6 +15,7 @@ from conftest import copy_demo_pair
 
 from starfx.engine.names import MAX_NAME_BYTES
 from starfx.engine.pairs import discover_pairs
+from starfx.engine.userfiles import MAX_NESTING_DEPTH, MAX_USER_FILE_BYTES
 from starfx.errors import ConfigError
 
 
@@ -102,3 +104,158 @@ def test_a_file_name_not_utf8_is_one_line_naming_it(demo_run, tmp_path: Path):
     _one_line_error(done, "not UTF-8", "rename it")
     assert "Traceback" not in done.stderr
     assert not (tmp_path / "out" / "ok.png").exists(), "refused before any work"
+
+
+# The cache: no link below its root is followed; an unreadable entry does not stop the rest.
+
+
+def _table_entry(cache_root: Path, key: str) -> Path:
+    from starfx.engine.cache import Cache
+
+    return Cache(cache_root).put(key, {"t": {"a": 1}}, {"t": "table"}, {"node": "x"}).directory
+
+
+def test_cache_verify_discard_never_follows_a_link_out_of_the_cache(tmp_path: Path):
+    cache = tmp_path / "cache"
+    kept = _table_entry(cache, "a" * 64)
+    victims = tmp_path / "victims"
+    for name in ("cdXYZ", "whole", "record"):
+        (victims / name).mkdir(parents=True)
+        (victims / name / "precious").write_text("the user's")
+    (cache / "entries" / "cd").symlink_to(victims)  # a shard that is a link
+    (cache / "entries" / "aa" / ("b" * 64)).symlink_to(victims / "whole")  # an entry
+    linked = _table_entry(cache, "e" * 64)
+    (linked / "entry.json").unlink()
+    (linked / "entry.json").symlink_to("/dev/zero")  # read until memory runs out
+    os.mkfifo(cache / "entries" / "aa" / ("f" * 64))  # a FIFO where an entry belongs
+    before = sorted(p.relative_to(victims) for p in victims.rglob("*"))
+    for command in (["ls"], ["gc", "--max-size", "1G"], ["verify"], ["verify", "--discard"]):
+        done = _starfx("cache", *command, "--cache", str(cache), cwd=tmp_path, timeout=60)
+        assert "Traceback" not in done.stderr, done.stderr
+        assert done.returncode == (1 if command == ["verify"] else 0), (command, done.stderr)
+        assert sorted(p.relative_to(victims) for p in victims.rglob("*")) == before, command
+    assert "never followed" in done.stdout and "starfx: 4 damaged, discarded" in done.stderr
+    left = sorted(str(p.relative_to(cache)) for p in (cache / "entries").rglob("*") if p.is_file())
+    assert left == [f"{kept.relative_to(cache)}/entry.json", f"{kept.relative_to(cache)}/t.json"]
+    assert kept.is_dir()
+
+
+def test_a_cache_shard_that_is_a_link_is_never_written_through(tmp_path: Path):
+    from starfx.engine.cache import Cache
+
+    cache, elsewhere = tmp_path / "cache", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (cache / "entries").mkdir(parents=True)
+    (cache / "entries" / "ab").symlink_to(elsewhere)
+    (cache / "staging").symlink_to(elsewhere)
+    key = "ab" + "0" * 62
+    assert Cache(cache).get(key) is None
+    entry = Cache(cache).put(key, {"t": [1]}, {"t": "table"}, {})
+    assert list(elsewhere.iterdir()) == [], "nothing written outside the cache"
+    assert not (cache / "entries" / "ab").is_symlink() and entry.directory.is_dir()
+    assert Cache(cache).get(key).load("t") == [1]
+
+
+def test_an_unreadable_cache_entry_is_reported_and_the_rest_discarded(tmp_path: Path):
+    from test_hostile import _without_root_bypass
+
+    cache = tmp_path / "cache"
+    unreadable = _table_entry(cache, "a" * 64)
+    damaged = _table_entry(cache, "b" * 64)
+    (damaged / "t.json").write_text('{"a": 2}')
+    (unreadable / "t.json").chmod(0)
+    done = _without_root_bypass("cache", "verify", "--discard", "--cache", str(cache), cwd=tmp_path)
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    assert "t.json cannot be read (Permission denied)" in done.stdout
+    assert "starfx: 2 damaged, discarded" in done.stderr
+    assert not damaged.exists() and not unreadable.exists()
+
+
+# The files a user hands starfx: regular files of a bounded size and depth, else one line.
+
+
+def _special(path: Path, kind: str) -> None:
+    if kind == "zero":
+        path.symlink_to("/dev/zero")
+    elif kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "huge":
+        with open(path, "wb") as file:
+            file.truncate(MAX_USER_FILE_BYTES + 1)  # sparse: costs no disk
+    elif kind == "folder":
+        path.mkdir()
+    else:  # nested deeper than the limit: a RecursionError in the YAML constructor
+        path.write_text("lights:\n" + "".join("  " * i + "-\n" for i in range(1, 400)))
+
+
+_SPECIAL_WORDS = {
+    "zero": "a character device, not a regular file",
+    "fifo": "a FIFO, not a regular file",
+    "huge": "larger than 16 MiB",
+    "folder": "a folder, not a regular file",
+    "deep": f"nested deeper than {MAX_NESTING_DEPTH} levels",
+}
+
+
+@pytest.mark.parametrize("kind", sorted(_SPECIAL_WORDS))
+def test_an_overrides_file_that_is_special_huge_or_deep_fails_its_pair_alone(
+    demo_run, tmp_path: Path, kind
+):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    copy_demo_pair(demo_run, shoot, "b")
+    (shoot / "starfx-overrides").mkdir()
+    _special(shoot / "starfx-overrides" / "a.yaml", kind)
+    done = _starfx("run", "-n", "--json", "shoot", "-o", "out", cwd=tmp_path, timeout=60)
+    assert done.returncode == 0, done.stderr
+    errors = {pair["pair"]: pair.get("error") for pair in json.loads(done.stdout)["pairs"]}
+    assert errors["b"] is None
+    assert "starfx-overrides/a.yaml" in errors["a"] and _SPECIAL_WORDS[kind] in errors["a"]
+
+
+def test_a_fifo_for_overrides_neither_hangs_nor_stops_the_other_pairs(demo_run, tmp_path: Path):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    copy_demo_pair(demo_run, shoot, "b")
+    (shoot / "starfx-overrides").mkdir()
+    os.mkfifo(shoot / "starfx-overrides" / "a.yaml")
+    done = _starfx("run", "--quiet", "shoot", "-o", "out", cwd=tmp_path, timeout=300)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    summary = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]
+    assert summary["b"]["status"] == "ok" and summary["a"]["status"] == "failed"
+    assert summary["a"]["error"].endswith(
+        "a.yaml: a FIFO, not a regular file: refused as the overrides"
+    )
+
+
+@pytest.mark.parametrize("kind", ["deep", "fifo", "huge", "zero"])
+def test_a_pipeline_file_that_is_special_huge_or_deep_is_one_line(tmp_path: Path, kind):
+    _special(tmp_path / "p.yaml", kind)
+    if kind == "deep":
+        (tmp_path / "p.yaml").write_text(
+            "nodes:\n" + "".join("  " * i + "a:\n" for i in range(1, 400))
+        )
+    done = _starfx("run", "-n", "-p", "p.yaml", "-o", "out", cwd=tmp_path, timeout=60)
+    _one_line_error(done, "p.yaml", _SPECIAL_WORDS[kind])
+
+
+def test_a_set_value_nested_too_deep_is_one_line():
+    value = "[" * 400 + "]" * 400
+    done = _starfx("run", "-n", "--set", f"render.strength={value}", cwd=Path.cwd(), timeout=60)
+    _one_line_error(done, "--set render.strength", f"nested deeper than {MAX_NESTING_DEPTH}")
+
+
+@pytest.mark.parametrize("kind", ["zero", "fifo", "huge"])
+def test_a_pairs_csv_that_is_special_or_huge_is_one_line(tmp_path: Path, kind):
+    _touch(tmp_path, "shoot/x.png", "shoot/y.png")
+    _special(tmp_path / "shoot" / "pairs.csv", kind)
+    done = _starfx("pairs", "shoot", cwd=tmp_path, timeout=60)
+    _one_line_error(done, "pairs.csv", _SPECIAL_WORDS[kind])
+
+
+@pytest.mark.parametrize("kind", ["zero", "fifo", "deep"])
+def test_a_manifest_handed_to_inspect_that_is_special_or_deep_is_one_line(tmp_path: Path, kind):
+    if kind == "deep":
+        (tmp_path / "m.json").write_text("[" * 100 + "]" * 100)
+    else:
+        _special(tmp_path / "m.json", kind)
+    done = _starfx("inspect", "m.json", cwd=tmp_path, timeout=60)
+    _one_line_error(done, "m.json", "deeper" if kind == "deep" else "not a regular file")

@@ -37,11 +37,11 @@ def cache(args: argparse.Namespace) -> int:
                 print(f"{entry.key[:16]} {entry.record.get('node', '?')}: {problem}")
                 if args.discard:
                     cache.discard(entry.key)
-        for directory in cache.broken_entries():
+        for path, why in cache.broken_entries():
             damaged += 1
-            print(f"{directory.name[:16]}: no readable entry.json")
+            print(f"{path.name[:16]}: {why}")
             if args.discard:
-                cache.discard(directory.name)
+                cache.remove(path)
         action = "discarded" if args.discard else "will be recomputed when next needed"
         print(f"starfx: {damaged} damaged" + (f", {action}" if damaged else ""), file=sys.stderr)
         return EXIT_PAIR_FAILED if damaged and not args.discard else EXIT_OK
@@ -58,7 +58,7 @@ def _entry_row(entry: Entry) -> dict[str, Any]:
         "node": entry.record.get("node", "?"),
         "impl": entry.record.get("impl", "?"),
         "pair": entry.record.get("pair"),
-        "used": entry.directory.stat().st_mtime,
+        "used": entry.last_used,
         "bytes": entry.size_bytes,
     }
 

@@ -8,6 +8,10 @@ each artifact's size and SHA-256: ``get`` checks the sizes, every ``load`` check
 and raises ``DamagedEntry`` on a mismatch, so a damaged file is recomputed, never used.
 ``ROOT/locks/KEY.lock`` serialises the computing of one key across processes. An entry
 directory's modification time is its last use, for ``gc``.
+
+The cache never follows a link below its root: a link (or a stray file) where a folder of
+``entries/`` or ``staging/`` belongs is not an entry; ``verify --discard`` removes the link
+itself, never what it points to, and ``put`` replaces it with a folder of its own.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
@@ -26,7 +31,8 @@ from typing import Any
 
 from starfx.engine.artifacts import read_artifact, to_json, write_artifact
 from starfx.engine.atomic import cannot_write, remove_orphans, temporary_folder
-from starfx.errors import OutputError
+from starfx.engine.userfiles import read_user_bytes
+from starfx.errors import OutputError, StarfxError
 
 ENTRY_FILE = "entry.json"
 _FORMAT_VERSION = 3
@@ -89,6 +95,14 @@ class Entry:
         }
 
     @property
+    def last_used(self) -> float:
+        """When it was last used: its folder's modification time (0 once it is gone)."""
+        try:
+            return self.directory.stat().st_mtime
+        except OSError:
+            return 0.0
+
+    @property
     def size_bytes(self) -> int:
         return sum(a["bytes"] for a in self.record["artifacts"].values())
 
@@ -109,21 +123,29 @@ class Entry:
         found = []
         for artifact in self.record["artifacts"].values():
             path = self.directory / artifact["file"]
-            if not path.is_file():
-                found.append(f"{artifact['file']} is missing")
+            if not _regular_file(path):
+                found.append(f"{artifact['file']} is missing (or not a file of its own)")
             elif "sha256" not in artifact:
                 found.append(f"{artifact['file']} has no checksum (an older starfx wrote it)")
-            elif file_key(path) != artifact["sha256"]:
-                found.append(f"{artifact['file']} does not match its checksum")
+            else:
+                try:
+                    intact = file_key(path) == artifact["sha256"]
+                except OSError as error:
+                    found.append(f"{artifact['file']} cannot be read ({error.strerror})")
+                    continue
+                if not intact:
+                    found.append(f"{artifact['file']} does not match its checksum")
         return found
 
 
 def _read_record(directory: Path) -> dict[str, Any] | None:
     """The entry's ``entry.json`` when it is what ``put`` writes, else None: valid JSON of
     another shape is as good as none."""
+    if not _real_folder(directory):
+        return None
     try:
-        record = json.loads((directory / ENTRY_FILE).read_text())
-    except (OSError, ValueError):
+        record = json.loads(read_user_bytes(directory / ENTRY_FILE, "entry", follow_links=False))
+    except (OSError, ValueError, RecursionError, StarfxError):
         return None
     artifacts = record.get("artifacts") if isinstance(record, dict) else None
     if not isinstance(artifacts, dict):
@@ -140,6 +162,31 @@ def _read_record(directory: Path) -> dict[str, Any] | None:
     return record
 
 
+def _real_folder(path: Path) -> bool:
+    """A folder itself, not a link to one."""
+    try:
+        return stat.S_ISDIR(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def _regular_file(path: Path) -> bool:
+    """A file itself, not a link, a FIFO or a device."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def _own_folder(path: Path) -> Path:
+    """``path`` as a folder of the cache's own: a link or stray file there is removed (never
+    what a link points to) and a folder made."""
+    if os.path.lexists(path) and not _real_folder(path):
+        path.unlink()
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 class Cache:
     def __init__(self, root: Path):
         self.root = Path(root)
@@ -152,15 +199,23 @@ class Cache:
     def _entry_dir(self, key: str) -> Path:
         return self.root / "entries" / key[:2] / key
 
+    def _inside(self, directory: Path) -> bool:
+        """Whether the folders from the root down to ``directory``'s are the cache's own (no
+        link among them)."""
+        return all(_real_folder(folder) for folder in (self.root / "entries", directory.parent))
+
     def get(self, key: str) -> Entry | None:
         """The entry if it is complete (every file present at its recorded size), else None."""
         directory = self._entry_dir(key)
+        if not self._inside(directory):
+            return None
         record = _read_record(directory)
         if record is None:
             return None
         try:
             for artifact in record["artifacts"].values():
-                if (directory / artifact["file"]).stat().st_size != artifact["bytes"]:
+                status = os.lstat(directory / artifact["file"])
+                if not stat.S_ISREG(status.st_mode) or status.st_size != artifact["bytes"]:
                     return None
         except OSError:
             return None
@@ -189,7 +244,7 @@ class Cache:
             raise OutputError(cannot_write(self.root, error)) from error
 
     def _put(self, key: str, outputs: dict[str, Any], kinds: dict[str, str], meta: dict) -> Entry:
-        staging = temporary_folder(self.root / "staging", key[:16])
+        staging = temporary_folder(_own_folder(self.root / "staging"), key[:16])
         try:
             artifacts = {}
             for name, kind in kinds.items():
@@ -203,8 +258,8 @@ class Cache:
             record = {"key": key, "created": time.time(), **to_json(meta), "artifacts": artifacts}
             (staging / ENTRY_FILE).write_text(json.dumps(record, indent=1, sort_keys=True))
             final = self._entry_dir(key)
-            final.parent.mkdir(parents=True, exist_ok=True)
-            if final.exists() and self.get(key) is None:
+            _own_folder(_own_folder(self.root / "entries") / key[:2])
+            if os.path.lexists(final) and self.get(key) is None:
                 # An incomplete entry is moved out of the way, never merged into.
                 self.discard(key)
             try:
@@ -220,33 +275,68 @@ class Cache:
     def discard(self, key: str) -> None:
         """Remove an entry: renamed away first, so no reader sees it half deleted."""
         directory = self._entry_dir(key)
-        doomed = temporary_folder(self.root / "staging", "discarded")
+        if self._inside(directory):
+            self.remove(directory)
+
+    def remove(self, path: Path) -> None:
+        """Remove what is at ``path`` in the cache: a folder renamed away first, a link or a
+        stray file unlinked (never what a link points to)."""
+        if not _real_folder(path):
+            with suppress(FileNotFoundError):
+                path.unlink()
+            return
+        doomed = temporary_folder(_own_folder(self.root / "staging"), "discarded")
         with suppress(FileNotFoundError):
-            os.rename(directory, doomed / key)
+            os.rename(path, doomed / path.name)
         shutil.rmtree(doomed, ignore_errors=True)
+
+    def _listing(self) -> tuple[list[Path], list[tuple[Path, str]]]:
+        """The entry folders under ``ROOT/entries``, and what is there that is none (a link,
+        a file, a folder that cannot be listed) with why; no link is followed."""
+        entries = self.root / "entries"
+        folders: list[Path] = []
+        strays: list[tuple[Path, str]] = []
+        if not _real_folder(entries):
+            if os.path.lexists(entries):
+                strays.append((entries, _not_a_folder(entries)))
+            return folders, strays
+        for shard in _children(entries, strays):
+            if not _real_folder(shard):
+                strays.append((shard, _not_a_folder(shard)))
+                continue
+            for directory in _children(shard, strays):
+                if _real_folder(directory):
+                    folders.append(directory)
+                else:
+                    strays.append((directory, _not_a_folder(directory)))
+        return folders, strays
 
     def entries(self) -> Iterator[Entry]:
         """Every entry whose record can be read and has the shape starfx writes, damaged
         files or not."""
-        for record_path in sorted((self.root / "entries").glob(f"*/*/{ENTRY_FILE}")):
-            record = _read_record(record_path.parent)
+        for directory in self._listing()[0]:
+            record = _read_record(directory)
             if record is not None:
-                yield Entry(record_path.parent.name, record_path.parent, record)
+                yield Entry(directory.name, directory, record)
 
-    def broken_entries(self) -> list[Path]:
-        """Entry folders without a readable record of the right shape (emptied or edited by
-        hand, or by a faulty disk)."""
-        return [
-            directory
-            for directory in sorted((self.root / "entries").glob("*/*"))
+    def broken_entries(self) -> list[tuple[Path, str]]:
+        """What in ``entries/`` is no usable entry, with why: a folder without a readable
+        record of the right shape (emptied or edited by hand, or by a faulty disk), a link, a
+        stray file, a folder that cannot be listed."""
+        folders, strays = self._listing()
+        broken = [
+            (directory, "no readable entry.json")
+            for directory in folders
             if _read_record(directory) is None
         ]
+        return sorted(broken + strays)
 
     def collect_garbage(self, max_bytes: int) -> list[Entry]:
         """Remove the least recently used entries until the rest take at most ``max_bytes``;
         also the staging folders of writers that died. Returns the removed entries."""
-        remove_orphans(self.root / "staging")
-        by_last_use = sorted(self.entries(), key=lambda entry: entry.directory.stat().st_mtime)
+        if _real_folder(self.root / "staging"):
+            remove_orphans(self.root / "staging")
+        by_last_use = sorted(self.entries(), key=lambda entry: entry.last_used)
         total = sum(entry.size_bytes for entry in by_last_use)
         removed = []
         for entry in by_last_use:
@@ -256,3 +346,18 @@ class Cache:
             total -= entry.size_bytes
             removed.append(entry)
         return removed
+
+
+def _children(folder: Path, strays: list[tuple[Path, str]]) -> list[Path]:
+    """A cache folder's entries, sorted; none, noted in ``strays``, when it cannot be listed."""
+    try:
+        return sorted(folder.iterdir())
+    except OSError as error:
+        strays.append((folder, f"cannot be listed ({error.strerror})"))
+        return []
+
+
+def _not_a_folder(path: Path) -> str:
+    if path.is_symlink():
+        return "a link, not an entry folder (never followed)"
+    return "not an entry folder"

@@ -33,6 +33,7 @@ from starfx.engine.planning import (
     result_node,
 )
 from starfx.engine.sources import PairSources
+from starfx.engine.userfiles import read_user_bytes
 from starfx.errors import InputError, OutputError, StarfxError
 
 
@@ -165,9 +166,9 @@ _REPAIR_ATTEMPTS = 3  # damaged cache entries replaced in one pair before it cou
 def previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
     """The manifest the last run of the pair into ``out_dir`` left, or {}."""
     try:
-        previous = json.loads((out_dir / f"{pair.name}.json").read_text())
-    except (OSError, ValueError):
-        return {}
+        previous = json.loads(read_user_bytes(out_dir / f"{pair.name}.json", "manifest"))
+    except (OSError, ValueError, RecursionError, StarfxError):
+        return {}  # none, or not one starfx wrote: nothing to compare with
     if not isinstance(previous, dict):
         return {}
     nodes = previous.get("nodes")

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from starfx.engine.imageio import read_header
 from starfx.engine.names import name_problem, shoot_path_problem
+from starfx.engine.userfiles import read_user_text
 from starfx.errors import ConfigError, InputError
 
 PAIRING_FILE = "pairs.csv"
@@ -140,9 +141,9 @@ def pairs_from_file(folder: Path) -> list[Paired]:
     """The pairs ``FOLDER/pairs.csv`` lists; a ConfigError naming the line of a bad one."""
     path = folder / PAIRING_FILE
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{path}: cannot read the pairing file ({error})") from error
+        text = read_user_text(path, "pairing file")
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read the pairing file ({error.strerror})") from None
     pairs = []
     for number, line in enumerate(text.splitlines(), 1):
         content = line.split("#", 1)[0].strip()

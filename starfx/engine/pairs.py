@@ -170,7 +170,7 @@ def _folder(
         sub_images = [child for child in _listing(sub, unreadable) if is_image(child)]
         in_folders.update(image.absolute() for image in sub_images)
         two = len(sub_images) == 2 and not _by_suffix(sub_images)[0]
-        if two and not (sub / PAIRING_FILE).is_file():
+        if two and not (sub / PAIRING_FILE).exists():
             pairs.append(Pair(sub.name, sub_images[0], sub_images[1], "folder of two images"))
             continue
         group_pairs, group_unpaired = _group(sub_images, sub)
@@ -217,7 +217,7 @@ def _side_folder_pairs(
 
 def _group(images: list[Path], folder: Path | None) -> tuple[list[Pair], dict[Path, str]]:
     """The pairs of one folder's images (or of the images named directly, ``folder`` None)."""
-    if folder is not None and (folder / PAIRING_FILE).is_file():
+    if folder is not None and (folder / PAIRING_FILE).exists():  # any kind: the reader says
         listed = [_pair(found) for found in pairs_from_file(folder)]
         in_file = {image.absolute() for pair in listed for image in (pair.base, pair.match)}
         return listed, {

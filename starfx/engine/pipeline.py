@@ -191,6 +191,8 @@ def resolve_pipeline(name_or_path: str | Path, relative_to: Path) -> Path:
     candidate = Path(text) if Path(text).is_absolute() else relative_to / text
     if candidate.is_file():
         return candidate.resolve()
+    if candidate.exists() and not candidate.is_dir():  # a FIFO or device: the reader refuses it
+        return candidate.absolute()
     shipped = shipped_file("pipelines", text)
     if shipped is not None:
         return shipped

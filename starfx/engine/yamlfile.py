@@ -1,8 +1,10 @@
 """The YAML that users write (pipelines, per-pair overrides, labels), read one way.
 
 Safe YAML with YAML 1.2's numbers (``3e4`` is a float), duplicate keys refused, the line of
-every mapping key remembered, and aliases of aliases refused before they expand to billions.
-Every problem is one ``ConfigError`` line naming the file and, where known, the line.
+every mapping key remembered, aliases of aliases refused before they expand to billions, and
+documents nested deeper than ``MAX_NESTING_DEPTH`` refused before they are built. The file is
+read by ``starfx.engine.userfiles`` (regular files of a bounded size only). Every problem is one
+``ConfigError`` line naming the file and, where known, the line.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from starfx.engine.userfiles import MAX_NESTING_DEPTH, read_user_text
 from starfx.errors import ConfigError
 
 MAX_VALUES = 100_000  # a pipeline has a few hundred; YAML aliases can nest to billions
@@ -52,12 +55,34 @@ _LineLoader.add_implicit_resolver(
 
 
 def parse_yaml(text: str, name: str) -> Any:
-    """A YAML document in this dialect; its problems raise ``yaml.YAMLError`` (a duplicate key:
-    ``ConfigError`` naming ``name`` and the line)."""
+    """A YAML document in this dialect; its problems raise ``yaml.YAMLError`` (a duplicate key
+    or nesting past ``MAX_NESTING_DEPTH``: ``ConfigError`` naming ``name`` and the line)."""
+    _check_depth(text, name)
     loader = _LineLoader(text)
     loader.name = name
     try:
         return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
+def _check_depth(text: str, name: str) -> None:
+    """Refuse a document nested deeper than ``MAX_NESTING_DEPTH`` from its parse events,
+    before building it (which recurses once per level)."""
+    loader = _LineLoader(text)
+    depth = 0
+    try:
+        while loader.check_event():
+            event = loader.get_event()
+            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                depth += 1
+                if depth > MAX_NESTING_DEPTH:
+                    raise ConfigError(
+                        f"{name}:{event.start_mark.line + 1}: nested deeper than"
+                        f" {MAX_NESTING_DEPTH} levels, the most starfx reads"
+                    )
+            elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                depth -= 1
     finally:
         loader.dispose()
 
@@ -81,13 +106,13 @@ def read_yaml(path: Path, what: str, missing_ok: bool = False) -> Any:
     None for a missing file if ``missing_ok``. Any problem is one ConfigError line naming the
     file."""
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_user_text(path, what)
     except FileNotFoundError as error:
         if missing_ok:
             return None
         raise ConfigError(f"{path}: cannot read the {what} ({error.strerror})") from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{path}: cannot read the {what} ({error})") from error
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read the {what} ({error.strerror or error})") from None
     try:
         document = parse_yaml(text, str(path))
     except yaml.MarkedYAMLError as error:
