@@ -3,6 +3,11 @@ transitively, of every module of starfx or of its own package that it imports (t
 trees without docstrings: comments, docstrings and layout do not count), and the versions of
 Python and of the third-party libraries those modules import.
 
+A stage's closure stops at the stage API (``STAGE_API``: the engine, which registers and runs
+it, and the error types it raises): that code computes nothing of a node's result, so an edit
+of the engine keeps every cached node. The engine's storage has its own format version in the
+key (``cache.node_key``).
+
 Parsing the modules and listing the installed distributions take about 0.1 s each, on every
 run; both are memoised on disk (``$STARFX_CODE_MEMO``, else ``$XDG_CACHE_HOME/starfx/code``
 or ``~/.cache/starfx/code``; ``off`` turns it off): a module's facts under the SHA-256 of its
@@ -31,6 +36,7 @@ from starfx.errors import ConfigError, OutputError
 
 MEMO_VARIABLE = "STARFX_CODE_MEMO"
 _MEMO_FORMAT = 1
+STAGE_API = ("starfx.engine", "starfx.errors")  # packages and modules a closure stops at
 
 
 @cache
@@ -41,6 +47,22 @@ def module_code_hash(module_name: str) -> str:
     digest = hashlib.sha256()
     for name in sorted(module_closure(module_name)):
         digest.update(name.encode() + b"\0" + _module_code(name).code.encode() + b"\0")
+    return digest.hexdigest()
+
+
+@cache
+def code_and_data_hash(module_name: str, data: tuple[Path, ...] = ()) -> str:
+    """``module_code_hash``, and with ``data`` the bytes of those files too."""
+    if not data:
+        return module_code_hash(module_name)
+    digest = hashlib.sha256(module_code_hash(module_name).encode())
+    for path in data:
+        try:
+            digest.update(b"\0" + hashlib.sha256(Path(path).read_bytes()).digest())
+        except OSError as error:
+            raise ConfigError(
+                f"{path}: cannot read a data file of {module_name} ({error})"
+            ) from error
     return digest.hexdigest()
 
 
@@ -59,7 +81,8 @@ def library_versions(module_name: str) -> tuple[tuple[str, str], ...]:
 
 def module_closure(module_name: str) -> frozenset[str]:
     """The module and, transitively, every module of starfx or of its own top-level package
-    that it imports (at the top or inside a function)."""
+    that it imports (at the top or inside a function), but those of the stage API
+    (``STAGE_API``)."""
     own = {"starfx", module_name.partition(".")[0]}
     seen: set[str] = set()
     todo = [module_name]
@@ -68,8 +91,17 @@ def module_closure(module_name: str) -> frozenset[str]:
         if name in seen:
             continue
         seen.add(name)
-        todo.extend(n for n in _module_code(name).imports if n.partition(".")[0] in own)
+        todo.extend(
+            n
+            for n in _module_code(name).imports
+            if n.partition(".")[0] in own and not in_stage_api(n)
+        )
     return frozenset(seen)
+
+
+def in_stage_api(module_name: str) -> bool:
+    """Whether the module is, or lies in, one of ``STAGE_API``."""
+    return any(module_name == api or module_name.startswith(api + ".") for api in STAGE_API)
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Any
 
-from starfx.engine.codeversion import library_versions, module_code_hash
+from starfx.engine.codeversion import code_and_data_hash, library_versions
 from starfx.errors import ConfigError, did_you_mean
 
 PAIR_SOURCES = ("base", "match")
@@ -40,6 +41,7 @@ class Implementation:
     captions: Mapping[str, str]  # preview artifact -> what it shows
     highlight_records: bool  # its "records" hold one row per highlight, for the manifest
     generates: str | None  # the file kind ("textures") its "image" may stand in for
+    data: tuple[Path, ...]  # files of the package its results depend on (a fitted model)
 
     @property
     def ident(self) -> str:
@@ -47,8 +49,9 @@ class Implementation:
 
     @property
     def code_version(self) -> str:
-        """Hash of the code of its module and of the modules it uses (``module_code_hash``)."""
-        return module_code_hash(self.function.__module__)
+        """Hash of the code of its module and of the modules it uses, and of its ``data``
+        files (``code_and_data_hash``)."""
+        return code_and_data_hash(self.function.__module__, self.data)
 
     @property
     def libraries(self) -> dict[str, str]:
@@ -104,6 +107,7 @@ def implementation(
     captions: Mapping[str, str] | None = None,
     highlight_records: bool = False,
     generates: str | None = None,
+    data: tuple[Path, ...] = (),
 ):
     """Register a function as the implementation ``stage/name`` producing ``outputs``.
 
@@ -116,7 +120,8 @@ def implementation(
     ``descriptions`` say in a line what each param does (``docs/parameters.md``). ``captions``
     say what each preview shows (contact sheets, compare pages). With ``highlight_records``,
     the rows of its ``records`` output, one per highlight, join the manifest's ``highlights``
-    (merged in graph order).
+    (merged in graph order). ``data`` names the files besides its code that its results depend
+    on (a fitted model): their bytes are in its cache key.
     """
 
     def register(function: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
@@ -154,6 +159,7 @@ def implementation(
             dict(captions or {}),
             highlight_records,
             generates,
+            tuple(data),
         )
         return function
 

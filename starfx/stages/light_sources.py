@@ -16,7 +16,7 @@ import numpy as np
 from starfx.engine.registry import implementation
 from starfx.stages.highlights import HIGHLIGHT_CAPTIONS, HIGHLIGHT_OUTPUTS, highlight_outputs
 from starfx.stages.light_candidates import FEATURE_NAMES, measured_cores
-from starfx.stages.light_model import load_model, source_probability
+from starfx.stages.light_model import LIGHT_MODEL, load_model, source_probability
 
 _KEPT_REJECTS = 200  # the likeliest rejected cores the manifest lists, with their probability
 _LISTED_PROBABILITY = 0.05  # rejected cores less likely than this are not listed
@@ -63,6 +63,7 @@ def _to_full_size(record: dict, scale: float) -> None:
     outputs=HIGHLIGHT_OUTPUTS,
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
+    data=(LIGHT_MODEL,),
     bounds={
         "min_probability": (0.0, 1.0),
         "max_lights": (1, None),
