@@ -151,3 +151,22 @@ def test_a_pair_that_cannot_be_read_is_planned_to_fail_alone(demo_run, tmp_path:
     document = dry_run(plans, pipeline, cache, tmp_path / "out")
     assert document["total"]["would_fail"] == 1
     assert "b  would fail: " in format_dry_run(document)
+
+
+def test_a_dry_run_of_the_demo_before_any_run_names_what_it_computes(demo_run, tmp_path: Path):
+    """No demo pair in OUT yet: the dry run plans the pair the run would write, writing none."""
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    fresh = _dry_demo(out, cache)
+    assert set(fresh.values()) == {"would compute"} and len(fresh) == 8
+    assert not out.exists() and not cache.exists()
+    # demo_run's cache holds the demo's nodes; the result image is kept only in its own OUT
+    warm = _dry_demo(out, demo_run.out.parent / "cache")
+    assert {node for node, verdict in warm.items() if verdict != "cached"} == {"render"}
+
+
+def _dry_demo(out: Path, cache: Path) -> dict[str, str]:
+    done = run_starfx("-n", "--json", out=out, cache=cache)
+    assert done.returncode == 0, done.stderr
+    (pair,) = json.loads(done.stdout)["pairs"]
+    assert pair["pair"] == "demo"
+    return {name: node["verdict"] for name, node in pair["nodes"].items()}

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import re
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 from starfx.engine.atomic import write_text
@@ -188,17 +191,17 @@ def input_pairs(
     inputs: list[Path], out_dir: Path, make_demo: bool = True, lone_shots: bool = True
 ) -> tuple[list[Pair], dict[str, str], int]:
     """The pairs in the folders and images named, with the lone shots (``lone_shots``), or the
-    demo pair (written into OUT); the images skipped (path -> why, each said); and how many
-    folders could not be read (each said, and the run then exits 1)."""
-    if not inputs and not make_demo:
-        demo = Pair(
-            "demo", out_dir / "demo-pair" / "demo_L.png", out_dir / "demo-pair" / "demo_R.png"
-        )
-        if not (demo.base.is_file() and demo.match.is_file()):
-            raise ConfigError(f"{demo.base.parent}: no demo pair yet; a run without -n makes it")
-        return [demo], {}, 0
+    demo pair (written into OUT; without ``make_demo``, a dry run's, into a temporary folder
+    when OUT has none yet: the same bytes, so the same keys); the images skipped (path -> why,
+    each said); and how many folders could not be read (each said, and the run then exits 1)."""
     if not inputs:
-        return [_write_demo_pair(out_dir / "demo-pair")], {}, 0
+        folder = out_dir / "demo-pair"
+        if not make_demo and not (folder / "demo_L.png").is_file():
+            folder = Path(tempfile.mkdtemp(prefix="starfx-demo-"))
+            atexit.register(shutil.rmtree, folder, True)
+        if make_demo or folder != out_dir / "demo-pair":
+            return [_write_demo_pair(folder)], {}, 0
+        return [Pair("demo", folder / "demo_L.png", folder / "demo_R.png")], {}, 0
     discovery = discover_pairs(inputs, lone_shots)
     for image, reason in discovery.unpaired.items():
         print(f"starfx: skipped {image}: {reason}", file=sys.stderr)
