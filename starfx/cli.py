@@ -180,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     tuning.add_argument(
         "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
     )
-    tuning.add_argument("--port", type=int, default=8765, help="port to serve on (0: any free)")
+    tuning.add_argument("--port", type=_port, default=8765, help="port to serve on (0: any free)")
     tuning.add_argument(
         "--host",
         default="127.0.0.1",
@@ -408,6 +408,13 @@ def _positive_number(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"{text!r} is not a number above 0")
     return value
+
+
+def _port(text: str) -> int:
+    """A TCP port, 0 (any free one) to 65535."""
+    if not (text.strip().isdigit() and 0 <= int(text) <= 65535):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port: 0 (any free one) to 65535")
+    return int(text)
 
 
 def _size_bytes(text: str) -> int:

@@ -259,3 +259,33 @@ def test_a_manifest_handed_to_inspect_that_is_special_or_deep_is_one_line(tmp_pa
         _special(tmp_path / "m.json", kind)
     done = _starfx("inspect", "m.json", cwd=tmp_path, timeout=60)
     _one_line_error(done, "m.json", "deeper" if kind == "deep" else "not a regular file")
+
+
+# starfx tune: its options and its request limits.
+
+
+@pytest.mark.parametrize("port", ["99999", "-1", "80x"])
+def test_tune_with_a_port_out_of_range_is_one_line(tmp_path: Path, port):
+    _one_line_error(
+        _starfx("tune", "--port", port, cwd=tmp_path), f"'{port}'", "0 (any free one) to 65535"
+    )
+
+
+def test_tune_on_a_network_address_warns_that_the_network_can_reach_it(demo_run, tmp_path: Path):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    lines = []
+    for host in ("0.0.0.0", "127.0.0.1"):
+        command = [sys.executable, "-m", "starfx", "tune", str(shoot), "-o", "out", "--port", "0"]
+        server = subprocess.Popen(
+            [*command, "--host", host], cwd=tmp_path, stderr=subprocess.PIPE, text=True
+        )
+        try:
+            lines.append([server.stderr.readline()])
+            if "warning" in lines[-1][0]:
+                lines[-1].append(server.stderr.readline())
+        finally:
+            server.kill()
+            server.wait()
+    warned, quiet = lines
+    assert "--host 0.0.0.0 is reachable from the network" in warned[0] and "open http" in warned[1]
+    assert "open http" in quiet[0] and "warning" not in quiet[0]

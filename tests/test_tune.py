@@ -359,3 +359,56 @@ def test_save_as_pipeline_takes_a_texture_of_the_shoot_and_refuses_one_elsewhere
         assert not (tune.out / "elsewhere.yaml").exists()
     finally:
         inside.unlink()
+
+
+def _raw(tune, request: bytes) -> bytes:
+    """What the server answers to ``request`` sent as is, within 20 s."""
+    with socket.create_connection(("127.0.0.1", tune.server.port), timeout=20) as connection:
+        connection.sendall(request)
+        answer = b""
+        while b"\r\n\r\n" not in answer or len(answer.split(b"\r\n\r\n", 1)[1]) < int(
+            answer.split(b"Content-Length: ", 1)[1].split(b"\r\n", 1)[0]
+            if b"Content-Length: " in answer
+            else 1
+        ):
+            chunk = connection.recv(65536)
+            if not chunk:
+                break
+            answer += chunk
+    return answer
+
+
+@pytest.mark.parametrize("length", ["-1", "1e9", "x"])
+def test_a_content_length_that_is_negative_or_no_number_is_refused(tune, length):
+    head = (
+        f"POST /api/preview HTTP/1.1\r\nHost: 127.0.0.1:{tune.server.port}\r\n"
+        f"{TOKEN_HEADER}: {tune.server.token}\r\nContent-Length: {length}\r\n\r\n"
+    )
+    answer = _raw(tune, head.encode() + b"{" * 100_000)  # a body it must not read to the end
+    assert answer.startswith(b"HTTP/1.1 400"), answer[:200]
+    assert b"a request's body is 0 to 1048576 bytes" in answer
+    assert tune.ask("GET", "/api/state")[0] == 200
+
+
+@pytest.mark.parametrize(
+    "lights, words",
+    [
+        ("50 levels", "nested deeper than 32 levels"),
+        ('"deep"', "nested too deep"),
+        ([{"x": 1e300, "y": 5, "star": "add"}], "x is at most 1000000"),
+    ],
+)
+def test_a_deeply_nested_request_or_a_light_at_1e300_is_a_400(tune, lights, words):
+    if lights == '"deep"':  # past Python's recursion limit
+        body = b'{"pair": "demo", "lights": ' + b"[" * 100_000 + b"]" * 100_000 + b"}"
+    elif lights == "50 levels":  # within it, past starfx's
+        body = b'{"pair": "demo", "lights": ' + b"[" * 50 + b"]" * 50 + b"}"
+    else:
+        body = json.dumps({"pair": "demo", "lights": lights}).encode()
+    head = (
+        f"POST /api/preview HTTP/1.1\r\nHost: 127.0.0.1:{tune.server.port}\r\n"
+        f"{TOKEN_HEADER}: {tune.server.token}\r\nContent-Length: {len(body)}\r\n\r\n"
+    )
+    answer = _raw(tune, head.encode() + body)
+    assert answer.startswith(b"HTTP/1.1 400"), answer[:300]
+    assert words.encode() in answer

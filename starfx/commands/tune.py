@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import sys
 
 from starfx.commands.run import input_pairs, output_folder, refuse_overwriting_inputs
@@ -26,6 +27,13 @@ def tune(args: argparse.Namespace) -> int:
             f"--host {args.host} --port {args.port}: cannot serve there ({error.strerror});"
             " --port 0 takes any free port"
         ) from None
+    if not _loopback(args.host):
+        print(
+            f"starfx tune: warning: --host {args.host} is reachable from the network: anyone"
+            " who can reach this machine and has the URL can tune the shoot and write its"
+            " overrides files",
+            file=sys.stderr,
+        )
     print(
         f"starfx tune: {len(pairs)} pairs, pipeline {pipeline.path.stem}; open {server.url}"
         " (Ctrl-C stops)",
@@ -38,3 +46,13 @@ def tune(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             print("starfx tune: stopped", file=sys.stderr)
     return EXIT_OK
+
+
+def _loopback(host: str) -> bool:
+    """Whether ``host`` is this machine alone (127.0.0.0/8, ::1, localhost), not a network."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:  # a host name: whatever it resolves to may be reachable
+        return False

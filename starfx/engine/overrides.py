@@ -35,6 +35,9 @@ STARS = ("on", "off", "add")
 DEFAULT_ADDED_RADIUS_PX = 3.0
 MATCH_MARGIN_PX = 3.0  # a point this far outside a light's radius still names it
 _LIGHT_FIELDS = {"x", "y", "star", "scale", "radius_px"}
+# The most each number of a light edit may be: past any photo's side (a point), past any lamp
+# (a radius), a hundred times as bright; 1e300 would overflow where pixels are counted.
+LIGHT_LIMITS = {"x": 1e6, "y": 1e6, "scale": 100.0, "radius_px": 1000.0}
 
 
 @dataclass(frozen=True)
@@ -121,6 +124,10 @@ def _light(item: Any, index: int, path: Path) -> LightEdit:
             raise ConfigError(f"{where}: {name} must be a number, got {value!r}")
         if not math.isfinite(value) or value < 0 or (name in ("scale", "radius_px") and value == 0):
             raise ConfigError(f"{where}: {name} must be a positive number, got {value!r}")
+        if value > LIGHT_LIMITS[name]:
+            raise ConfigError(
+                f"{where}: {name} is at most {LIGHT_LIMITS[name]:.10g}, got {value!r}"
+            )
         numbers[name] = float(value)
     star = item.get("star")
     if star is False:  # YAML 1.1 reads a bare off as false, on as true

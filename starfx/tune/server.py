@@ -25,6 +25,7 @@ from urllib.parse import parse_qs, urlsplit
 from starfx.engine.overrides import PairOverrides, parse_overrides, write_overrides
 from starfx.engine.pipeline import load_pipeline, with_params
 from starfx.engine.resources import shipped_names
+from starfx.engine.userfiles import nesting_problem
 from starfx.errors import ConfigError, StarfxError, one_line
 from starfx.tune.controls import controls, saved_nodes, write_tuned_pipeline
 from starfx.tune.session import TuneSession
@@ -138,13 +139,22 @@ class TuneHandler(BaseHTTPRequestHandler):
         return None
 
     def _body(self) -> dict[str, Any]:
-        length = int(self.headers.get("Content-Length") or 0)
-        if length > MAX_BODY_BYTES:
-            raise ValueError(f"a request of {length} bytes: at most {MAX_BODY_BYTES}")
+        given = self.headers.get("Content-Length") or "0"
+        length = int(given) if given.strip().isdigit() else -1
+        if not 0 <= length <= MAX_BODY_BYTES:
+            self.close_connection = True  # the body is not read: the connection cannot go on
+            raise ValueError(
+                f"Content-Length {given!r}: a request's body is 0 to {MAX_BODY_BYTES} bytes"
+            )
         try:
             body = json.loads(self.rfile.read(length) or b"{}")
+        except RecursionError:
+            raise ValueError("the request is nested too deep") from None
         except ValueError:
             raise ValueError("the request is not JSON") from None
+        problem = nesting_problem(body)
+        if problem:
+            raise ValueError(f"the request is {problem}")
         if not isinstance(body, dict):
             raise ValueError("the request is not a JSON object")
         return body
