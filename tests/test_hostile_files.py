@@ -289,3 +289,46 @@ def test_tune_on_a_network_address_warns_that_the_network_can_reach_it(demo_run,
     warned, quiet = lines
     assert "--host 0.0.0.0 is reachable from the network" in warned[0] and "open http" in warned[1]
     assert "open http" in quiet[0] and "warning" not in quiet[0]
+
+
+# The cache folder: a file, or read-only, is said up front; a read-only one holding every node
+# the run needs still serves it.
+
+
+def test_a_cache_that_is_a_file_is_one_line(demo_run, tmp_path: Path):
+    copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    (tmp_path / "cache").write_text("not a folder")
+    for command in (["run", "shoot", "-o", "out"], ["cache", "ls"], ["tune", "shoot", "-o", "out"]):
+        done = _starfx(*command, "--cache", "cache", cwd=tmp_path, timeout=60)
+        _one_line_error(done, "cache", "names a file, not a folder")
+
+
+def test_a_read_only_cache_serves_what_it_holds_and_refuses_the_rest_up_front(
+    demo_run, tmp_path: Path
+):
+    import shutil
+
+    from test_hostile import _without_root_bypass
+
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "demo")
+    cache = tmp_path / "cache"
+    shutil.copytree(demo_run.out.parent / "cache", cache, symlinks=True)
+    folders = [cache, *(p for p in cache.rglob("*") if p.is_dir())]
+    for path in [*cache.rglob("*"), cache]:
+        path.chmod(0o555 if path.is_dir() else 0o444)
+    try:
+        served = _without_root_bypass(
+            "run", "--quiet", "shoot", "-o", "out", "--cache", "cache", cwd=tmp_path
+        )
+        refused = _without_root_bypass(
+            "run", "--quiet", "shoot", "-o", "out2", "--cache", "cache",
+            "--set", "luminance.strongest_luminance=1.2", cwd=tmp_path,
+        )  # fmt: skip
+    finally:
+        for folder in folders:
+            folder.chmod(0o755)
+    assert served.returncode == 0 and "Traceback" not in served.stderr, served.stderr
+    assert (tmp_path / "out" / "demo.png").is_file()
+    _one_line_error(refused, str(cache), "cannot be written (Permission denied)", "1 pairs")
+    assert not (tmp_path / "out2" / "demo.png").exists()
+    assert shoot.is_dir()

@@ -32,7 +32,7 @@ from typing import Any
 from starfx.engine.artifacts import read_artifact, to_json, write_artifact
 from starfx.engine.atomic import cannot_write, remove_orphans, temporary_folder
 from starfx.engine.userfiles import read_user_bytes
-from starfx.errors import OutputError, StarfxError
+from starfx.errors import ConfigError, OutputError, StarfxError
 
 ENTRY_FILE = "entry.json"
 _FORMAT_VERSION = 3
@@ -50,7 +50,11 @@ class DamagedEntry(Exception):
 def default_cache_root(explicit: str | Path | None) -> Path:
     """``--cache DIR``, else ``$STARFX_CACHE``, else ``./.starfx-cache``."""
     chosen = explicit or os.environ.get("STARFX_CACHE") or ".starfx-cache"
-    return Path(chosen).expanduser().resolve()
+    root = Path(chosen).expanduser().resolve()
+    if root.exists() and not root.is_dir():
+        given = "--cache" if explicit else "$STARFX_CACHE" if os.environ.get("STARFX_CACHE") else ""
+        raise ConfigError(f"{root}: {given or 'the cache'} names a file, not a folder")
+    return root
 
 
 def node_key(
@@ -223,12 +227,30 @@ class Cache:
             os.utime(directory)  # last used, for gc
         return Entry(key, directory, record)
 
+    def unwritable(self) -> str | None:
+        """Why nothing can be stored in the cache (a read-only disk, no permission, a file in
+        its path), or None when entries can be."""
+        try:
+            temporary_folder(_own_folder(self.root / "staging"), "write-check").rmdir()
+        except OSError as error:
+            return error.strerror or type(error).__name__
+        return None
+
     @contextmanager
     def lock(self, key: str) -> Iterator[None]:
-        """Hold the key's lock: one process computes an entry while the others wait for it."""
+        """Hold the key's lock: one process computes an entry while the others wait for it.
+        A cache that cannot be written has no lock to hold, and gets no entry from this
+        process: the result it rebuilds from cached inputs is only written to OUT."""
         locks = self.root / "locks"
-        locks.mkdir(parents=True, exist_ok=True)
-        with open(locks / f"{key}.lock", "a") as handle:
+        try:
+            locks.mkdir(parents=True, exist_ok=True)
+            handle = open(locks / f"{key}.lock", "a")  # noqa: SIM115 (closed by the with below)
+        except OSError:
+            if self.unwritable() is None:
+                raise
+            yield
+            return
+        with handle:
             fcntl.flock(handle, fcntl.LOCK_EX)
             try:
                 yield

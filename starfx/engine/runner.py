@@ -158,6 +158,18 @@ def _on_dask(
         )
 
 
+def _check_cache_writable(plans: list[PairPlan], cache: Cache) -> None:
+    """A cache that cannot be written serves a run only when it holds every node the run
+    needs: else a ConfigError naming it, before any work."""
+    needing = [plan.pair.name for plan in plans if not plan.complete]
+    problem = cache.unwritable() if needing else None
+    if problem:
+        raise ConfigError(
+            f"{cache.root}: the cache cannot be written ({problem}), and {len(needing)} pairs"
+            f" need nodes it lacks (the first: {needing[0]}): give a writable --cache"
+        )
+
+
 def write_run_summary(
     out_dir: Path,
     pipeline: Pipeline,
@@ -225,6 +237,7 @@ def run_shoot(
     started = time.perf_counter()
     plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
     plan_seconds = time.perf_counter() - started
+    _check_cache_writable(plans, cache)
     if not (out_dir / RUN_SUMMARY).is_file():  # marks OUT as an output folder from the start
         write_run_summary(out_dir, pipeline, [], skipped)
     manifests = run_pairs(
