@@ -70,7 +70,7 @@ _XYZ_TO_LINEAR_SRGB = np.array(
     [[3.2406, -1.5372, -0.4986], [-0.9689, 1.8758, 0.0415], [0.0557, -0.2040, 1.0570]]
 )
 
-_MIN_SIZE = 32
+MIN_SIZE_PX = 32  # the smallest star tile the generator makes
 
 
 def aperture_star(
@@ -155,8 +155,8 @@ def linear_intensity(alpha: np.ndarray, gamma: float) -> np.ndarray:
 
 
 def _check_tile(size: int, gamma: float, dispersion: float) -> None:
-    if size < _MIN_SIZE:
-        raise ValueError(f"size must be at least {_MIN_SIZE} px, got {size}")
+    if size < MIN_SIZE_PX:
+        raise ValueError(f"size must be at least {MIN_SIZE_PX} px, got {size}")
     if gamma <= 0.0:
         raise ValueError(f"gamma must be positive, got {gamma}")
     if not 0.0 <= dispersion <= 1.0:

@@ -332,3 +332,40 @@ def test_a_read_only_cache_serves_what_it_holds_and_refuses_the_rest_up_front(
     _one_line_error(refused, str(cache), "cannot be written (Permission denied)", "1 pairs")
     assert not (tmp_path / "out2" / "demo.png").exists()
     assert shoot.is_dir()
+
+
+# Params and textures: what would draw black boxes is refused with its limit.
+
+
+@pytest.mark.parametrize(
+    "setting, words",
+    [
+        ("render.strength=1e308", ["render.strength", "too large", "at most 1e+09"]),
+        ("render.strength=-1e300", ["render.strength"]),
+        ("render.texture={impl: aperture, params: {size: 8}}", ["size", "between 32 and 8192"]),
+    ],
+)
+def test_a_param_that_would_overflow_or_a_texture_too_small_is_refused_up_front(
+    tmp_path: Path, setting, words
+):
+    done = _starfx("run", "-n", "--set", setting, "-o", "out", cwd=tmp_path, timeout=60)
+    _one_line_error(done, *words)
+
+
+def test_a_texture_holding_nan_fails_the_pair_naming_it(demo_run, tmp_path: Path):
+    import numpy as np
+
+    from starfx.engine.imageio import write_image
+
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    texture = np.zeros((65, 65), np.float32)
+    texture[28:37, 28:37] = 1.0
+    texture[10:14, 10:14] = np.nan
+    write_image(tmp_path / "nan.exr", texture)
+    done = _starfx(
+        "run", "--quiet", str(shoot), "-o", "out", "--set", "render.texture=nan.exr", cwd=tmp_path
+    )
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    error = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]["a"]["error"]
+    assert error.endswith("nan.exr: 16 values are NaN or infinite: not usable as a texture")
+    assert not (tmp_path / "out" / "a.png").exists()

@@ -312,7 +312,7 @@ def _file_values(
     values = {}
     for param, target in node.files.items():
         if isinstance(target, Path):
-            values[param] = read_image(target, max_megapixels).pixels
+            values[param] = file_pixels(target, max_megapixels)
             continue
         entry = cache.get(plan.keys[target.name])
         if entry is None:
@@ -325,6 +325,17 @@ def _file_values(
         else:
             values[param] = entry.load("image")
     return values
+
+
+def file_pixels(path: Path, max_megapixels: float | None = None) -> np.ndarray:
+    """A file param's pixels (a texture); one holding NaN or infinite values is an InputError
+    naming it: a star drawn from it would be a black square."""
+    pixels = read_image(path, max_megapixels).pixels
+    if np.issubdtype(pixels.dtype, np.floating):
+        bad = int(np.count_nonzero(~np.isfinite(pixels)))
+        if bad:
+            raise InputError(f"{path}: {bad} values are NaN or infinite: not usable as a texture")
+    return pixels
 
 
 class LazyOutputs(dict):
@@ -417,7 +428,7 @@ def decoded_file_values(node: Node) -> dict[str, Any]:
     """The pixels of the node's file params, without the cache: each file decoded, or its
     generator node's image."""
     return {
-        param: read_image(target).pixels
+        param: file_pixels(target)
         if isinstance(target, Path)
         else compute_node(target, {}, {})["image"]
         for param, target in node.files.items()

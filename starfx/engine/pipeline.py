@@ -39,6 +39,9 @@ from starfx.engine.yamlfile import MAX_VALUES, LinedDict, expanded_size, parse_y
 from starfx.errors import ConfigError, did_you_mean
 
 _NODE_FIELDS = ("stage", "impl", "inputs", "params")
+# The largest magnitude of any number param, bounds or not: 1e308 is finite, but a product of
+# it overflows to infinity and the pixels it reaches go NaN.
+MAX_PARAM_NUMBER = 1e9
 
 
 @dataclass(frozen=True)
@@ -472,6 +475,11 @@ def _check_bounds(
     for number in registry.numbers_in(value):
         if isinstance(number, int) and abs(number) > registry.C_INT_MAX:
             raise ConfigError(f"{where}: param {name}: {number} is too large for an integer")
+        if abs(number) > MAX_PARAM_NUMBER:
+            raise ConfigError(
+                f"{where}: param {name}: {number!r} is too large (any param is at most"
+                f" {MAX_PARAM_NUMBER:g} either side of 0)"
+            )
         if (low is not None and number < low) or (high is not None and number > high):
             allowed = registry.bounds_phrase((low, high))
             raise ConfigError(f"{where}: param {name} must be {allowed}, got {number!r}")

@@ -13,7 +13,7 @@ from starfx.engine.registry import implementation
 
 TEXTURE_BOUNDS = {
     "rotation_deg": (None, None),
-    "size": (3, 8192),
+    "size": (diffraction.MIN_SIZE_PX, 8192),
     "gamma": (0.01, None),
     "dispersion": (0.0, 1.0),
 }
