@@ -10,9 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import copy_demo_pair
 
+from starfx.engine.imageio import write_image
 from starfx.engine.names import MAX_NAME_BYTES
 from starfx.engine.pairs import discover_pairs
 from starfx.engine.userfiles import MAX_NESTING_DEPTH, MAX_USER_FILE_BYTES
@@ -353,10 +355,6 @@ def test_a_param_that_would_overflow_or_a_texture_too_small_is_refused_up_front(
 
 
 def test_a_texture_holding_nan_fails_the_pair_naming_it(demo_run, tmp_path: Path):
-    import numpy as np
-
-    from starfx.engine.imageio import write_image
-
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
     texture = np.zeros((65, 65), np.float32)
     texture[28:37, 28:37] = 1.0
@@ -369,3 +367,26 @@ def test_a_texture_holding_nan_fails_the_pair_naming_it(demo_run, tmp_path: Path
     error = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]["a"]["error"]
     assert error.endswith("nan.exr: 16 values are NaN or infinite: not usable as a texture")
     assert not (tmp_path / "out" / "a.png").exists()
+
+
+# Shoot files name files inside the shoot only.
+
+
+def test_an_overrides_texture_outside_the_shoot_fails_its_pair_naming_it(demo_run, tmp_path: Path):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    copy_demo_pair(demo_run, shoot, "b")
+    (shoot / "starfx-overrides").mkdir()
+    texture = np.zeros((65, 65), np.uint16)
+    texture[28:37, 28:37] = 65535
+    write_image(tmp_path / "outside.png", texture)
+    write_image(shoot / "textures" / "inside.png", texture)
+    for name, value in (("a", tmp_path / "outside.png"), ("b", shoot / "textures" / "inside.png")):
+        (shoot / "starfx-overrides" / f"{name}.yaml").write_text(
+            f"params:\n  render: {{texture: {value}}}\n"
+        )
+    done = _starfx("run", "-n", "--json", "shoot", "-o", "out", cwd=tmp_path, timeout=60)
+    assert done.returncode == 0, done.stderr
+    errors = {pair["pair"]: pair.get("error") for pair in json.loads(done.stdout)["pairs"]}
+    assert errors["b"] is None, "a file inside the shoot is fine"
+    assert errors["a"].startswith("shoot/starfx-overrides/a.yaml: render.texture:")
+    assert "outside.png' is outside the shoot folder" in errors["a"]

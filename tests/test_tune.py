@@ -412,3 +412,19 @@ def test_a_deeply_nested_request_or_a_light_at_1e300_is_a_400(tune, lights, word
     answer = _raw(tune, head.encode() + body)
     assert answer.startswith(b"HTTP/1.1 400"), answer[:300]
     assert words.encode() in answer
+
+
+def test_save_takes_only_a_texture_a_run_of_the_saved_file_accepts(tune):
+    """A preview may try a texture of the output folder; a save names only shipped textures or
+    files of the shoot, as ``starfx run`` reads an overrides file."""
+    tune.out.mkdir(exist_ok=True)
+    in_out = tune.out / "tried.png"
+    in_out.write_bytes((tune.shoot / "demo_L.png").read_bytes())
+    try:
+        assert tune.preview({"render": {"texture": str(in_out)}})[0] == 200
+        body = {"pair": "demo", "params": {"render": {"texture": str(in_out)}}, "lights": []}
+        status, answer = tune.ask("POST", "/api/save", body)
+        assert status == 400 and "is outside the shoot folder" in answer["error"]
+        assert read_overrides(tune.shoot / "starfx-overrides" / "demo.yaml") is None
+    finally:
+        in_out.unlink()

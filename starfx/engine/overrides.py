@@ -28,6 +28,8 @@ import yaml
 
 from starfx.engine.atomic import write_text
 from starfx.engine.pairs import OVERRIDES_FOLDER, Pair
+from starfx.engine.pipeline import Pipeline
+from starfx.engine.resources import shipped_dir
 from starfx.engine.yamlfile import read_yaml
 from starfx.errors import ConfigError
 
@@ -145,6 +147,34 @@ def _light(item: Any, index: int, path: Path) -> LightEdit:
         numbers.get("scale", 1.0),
         numbers.get("radius_px", DEFAULT_ADDED_RADIUS_PX),
     )
+
+
+def check_override_files(
+    before: Pipeline,
+    after: Pipeline,
+    params: Mapping[str, Mapping[str, Any]],
+    folder: Path,
+    where: str,
+) -> None:
+    """A file param (a texture) an overrides file sets names a shipped file, the pipeline's own,
+    or a file inside the shoot's ``folder``: a ConfigError naming ``where`` for any other, as
+    ``pairs.csv`` names only images inside its folder."""
+    inside = folder.resolve()
+    for node_name, values in params.items():
+        node = after.nodes.get(node_name)
+        for param in values:
+            target = node.files.get(param) if node is not None else None
+            if not isinstance(target, Path):
+                continue
+            own = before.nodes[node_name].files.get(param) if node_name in before.nodes else None
+            kind = node.implementation.files[param]
+            if target == own or target.is_relative_to(shipped_dir(kind).resolve()):
+                continue
+            if not target.is_relative_to(inside):
+                raise ConfigError(
+                    f"{where}: {node_name}.{param}: {values[param]!r} is outside the shoot folder"
+                    f" {folder}: an overrides file names shipped {kind} or files inside the shoot"
+                )
 
 
 def write_overrides(overrides: PairOverrides, pair_name: str) -> None:

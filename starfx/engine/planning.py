@@ -19,6 +19,7 @@ from starfx.engine.imageio import openimageio_suffixes
 from starfx.engine.overrides import (
     LightEdit,
     PairOverrides,
+    check_override_files,
     edits_document,
     overrides_path,
     read_overrides,
@@ -88,7 +89,9 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
         if overrides is not None:
             where = str(overrides.path)
             params, left_out = params_that_apply(pipeline, overrides.params, where)
-            pipeline = with_params(pipeline, params, where)
+            overridden = with_params(pipeline, params, where)
+            check_override_files(pipeline, overridden, params, pair.base.parent, where)
+            pipeline = overridden
     except ConfigError as error:
         return PairPlan(pair, pipeline, {}, {}, error=str(error))
     try:

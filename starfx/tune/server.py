@@ -22,7 +22,12 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from starfx.engine.overrides import PairOverrides, parse_overrides, write_overrides
+from starfx.engine.overrides import (
+    PairOverrides,
+    check_override_files,
+    parse_overrides,
+    write_overrides,
+)
 from starfx.engine.pipeline import load_pipeline, with_params
 from starfx.engine.resources import shipped_names
 from starfx.engine.userfiles import nesting_problem
@@ -207,7 +212,11 @@ class TuneHandler(BaseHTTPRequestHandler):
         name, edits = self._edits(request)
         session = self.server.session
         path = session.overrides_file(name)
-        with_params(session.pipeline, edits.params, "the tune page")  # refused before writing
+        tuned = with_params(
+            session.pipeline, edits.params, "the tune page"
+        )  # refused before writing
+        folder = session.pair(name).base.parent  # what a run of the saved file accepts
+        check_override_files(session.pipeline, tuned, edits.params, folder, "the tune page")
         write_overrides(PairOverrides(path, edits.params, edits.lights), name)
         return {"path": str(path), "exists": path.is_file()}
 
