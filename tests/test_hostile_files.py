@@ -390,3 +390,20 @@ def test_an_overrides_texture_outside_the_shoot_fails_its_pair_naming_it(demo_ru
     assert errors["b"] is None, "a file inside the shoot is fine"
     assert errors["a"].startswith("shoot/starfx-overrides/a.yaml: render.texture:")
     assert "outside.png' is outside the shoot folder" in errors["a"]
+
+
+def test_a_semi_transparent_photo_says_it_was_composited_over_black(demo_run, tmp_path: Path):
+    from starfx.engine.imageio import read_image
+
+    shoot = tmp_path / "shoot"
+    shoot.mkdir()
+    for side, suffix in (("base", "L"), ("match", "R")):
+        pixels = read_image(demo_run.manifest()[side]).pixels
+        alpha = np.full((*pixels.shape[:2], 1), 255, np.uint8)
+        alpha[: pixels.shape[0] // 2] = 128
+        write_image(shoot / f"rgba_{suffix}.png", np.concatenate([pixels, alpha], axis=2))
+    done = _starfx("run", "--quiet", "shoot", "-o", "out", cwd=tmp_path)
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    warnings = json.loads((tmp_path / "out" / "rgba.json").read_text())["warnings"]
+    said = [w for w in warnings if w.startswith("rgba_L.png:")]
+    assert len(said) == 1 and "(50.0%) are partly transparent: composited over black" in said[0]

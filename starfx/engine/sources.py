@@ -131,7 +131,7 @@ class PairSources:
             )
         pixels, notes = finite(as_rgb(image.pixels), path)
         if image.pixels.shape[2] in (2, 4):
-            notes.insert(0, f"{path.name}: its alpha channel is dropped; the result has none")
+            notes.insert(0, _alpha_note(path, image.pixels[:, :, -1]))
         self._keep_notes(side, notes)
         pixels = upright(pixels, image.orientation)
         return ImageFile(pixels, image.attributes, image.attribute_types, image.pixel_type)
@@ -209,3 +209,17 @@ def as_rgb(pixels: Any) -> Any:
     if channels == 2:  # gray + alpha
         return pixels[:, :, :1].repeat(3, axis=2)
     return pixels[:, :, :3]
+
+
+def _alpha_note(path: Path, alpha: np.ndarray) -> str:
+    """What decoding did to an image's alpha: dropped; and where it was partly transparent,
+    the colours composited over black first (OpenImageIO associates alpha as it reads)."""
+    opaque = np.iinfo(alpha.dtype).max if np.issubdtype(alpha.dtype, np.integer) else 1.0
+    transparent = int(np.count_nonzero(alpha < opaque))
+    if not transparent:
+        return f"{path.name}: its alpha channel is dropped; the result has none"
+    return (
+        f"{path.name}: {transparent} of its pixels ({transparent / alpha.size:.1%}) are partly"
+        " transparent: composited over black (darker by their alpha), then the alpha channel"
+        " dropped; export the photo opaque to keep their colours"
+    )
