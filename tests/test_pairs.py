@@ -369,3 +369,35 @@ def test_two_loose_photos_pair_by_names_capture_times_pairs_csv_or_a_subfolder(t
     assert found(sided) == [("a", "a_L.jpg", "a_R.jpg", "names: _L / _R")]
     shoot = _photos(tmp_path / "shoot" / "street", ["b.jpg", "a.jpg"]).parent
     assert found(shoot) == [("street", "a.jpg", "b.jpg", "folder of two images")]
+
+
+def _shots(folder: Path, shots: dict[str, tuple[str, str]]) -> Path:
+    """JPEGs named as ``shots`` says: file -> (camera model, EXIF DateTimeOriginal)."""
+    folder.mkdir()
+    pixels = np.random.default_rng(1).integers(0, 255, (64, 96, 3)).astype(np.uint8)
+    for name, (model, stamp) in shots.items():
+        exif = {"Make": "Canon", "Model": model, "Exif:DateTimeOriginal": stamp}
+        write_image(folder / name, pixels, exif)
+    return folder
+
+
+def test_a_camera_whose_clock_was_never_set_has_no_capture_time(tmp_path: Path):
+    unset = {f"IMG_{i:04d}.JPG": ("EOS R6", "0000:00:00 00:00:00") for i in range(6)}
+    found = discover_pairs([_shots(tmp_path / "card", unset)])
+    assert len(found.pairs) == 6 and all(pair.lone for pair in found.pairs), "no burst of six"
+    assert {pair.reason for pair in found.pairs} == {f"lone shot: {NO_CAPTURE_TIME}"}
+
+
+def test_two_cameras_shooting_at_once_pair_each_its_own_shots(tmp_path: Path):
+    interleaved = {
+        "A_0001.JPG": ("EOS R6", "2026:12:01 21:00:00"),
+        "B_0001.JPG": ("EOS R5", "2026:12:01 21:00:01"),
+        "A_0002.JPG": ("EOS R6", "2026:12:01 21:00:02"),
+        "B_0002.JPG": ("EOS R5", "2026:12:01 21:00:03"),
+    }
+    found = discover_pairs([_shots(tmp_path / "card", interleaved)], lone_shots=False)
+    assert [(p.base.name, p.match.name, p.reason) for p in found.pairs] == [
+        ("A_0001.JPG", "A_0002.JPG", "capture time: 2.0 s apart"),
+        ("B_0001.JPG", "B_0002.JPG", "capture time: 2.0 s apart"),
+    ]
+    assert found.unpaired == {}

@@ -22,6 +22,7 @@ What is left out here, with why, ``starfx.engine.pairs`` runs as lone shots or s
 from __future__ import annotations
 
 import csv
+import datetime
 import re
 import time
 from dataclasses import dataclass
@@ -80,6 +81,7 @@ def capture_seconds(attributes: dict[str, object]) -> float | None:
         return None
     fields = [int(part) for part in found.groups()]
     try:
+        datetime.datetime(*fields)  # a camera whose clock was never set writes 0000:00:00
         seconds = time.mktime((*fields, 0, 0, -1))
     except (OverflowError, ValueError):
         return None
@@ -120,20 +122,19 @@ def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:
 
 
 def _runs(shots: list[Shot]) -> list[list[Shot]]:
-    """Consecutive shots, each within CAPTURE_GAP_S of the one before, of one camera, size and
-    orientation."""
+    """Runs of shots of one camera, size and orientation, each within CAPTURE_GAP_S of the one
+    before among them (two cameras shooting at once interleave in time), in the order of their
+    first shots."""
     runs: list[list[Shot]] = []
+    open_runs: dict[tuple, list[Shot]] = {}  # the latest run of each camera, size, orientation
     for current in shots:
-        last = runs[-1][-1] if runs else None
-        if (
-            last is not None
-            and current.seconds - last.seconds <= CAPTURE_GAP_S
-            and (current.camera, current.size, current.orientation)
-            == (last.camera, last.size, last.orientation)
-        ):
-            runs[-1].append(current)
+        kind = (current.camera, current.size, current.orientation)
+        run = open_runs.get(kind)
+        if run is not None and current.seconds - run[-1].seconds <= CAPTURE_GAP_S:
+            run.append(current)
         else:
-            runs.append([current])
+            open_runs[kind] = [current]
+            runs.append(open_runs[kind])
     return runs
 
 
