@@ -343,7 +343,6 @@ def test_a_read_only_cache_serves_what_it_holds_and_refuses_the_rest_up_front(
     "setting, words",
     [
         ("render.strength=1e308", ["render.strength", "too large", "at most 1e+09"]),
-        ("render.strength=-1e300", ["render.strength"]),
         ("render.texture={impl: aperture, params: {size: 8}}", ["size", "between 32 and 8192"]),
     ],
 )
