@@ -1,6 +1,7 @@
 """Errors a user can cause: each carries a one-line message that names the file and the problem."""
 
 import difflib
+import unicodedata
 from collections.abc import Iterable
 
 # The command line's exit codes: all pairs ok, a pair failed, a usage or config error.
@@ -8,7 +9,11 @@ EXIT_OK, EXIT_PAIR_FAILED, EXIT_USAGE = 0, 1, 2
 
 
 class StarfxError(Exception):
-    """A user-facing error; its message is shown as is, without a traceback."""
+    """A user-facing error; its message is shown as is, without a traceback, on one line: a
+    control character in it (a newline in a file's name) is shown escaped."""
+
+    def __str__(self) -> str:
+        return printable(super().__str__())
 
 
 class ConfigError(StarfxError):
@@ -33,3 +38,12 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
 def one_line(error: BaseException) -> str:
     """A library's error message on one line (some span several), or its type's name."""
     return " ".join(str(error).split()) or type(error).__name__
+
+
+def printable(text: str) -> str:
+    """``text`` with each control character (a newline, a NUL, an escape) written as its Python
+    escape, so a name holding one still prints on one line and cannot move the terminal."""
+    return "".join(
+        repr(character)[1:-1] if unicodedata.category(character) == "Cc" else character
+        for character in text
+    )

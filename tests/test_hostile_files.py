@@ -97,6 +97,23 @@ def test_a_pair_name_too_long_for_its_files_is_refused_with_the_limit(tmp_path: 
         discover_pairs([tmp_path])
 
 
+def test_a_folder_name_with_a_newline_is_refused_on_one_line(tmp_path: Path):
+    _touch(tmp_path, "a\nb/1.png", "a\nb/2.png")
+    with pytest.raises(ConfigError) as raised:
+        discover_pairs([tmp_path])
+    assert "\n" not in str(raised.value) and "a\\nb/1.png" in str(raised.value)
+    assert "holds a control character" in str(raised.value)
+
+
+def test_a_pairs_csv_saved_with_a_bom_or_a_name_with_bidi_controls(tmp_path: Path):
+    _touch(tmp_path, "shoot/x.png", "shoot/y.png")
+    (tmp_path / "shoot" / "pairs.csv").write_bytes(b"\xef\xbb\xbfstreet,x.png,y.png\n")
+    assert [pair.name for pair in discover_pairs([tmp_path / "shoot"]).pairs] == ["street"]
+    (tmp_path / "shoot" / "pairs.csv").write_text("evil\u202egnp.exe,x.png,y.png\n")
+    with pytest.raises(ConfigError, match="pairs.csv:1: .* bidirectional control character"):
+        discover_pairs([tmp_path / "shoot"])
+
+
 def test_a_file_name_not_utf8_is_one_line_naming_it(demo_run, tmp_path: Path):
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "ok")
     for side in "LR":
@@ -156,6 +173,29 @@ def test_a_cache_shard_that_is_a_link_is_never_written_through(tmp_path: Path):
     assert list(elsewhere.iterdir()) == [], "nothing written outside the cache"
     assert not (cache / "entries" / "ab").is_symlink() and entry.directory.is_dir()
     assert Cache(cache).get(key).load("t") == [1]
+
+
+def test_a_damaged_entry_in_another_key_s_folder_is_discarded_where_it_is(tmp_path: Path):
+    cache = tmp_path / "cache"
+    entry = _table_entry(cache, "c" * 64)
+    (entry / "t.json").write_text('{"a": 2}')
+    (cache / "entries" / "ab").mkdir()
+    entry.rename(cache / "entries" / "ab" / entry.name)  # moved by hand into the wrong shard
+    for expected in ("starfx: 1 damaged, discarded", "starfx: 0 damaged"):
+        done = _starfx("cache", "verify", "--discard", "--cache", str(cache), cwd=tmp_path)
+        assert done.returncode == 0 and done.stderr.strip() == expected, done.stderr
+
+
+def test_a_cache_lock_folder_that_is_a_link_is_not_written_through(tmp_path: Path):
+    from starfx.engine.cache import Cache
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "cache").mkdir()
+    (tmp_path / "cache" / "locks").symlink_to(elsewhere)
+    with Cache(tmp_path / "cache").lock("d" * 64):
+        pass
+    assert list(elsewhere.iterdir()) == [] and (tmp_path / "cache" / "locks").is_dir()
 
 
 def test_an_unreadable_cache_entry_is_reported_and_the_rest_discarded(tmp_path: Path):
@@ -406,3 +446,15 @@ def test_a_semi_transparent_photo_says_it_was_composited_over_black(demo_run, tm
     warnings = json.loads((tmp_path / "out" / "rgba.json").read_text())["warnings"]
     said = [w for w in warnings if w.startswith("rgba_L.png:")]
     assert len(said) == 1 and "(50.0%) are partly transparent: composited over black" in said[0]
+
+
+def test_outputs_replaced_by_fifos_neither_hang_a_rerun_nor_stay(demo_run, tmp_path: Path):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    command = ("run", "--quiet", str(shoot), "-o", "out", "--cache", "cache")
+    assert _starfx(*command, cwd=tmp_path).returncode == 0
+    for name in ("a.png", "a.json"):  # the result the manifest vouches for, then the manifest
+        (tmp_path / "out" / name).unlink()
+        os.mkfifo(tmp_path / "out" / name)
+        done = _starfx(*command, cwd=tmp_path, timeout=120)
+        assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+        assert (tmp_path / "out" / name).is_file(), f"{name} written anew"

@@ -36,7 +36,7 @@ def cache(args: argparse.Namespace) -> int:
                 damaged += 1
                 print(f"{entry.key[:16]} {entry.record.get('node', '?')}: {problem}")
                 if args.discard:
-                    cache.discard(entry.key)
+                    cache.remove(entry.directory)  # where it is, its key's folder or not
         for path, why in cache.broken_entries():
             damaged += 1
             print(f"{path.name[:16]}: {why}")

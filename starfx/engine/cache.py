@@ -16,6 +16,7 @@ itself, never what it points to, and ``put`` replaces it with a folder of its ow
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import hashlib
 import json
@@ -78,9 +79,14 @@ def node_key(
 
 
 def file_key(path: Path) -> str:
-    """Key of a file: the SHA-256 of its bytes."""
+    """Key of a file: the SHA-256 of its bytes. A FIFO or device put where a file was is an
+    OSError, never read (a FIFO would hang, ``/dev/zero`` never end)."""
     digest = hashlib.sha256()
-    with open(path, "rb") as stream:
+    descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    with open(descriptor, "rb") as stream:
+        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+            raise OSError(errno.EINVAL, "not a regular file", str(path))
+        os.set_blocking(descriptor, True)
         for block in iter(lambda: stream.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
@@ -243,8 +249,7 @@ class Cache:
         process: the result it rebuilds from cached inputs is only written to OUT."""
         locks = self.root / "locks"
         try:
-            locks.mkdir(parents=True, exist_ok=True)
-            handle = open(locks / f"{key}.lock", "a")  # noqa: SIM115 (closed by the with below)
+            handle = open(_own_folder(locks) / f"{key}.lock", "a")  # noqa: SIM115 (closed by the with below)
         except OSError:
             if self.unwritable() is None:
                 raise
@@ -364,7 +369,7 @@ class Cache:
         for entry in by_last_use:
             if total <= max_bytes:
                 break
-            self.discard(entry.key)
+            self.remove(entry.directory)
             total -= entry.size_bytes
             removed.append(entry)
         return removed

@@ -3,8 +3,9 @@
 A pair's name becomes file names: ``OUT/NAME.<ext>``, ``OUT/NAME.json``, ``OUT/NAME.sheet.png``
 and ``FOLDER/starfx-overrides/NAME.yaml``. So it must be one file name, the same on every
 disk: not a path (no ``/``, not ``.`` or ``..``), not hidden (starfx's temporaries start with a
-dot), no control characters (a NUL, a newline), UTF-8 text, and short enough that
-``NAME.sheet.png`` fits in a file name's 255 bytes. ``name_problem`` says what is wrong with
+dot), no control characters (a NUL, a newline) nor bidirectional ones (which show it
+reordered), UTF-8 text, and short enough that ``NAME.sheet.png`` fits in a file name's 255
+bytes. ``name_problem`` says what is wrong with
 a name; pair discovery refuses such a pair before any work, naming its file.
 
 A file of the shoot (``pairs.csv``) names images in its folder: ``shoot_path_problem`` refuses
@@ -19,6 +20,7 @@ from pathlib import PurePath
 FILE_NAME_BYTES = 255  # the most a file name holds on Linux, macOS and Windows file systems
 LONGEST_SUFFIX = ".sheet.png"  # of the files named after a pair
 MAX_NAME_BYTES = FILE_NAME_BYTES - len(LONGEST_SUFFIX)  # 245
+_BIDI_CONTROLS = {"LRE", "RLE", "LRO", "RLO", "PDF", "LRI", "RLI", "FSI", "PDI"}
 
 
 def name_problem(name: str) -> str | None:
@@ -33,6 +35,8 @@ def name_problem(name: str) -> str | None:
         return "starts with a dot: its files would be hidden"
     if any(unicodedata.category(character) == "Cc" for character in name):
         return "holds a control character (a NUL byte, a newline, a tab)"
+    if any(unicodedata.bidirectional(character) in _BIDI_CONTROLS for character in name):
+        return "holds a bidirectional control character: it would show reordered"
     try:
         size = len(name.encode("utf-8"))
     except UnicodeEncodeError:

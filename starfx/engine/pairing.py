@@ -142,7 +142,7 @@ def pairs_from_file(folder: Path) -> list[Paired]:
     """The pairs ``FOLDER/pairs.csv`` lists; a ConfigError naming the line of a bad one."""
     path = folder / PAIRING_FILE
     try:
-        text = read_user_text(path, "pairing file")
+        text = read_user_text(path, "pairing file").removeprefix("\ufeff")  # a spreadsheet's BOM
     except OSError as error:
         raise ConfigError(f"{path}: cannot read the pairing file ({error.strerror})") from None
     pairs = []
