@@ -88,6 +88,14 @@ def test_a_pairs_csv_line_naming_a_file_outside_or_with_a_nul_is_named(tmp_path:
         assert word in str(raised.value)
 
 
+def test_a_pairs_csv_naming_a_fifo_says_it_is_no_regular_file(tmp_path: Path):
+    _touch(tmp_path, "shoot/x.png")
+    os.mkfifo(tmp_path / "shoot" / "y.png")
+    (tmp_path / "shoot" / "pairs.csv").write_text("a,x.png,y.png\n")
+    with pytest.raises(ConfigError, match=r"pairs.csv:1: y.png: not a regular file in"):
+        discover_pairs([tmp_path / "shoot"])
+
+
 def test_a_pair_name_too_long_for_its_files_is_refused_with_the_limit(tmp_path: Path):
     fits, too_long = "n" * MAX_NAME_BYTES, "m" * (MAX_NAME_BYTES + 4)
     _touch(tmp_path, f"{fits}_L.png", f"{fits}_R.png")

@@ -428,3 +428,15 @@ def test_save_takes_only_a_texture_a_run_of_the_saved_file_accepts(tune):
         assert read_overrides(tune.shoot / "starfx-overrides" / "demo.yaml") is None
     finally:
         in_out.unlink()
+
+
+def test_a_refused_save_as_pipeline_keeps_the_one_saved_before(tune):
+    body = {"name": "kept", "params": {"render": {"size_fraction": 0.4}}}
+    assert tune.ask("POST", "/api/save-pipeline", body)[0] == 200
+    before = (tune.out / "kept.yaml").read_text()
+    bad = {"name": "kept", "params": {"render": {"size_fraction": 7.0}}}
+    status, answer = tune.ask("POST", "/api/save-pipeline", bad)
+    assert status == 400 and "size_fraction" in answer["error"], answer
+    assert str(tune.out / "kept.yaml") in answer["error"] and ".w-" not in answer["error"]
+    assert (tune.out / "kept.yaml").read_text() == before
+    assert not [p for p in tune.out.iterdir() if p.name.startswith(".kept")], "no temporary left"

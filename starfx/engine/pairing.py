@@ -163,6 +163,7 @@ def pairs_from_file(folder: Path) -> list[Paired]:
             if problem:
                 raise ConfigError(f"{where}: {image!r} {problem}")
             if not (folder / image).is_file():
-                raise ConfigError(f"{where}: {image}: no such file in {folder}")
+                what = "not a regular file" if (folder / image).exists() else "no such file"
+                raise ConfigError(f"{where}: {image}: {what} in {folder}")
         pairs.append(Paired(name, folder / base, folder / match, f"{PAIRING_FILE} line {number}"))
     return pairs

@@ -9,9 +9,10 @@ from typing import Any
 import yaml
 
 from starfx.engine import registry
-from starfx.engine.atomic import write_text
+from starfx.engine.atomic import write_with
 from starfx.engine.pipeline import Node, Pipeline, load_pipeline
 from starfx.engine.resources import shipped_dir, shipped_names
+from starfx.errors import ConfigError
 
 
 def controls(nodes: list[Node]) -> list[dict[str, Any]]:
@@ -101,13 +102,17 @@ def write_tuned_pipeline(nodes: dict[str, dict[str, Any]], path: Path, parent: P
     }
     header = f"# starfx tune: {parent.path.stem} with the params set on the tune page.\n"
     text = header + yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=100)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_text(path, text)
-    try:
-        load_pipeline(path)
-    except Exception:
-        path.unlink(missing_ok=True)
-        raise
+
+    def checked(temporary: Path) -> None:
+        temporary.write_text(text, encoding="utf-8")
+        try:
+            load_pipeline(temporary)
+        except ConfigError as error:  # named as the file it would have been
+            raise ConfigError(str(error).replace(str(temporary), str(path))) from None
+
+    # Loaded under its temporary name before it is renamed into place: a refused one never
+    # replaces the pipeline saved there before.
+    write_with(path, checked, suffix=".yaml")
     return path
 
 
