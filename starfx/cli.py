@@ -31,7 +31,7 @@ from starfx.errors import (
 __all__ = ["EXIT_OK", "EXIT_PAIR_FAILED", "EXIT_USAGE", "build_parser", "main"]
 
 DEFAULT_MAX_MEGAPIXELS = 100.0
-TEXTURE_GAMMA = 0.6  # the texture stage's and the shipped textures' tone (a test keeps them equal)
+TEXTURE_MAKE = "write a diffraction star (or a star-filter star) as a 16-bit PNG, TIFF or EXR"
 # Modules of starfx.evaluation, each with add_arguments(parser) and run(args) -> exit code.
 EVALUATIONS = ("depth", "highlights", "real", "lightmodel", "bench")
 
@@ -226,27 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     texture = commands.add_parser("texture", help="make star textures", epilog=EXAMPLES["texture"])
     texture_commands = texture.add_subparsers(dest="texture_command", required=True)
-    make = texture_commands.add_parser(
-        "make",
-        help="write a diffraction star (or a star-filter star) as a 16-bit PNG, TIFF or EXR",
-        epilog=EXAMPLES["texture"],
-    )
-    make.add_argument("--blades", type=int, default=6, help="aperture blades (odd N gives 2N rays)")
-    make.add_argument("--roundness", type=float, default=0.0, help="blade curvature, 0 to 1")
-    make.add_argument("--rotation", type=float, default=0.0, help="degrees, counter-clockwise")
-    make.add_argument("--star-filter", type=int, metavar="POINTS", help="4, 6 or 8 point filter")
-    make.add_argument(
-        "--gamma",
-        type=float,
-        default=TEXTURE_GAMMA,
-        help="tone: alpha = intensity ** gamma (render/linear's texture_gamma undoes it)",
-    )
-    make.add_argument(
-        "--dispersion", type=float, default=0.0, help="0 to 1: spread of wavelengths (RGB if > 0)"
-    )
-    make.add_argument("--size", type=int, default=512, help="texture side in pixels")
-    make.add_argument("-o", "--out", type=Path, required=True, help="file to write")
-    make.add_argument("--preview", type=Path, help="also write an 8-bit PNG preview here")
+    # Listed for --help; ``main`` hands its arguments to the parser its module makes.
+    texture_commands.add_parser("make", help=TEXTURE_MAKE, epilog=EXAMPLES["texture"])
     return parser
 
 
@@ -338,15 +319,15 @@ def main(argv: list[str] | None = None) -> int:
                     f"starfx eval {argv[1]} needs {error.name}: pip install 'starfx[eval]'"
                 ) from error
             return module.run(_evaluation_parser(argv[1], module).parse_args(argv[2:]))
+        if argv[:2] == ["texture", "make"]:
+            from starfx.commands import texture
+
+            return texture.make(_texture_make_parser(texture).parse_args(argv[2:]))
         args = build_parser().parse_args(argv)
         if args.command == "list":
             from starfx.commands.listing import list_shipped
 
             return list_shipped(args.target, args.markdown, args.json)
-        if args.command == "texture":
-            from starfx.commands.texture import make
-
-            return make(args)
         if args.command == "tune":
             from starfx.commands.tune import tune
 
@@ -395,6 +376,14 @@ def _evaluation_summary(name: str) -> str:
 
 def _evaluation_parser(name: str, module) -> argparse.ArgumentParser:
     parser = _Parser(prog=f"starfx eval {name}", description=_evaluation_summary(name))
+    module.add_arguments(parser)
+    return parser
+
+
+def _texture_make_parser(module) -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="starfx texture make", description=TEXTURE_MAKE, epilog=EXAMPLES["texture"]
+    )
     module.add_arguments(parser)
     return parser
 

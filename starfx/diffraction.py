@@ -52,7 +52,7 @@ _STREAK_DECAY_RADIUS_FRACTION = 0.01  # the 1/r decay starts this far out (fract
 _STREAK_INTENSITY = 5e-4  # relative to the core peak: saturated near the core, then decaying
 _CORE_WIDTH_FRACTION = 0.004  # Moffat width, fraction of the inscribed radius
 _CORE_MOFFAT_BETA = 2.5
-_STAR_FILTER_POINTS = (4, 6, 8)
+STAR_FILTER_POINTS = (4, 6, 8)
 
 # Spectral dispersion: visible wavelengths, and the one at which the pattern has its nominal scale.
 _VISIBLE_NM = np.arange(400.0, 701.0, 10.0)
@@ -71,6 +71,7 @@ _XYZ_TO_LINEAR_SRGB = np.array(
 )
 
 MIN_SIZE_PX = 32  # the smallest star tile the generator makes
+MIN_BLADES = 3  # an iris of fewer blades is no iris
 
 
 def aperture_star(
@@ -90,8 +91,8 @@ def aperture_star(
     the iris and so the star (counter-clockwise; at 0 one ray points straight up). `dispersion`
     in [0, 1] spreads the wavelengths (see `_wavelength_scales`): above 0 the tile is RGB.
     """
-    if blades < 3:
-        raise ValueError(f"blades must be at least 3, got {blades}")
+    if blades < MIN_BLADES:
+        raise ValueError(f"blades must be at least {MIN_BLADES}, got {blades}")
     if not 0.0 <= roundness <= 1.0:
         raise ValueError(f"roundness must be in [0, 1], got {roundness}")
     _check_tile(size, gamma, dispersion)
@@ -129,8 +130,8 @@ def star_filter(
     distance to the line, sigma(r) widening with r. Toned and windowed as in `aperture_star`;
     `dispersion` as there (a grating's orders spread with wavelength, so its streaks go RGB).
     """
-    if points not in _STAR_FILTER_POINTS:
-        raise ValueError(f"points must be one of {_STAR_FILTER_POINTS}, got {points}")
+    if points not in STAR_FILTER_POINTS:
+        raise ValueError(f"points must be one of {STAR_FILTER_POINTS}, got {points}")
     _check_tile(size, gamma, dispersion)
     rotation_rad = np.deg2rad(rotation_deg)
     if dispersion == 0.0:

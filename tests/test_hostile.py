@@ -384,7 +384,7 @@ def test_a_read_only_output_folder_is_a_config_error(tmp_path: Path):
         ("disparity.block_size=99999999999999999999", ["disparity.block_size", "too large"]),
         ("features.n_features=-3", ["features.n_features", "at least 1"]),
         ("luminance.hue_classes=[[red, 0, 400]]", ["luminance.hue_classes", "360"]),
-        ("render.texture={impl: aperture, params: {blades: 0}}", ["blades", "between 2 and 64"]),
+        ("render.texture={impl: aperture, params: {blades: 0}}", ["blades", "between 3 and 64"]),
     ],
 )
 def test_a_param_out_of_its_range_is_refused_before_any_work(tmp_path: Path, setting, words):

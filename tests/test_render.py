@@ -11,6 +11,8 @@ from conftest import run_starfx
 
 from starfx import diffraction
 from starfx.engine.imageio import read_image, write_image
+from starfx.engine.pipeline import load_pipeline
+from starfx.errors import ConfigError
 from starfx.stages import render
 from starfx.synthetic import night_scene
 
@@ -142,9 +144,9 @@ def test_scale_sizing_shrinks_the_star_of_a_weaker_light():
     assert 1.6 < radii[1] / radii[0] < 2.8 and 1.6 < radii[2] / radii[1] < 2.8
 
 
-def test_an_unknown_sizing_is_a_one_line_error():
-    with pytest.raises(Exception, match="sizing must be one of luminance, scale"):
-        _star(np.zeros((51, 51, 3), np.uint8), 1.0, sizing="huge")
+def test_an_unknown_sizing_is_refused_when_the_pipeline_is_read():
+    with pytest.raises(ConfigError, match="render.sizing must be one of luminance, scale"):
+        load_pipeline("default", ["render.impl=linear", "render.sizing=huge"])
 
 
 def test_16_bit_tiff_and_float_exr_round_trip_through_starfx_run(tmp_path: Path):

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from conftest import run_starfx
 
-from starfx.cli import TEXTURE_GAMMA, main
+from starfx.cli import main
 from starfx.engine import registry
 from starfx.engine.pipeline import load_pipeline
 
@@ -57,13 +57,16 @@ def test_every_help_has_examples_and_shows_defaults(capsys, command):
     if command in ("run", "compare"):
         assert "(default: starfx-" in shown  # -o
     if command == "texture make":
-        assert f"(default: {TEXTURE_GAMMA})" in shown and "(default: 512)" in shown
+        # the flags come from the generators' specs: their defaults and limits
+        words = " ".join(shown.split())
+        assert "(default: 0.6)" in words and "(default: 512)" in words
+        assert "between 32 and 8192" in words and "between 3 and 64" in words
 
 
 def test_texture_make_tones_textures_as_the_render_undoes_them():
     aperture = registry.lookup("texture", "aperture").defaults["gamma"]
     linear = registry.lookup("render", "linear").defaults["texture_gamma"]
-    assert TEXTURE_GAMMA == aperture == linear
+    assert aperture == linear
 
 
 def test_yaml_1_2_numbers_and_nested_overrides(tmp_path: Path):

@@ -62,9 +62,11 @@ def _allowed(implementation: registry.Implementation, param: str) -> list[str]:
     """What values ``param`` takes: its choices, its range, or a file."""
     notes = []
     default = implementation.defaults[param]
-    if param in implementation.choices:
-        notes.append(f"one of {', '.join(map(choice_name, implementation.choices[param]))}")
-    if registry.numbers_in(default) and param not in implementation.files:
+    choices = implementation.choices.get(param)
+    if choices is not None:
+        notes.append(f"one of {', '.join(map(choice_name, choices))}")
+    numbers_chosen = choices is not None and float not in choices
+    if registry.numbers_in(default) and param not in implementation.files and not numbers_chosen:
         notes.append(registry.bounds_phrase(registry.param_bounds(implementation, param)))
     if param in implementation.files:
         notes.append(f"a file, or a shipped {implementation.files[param][:-1]}")

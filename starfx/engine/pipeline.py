@@ -99,7 +99,7 @@ def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeli
 
 def _built(path: Path, raw_nodes: _RawNodes, decode: dict[str, str]) -> Pipeline:
     nodes = {
-        name: _build_node(name, fields, where, path.parent)
+        name: build_node(name, fields, where, path.parent)
         for name, (fields, where) in raw_nodes.items()
     }
     wheres = {name: where for name, (_, where) in raw_nodes.items()}
@@ -129,7 +129,7 @@ def with_params(
             "inputs": node.inputs,
             "params": {**node.params, **values},
         }
-        nodes[name] = _build_node(name, fields, where, pipeline.path.parent)
+        nodes[name] = build_node(name, fields, where, pipeline.path.parent)
     return dataclasses.replace(pipeline, nodes=nodes)
 
 
@@ -361,7 +361,9 @@ def _with_entry(container: Any, path: list[str], value: Any) -> Any:
     raise LookupError(key)
 
 
-def _build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Path) -> Node:
+def build_node(name: str, raw: Mapping[str, Any], where: str, pipeline_dir: Path) -> Node:
+    """The node ``name`` of a pipeline file (``raw``: its stage, impl and params), its params
+    checked against its implementation's specs; errors name ``where``."""
     stage = raw.get("stage", name)
     impl_name = raw.get("impl")
     if not isinstance(stage, str) or not isinstance(impl_name, str):
@@ -419,7 +421,7 @@ def _file_or_generator(
             f"{where}: param {name} is a {kind[:-1]} name, a path,"
             f" or {{impl: NAME, params: {{...}}}} of stage {stage!r}"
         )
-    generator = _build_node(name, {"stage": stage, "inputs": {}, **value}, where, pipeline_dir)
+    generator = build_node(name, {"stage": stage, "inputs": {}, **value}, where, pipeline_dir)
     if generator.inputs or generator.files:
         raise ConfigError(f"{where}: param {name}: a {stage} generator takes no inputs")
     return generator

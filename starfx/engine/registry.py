@@ -64,6 +64,37 @@ DEFAULT_BOUNDS: Bounds = (0.0, None)  # sizes, counts, thresholds, weights: none
 C_INT_MAX = 2**31 - 1  # an integer param reaches OpenCV and NumPy as a C int
 
 
+@dataclass(frozen=True)
+class Param:
+    """A stage param's facts, declared once as its default in the stage function's signature
+    (``param``): from them come the pipeline's checks, ``starfx list``, ``docs/parameters.md``,
+    the tune page's controls and ``starfx texture make``'s flags."""
+
+    default: Any
+    text: str = ""  # what it does, in one line
+    unit: str = ""  # px, deg, ...: what its numbers count
+    bounds: Bounds | None = None  # the range each number in it lies in (DEFAULT_BOUNDS if None)
+    choices: tuple | None = None  # the only values it may take (``float``: any number too)
+
+    @property
+    def described(self) -> str:
+        """Its text, with its unit."""
+        return f"{self.text} ({self.unit})" if self.unit else self.text
+
+
+def param(
+    default: Any,
+    text: str,
+    *,
+    unit: str = "",
+    bounds: Bounds | None = None,
+    choices: tuple | None = None,
+) -> Any:
+    """A param's spec as its default in a stage's signature (as ``dataclasses.field``):
+    ``blades: int = param(6, "iris blades", bounds=(3, 64))``."""
+    return Param(default, text, unit, bounds, choices)
+
+
 def param_bounds(implementation: Implementation, param: str) -> Bounds:
     """The range each number of ``param`` must lie in (``DEFAULT_BOUNDS`` unless declared)."""
     return implementation.bounds.get(param, DEFAULT_BOUNDS)
@@ -101,9 +132,6 @@ def implementation(
     *,
     outputs: Mapping[str, str],
     files: Mapping[str, str] | None = None,
-    choices: Mapping[str, tuple] | None = None,
-    bounds: Mapping[str, Bounds] | None = None,
-    descriptions: Mapping[str, str] | None = None,
     captions: Mapping[str, str] | None = None,
     highlight_records: bool = False,
     generates: str | None = None,
@@ -114,10 +142,9 @@ def implementation(
     A param listed in ``files`` names an image file (a path, or a shipped name of that kind), or
     is an inline node of the stage that ``generates`` that kind (``generator_stage``): the
     engine resolves it, keys the cache on the file's content (or the generator's key) and hands
-    the function the pixels in its place. A param listed in ``choices`` may take only the
-    values given there. Every number in a param (in its lists and mappings too) lies in
-    ``bounds[param]``, (0, no limit) unless given, and an integer fits a C int.
-    ``descriptions`` say in a line what each param does (``docs/parameters.md``). ``captions``
+    the function the pixels in its place. Each keyword-only param's default is its ``param``
+    spec (its default, text, unit, bounds or choices), the one place those are declared.
+    ``captions``
     say what each preview shows (contact sheets, compare pages). With ``highlight_records``,
     the rows of its ``records`` output, one per highlight, join the manifest's ``highlights``
     (merged in graph order). ``data`` names the files besides its code that its results depend
@@ -126,20 +153,20 @@ def implementation(
 
     def register(function: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
         inputs: list[str] = []
-        defaults: dict[str, Any] = {}
+        specs: dict[str, Param] = {}
         for parameter in inspect.signature(function).parameters.values():
             if parameter.kind is inspect.Parameter.KEYWORD_ONLY:
                 if parameter.default is inspect.Parameter.empty:
                     raise TypeError(
                         f"{function.__qualname__}: param {parameter.name!r} needs a default"
                     )
-                defaults[parameter.name] = parameter.default
+                spec = parameter.default
+                specs[parameter.name] = spec if isinstance(spec, Param) else Param(spec)
             else:
                 inputs.append(parameter.name)
-        for table, what in ((bounds, "bounds"), (descriptions, "descriptions")):
-            stray = set(table or {}) - set(defaults)
-            if stray:
-                raise TypeError(f"{function.__qualname__}: {what} for no param: {sorted(stray)}")
+        defaults = {name: spec.default for name, spec in specs.items()}
+        # called directly (tests, notebooks), the function sees plain defaults, not the specs
+        function.__kwdefaults__ = dict(defaults)
         unknown_kinds = set(outputs.values()) - set(ARTIFACT_KINDS)
         if unknown_kinds:
             raise TypeError(
@@ -153,9 +180,9 @@ def implementation(
             dict(outputs),
             defaults,
             dict(files or {}),
-            dict(choices or {}),
-            dict(bounds or {}),
-            dict(descriptions or {}),
+            {name: spec.choices for name, spec in specs.items() if spec.choices is not None},
+            {name: spec.bounds for name, spec in specs.items() if spec.bounds is not None},
+            {name: spec.described for name, spec in specs.items() if spec.text},
             dict(captions or {}),
             highlight_records,
             generates,

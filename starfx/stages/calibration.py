@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.errors import InputError
 from starfx.stages._pixels import to_gray8, to_preview
 from starfx.stages.features import preview_of
@@ -147,24 +147,31 @@ CALIBRATION_OUTPUTS = {
     "warnings": "table",
 }
 
-DEPTH_FAILURE_CHOICES = {"on_depth_failure": ("fallback", "error")}
-CALIBRATION_PARAMS = {
-    "ratio": "Eq. 3's ratio test: a match's distance must be under this share of the next best's",
-    "cross_x_fraction": "Eq. 3: a match may move at most this share of the width sideways",
-    "cross_y_fraction": "Eq. 3: and at most this share of the height up or down",
-    "ransac_threshold_px": "RANSAC's distance of an inlier from its epipolar line, in px",
-    "ransac_confidence": "RANSAC's confidence of having found the fundamental matrix",
-    "min_inliers": "fewer RANSAC inliers than this is a failed self-calibration",
-    "min_parallax_px": "a spread of the inliers' disparities under this (px) is no baseline",
-    "on_depth_failure": "fallback: stars sized without depth, and a warning; error: the pair fails",
-}
-CALIBRATION_BOUNDS = {
-    "ratio": (0.0, 1.0),
-    "cross_x_fraction": (0.0, 1.0),
-    "cross_y_fraction": (0.0, 1.0),
-    "ransac_confidence": (0.0, 1.0),
-    "min_inliers": (8, None),  # the fewest matches a fundamental matrix is fitted to
-}
+# params more than one implementation takes, declared once
+RATIO = param(
+    0.8,
+    "Eq. 3's ratio test: a match's distance must be under this share of the next best's",
+    bounds=(0.0, 1.0),
+)
+CROSS_X_FRACTION = param(
+    0.15, "Eq. 3: a match may move at most this share of the width sideways", bounds=(0.0, 1.0)
+)
+CROSS_Y_FRACTION = param(
+    0.01, "Eq. 3: and at most this share of the height up or down", bounds=(0.0, 1.0)
+)
+RANSAC_THRESHOLD_PX = param(1.0, "RANSAC's distance of an inlier from its epipolar line, in px")
+RANSAC_CONFIDENCE = param(
+    0.999, "RANSAC's confidence of having found the fundamental matrix", bounds=(0.0, 1.0)
+)
+MIN_INLIERS = param(
+    30, "fewer RANSAC inliers than this is a failed self-calibration", bounds=(8, None)
+)
+MIN_PARALLAX_PX = param(1.0, "a spread of the inliers' disparities under this (px) is no baseline")
+ON_DEPTH_FAILURE = param(
+    "fallback",
+    "fallback: stars sized without depth, and a warning; error: the pair fails",
+    choices=("fallback", "error"),
+)
 
 
 LONE_SHOT = "a lone shot: no match image"
@@ -280,12 +287,6 @@ def self_calibrate(
     "calibration",
     "hartley",
     outputs=CALIBRATION_OUTPUTS,
-    choices=DEPTH_FAILURE_CHOICES,
-    bounds={**CALIBRATION_BOUNDS, "max_canvas_growth": (1.0, None)},
-    descriptions={
-        **CALIBRATION_PARAMS,
-        "max_canvas_growth": "the rectified canvas may be at most this many times the image",
-    },
     captions=CALIBRATION_CAPTIONS,
 )
 def hartley(
@@ -293,15 +294,17 @@ def hartley(
     match: np.ndarray,
     features: Mapping,
     *,
-    ratio: float = 0.8,
-    cross_x_fraction: float = 0.15,
-    cross_y_fraction: float = 0.01,
-    ransac_threshold_px: float = 1.0,
-    ransac_confidence: float = 0.999,
-    max_canvas_growth: float = 2.0,
-    min_inliers: int = 30,
-    min_parallax_px: float = 1.0,
-    on_depth_failure: str = "fallback",
+    ratio: float = RATIO,
+    cross_x_fraction: float = CROSS_X_FRACTION,
+    cross_y_fraction: float = CROSS_Y_FRACTION,
+    ransac_threshold_px: float = RANSAC_THRESHOLD_PX,
+    ransac_confidence: float = RANSAC_CONFIDENCE,
+    max_canvas_growth: float = param(
+        2.0, "the rectified canvas may be at most this many times the image", bounds=(1.0, None)
+    ),
+    min_inliers: int = MIN_INLIERS,
+    min_parallax_px: float = MIN_PARALLAX_PX,
+    on_depth_failure: str = ON_DEPTH_FAILURE,
 ) -> dict:
     """The paper's self-calibration; matches are (N, 4) arrays of (x_b, y_b, x_m, y_m).
 
@@ -333,13 +336,6 @@ def hartley(
     "calibration",
     "align-rows",
     outputs=CALIBRATION_OUTPUTS,
-    choices={**DEPTH_FAILURE_CHOICES, "row_model": ("perspective", "similarity")},
-    bounds=CALIBRATION_BOUNDS,
-    descriptions={
-        **CALIBRATION_PARAMS,
-        "row_model": "how the match image is turned onto the base rows: perspective (roll, zoom,"
-        " shift, keystone) or similarity (no keystone)",
-    },
     captions=CALIBRATION_CAPTIONS,
 )
 def align_rows(
@@ -347,15 +343,20 @@ def align_rows(
     match: np.ndarray,
     features: Mapping,
     *,
-    ratio: float = 0.8,
-    cross_x_fraction: float = 0.15,
-    cross_y_fraction: float = 0.01,
-    ransac_threshold_px: float = 1.0,
-    ransac_confidence: float = 0.999,
-    min_inliers: int = 30,
-    min_parallax_px: float = 1.0,
-    row_model: str = "perspective",
-    on_depth_failure: str = "fallback",
+    ratio: float = RATIO,
+    cross_x_fraction: float = CROSS_X_FRACTION,
+    cross_y_fraction: float = CROSS_Y_FRACTION,
+    ransac_threshold_px: float = RANSAC_THRESHOLD_PX,
+    ransac_confidence: float = RANSAC_CONFIDENCE,
+    min_inliers: int = MIN_INLIERS,
+    min_parallax_px: float = MIN_PARALLAX_PX,
+    row_model: str = param(
+        "perspective",
+        "how the match image is turned onto the base rows: perspective (roll, zoom, shift,"
+        " keystone) or similarity (no keystone)",
+        choices=("perspective", "similarity"),
+    ),
+    on_depth_failure: str = ON_DEPTH_FAILURE,
 ) -> dict:
     """Eq. (3) after a coarse row alignment, RANSAC F as the paper, then H_b = I and H_m
     from the vertical parallax of F's inliers, refined to a fraction of a pixel first

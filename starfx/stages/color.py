@@ -6,7 +6,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import to_unit
 
 
@@ -56,10 +56,14 @@ def most_saturated_nearby(
     "color",
     "paper",
     outputs={"records": "table"},
-    descriptions={"neighbourhood_factor": "Eq. 8: hue from a disc of this many radii R_S"},
     highlight_records=True,
 )
-def paper(base: np.ndarray, highlights: Mapping, *, neighbourhood_factor: float = 1.5) -> dict:
+def paper(
+    base: np.ndarray,
+    highlights: Mapping,
+    *,
+    neighbourhood_factor: float = param(1.5, "Eq. 8: hue from a disc of this many radii R_S"),
+) -> dict:
     """Per highlight: hue_deg and saturation from the disc of radius 1.5 * R_S (Eq. 8)."""
     records = []
     for highlight in highlights["records"]:

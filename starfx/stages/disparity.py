@@ -26,7 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import (
     PREVIEW_MAX_SIDE,
     colorize_disparity,
@@ -444,9 +444,6 @@ def _register(kind: str, default_block_size: int) -> None:
         "disparity",
         kind,
         outputs=DISPARITY_OUTPUTS,
-        choices=COLOUR_CHOICES,
-        bounds=DISPARITY_BOUNDS,
-        descriptions=DISPARITY_PARAMS,
         captions=DISPARITY_CAPTIONS,
     )
     def node(
@@ -454,17 +451,45 @@ def _register(kind: str, default_block_size: int) -> None:
         match: np.ndarray,
         calibration: Mapping,
         *,
-        block_size: int = default_block_size,
-        uniqueness: int = 15,
-        speckle_window: int = 100,
-        range_margin: float = 0.25,
-        range_floor_px: int = 16,
-        stretch_percentiles: list = [0.5, 99.5],
-        lr_tolerance_px: float = 1.0,
-        hole_pass_factor: int = 3,
-        colour: str = "auto",
-        working_scale: float = 1.0,
-        working_max_side_px: int = 896,
+        block_size: int = param(
+            default_block_size,
+            "matching block side, in px at the working size (odd)",
+            bounds=(1, 255),
+        ),
+        uniqueness: int = param(
+            15,
+            "OpenCV's uniqueness ratio, percent: the best cost must beat the next by it",
+            bounds=(0, 100),
+        ),
+        speckle_window: int = param(
+            100, "disparity blobs smaller than this many px are removed (0: none)"
+        ),
+        range_margin: float = param(
+            0.25, "the search range reaches beyond the matches' span by this share of it"
+        ),
+        range_floor_px: int = param(16, "the matches' span is taken as at least this many px"),
+        stretch_percentiles: list = param(
+            [0.5, 99.5],
+            "contrast stretch of the images between these percentiles first",
+            bounds=(0.0, 100.0),
+        ),
+        lr_tolerance_px: float = param(
+            1.0, "left-right check: the two matches may disagree by this many px (0: off)"
+        ),
+        hole_pass_factor: int = param(
+            3, "holes are looked up in a match at 1 / this size (0: not)"
+        ),
+        colour: str = param(
+            "auto",
+            "match on RGB, on luma, or auto: luma when the base photo is noisy",
+            choices=("auto", "rgb", "luma"),
+        ),
+        working_scale: float = param(1.0, "match at this share of full size", bounds=(0.01, 1.0)),
+        working_max_side_px: int = param(
+            896,
+            "or smaller, so that the longer side is at most this (0: no limit)",
+            bounds=(64, None),
+        ),
     ) -> dict:
         """Disparity of the rectified pair over the range its matches span, with the left-right
         check (``lr_tolerance_px`` 0 turns it off) and its holes looked up in a match at

@@ -9,7 +9,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import (
     PREVIEW_MAX_SIDE,
     full_scale,
@@ -111,32 +111,27 @@ def keypoint_preview(image: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
         "preview": "preview",
     },
     captions={"preview": "ORB keypoints on the base image"},
-    bounds={
-        "n_features": (1, None),
-        "scale_factor": (1.01, 4.0),  # ORB's pyramid: each level this much smaller
-        "n_levels": (1, 32),
-        "stretch_percentiles": (0.0, 100.0),
-        "max_side_px": (64, None),
-    },
-    descriptions={
-        "n_features": "ORB keypoints kept per image, at most",
-        "scale_factor": "ORB's pyramid: each level this many times smaller",
-        "n_levels": "ORB's pyramid levels",
-        "fast_threshold": "FAST corner threshold, in levels of the stretched image",
-        "stretch_percentiles": "contrast stretch between these percentiles first ([0, 100]: none)",
-        "max_side_px": "images are shrunk so the longer side is at most this (0: no limit)",
-    },
 )
 def orb(
     base: np.ndarray,
     match: np.ndarray,
     *,
-    n_features: int = 5000,
-    scale_factor: float = 1.2,
-    n_levels: int = 8,
-    fast_threshold: int = 20,
-    stretch_percentiles: list = [0.5, 99.5],
-    max_side_px: int = 1600,
+    n_features: int = param(5000, "ORB keypoints kept per image, at most", bounds=(1, None)),
+    scale_factor: float = param(
+        1.2, "ORB's pyramid: each level this many times smaller", bounds=(1.01, 4.0)
+    ),
+    n_levels: int = param(8, "ORB's pyramid levels", bounds=(1, 32)),
+    fast_threshold: int = param(20, "FAST corner threshold, in levels of the stretched image"),
+    stretch_percentiles: list = param(
+        [0.5, 99.5],
+        "contrast stretch between these percentiles first ([0, 100]: none)",
+        bounds=(0.0, 100.0),
+    ),
+    max_side_px: int = param(
+        1600,
+        "images are shrunk so the longer side is at most this (0: no limit)",
+        bounds=(64, None),
+    ),
 ) -> dict:
     """ORB (oriented FAST + rotated BRIEF) on both images, as the paper uses, after a contrast
     stretch between ``stretch_percentiles`` (``[0, 100]`` leaves the images as they are).

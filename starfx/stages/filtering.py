@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import (
     colorize_disparity,
     full_scale,
@@ -282,45 +282,46 @@ def filter_at_map_size(
 
 FILTERING_OUTPUTS = {"disparity": "map", "preview": "preview"}
 FILTERING_CAPTIONS = {"preview": "disparity after filtering (Fig. 3)"}
-FILL_CHOICES = {"fill": ("occlusion", "smooth", "none")}
-FILTERING_BOUNDS = {"stretch_percentiles": (0.0, 100.0)}
-FILL_PARAMS = {
-    "fill": "holes: occlusion (the background beside them), smooth (edge-aware), or none",
-    "fill_smoothness": "edge-aware fill: FGS lambda (it reaches about its square root in px)",
-    "fill_sigma_color": "edge-aware fill: stops at guide edges of about this many levels",
-    "upsample_radius_px": "guided upsampling to full size: the window radius, in px",
-    "upsample_epsilon": "guided upsampling: its regularisation (larger: smoother)",
-    "stretch_percentiles": "the guide image is contrast-stretched between these percentiles",
-}
+# params more than one implementation takes, declared once
+FILL = param(
+    "occlusion",
+    "holes: occlusion (the background beside them), smooth (edge-aware), or none",
+    choices=("occlusion", "smooth", "none"),
+)
+FILL_SMOOTHNESS = param(
+    2000.0, "edge-aware fill: FGS lambda (it reaches about its square root in px)"
+)
+FILL_SIGMA_COLOR = param(8.0, "edge-aware fill: stops at guide edges of about this many levels")
+UPSAMPLE_RADIUS_PX = param(1, "guided upsampling to full size: the window radius, in px")
+UPSAMPLE_EPSILON = param(1e-4, "guided upsampling: its regularisation (larger: smoother)")
+STRETCH_PERCENTILES = param(
+    [0.5, 99.5],
+    "the guide image is contrast-stretched between these percentiles",
+    bounds=(0.0, 100.0),
+)
 
 
 @implementation(
     "filtering",
     "joint-bilateral",
     outputs=FILTERING_OUTPUTS,
-    choices=FILL_CHOICES,
-    bounds=FILTERING_BOUNDS,
-    descriptions={
-        **FILL_PARAMS,
-        "diameter_px": "the joint bilateral filter's window, in full-size px (the paper: 9)",
-        "sigma_color": "its colour sigma, in levels of the stretched guide",
-        "sigma_space_px": "its spatial sigma, in full-size px",
-    },
     captions=FILTERING_CAPTIONS,
 )
 def joint_bilateral_node(
     base: np.ndarray,
     disparity: Mapping,
     *,
-    diameter_px: int = 9,
-    sigma_color: float = 25.0,
-    sigma_space_px: float = 9.0,
-    fill: str = "occlusion",
-    fill_smoothness: float = 2000.0,
-    fill_sigma_color: float = 8.0,
-    upsample_radius_px: int = 1,
-    upsample_epsilon: float = 1e-4,
-    stretch_percentiles: list = [0.5, 99.5],
+    diameter_px: int = param(
+        9, "the joint bilateral filter's window, in full-size px (the paper: 9)"
+    ),
+    sigma_color: float = param(25.0, "its colour sigma, in levels of the stretched guide"),
+    sigma_space_px: float = param(9.0, "its spatial sigma, in full-size px"),
+    fill: str = FILL,
+    fill_smoothness: float = FILL_SMOOTHNESS,
+    fill_sigma_color: float = FILL_SIGMA_COLOR,
+    upsample_radius_px: int = UPSAMPLE_RADIUS_PX,
+    upsample_epsilon: float = UPSAMPLE_EPSILON,
+    stretch_percentiles: list = STRETCH_PERCENTILES,
 ) -> dict:
     """The paper's joint bilateral filter, then hole filling, at the disparity's size (the
     window and ``sigma_space_px`` are full-size px), then guided upsampling; larger = nearer,
@@ -353,27 +354,24 @@ def joint_bilateral_node(
     "filtering",
     "wls",
     outputs=FILTERING_OUTPUTS,
-    choices=FILL_CHOICES,
-    bounds=FILTERING_BOUNDS,
-    descriptions={
-        **FILL_PARAMS,
-        "smoothness": "FGS lambda at full size: it smooths over about its square root in px",
-        "sigma_color": "FGS colour sigma: edges of the guide stronger than this stop it",
-    },
     captions=FILTERING_CAPTIONS,
 )
 def wls_node(
     base: np.ndarray,
     disparity: Mapping,
     *,
-    smoothness: float = 500.0,
-    sigma_color: float = 1.5,
-    fill: str = "occlusion",
-    fill_smoothness: float = 2000.0,
-    fill_sigma_color: float = 8.0,
-    upsample_radius_px: int = 1,
-    upsample_epsilon: float = 1e-4,
-    stretch_percentiles: list = [0.5, 99.5],
+    smoothness: float = param(
+        500.0, "FGS lambda at full size: it smooths over about its square root in px"
+    ),
+    sigma_color: float = param(
+        1.5, "FGS colour sigma: edges of the guide stronger than this stop it"
+    ),
+    fill: str = FILL,
+    fill_smoothness: float = FILL_SMOOTHNESS,
+    fill_sigma_color: float = FILL_SIGMA_COLOR,
+    upsample_radius_px: int = UPSAMPLE_RADIUS_PX,
+    upsample_epsilon: float = UPSAMPLE_EPSILON,
+    stretch_percentiles: list = STRETCH_PERCENTILES,
 ) -> dict:
     """Weighted-least-squares smoothing (the fast global smoother of ximgproc, the solver behind
     its DisparityWLSFilter) of the known values, then hole filling, at the disparity's size,

@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import full_scale, to_preview
 
 HIGHLIGHT_OUTPUTS = {
@@ -175,23 +175,24 @@ def highlight_outputs(
     "highlights",
     "paper",
     outputs=HIGHLIGHT_OUTPUTS,
-    bounds={"max_aspect": (1.0, None), "max_radius_fraction": (0.0, 1.0)},
-    descriptions={
-        "clip_level": "Eq. 4: a pixel is overexposed when R, G and B all reach this share of full",
-        "max_aspect": "Eq. 5: a region whose box is this elongated or more is no light",
-        "min_radius_px": "Eq. 5: smaller regions (radius in px) are specks, not lights",
-        "max_radius_fraction": "Eq. 5: larger regions (radius, share of the width) are no light",
-    },
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
 )
 def paper(
     base: np.ndarray,
     *,
-    clip_level: float = 1.0,
-    max_aspect: float = 1.5,
-    min_radius_px: float = 2.0,
-    max_radius_fraction: float = 0.03,
+    clip_level: float = param(
+        1.0, "Eq. 4: a pixel is overexposed when R, G and B all reach this share of full"
+    ),
+    max_aspect: float = param(
+        1.5, "Eq. 5: a region whose box is this elongated or more is no light", bounds=(1.0, None)
+    ),
+    min_radius_px: float = param(
+        2.0, "Eq. 5: smaller regions (radius in px) are specks, not lights"
+    ),
+    max_radius_fraction: float = param(
+        0.03, "Eq. 5: larger regions (radius, share of the width) are no light", bounds=(0.0, 1.0)
+    ),
 ) -> dict:
     """Highlights by Eq. (4)-(6); ``max_radius_fraction`` is the 0.03 of 0.03 * N_cols."""
     mask = overexposed_mask(base, clip_level)
@@ -204,11 +205,16 @@ def paper(
     "highlights",
     "all-overexposed",
     outputs=HIGHLIGHT_OUTPUTS,
-    descriptions={"clip_level": "Eq. 4: a pixel is overexposed when R, G and B reach this share"},
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
 )
-def all_overexposed(base: np.ndarray, *, clip_level: float = 1.0) -> dict:
+def all_overexposed(
+    base: np.ndarray,
+    *,
+    clip_level: float = param(
+        1.0, "Eq. 4: a pixel is overexposed when R, G and B reach this share"
+    ),
+) -> dict:
     """Every overexposed region of Eq. (4), without Eq. (5)'s filter: the tutorials' way that the
     paper compares against (Sect. 6, Fig. 8), sparkles and blown-out windows included."""
     mask = overexposed_mask(base, clip_level)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages.highlights import HIGHLIGHT_CAPTIONS, HIGHLIGHT_OUTPUTS, highlight_outputs
 from starfx.stages.light_candidates import FEATURE_NAMES, measured_cores
 from starfx.stages.light_model import LIGHT_MODEL, load_model, source_probability
@@ -64,29 +64,30 @@ def _to_full_size(record: dict, scale: float) -> None:
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
     data=(LIGHT_MODEL,),
-    bounds={
-        "min_probability": (0.0, 1.0),
-        "max_lights": (1, None),
-        "spacing_fraction": (0.0, 1.0),
-        "working_max_side_px": (0, None),
-    },
-    descriptions={
-        "min_probability": "a bright core the light model deems less likely a source than this"
-        " gets no star",
-        "max_lights": "at most this many stars, the likeliest sources first",
-        "spacing_fraction": "a core nearer a likelier light than this share of the width is"
-        " part of its glare, or clutter beside it: no star",
-        "working_max_side_px": "a larger photo is measured shrunk to this longer side (0: never):"
-        " the sizes the light model was fitted at, and 10 x faster at 24 MP",
-    },
 )
 def light_sources(
     base: np.ndarray,
     *,
-    min_probability: float = 0.3,
-    max_lights: int = 100,
-    spacing_fraction: float = 0.01,
-    working_max_side_px: int = 2048,
+    min_probability: float = param(
+        0.3,
+        "a bright core the light model deems less likely a source than this gets no star",
+        bounds=(0.0, 1.0),
+    ),
+    max_lights: int = param(
+        100, "at most this many stars, the likeliest sources first", bounds=(1, None)
+    ),
+    spacing_fraction: float = param(
+        0.01,
+        "a core nearer a likelier light than this share of the width is part of its glare, or"
+        " clutter beside it: no star",
+        bounds=(0.0, 1.0),
+    ),
+    working_max_side_px: int = param(
+        2048,
+        "a larger photo is measured shrunk to this longer side (0: never): the sizes the light"
+        " model was fitted at, and 10 x faster at 24 MP",
+        bounds=(0, None),
+    ),
 ) -> dict:
     """The photo's cores with P(source) at least ``min_probability`` (Eq. 6 centroids), the
     likeliest first, each at least ``spacing_fraction`` of the width from a likelier one, at

@@ -14,7 +14,7 @@ from collections import deque
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import full_scale, percentiles_u8
 from starfx.stages.highlights import (
     HIGHLIGHT_CAPTIONS,
@@ -263,32 +263,31 @@ def merged_cores(labels: np.ndarray, record: dict, first_label: int) -> list[dic
     outputs=HIGHLIGHT_OUTPUTS,
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
-    choices={"clip_level": ("auto", float)},
-    bounds={
-        "min_glow": (0.0, 1.0),
-        "max_elongation": (1.0, None),
-        "max_rectangularity": (0.0, 1.0),
-        "max_radius_fraction": (0.0, 1.0),
-    },
-    descriptions={
-        "clip_level": "auto: where the photo clips (0.96 of its own white); or a share of full",
-        "min_glow": "glare just outside a light, above its surroundings, as a share of the way"
-        " to clipping: less is a glint or a sign",
-        "max_elongation": "second-moment elongation above this is no light (a strip, a sign)",
-        "max_rectangularity": "a region filling its box more than this is a window or a plate",
-        "min_radius_px": "smaller regions (radius in px) are specks",
-        "max_radius_fraction": "larger regions (radius, share of the width) are no light",
-    },
 )
 def lights(
     base: np.ndarray,
     *,
-    clip_level: float | str = "auto",
-    min_glow: float = 0.1,
-    max_elongation: float = 4.0,
-    max_rectangularity: float = 0.9,
-    min_radius_px: float = 1.5,
-    max_radius_fraction: float = 0.04,
+    clip_level: float | str = param(
+        "auto",
+        "auto: where the photo clips (0.96 of its own white); or a share of full",
+        choices=("auto", float),
+    ),
+    min_glow: float = param(
+        0.1,
+        "glare just outside a light, above its surroundings, as a share of the way to clipping:"
+        " less is a glint or a sign",
+        bounds=(0.0, 1.0),
+    ),
+    max_elongation: float = param(
+        4.0, "second-moment elongation above this is no light (a strip, a sign)", bounds=(1.0, None)
+    ),
+    max_rectangularity: float = param(
+        0.9, "a region filling its box more than this is a window or a plate", bounds=(0.0, 1.0)
+    ),
+    min_radius_px: float = param(1.5, "smaller regions (radius in px) are specks"),
+    max_radius_fraction: float = param(
+        0.04, "larger regions (radius, share of the width) are no light", bounds=(0.0, 1.0)
+    ),
 ) -> dict:
     """Highlights of real photos, PNG or JPEG: Eq. (4) at the level where the image clips
     (``clipped_mask``), Eq. (5) with second-moment shape and glare tests

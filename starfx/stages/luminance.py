@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import to_unit
 
 # Eq. (10) as (class, from_deg, to_deg) ranges; hues in no range are "others".
@@ -211,36 +211,36 @@ def faint_star_warnings(values: list[float], c_intensity: float) -> list[str]:
     ]
 
 
-HUE_BOUNDS = {"hue_classes": (0.0, 360.0)}  # degrees of hue
-CLASS_PARAMS = {
-    "c_intensity": "Eq. 11's C_intensity: every star's V_S scales with it",
-    "color_weights": "Eq. 10's C_color per colour class",
-    "hue_classes": "Eq. 9: [class, lowest hue, highest hue] in degrees; other hues are others",
-}
-HALO_PARAMS = {
-    **CLASS_PARAMS,
-    "ring_inner_factor": "depth from a ring around the light from this many radii R_S",
-    "ring_outer_factor": "out to this many radii R_S",
-    "ring_percentile": "the percentile of the ring's disparities taken (high: the light, not"
-    " what lies behind it)",
-    "halo_level": "no depth: the halo is where the light falls to this share of full scale",
-    "halo_max_radius_fraction": "no depth: the halo is searched up to this share of the width",
-    "monocular_disparity_per_halo_px": "no depth: d is this many px per px of halo radius",
-}
-HALO_BOUNDS = {
-    **HUE_BOUNDS,
-    "ring_percentile": (0.0, 100.0),
-    "halo_level": (0.0, 1.0),
-    "halo_max_radius_fraction": (0.0, 1.0),
-}
+# params more than one implementation takes, declared once
+C_INTENSITY = param(1.0, "Eq. 11's C_intensity: every star's V_S scales with it")
+COLOR_WEIGHTS = param(PAPER_COLOR_WEIGHTS, "Eq. 10's C_color per colour class")
+HUE_CLASSES = param(
+    PAPER_HUE_CLASSES,
+    "Eq. 9: [class, lowest hue, highest hue] in degrees; other hues are others",
+    bounds=(0.0, 360.0),
+)
+RING_INNER_FACTOR = param(1.0, "depth from a ring around the light from this many radii R_S")
+RING_OUTER_FACTOR = param(3.0, "out to this many radii R_S")
+RING_PERCENTILE = param(
+    75.0,
+    "the percentile of the ring's disparities taken (high: the light, not what lies behind it)",
+    bounds=(0.0, 100.0),
+)
+HALO_LEVEL = param(
+    0.5,
+    "no depth: the halo is where the light falls to this share of full scale",
+    bounds=(0.0, 1.0),
+)
+HALO_MAX_RADIUS_FRACTION = param(
+    0.05, "no depth: the halo is searched up to this share of the width", bounds=(0.0, 1.0)
+)
+MONOCULAR_DISPARITY_PER_HALO_PX = param(2.0, "no depth: d is this many px per px of halo radius")
 
 
 @implementation(
     "luminance",
     "paper",
     outputs={"records": "table", "warnings": "table"},
-    bounds=HALO_BOUNDS,
-    descriptions=HALO_PARAMS,
     highlight_records=True,
 )
 def paper(
@@ -249,15 +249,15 @@ def paper(
     color: Mapping,
     filtering: Mapping,
     *,
-    c_intensity: float = 1.0,
-    color_weights: dict = PAPER_COLOR_WEIGHTS,
-    hue_classes: list = PAPER_HUE_CLASSES,
-    ring_inner_factor: float = 1.0,
-    ring_outer_factor: float = 3.0,
-    ring_percentile: float = 75.0,
-    halo_level: float = 0.5,
-    halo_max_radius_fraction: float = 0.05,
-    monocular_disparity_per_halo_px: float = 2.0,
+    c_intensity: float = C_INTENSITY,
+    color_weights: dict = COLOR_WEIGHTS,
+    hue_classes: list = HUE_CLASSES,
+    ring_inner_factor: float = RING_INNER_FACTOR,
+    ring_outer_factor: float = RING_OUTER_FACTOR,
+    ring_percentile: float = RING_PERCENTILE,
+    halo_level: float = HALO_LEVEL,
+    halo_max_radius_fraction: float = HALO_MAX_RADIUS_FRACTION,
+    monocular_disparity_per_halo_px: float = MONOCULAR_DISPARITY_PER_HALO_PX,
 ) -> dict:
     """Per highlight: color_class, disparity (px in the ring, None if unknown), the disparity
     used, where it came from, and V_S (Eq. 11); a warning when every star will be faint.
@@ -295,10 +295,11 @@ def paper(
     "luminance",
     "uniform",
     outputs={"records": "table"},
-    descriptions={"value": "the V_S every highlight gets"},
     highlight_records=True,
 )
-def uniform(highlights: Mapping, *, value: float = 4.0) -> dict:
+def uniform(
+    highlights: Mapping, *, value: float = param(4.0, "the V_S every highlight gets")
+) -> dict:
     """The same V_S for every highlight: the tutorials' uniform-size stars (paper Fig. 8)."""
     return {
         "records": [
@@ -311,29 +312,22 @@ def uniform(highlights: Mapping, *, value: float = 4.0) -> dict:
     "luminance",
     "random",
     outputs={"records": "table"},
-    bounds={
-        **HUE_BOUNDS,
-        "min_disparity_percent": (0.0, 100.0),
-        "max_disparity_percent": (0.0, 100.0),
-    },
-    descriptions={
-        **CLASS_PARAMS,
-        "seed": "the random generator's seed: the same seed, the same sizes",
-        "min_disparity_percent": "d is drawn from this percent of the width",
-        "max_disparity_percent": "up to this percent of the width",
-    },
     highlight_records=True,
 )
 def random_size(
     highlights: Mapping,
     color: Mapping,
     *,
-    seed: int = 0,
-    min_disparity_percent: float = 0.5,
-    max_disparity_percent: float = 2.5,
-    c_intensity: float = 1.0,
-    color_weights: dict = PAPER_COLOR_WEIGHTS,
-    hue_classes: list = PAPER_HUE_CLASSES,
+    seed: int = param(0, "the random generator's seed: the same seed, the same sizes"),
+    min_disparity_percent: float = param(
+        0.5, "d is drawn from this percent of the width", bounds=(0.0, 100.0)
+    ),
+    max_disparity_percent: float = param(
+        2.5, "up to this percent of the width", bounds=(0.0, 100.0)
+    ),
+    c_intensity: float = C_INTENSITY,
+    color_weights: dict = COLOR_WEIGHTS,
+    hue_classes: list = HUE_CLASSES,
 ) -> dict:
     """Eq. (11) with d drawn uniformly at random, not measured: the paper's random-size
     baseline (Fig. 8), with colour but no depth. ``seed`` makes it repeatable."""

@@ -30,12 +30,17 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import to_preview
 from starfx.stages.luminance import (
-    HALO_BOUNDS,
-    HALO_PARAMS,
-    PAPER_COLOR_WEIGHTS,
+    C_INTENSITY,
+    COLOR_WEIGHTS,
+    HALO_LEVEL,
+    HALO_MAX_RADIUS_FRACTION,
+    MONOCULAR_DISPARITY_PER_HALO_PX,
+    RING_INNER_FACTOR,
+    RING_OUTER_FACTOR,
+    RING_PERCENTILE,
     MonocularGuess,
     RingSampling,
     color_class,
@@ -156,25 +161,6 @@ def normalised(values: list[float], strongest: float, compression: float) -> tup
     "luminance",
     "photometric",
     outputs={"records": "table", "warnings": "table", "preview": "preview"},
-    choices={"normalise": NORMALISATIONS},
-    bounds={
-        **HALO_BOUNDS,
-        "min_evidence": (0.0, 1.0),
-        "sure_probability": (0.0, 1.0),
-        "unsure_luminance": (0.0, None),
-    },
-    descriptions={
-        **HALO_PARAMS,
-        "normalise": "pair: the strongest star of each pair gets strongest_luminance; none:"
-        " Eq. 11 as it is, one c_intensity for a whole shoot",
-        "strongest_luminance": "with normalise pair: the strongest star's V_S (times c_intensity)",
-        "compression": "with normalise pair: the others get (V / V_max) to this power of it",
-        "min_evidence": "a light under this share of the pair's median evidence is a glint",
-        "depth_trust": "depth stands where it agrees with the light's evidence within this factor",
-        "sure_probability": "a light the highlights deem less likely a source than this (their"
-        " source_probability) gets a star of at most unsure_luminance",
-        "unsure_luminance": "the V_S of an unsure light's star: visible, well under the lamps'",
-    },
     captions={"preview": "green ring: a star, sized by V_S; red cross: no source, and why"},
     highlight_records=True,
 )
@@ -184,22 +170,48 @@ def photometric(
     color: Mapping,
     filtering: Mapping,
     *,
-    normalise: str = "pair",
-    strongest_luminance: float = 1.5,
-    compression: float = 0.4,
-    c_intensity: float = 1.0,
-    color_weights: dict = PAPER_COLOR_WEIGHTS,
-    hue_classes: list = LIGHT_HUE_CLASSES,
-    min_evidence: float = 0.05,
-    depth_trust: float = 4.0,
-    ring_inner_factor: float = 1.0,
-    ring_outer_factor: float = 3.0,
-    ring_percentile: float = 75.0,
-    halo_level: float = 0.5,
-    halo_max_radius_fraction: float = 0.05,
-    monocular_disparity_per_halo_px: float = 2.0,
-    sure_probability: float = 0.7,
-    unsure_luminance: float = 0.12,
+    normalise: str = param(
+        "pair",
+        "pair: the strongest star of each pair gets strongest_luminance; none: Eq. 11 as it is,"
+        " one c_intensity for a whole shoot",
+        choices=("pair", "none"),
+    ),
+    strongest_luminance: float = param(
+        1.5, "with normalise pair: the strongest star's V_S (times c_intensity)"
+    ),
+    compression: float = param(
+        0.4, "with normalise pair: the others get (V / V_max) to this power of it"
+    ),
+    c_intensity: float = C_INTENSITY,
+    color_weights: dict = COLOR_WEIGHTS,
+    hue_classes: list = param(
+        LIGHT_HUE_CLASSES,
+        "Eq. 9: [class, lowest hue, highest hue] in degrees; other hues are others",
+        bounds=(0.0, 360.0),
+    ),
+    min_evidence: float = param(
+        0.05, "a light under this share of the pair's median evidence is a glint", bounds=(0.0, 1.0)
+    ),
+    depth_trust: float = param(
+        4.0, "depth stands where it agrees with the light's evidence within this factor"
+    ),
+    ring_inner_factor: float = RING_INNER_FACTOR,
+    ring_outer_factor: float = RING_OUTER_FACTOR,
+    ring_percentile: float = RING_PERCENTILE,
+    halo_level: float = HALO_LEVEL,
+    halo_max_radius_fraction: float = HALO_MAX_RADIUS_FRACTION,
+    monocular_disparity_per_halo_px: float = MONOCULAR_DISPARITY_PER_HALO_PX,
+    sure_probability: float = param(
+        0.7,
+        "a light the highlights deem less likely a source than this (their source_probability)"
+        " gets a star of at most unsure_luminance",
+        bounds=(0.0, 1.0),
+    ),
+    unsure_luminance: float = param(
+        0.12,
+        "the V_S of an unsure light's star: visible, well under the lamps'",
+        bounds=(0.0, None),
+    ),
 ) -> dict:
     """Per highlight: colour class, depth (as ``luminance/paper``), ``evidence`` (rho_S over the
     pair's median rho), ``rejected`` (``glint``, ``reflection`` or None) and V_S.

@@ -18,16 +18,17 @@ import cv2
 import numpy as np
 
 from starfx import diffraction
-from starfx.engine.registry import implementation
-from starfx.errors import ConfigError
+from starfx.engine.registry import implementation, param
 from starfx.stages._pixels import full_scale, to_preview, to_unit
 
 CAPTIONS = {"preview": "the result"}
-SIZE_BOUNDS = {"size_fraction": (0.0, 1.0)}  # of the image's shorter side
-TEXTURE_PARAMS = {
-    "texture": "the star: a shipped texture, an image file, or {impl, params} of a texture stage",
-    "size_fraction": "the largest star's side, as a share of the image's shorter side",
-}
+# the params both renderers take, declared once
+TEXTURE = param(
+    "aperture-6", "the star: a shipped texture, an image file, or {impl, params} of a texture stage"
+)
+SIZE_FRACTION = param(
+    0.3, "the largest star's side, as a share of the image's shorter side", bounds=(0.0, 1.0)
+)
 
 
 def texture_alpha(texture: np.ndarray, size_px: int) -> np.ndarray:
@@ -197,8 +198,6 @@ def texture_size(image_shape: tuple[int, ...], size_fraction: float) -> int:
     "eq12",
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
-    bounds=SIZE_BOUNDS,
-    descriptions={**TEXTURE_PARAMS, "strength": "Eq. 12: every star's alpha is scaled by it"},
     captions=CAPTIONS,
 )
 def eq12(
@@ -207,9 +206,9 @@ def eq12(
     color: Mapping,
     luminance: Mapping,
     *,
-    texture: str | np.ndarray = "aperture-6",
-    size_fraction: float = 0.3,
-    strength: float = 1.0,
+    texture: str | np.ndarray = TEXTURE,
+    size_fraction: float = SIZE_FRACTION,
+    strength: float = param(1.0, "Eq. 12: every star's alpha is scaled by it"),
 ) -> dict:
     """The paper's rendering. ``texture`` names a shipped texture or an image path in the
     pipeline; the engine hands this function its decoded pixels. ``strength`` scales every star.
@@ -274,16 +273,6 @@ def star_scale(luminance: float, reference_luminance: float, exponent: float) ->
     "linear",
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
-    bounds={**SIZE_BOUNDS, "texture_gamma": (0.01, None)},
-    descriptions={
-        **TEXTURE_PARAMS,
-        "texture_gamma": "the tone the texture was made with, undone first (shipped: 0.6)",
-        "exposure": "a light of V_S has its core at exposure * V_S times full scale",
-        "sizing": "luminance: brighter stars show more of the pattern (Fig. 5); scale: they"
-        " are the pattern enlarged",
-        "reference_luminance": "with sizing scale: the V_S of a full-size star",
-        "scale_exponent": "with sizing scale: the side grows as (V_S / reference) to this power",
-    },
     captions=CAPTIONS,
 )
 def linear(
@@ -292,13 +281,24 @@ def linear(
     color: Mapping,
     luminance: Mapping,
     *,
-    texture: str | np.ndarray = "aperture-6",
-    texture_gamma: float = 0.6,
-    size_fraction: float = 0.3,
-    exposure: float = 30000.0,
-    sizing: str = "luminance",
-    reference_luminance: float = 4.0,
-    scale_exponent: float = 0.5,
+    texture: str | np.ndarray = TEXTURE,
+    texture_gamma: float = param(
+        0.6, "the tone the texture was made with, undone first (shipped: 0.6)", bounds=(0.01, None)
+    ),
+    size_fraction: float = SIZE_FRACTION,
+    exposure: float = param(
+        30000.0, "a light of V_S has its core at exposure * V_S times full scale"
+    ),
+    sizing: str = param(
+        "luminance",
+        "luminance: brighter stars show more of the pattern (Fig. 5); scale: they are the"
+        " pattern enlarged",
+        choices=SIZINGS,
+    ),
+    reference_luminance: float = param(4.0, "with sizing scale: the V_S of a full-size star"),
+    scale_exponent: float = param(
+        0.5, "with sizing scale: the side grows as (V_S / reference) to this power"
+    ),
 ) -> dict:
     """Stars added in linear light, the image written back in its own encoding and type.
 
@@ -314,8 +314,6 @@ def linear(
     - ``scale``: a star is the pattern shrunk to N * min(1, (V_S / ``reference_luminance``) **
       ``scale_exponent``), all of them as bright as one of ``reference_luminance``.
     """
-    if sizing not in SIZINGS:
-        raise ConfigError(f"render.sizing must be one of {', '.join(SIZINGS)}, got {sizing!r}")
     full_size = texture_size(base.shape, size_fraction)
     alpha = texture_alpha(texture, full_size)
     canvas = _TiledCanvas(base, decode_linear)

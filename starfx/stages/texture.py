@@ -9,42 +9,39 @@ like any node. The tone ``gamma`` defaults to 0.6, the tone of the shipped textu
 from __future__ import annotations
 
 from starfx import diffraction
-from starfx.engine.registry import implementation
+from starfx.engine.registry import implementation, param
 
-TEXTURE_BOUNDS = {
-    "rotation_deg": (None, None),
-    "size": (diffraction.MIN_SIZE_PX, 8192),
-    "gamma": (0.01, None),
-    "dispersion": (0.0, 1.0),
-}
-TEXTURE_PARAMS = {
-    "rotation_deg": "turns the star, counter-clockwise, in degrees",
-    "size": "the texture's side, in px",
-    "gamma": "its tone: alpha = intensity ** gamma",
-    "dispersion": "0 to 1: the spread of wavelengths, a rainbow along the rays (RGB above 0)",
-}
+# the params both generators take, declared once
+ROTATION = param(0.0, "turns the star, counter-clockwise", unit="deg", bounds=(None, None))
+SIZE = param(512, "the texture's side", unit="px", bounds=(diffraction.MIN_SIZE_PX, 8192))
+GAMMA = param(0.6, "its tone: alpha = intensity ** gamma", bounds=(0.01, None))
+DISPERSION = param(
+    0.0,
+    "0 to 1: the spread of wavelengths, a rainbow along the rays (RGB above 0)",
+    bounds=(0.0, 1.0),
+)
 
 
 @implementation(
     "texture",
     "aperture",
     outputs={"image": "image"},
-    bounds={**TEXTURE_BOUNDS, "blades": (2, 64), "roundness": (0.0, 1.0)},
-    descriptions={
-        **TEXTURE_PARAMS,
-        "blades": "iris blades: an even number gives as many rays, an odd one twice as many",
-        "roundness": "0: straight blades; 1: a round iris (the Airy pattern)",
-    },
     generates="textures",
 )
 def aperture(
     *,
-    blades: int = 6,
-    roundness: float = 0.0,
-    rotation_deg: float = 0.0,
-    size: int = 512,
-    gamma: float = 0.6,
-    dispersion: float = 0.0,
+    blades: int = param(
+        6,
+        "iris blades: an even number gives as many rays, an odd one twice as many",
+        bounds=(diffraction.MIN_BLADES, 64),
+    ),
+    roundness: float = param(
+        0.0, "0: straight blades; 1: a round iris (the Airy pattern)", bounds=(0.0, 1.0)
+    ),
+    rotation_deg: float = ROTATION,
+    size: int = SIZE,
+    gamma: float = GAMMA,
+    dispersion: float = DISPERSION,
 ) -> dict:
     """Fraunhofer star of an iris: even ``blades`` give that many rays, odd twice as many."""
     return {
@@ -56,17 +53,15 @@ def aperture(
     "texture",
     "star-filter",
     outputs={"image": "image"},
-    bounds={**TEXTURE_BOUNDS, "points": (1, 64)},
-    descriptions={**TEXTURE_PARAMS, "points": "the filter's rays (4, 6 or 8)"},
     generates="textures",
 )
 def star_filter(
     *,
-    points: int = 4,
-    rotation_deg: float = 0.0,
-    size: int = 512,
-    gamma: float = 0.6,
-    dispersion: float = 0.0,
+    points: int = param(4, "the filter's rays", choices=diffraction.STAR_FILTER_POINTS),
+    rotation_deg: float = ROTATION,
+    size: int = SIZE,
+    gamma: float = GAMMA,
+    dispersion: float = DISPERSION,
 ) -> dict:
     """Cross-screen star filter with ``points`` thin rays (4, 6 or 8)."""
     return {"image": diffraction.star_filter(points, rotation_deg, size, gamma, dispersion)}
