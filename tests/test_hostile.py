@@ -377,20 +377,26 @@ def test_a_read_only_output_folder_is_a_config_error(tmp_path: Path):
 
 
 @pytest.mark.parametrize(
-    "setting, words",
+    "settings, words",
     [
-        ("render.size_fraction=-0.5", ["render.size_fraction", "between 0 and 1", "-0.5"]),
-        ("disparity.num_disparities=1", ["num_disparities"]),  # no such param: named
-        ("disparity.block_size=99999999999999999999", ["disparity.block_size", "too large"]),
-        ("features.n_features=-3", ["features.n_features", "at least 1"]),
-        ("luminance.hue_classes=[[red, 0, 400]]", ["luminance.hue_classes", "360"]),
-        ("render.texture={impl: aperture, params: {blades: 0}}", ["blades", "between 3 and 64"]),
+        (["render.size_fraction=-0.5"], ["render.size_fraction", "between 0 and 1", "-0.5"]),
+        (["disparity.num_disparities=1"], ["num_disparities"]),  # no such param: named
+        (["disparity.block_size=99999999999999999999"], ["disparity.block_size", "too large"]),
+        (["features.n_features=-3"], ["features.n_features", "at least 1"]),
+        (["luminance.hue_classes=[[red, 0, 400]]"], ["luminance.hue_classes", "360"]),
+        (["render.texture={impl: aperture, params: {blades: 2}}"], ["blades", "3 and 64"]),
+        (["render.texture={impl: star-filter, params: {points: 5}}"], ["points", "4, 6, 8"]),
+        (["render.texture={impl: aperture, params: {size: 16}}"], ["size", "32 and 8192"]),
+        (["render.impl=linear", "render.sizing=bogus"], ["sizing", "luminance, scale"]),
     ],
 )
-def test_a_param_out_of_its_range_is_refused_before_any_work(tmp_path: Path, setting, words):
-    done = _starfx("run", "--set", setting, "-o", "out", cwd=tmp_path)
-    _one_line_error(done, *words)
-    assert not (tmp_path / "out").exists(), "nothing was made"
+def test_a_param_out_of_its_range_is_refused_before_any_work(tmp_path: Path, settings, words):
+    """The generators' own limits too: the specs declare them, the pipeline's read checks."""
+    given = [word for setting in settings for word in ("--set", setting)]
+    for dry_run in ([], ["-n"]):
+        done = _starfx("run", *dry_run, *given, "-o", "out", cwd=tmp_path)
+        _one_line_error(done, *words)
+        assert not (tmp_path / "out").exists(), "nothing was made"
 
 
 def test_a_pipeline_with_no_result_is_refused_before_any_work(tmp_path: Path):
