@@ -1,71 +1,19 @@
-# The paper's exact method, stage by stage, with the paper's values (Sect. 3: features and
-# self-calibrated stereo; Sect. 4: highlights, colour, luminance; Sect. 5: rendering).
-# `-p paper`; the default pipeline differs in its highlights and luminance nodes. Every param a node does not list keeps its implementation's default;
-# `starfx list` names the implementations; `starfx list STAGE` gives their params.
+# The paper's exact method (Sect. 3: features and self-calibrated stereo; Sect. 4: highlights,
+# colour, luminance; Sect. 5: rendering): the default pipeline with the paper's highlights
+# (Eq. 4-5) and luminance (Eq. 9-11) at the paper's values; its features, calibration,
+# disparity, filtering, colour and render nodes are the default's. `-p paper`.
 description: The paper's method as published, depth-aware star sizes by Eq. 4-12
+extends: default
 nodes:
-  features:
-    stage: features
-    impl: orb
-    inputs: [base, match]
-    params:
-      n_features: 5000
-      fast_threshold: 20
-      stretch_percentiles: [0.5, 99.5]   # contrast stretch of dark night images first
-      max_side_px: 1600         # larger images are shrunk to find features (0: never)
-  calibration:
-    stage: calibration
-    impl: align-rows          # the paper's Hartley rectification: impl: hartley
-    inputs: [base, match, features]
-    params:
-      ratio: 0.8                # Eq. 3: T_distance
-      cross_x_fraction: 0.15    # Eq. 3: T_cross,x = 0.15 * N_cols
-      cross_y_fraction: 0.01    # Eq. 3: T_cross,y = 0.01 * N_rows
-      ransac_threshold_px: 1.0
-      on_depth_failure: fallback  # or error: a pair without depth fails instead
-  disparity:
-    stage: disparity
-    impl: sgbm                # SGM [5]; also sgbm-3way, bm
-    inputs: [base, match, calibration]
-    params:
-      block_size: 5
-      uniqueness: 15            # % the best cost must beat the second best by
-      lr_tolerance_px: 1.0      # left-right check; 0 turns it off
-      hole_pass_factor: 3       # holes looked up in a match at 1/3 size (0: not)
-      colour: auto              # match on rgb, or on luma when the photo is noisy; or rgb, luma
-      working_scale: 1.0        # match at this share of full size at most,
-      working_max_side_px: 896  #   and at most this long a side (0: no limit)
-  filtering:
-    stage: filtering
-    # Edge-aware weighted-least-squares smoothing guided by the base image; the paper's joint
-    # bilateral filter is impl: joint-bilateral (diameter_px 9, sigma_color 25, sigma_space_px 9).
-    # `starfx eval depth --set filtering.impl=joint-bilateral` compares them.
-    impl: wls
-    inputs: [base, disparity]
-    params:
-      smoothness: 500.0
-      sigma_color: 1.5
-      fill: occlusion           # holes: occlusion, smooth or none
-      fill_smoothness: 2000.0   # how far the smooth fill reaches (FGS lambda)
   highlights:
-    stage: highlights
     impl: paper
-    inputs: [base]
     params:
       clip_level: 1.0           # Eq. 4: R = G = B = G_max (JPEG clipping at 250: 0.98)
       max_aspect: 1.5           # Eq. 5: lambda_S < 1.5
       min_radius_px: 2.0        # Eq. 5: 2 < R_S
       max_radius_fraction: 0.03 # Eq. 5: R_S < 0.03 * N_cols
-  color:
-    stage: color
-    impl: paper
-    inputs: [base, highlights]
-    params:
-      neighbourhood_factor: 1.5 # Eq. 8: disc of radius 1.5 * R_S
   luminance:
-    stage: luminance
     impl: paper
-    inputs: [base, highlights, color, filtering]
     params:
       c_intensity: 1.0          # Eq. 11: C_intensity
       color_weights: {red: 0.3, yellow: 1.0, green: 0.4, others: 0.2}   # Eq. 9
@@ -80,11 +28,3 @@ nodes:
       halo_level: 0.5           # no depth at all: d guessed from the halo (monocular)
       halo_max_radius_fraction: 0.05
       monocular_disparity_per_halo_px: 2.0
-  render:
-    stage: render
-    impl: eq12                # in linear light: impl: linear (its own params, exposure etc.)
-    inputs: [base, highlights, color, luminance]
-    params:
-      texture: aperture-6
-      size_fraction: 0.3
-      strength: 1.0
