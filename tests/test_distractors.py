@@ -7,8 +7,8 @@ import cv2
 import numpy as np
 import pytest
 
-from starfx.evaluation.distractors import DISTRACTOR_SCENES
 from starfx.evaluation.labels import LIGHT_KINDS, NON_SOURCE_KINDS, Label, LabelledPair
+from starfx.synthetic.distractors import DISTRACTOR_SCENES
 
 _MADE: dict[str, LabelledPair] = {}  # each scene made once per worker, looked up by its name
 

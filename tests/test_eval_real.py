@@ -460,9 +460,9 @@ def tiny_pair() -> LabelledPair:
 
 
 def test_without_folders_the_synthetic_scenes_run(monkeypatch, tmp_path, capsys):
-    module = types.ModuleType("starfx.evaluation.distractors")
+    module = types.ModuleType("starfx.synthetic.distractors")
     module.DISTRACTOR_SCENES = {"tiny": tiny_pair}
-    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", module)
+    monkeypatch.setitem(sys.modules, "starfx.synthetic.distractors", module)
     out = tmp_path / "real.json"
     assert main(["eval", "real", "--encoding", "png", "--json", str(out)]) == 0
     (row,) = json.loads(out.read_text())["rows"]
@@ -480,9 +480,9 @@ def test_a_scene_that_cannot_be_built_is_a_failed_row_that_misses_every_target(
     def broken() -> LabelledPair:
         raise ValueError("no room for the lamps\nsecond line")
 
-    module = types.ModuleType("starfx.evaluation.distractors")
+    module = types.ModuleType("starfx.synthetic.distractors")
     module.DISTRACTOR_SCENES = {"broken": broken, "tiny": tiny_pair}
-    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", module)
+    monkeypatch.setitem(sys.modules, "starfx.synthetic.distractors", module)
     out = tmp_path / "real.json"
     argv = ["eval", "real", "--encoding", "png", "--json", str(out), "--check"]
     assert main(argv) == 1
@@ -495,7 +495,7 @@ def test_a_scene_that_cannot_be_built_is_a_failed_row_that_misses_every_target(
 
 
 def test_without_the_distractors_module_synthetic_scenes_are_a_clear_error(monkeypatch):
-    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", None)
+    monkeypatch.setitem(sys.modules, "starfx.synthetic.distractors", None)
     with pytest.raises(ConfigError, match="--no-synthetic"):
         real.synthetic_cases()
 
@@ -530,9 +530,9 @@ def test_variations_move_the_labels_with_the_images():
 
 
 def test_vary_adds_a_row_per_variation_named_after_it(monkeypatch, tmp_path):
-    module = types.ModuleType("starfx.evaluation.distractors")
+    module = types.ModuleType("starfx.synthetic.distractors")
     module.DISTRACTOR_SCENES = {"tiny": tiny_pair}
-    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", module)
+    monkeypatch.setitem(sys.modules, "starfx.synthetic.distractors", module)
     out = tmp_path / "real.json"
     argv = ["eval", "real", "--encoding", "png", "--vary", "larger", "--vary", "hand-held"]
     assert main([*argv, "--json", str(out)]) == 0
@@ -756,9 +756,9 @@ def _labelled(folder, document):
 
 
 def test_an_absent_photo_folder_is_skipped_with_a_one_line_note(monkeypatch, tmp_path, capsys):
-    module = types.ModuleType("starfx.evaluation.distractors")
+    module = types.ModuleType("starfx.synthetic.distractors")
     module.DISTRACTOR_SCENES = {"tiny": tiny_pair}
-    monkeypatch.setitem(sys.modules, "starfx.evaluation.distractors", module)
+    monkeypatch.setitem(sys.modules, "starfx.synthetic.distractors", module)
     missing, out = tmp_path / "night-photos", tmp_path / "real.json"
     argv = ["eval", "real", "--encoding", "png", "--photos", str(missing), "--json", str(out)]
     assert main(argv) == 0

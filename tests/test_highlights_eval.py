@@ -11,7 +11,7 @@ import pytest
 
 from starfx.engine.pipeline import load_pipeline
 from starfx.evaluation import highlights as evaluation
-from starfx.evaluation.scenes import SCENES
+from starfx.synthetic.scenes import SCENES
 
 
 @pytest.fixture(scope="module")

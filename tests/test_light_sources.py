@@ -12,7 +12,6 @@ import pytest
 from starfx.engine.pipeline import load_pipeline
 from starfx.errors import ConfigError
 from starfx.evaluation.highlights import match_lamps
-from starfx.evaluation.scenes import synthetic_scene
 from starfx.stages.light_candidates import (
     FEATURE_NAMES,
     brightness,
@@ -23,6 +22,7 @@ from starfx.stages.light_candidates import (
 from starfx.stages.light_model import LIGHT_MODEL, fit_logistic, load_model, source_probability
 from starfx.stages.light_sources import light_sources
 from starfx.stages.photometric import unsure_star
+from starfx.synthetic.scenes import synthetic_scene
 
 
 def night_frame() -> np.ndarray:

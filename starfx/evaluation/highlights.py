@@ -1,6 +1,6 @@
 """Highlights, colour and luminance against scenes with known lights: recall, precision, ...
 
-The scenes (``starfx.evaluation.scenes``): the synthetic street with its match view aligned and
+The scenes (``starfx.synthetic.scenes``): the synthetic street with its match view aligned and
 hand-held, and real textures with lamps inserted at known disparities among distractors. Per
 scene, the pipeline's highlights, color and luminance nodes run in memory on the disparity of its
 depth nodes (or on the truth disparity, or on none at all, which exercises the monocular
@@ -28,9 +28,9 @@ from starfx.engine.pipeline import Pipeline, load_pipeline
 from starfx.errors import ConfigError
 from starfx.evaluation import add_pipeline_options, nearest_matches, require
 from starfx.evaluation.depth import DEPTH_NODES
-from starfx.evaluation.scenes import SCENES
 from starfx.stages.luminance import PAPER_COLOR_WEIGHTS, color_weight
 from starfx.synthetic import Scene
+from starfx.synthetic.scenes import SCENES
 
 RECORD_NODES = ("highlights", "color", "luminance")
 DEPTH_SOURCES = ("estimated", "truth", "none")

@@ -8,7 +8,7 @@ counts as read and after a JPEG round trip at quality 90, each also at 0.6 and 2
 size. The labelled folders are lone photos with a ``labels.json``
 (``labels.load_photo_labels``) and, optionally, stereo pairs with a label file (their base
 images). The project's synthetic scenes
-(``starfx.evaluation.scenes``, base views) are a collection too: their truth names every
+(``starfx.synthetic.scenes``, base views) are a collection too: their truth names every
 lamp, so there every other core is a non-source. Before fitting on all of them, the model is
 fitted leaving out one collection at a time (``labels.photo_source``; the pairs are one of
 their own) and tested on it: the honest estimate of how it does on photos from elsewhere.
@@ -34,10 +34,10 @@ from starfx.evaluation.labels import (
     load_photo_labels,
 )
 from starfx.evaluation.real import DEFAULT_LABELS, ENCODINGS, encoded, read_rgb
-from starfx.evaluation.scenes import SCENES
 from starfx.evaluation.variations import LARGER, SMALLER, scaled
 from starfx.stages.light_candidates import FEATURE_NAMES, measured_cores
 from starfx.stages.light_model import LIGHT_MODEL, fit_logistic, source_probability
+from starfx.synthetic.scenes import SCENES
 
 L2 = 3.0  # the penalty on the standardised weights: measured best of 0.3-30 leaving one out
 MATCH_PX = 3  # a label is its core's when the core has a pixel this near it

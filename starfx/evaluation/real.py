@@ -1,7 +1,7 @@
 """Star reach on labelled night photos: do the lights get a visible star, the non-sources none?
 
 Real stereo pairs (``DIR/left/NAME.png`` + ``DIR/right/NAME.png``, or anything ``starfx run``
-finds) with a label file, and the labelled synthetic scenes of ``starfx.evaluation.distractors``,
+finds) with a label file, and the labelled synthetic scenes of ``starfx.synthetic.distractors``,
 each run through the whole pipeline twice: on the images as read (png) and after a JPEG round
 trip at quality 90 (jpeg), as a camera JPEG would arrive. Per star the pipeline placed, its
 reach: how far from its centre the star, rendered alone on the base image, still raises a pixel
@@ -422,12 +422,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def synthetic_cases() -> list[tuple[str, Callable[[], LabelledPair]]]:
     try:
-        distractors = importlib.import_module("starfx.evaluation.distractors")
+        distractors = importlib.import_module("starfx.synthetic.distractors")
     except ModuleNotFoundError as error:
-        if error.name != "starfx.evaluation.distractors":
+        if error.name != "starfx.synthetic.distractors":
             raise
         raise ConfigError(
-            "the synthetic scenes need starfx.evaluation.distractors, which is not installed:"
+            "the synthetic scenes need starfx.synthetic.distractors, which is not installed:"
             " pass --no-synthetic"
         ) from error
     return list(distractors.DISTRACTOR_SCENES.items())

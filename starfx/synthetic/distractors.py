@@ -1,6 +1,6 @@
 """Labelled night scenes with every kind of distractor a real night photo has, and known truth.
 
-Each scene is a ``LabelledPair``: a stereo scene of ``starfx.evaluation.scenes`` (its lamps become
+Each scene is a ``LabelledPair``: a stereo scene of ``starfx.synthetic.scenes`` (its lamps become
 the labelled lights) with more lights and the bright things that are not light sources painted
 into both views. Every painted object sits at one disparity ``d``: a base point (x, y) appears in
 the ideal (rectified) match at (x - d, y) and in the match at ``match_homography`` applied to
@@ -35,9 +35,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from starfx.evaluation import scenes
 from starfx.evaluation.labels import Label, LabelledPair, PairLabels
-from starfx.synthetic import GLOW_EXTENT_RADII, LAMP_SPECS, Scene
+from starfx.synthetic import GLOW_EXTENT_RADII, LAMP_SPECS, Scene, scenes
 
 _Sdf = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
