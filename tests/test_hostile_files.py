@@ -466,3 +466,34 @@ def test_outputs_replaced_by_fifos_neither_hang_a_rerun_nor_stay(demo_run, tmp_p
         done = _starfx(*command, cwd=tmp_path, timeout=120)
         assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
         assert (tmp_path / "out" / name).is_file(), f"{name} written anew"
+
+
+def test_a_generated_texture_over_the_megapixel_limit_is_refused_like_a_file(
+    demo_run, tmp_path: Path
+):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    texture = "render.texture={impl: aperture, params: {size: 4096}}"  # 16.8 MP
+    done = _starfx(
+        "run", "--quiet", str(shoot), "-o", "out", "--max-megapixels", "10", "--set", texture,
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    error = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]["a"]["error"]
+    assert error.endswith(
+        "render.texture: 4096x4096 is 17 megapixels, over the 10 this run allows (--max-megapixels)"
+    )
+
+
+@pytest.mark.slow  # a timing: 60000 files
+def test_a_pairs_csv_of_many_lines_is_paired_in_linear_time(tmp_path: Path):
+    import time
+
+    lines = []
+    for i in range(30_000):
+        (tmp_path / f"i{i}a.png").write_bytes(b"x")
+        (tmp_path / f"i{i}b.png").write_bytes(b"x")
+        lines.append(f"p{i},i{i}a.png,i{i}b.png")
+    (tmp_path / "pairs.csv").write_text("\n".join(lines) + "\n")
+    started = time.monotonic()
+    assert len(discover_pairs([tmp_path]).pairs) == 30_000
+    assert time.monotonic() - started < 15, "each name compared with every other: quadratic"

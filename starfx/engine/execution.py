@@ -19,6 +19,7 @@ from starfx.engine import raw, registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.atomic import write_json
 from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
+from starfx.engine.imagefile import check_megapixels
 from starfx.engine.imageio import from_upright, read_image, write_image
 from starfx.engine.overrides import edited_highlights
 from starfx.engine.pairs import Pair
@@ -316,6 +317,9 @@ def _file_values(
             continue
         entry = cache.get(plan.keys[target.name])
         if entry is None:
+            side = target.params.get("size")
+            if isinstance(side, int):  # a texture generated this size: limited as a file is
+                check_megapixels(Path(f"{node.name}.{param}"), side, side, max_megapixels)
             started = time.perf_counter()
             outputs = compute_node(target, {}, {})
             made = {"pair": plan.pair.name, "seconds": time.perf_counter() - started}

@@ -15,6 +15,7 @@ each light's own evidence).
 from __future__ import annotations
 
 import re
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -244,8 +245,8 @@ def _pair(found: Paired) -> Pair:
 
 
 def _check_names(pairs: list[Pair]) -> None:
-    names = [pair.name for pair in pairs]
-    clashes = sorted({name for name in names if names.count(name) > 1})
+    counts = Counter(pair.name for pair in pairs)
+    clashes = sorted(name for name, count in counts.items() if count > 1)
     if clashes:
         sharing = [pair for pair in pairs if pair.name == clashes[0]]
         lone = [pair.base.name for pair in sharing if pair.lone]
