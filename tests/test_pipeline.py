@@ -151,3 +151,15 @@ def test_bad_overrides_name_the_flag(override, words):
     with pytest.raises(ConfigError, match=words) as raised:
         load_pipeline("default", [override])
     assert override.split("=")[0] in str(raised.value)
+
+
+def test_an_impl_swapped_by_set_or_by_a_file_takes_the_inputs_the_new_impl_takes(tmp_path):
+    white = load_pipeline("default", ["color.impl=white"])
+    assert white.nodes["color"].inputs == {"highlights": "highlights"}
+    assert white.for_lone_shot().nodes["color"].inputs == {"highlights": "highlights"}
+    back = load_pipeline("default", ["color.impl=white", "color.impl=paper"])
+    assert back.nodes["color"].inputs == {"base": "base", "highlights": "highlights"}
+    (tmp_path / "white.yaml").write_text("extends: default\nnodes:\n  color: {impl: white}\n")
+    assert load_pipeline(tmp_path / "white.yaml").nodes["color"].inputs == {
+        "highlights": "highlights"
+    }

@@ -289,7 +289,23 @@ def _merged_node(inherited: Mapping[str, Any], fields: Mapping[str, Any]) -> dic
         merged["params"] = {**inherited.get("params", {}), **fields["params"]}
     elif changes_impl and "params" not in fields:
         merged.pop("params", None)
+    if changes_impl and "inputs" not in fields:
+        merged = _rewired(merged, inherited.get("inputs"))
     return merged
+
+
+def _rewired(fields: dict[str, Any], inputs: Any) -> dict[str, Any]:
+    """A node whose impl changed, its ``inputs`` those the new impl takes: each slot fed as the
+    node's ``inputs`` fed it, else by the source named after it (a slot is named after the
+    stage or pair image that feeds it). An unknown impl is left to the node's own check."""
+    try:
+        implementation = registry.lookup(str(fields.get("stage")), str(fields.get("impl")))
+    except ConfigError:
+        return fields
+    if isinstance(inputs, list):
+        inputs = {item: item for item in inputs if isinstance(item, str)}
+    fed = inputs if isinstance(inputs, dict) else {}
+    return {**fields, "inputs": {slot: fed.get(slot, slot) for slot in implementation.inputs}}
 
 
 def _field_location(path: Path, fields: LinedDict, node_where: str) -> str:
@@ -323,6 +339,9 @@ def _apply_override(nodes: _RawNodes, override: str) -> None:
     if field_name in ("impl", "stage"):
         if fields.get(field_name) != value:
             fields.pop("params", None)
+            fields = _rewired(
+                {"stage": node_name, **fields, field_name: value}, fields.get("inputs")
+            )
         fields[field_name] = value
     else:
         param, _, inner = field_name.partition(".")
