@@ -497,3 +497,19 @@ def test_a_pairs_csv_of_many_lines_is_paired_in_linear_time(tmp_path: Path):
     started = time.monotonic()
     assert len(discover_pairs([tmp_path]).pairs) == 30_000
     assert time.monotonic() - started < 15, "each name compared with every other: quadratic"
+
+
+def test_a_strip_too_narrow_for_the_working_size_fails_alone_naming_the_limit(
+    demo_run, tmp_path: Path
+):
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "good")
+    strip = (np.random.default_rng(0).random((64, 100_000, 3)) * 60).astype(np.uint8)
+    for side in "LR":  # 64 px across, shrunk to 1600 px long: 1 px, an OpenCV assertion
+        write_image(shoot / f"strip_{side}.png", strip)
+    done = _starfx("run", "--quiet", "shoot", "-o", "out", cwd=tmp_path)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    summary = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]
+    assert summary["good"]["status"] == "ok"
+    assert summary["strip"]["error"].endswith(
+        "strip_L.png: image is 100000x64; starfx takes a side at most 100 times the other"
+    )

@@ -27,6 +27,9 @@ from starfx.errors import InputError
 _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image
 
 MIN_SIDE_PX = 64  # smaller sides leave the features, matchers and filters nothing to work on
+# The most one side may be times the other: the stages shrink a photo to a working size (1600
+# or 2048 px the longer side), which would leave a narrower strip's shorter side no pixel.
+MAX_ASPECT_RATIO = 100
 
 
 class PairSources:
@@ -128,6 +131,11 @@ class PairSources:
             raise InputError(
                 f"{path}: image is {width}x{height}; starfx needs at least {MIN_SIDE_PX} px"
                 " on each side"
+            )
+        if max(height, width) > MAX_ASPECT_RATIO * min(height, width):
+            raise InputError(
+                f"{path}: image is {width}x{height}; starfx takes a side at most"
+                f" {MAX_ASPECT_RATIO} times the other"
             )
         pixels, notes = finite(as_rgb(image.pixels), path)
         if image.pixels.shape[2] in (2, 4):
