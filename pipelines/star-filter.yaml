@@ -7,4 +7,3 @@ nodes:
     params:
       texture: star-filter-4
       size_fraction: 0.4        # long streaks, as a cross-screen filter draws them
-      strength: 2.0             # streaks a pixel wide need more light to show

@@ -12,6 +12,7 @@ from conftest import run_starfx
 from starfx import diffraction
 from starfx.engine.imageio import read_image, write_image
 from starfx.engine.pipeline import load_pipeline
+from starfx.engine.resources import shipped_dir
 from starfx.errors import ConfigError
 from starfx.stages import render
 from starfx.synthetic import night_scene
@@ -186,3 +187,28 @@ def test_16_bit_tiff_and_float_exr_round_trip_through_starfx_run(tmp_path: Path)
         assert not changed[corner].any()
     hdr = read_image(tmp_path / "out" / "hdr.exr").pixels
     assert hdr.max() > 1.5, "a float image keeps the light of the star cores"
+
+
+def test_balance_gives_every_texture_the_light_of_the_reference_star():
+    """At one strength a star filter's thin rays reach as far as the default iris's; the
+    default texture itself is unchanged (gain exactly 1)."""
+    image = np.full((301, 301, 3), 20, np.uint8)
+    highlight = {"records": [{"x": 150.0, "y": 150.0, "radius_px": 3.0}]}
+    reaches = {}
+    for name in ("aperture-6", "star-filter-4"):
+        texture = read_image(shipped_dir("textures") / f"{name}.png").pixels
+        gain = render.balanced_gain(render.texture_alpha(texture, 91), 91)
+        assert gain == (1.0 if name == "aperture-6" else pytest.approx(2.48, abs=0.05))
+        for balance in (True, False):
+            drawn = render.eq12(
+                image,
+                highlight,
+                {"records": [{"hue_deg": 0.0, "saturation": 0.0}]},
+                {"records": [{"luminance": 0.5}]},
+                texture=texture,
+                balance=balance,
+            )["image"]
+            reaches[name, balance] = _visible_radius_px(image, drawn, 16)
+    assert reaches["aperture-6", True] == reaches["aperture-6", False]
+    assert reaches["star-filter-4", False] < 0.8 * reaches["aperture-6", True]
+    assert reaches["star-filter-4", True] >= 0.9 * reaches["aperture-6", True]

@@ -25,6 +25,7 @@ SHIPPED_RAYS = {
     "aperture-6-spectral": 6,
     "star-filter-4": 4,
     "star-filter-6": 6,
+    "star-filter-8": 8,
 }
 
 

@@ -13,12 +13,14 @@ overexposes, and encodes back. A texture is gray (N, N) or RGB (N, N, 3) (spectr
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping
+from functools import cache
 
 import cv2
 import numpy as np
 
 from starfx import diffraction
 from starfx.engine.registry import implementation, param
+from starfx.engine.resources import shipped_dir
 from starfx.stages._pixels import full_scale, to_preview, to_unit
 
 CAPTIONS = {"preview": "the result"}
@@ -193,12 +195,30 @@ def texture_size(image_shape: tuple[int, ...], size_fraction: float) -> int:
     return max(3, int(round(size_fraction * min(image_shape[:2]))) // 2 * 2 + 1)
 
 
+REFERENCE_TEXTURE = shipped_dir("textures") / "aperture-6.png"  # whose light ``balance`` keeps
+
+
+def balanced_gain(alpha: np.ndarray, size_px: int) -> float:
+    """The factor that gives a texture's alpha (peak 1) the mean of ``REFERENCE_TEXTURE``'s at
+    the same size: 1 for that texture itself."""
+    mean = float(alpha.mean())
+    return reference_mean(size_px) / mean if mean > 0 else 1.0
+
+
+@cache
+def reference_mean(size_px: int) -> float:
+    """The mean alpha of ``REFERENCE_TEXTURE`` at ``size_px`` (as ``texture_alpha`` makes it)."""
+    texture = cv2.imread(str(REFERENCE_TEXTURE), cv2.IMREAD_UNCHANGED)
+    return float(texture_alpha(texture, size_px).mean())
+
+
 @implementation(
     "render",
     "eq12",
     outputs={"image": "image", "preview": "preview"},
     files={"texture": "textures"},
     captions=CAPTIONS,
+    data=(REFERENCE_TEXTURE,),
 )
 def eq12(
     base: np.ndarray,
@@ -209,11 +229,21 @@ def eq12(
     texture: str | np.ndarray = TEXTURE,
     size_fraction: float = SIZE_FRACTION,
     strength: float = param(1.0, "Eq. 12: every star's alpha is scaled by it"),
+    balance: bool = param(
+        True,
+        "every texture's star carries the light of the shipped aperture-6's at its size, so"
+        " textures swap at one strength; false: Eq. 12's texture at peak 1",
+    ),
 ) -> dict:
     """The paper's rendering. ``texture`` names a shipped texture or an image path in the
-    pipeline; the engine hands this function its decoded pixels. ``strength`` scales every star.
+    pipeline; the engine hands this function its decoded pixels. ``strength`` scales every
+    star; with ``balance``, so does ``balanced_gain``: a star filter's thin rays get the light
+    an iris star spreads over its wider ones.
     """
-    alpha = texture_alpha(texture, texture_size(base.shape, size_fraction))
+    size = texture_size(base.shape, size_fraction)
+    alpha = texture_alpha(texture, size)
+    if balance:
+        strength *= balanced_gain(alpha, size)
     stars = [
         (h["x"], h["y"], strength * hsv_to_rgb(c["hue_deg"], c["saturation"], v["luminance"]))
         for h, c, v in zip(
