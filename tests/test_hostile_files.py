@@ -513,3 +513,29 @@ def test_a_strip_too_narrow_for_the_working_size_fails_alone_naming_the_limit(
     assert summary["strip"]["error"].endswith(
         "strip_L.png: image is 100000x64; starfx takes a side at most 100 times the other"
     )
+
+
+def test_a_texture_replaced_during_a_run_never_poisons_the_cache(demo_run, tmp_path: Path):
+    from starfx.engine.cache import Cache
+    from starfx.engine.execution import execute_pair
+    from starfx.engine.pipeline import load_pipeline
+    from starfx.engine.planning import PairFiles, plan_pair
+
+    shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
+    texture = np.zeros((65, 65), np.uint16)
+    texture[28:37, 28:37] = 65535
+    write_image(tmp_path / "star.png", texture)
+    pair = discover_pairs([shoot]).pairs[0]
+    pipeline = load_pipeline("default", [f"render.texture={tmp_path / 'star.png'}"])
+    cache = Cache(tmp_path / "cache")
+    plan = plan_pair(pair, pipeline, cache)  # keyed on the first texture
+    write_image(tmp_path / "star.png", np.flipud(np.roll(texture, 9, axis=1)).copy())
+    manifest = execute_pair(plan, cache.root, tmp_path / "out", 1, PairFiles())
+    assert manifest["status"] == "failed", "computed from one texture, keyed on the other"
+    assert manifest["error"].endswith(
+        "star.png: the file changed while the run read it; nothing of it was kept, run again"
+    )
+    again = execute_pair(
+        plan_pair(pair, pipeline, cache), cache.root, tmp_path / "out", 1, PairFiles()
+    )
+    assert again["status"] == "ok" and not again["nodes"]["render"]["cached"]

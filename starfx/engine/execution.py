@@ -28,6 +28,7 @@ from starfx.engine.planning import (
     HIGHLIGHTS_STAGE,
     PairFiles,
     PairPlan,
+    file_stamp,
     final_image_node,
     final_image_path,
     node_identity,
@@ -314,6 +315,7 @@ def _file_values(
     for param, target in node.files.items():
         if isinstance(target, Path):
             values[param] = file_pixels(target, max_megapixels)
+            _check_unchanged(target, plan.file_stamps.get(str(target)))
             continue
         entry = cache.get(plan.keys[target.name])
         if entry is None:
@@ -329,6 +331,19 @@ def _file_values(
         else:
             values[param] = entry.load("image")
     return values
+
+
+def _check_unchanged(path: Path, planned: tuple[int, ...] | None) -> None:
+    """An InputError when a file param is no longer the file hashed for the node's key: what
+    was computed from it would be kept under the other file's key."""
+    try:
+        changed = planned is not None and file_stamp(path) != planned
+    except OSError:
+        changed = True
+    if changed:
+        raise InputError(
+            f"{path}: the file changed while the run read it; nothing of it was kept, run again"
+        )
 
 
 def file_pixels(path: Path, max_megapixels: float | None = None) -> np.ndarray:

@@ -55,6 +55,7 @@ class PairPlan:
     keys: dict[str, str]  # pair image, node, generator node or edited view name -> cache key
     cached: dict[str, bool]  # node name -> an entry exists
     stamps: dict[str, tuple[int, ...]] = field(default_factory=dict)  # side -> file_stamp
+    file_stamps: dict[str, tuple[int, ...]] = field(default_factory=dict)  # file param's path
     error: str | None = None  # why the pair cannot run (an image that cannot be read)
     overrides: PairOverrides | None = None  # the pair's hand edits, from its overrides file
     left_out: tuple[str, ...] = ()  # a line for each override param this pipeline does not take
@@ -110,10 +111,27 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
         "base": source_key(pair.base, base_key, pipeline.decode),
         "match": source_key(pair.match, match_key, pipeline.decode),
     }
-    keys = node_keys(pipeline, sources, overrides.lights if overrides else ())
+    try:  # the file params (textures) stamped before node_keys hashes them, as the images are
+        file_stamps = {
+            str(target): file_stamp(target)
+            for node in pipeline.nodes.values()
+            for target in node.files.values()
+            if isinstance(target, Path)
+        }
+        keys = node_keys(pipeline, sources, overrides.lights if overrides else ())
+    except OSError as error:
+        reason = f"{error.filename}: cannot read ({error.strerror})"
+        return PairPlan(pair, pipeline, {}, {}, error=reason)
     cached = {name: cache.get(keys[name]) is not None for name in pipeline.nodes}
     return PairPlan(
-        pair, pipeline, keys, cached, stamps, overrides=overrides, left_out=tuple(left_out)
+        pair,
+        pipeline,
+        keys,
+        cached,
+        stamps,
+        file_stamps=file_stamps,
+        overrides=overrides,
+        left_out=tuple(left_out),
     )
 
 
