@@ -89,6 +89,7 @@ EXAMPLES = {
   starfx graph --dot | dot -Tsvg > graph.svg""",
     "cache": """examples:
   starfx cache ls                  entries, least recently used first
+  starfx cache du                  bytes by node, by pair and in all
   starfx cache verify --discard    check every file, remove the damaged entries
   starfx cache gc --max-size 20G""",
     "eval": """examples:
@@ -202,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     cache_commands = cache.add_subparsers(dest="cache_command", required=True, parser_class=_Parser)
     for name, help_text in (
         ("ls", "list the entries, least recently used first"),
+        ("du", "bytes by node, by the pair each entry was made for, and in all"),
         ("verify", "check every entry's files against their checksums"),
         ("gc", "remove least recently used entries down to --max-size"),
     ):
@@ -209,8 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_argument(
             "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
         )
-        if name == "ls":
-            sub.add_argument("--json", action="store_true", help="the entries as JSON")
+        if name in ("ls", "du"):
+            sub.add_argument("--json", action="store_true", help="the same as JSON")
         if name == "verify":
             sub.add_argument("--discard", action="store_true", help="remove damaged entries")
         if name == "gc":

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from starfx.cli import main
 from starfx.engine import cache as cache_module
 from starfx.engine.cache import Cache, default_cache_root, file_key, node_key
 from starfx.errors import OutputError
@@ -108,3 +109,39 @@ def test_cache_location_precedence(tmp_path: Path, monkeypatch):
     monkeypatch.delenv("STARFX_CACHE")
     monkeypatch.chdir(tmp_path)
     assert default_cache_root(None) == (tmp_path / ".starfx-cache").resolve()
+
+
+def _entry(cache: Cache, key: str, node: str, pair: str | None, size: int) -> None:
+    """An entry of one ``size``-byte array (an .npy of ``size`` + 128 bytes of header)."""
+    meta = {"node": node, "impl": f"{node}/test", "pair": pair}
+    cache.put(key, {"a": np.zeros(size, np.uint8)}, {"a": "array"}, meta)
+
+
+def test_du_sums_bytes_by_node_and_pair_from_the_records(tmp_path: Path, capsys):
+    cache = Cache(tmp_path / "cache")
+    _entry(cache, "a" * 64, "filtering", "street", 1000)
+    _entry(cache, "b" * 64, "filtering", "alley", 3000)
+    _entry(cache, "c" * 64, "render", "street", 500)
+    assert main(["cache", "du", "--cache", str(cache.root), "--json"]) == 0
+    usage = json.loads(capsys.readouterr().out)
+    assert usage["entries"] == 3 and usage["bytes"] == 4500 + 3 * 128
+    assert usage["nodes"]["filtering (filtering/test)"] == {"entries": 2, "bytes": 4256}
+    assert usage["pairs"] == {
+        "street": {"entries": 2, "bytes": 1756},
+        "alley": {"entries": 1, "bytes": 3128},
+    }
+    assert main(["cache", "du", "--cache", str(cache.root)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].split()[:2] == ["filtering", "(filtering/test)"], "largest first"
+    assert lines[-1].split()[:2] == ["total", "3"]
+
+
+def test_du_of_a_missing_or_empty_cache_is_zero_and_writes_nothing(tmp_path: Path, capsys):
+    missing = tmp_path / "nowhere"
+    assert main(["cache", "du", "--cache", str(missing)]) == 0
+    assert capsys.readouterr().out.split()[:3] == ["total", "0", "0"]
+    assert not missing.exists()
+    (tmp_path / "file").write_text("x")
+    assert main(["cache", "du", "--cache", str(tmp_path / "file")]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "names a file, not a folder" in error

@@ -1,4 +1,4 @@
-"""``starfx cache ls|verify|gc``: look after the cache of node outputs."""
+"""``starfx cache ls|du|verify|gc``: look after the cache of node outputs."""
 
 from __future__ import annotations
 
@@ -23,10 +23,7 @@ def cache(args: argparse.Namespace) -> int:
             print(json.dumps(document, indent=1))
             return EXIT_OK
         for row in rows:
-            used = time.strftime("%Y-%m-%d %H:%M", time.localtime(row["used"]))
-            node = f"{row['node']} ({row['impl']})"
-            made_for = f"  pair {row['pair']}" if row["pair"] else ""
-            print(f"{row['key'][:16]}  {used}  {_human(row['bytes']):>9}  {node}{made_for}")
+            print(_entry_line(row))
         print(f"{len(rows)} entries, {_human(total)} in {cache.root}")
         return EXIT_OK
     if args.cache_command == "verify":
@@ -45,10 +42,56 @@ def cache(args: argparse.Namespace) -> int:
         action = "discarded" if args.discard else "will be recomputed when next needed"
         print(f"starfx: {damaged} damaged" + (f", {action}" if damaged else ""), file=sys.stderr)
         return EXIT_PAIR_FAILED if damaged and not args.discard else EXIT_OK
+    if args.cache_command == "du":
+        return _usage(cache, args.json)
     removed = cache.collect_garbage(args.max_size)
     freed = sum(entry.size_bytes for entry in removed)
     print(f"starfx: removed {len(removed)} entries, {_human(freed)}", file=sys.stderr)
     return EXIT_OK
+
+
+def _usage(cache: Cache, as_json: bool) -> int:
+    """``cache du``: the bytes of the entries by node, by the pair each was made for, and in
+    all, from their records. Exit 1 when part of the cache could not be listed."""
+    rows = [_entry_row(entry) for entry in cache.entries()]
+    by_node: dict[str, dict[str, int]] = {}
+    by_pair: dict[str, dict[str, int]] = {}
+    for row in rows:
+        for table, name in ((by_node, f"{row['node']} ({row['impl']})"), (by_pair, row["pair"])):
+            counted = table.setdefault(str(name or "-"), {"entries": 0, "bytes": 0})
+            counted["entries"] += 1
+            counted["bytes"] += row["bytes"]
+    total = sum(row["bytes"] for row in rows)
+    broken = cache.broken_entries()
+    unlisted = [(path, why) for path, why in broken if why.startswith("cannot be listed")]
+    if as_json:
+        document = {
+            "cache": str(cache.root),
+            "nodes": by_node,
+            "pairs": by_pair,
+            "entries": len(rows),
+            "bytes": total,
+            "not_entries": [{"path": str(path), "why": why} for path, why in broken],
+        }
+        print(json.dumps(document, indent=1))
+    else:
+        tables = (("node (implementation)", by_node), ("pair it was made for", by_pair))
+        width = max(len(name) for title, table in tables for name in (title, *table))
+        for title, table in tables if rows else ():
+            print(f"{title:{width}}  {'entries':>7}  {'size':>9}")
+            for name, counted in sorted(table.items(), key=lambda item: -item[1]["bytes"]):
+                print(f"{name:{width}}  {counted['entries']:>7}  {_human(counted['bytes']):>9}")
+            print()
+        print(f"{'total':{width}}  {len(rows):>7}  {_human(total):>9}  in {cache.root}")
+        if len(broken) > len(unlisted):
+            print(
+                f"starfx: {len(broken) - len(unlisted)} things in the cache are no entry"
+                " (not counted; starfx cache verify lists them)",
+                file=sys.stderr,
+            )
+    for path, why in unlisted:
+        print(f"starfx: error: {path}: {why}; its entries are not counted", file=sys.stderr)
+    return EXIT_PAIR_FAILED if unlisted else EXIT_OK
 
 
 def _entry_row(entry: Entry) -> dict[str, Any]:
@@ -61,6 +104,13 @@ def _entry_row(entry: Entry) -> dict[str, Any]:
         "used": entry.last_used,
         "bytes": entry.size_bytes,
     }
+
+
+def _entry_line(row: dict[str, Any]) -> str:
+    used = time.strftime("%Y-%m-%d %H:%M", time.localtime(row["used"]))
+    node = f"{row['node']} ({row['impl']})"
+    made_for = f"  pair {row['pair']}" if row["pair"] else ""
+    return f"{row['key'][:16]}  {used}  {_human(row['bytes']):>9}  {node}{made_for}"
 
 
 def _human(size_bytes: float) -> str:
