@@ -539,3 +539,22 @@ def test_a_texture_replaced_during_a_run_never_poisons_the_cache(demo_run, tmp_p
         plan_pair(pair, pipeline, cache), cache.root, tmp_path / "out", 1, PairFiles()
     )
     assert again["status"] == "ok" and not again["nodes"]["render"]["cached"]
+
+
+def test_a_large_junk_file_named_png_is_refused_from_its_first_bytes(tmp_path: Path):
+    import time
+
+    from starfx.engine.imageio import read_image
+    from starfx.errors import InputError
+
+    junk = tmp_path / "junk.png"
+    with open(junk, "wb") as file:
+        file.truncate(300 << 20)  # zeros: every reader OpenImageIO has tried it, 18 s
+    started = time.monotonic()
+    with pytest.raises(InputError, match="junk.png: not a readable image .*no PNG file"):
+        read_image(junk)
+    assert time.monotonic() - started < 2
+    misnamed = tmp_path / "photo.png"  # a JPEG named .png still opens
+    write_image(tmp_path / "photo.jpg", np.full((70, 80, 3), 90, np.uint8))
+    misnamed.write_bytes((tmp_path / "photo.jpg").read_bytes())
+    assert read_image(misnamed).pixels.shape == (70, 80, 3)

@@ -29,12 +29,55 @@ class ImageFile:
         return value if value in ORIENTATIONS else 1
 
 
+# How the files of the common formats begin. A file named as one of them that begins as none
+# of them is junk: OpenImageIO would try every format's reader on it, some reading it whole
+# (100 s a GB, not interruptible), so it is refused from its first bytes.
+SIGNATURES = {
+    "PNG": (b"\x89PNG\r\n\x1a\n",),
+    "JPEG": (b"\xff\xd8\xff",),
+    "TIFF": (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"),
+    "OpenEXR": (b"v/1\x01",),
+    "BMP": (b"BM",),
+    "GIF": (b"GIF87a", b"GIF89a"),
+    "WebP": (b"RIFF",),
+    "JPEG XL": (b"\xff\x0a", b"\x00\x00\x00\x0cJXL "),
+    "JPEG 2000": (b"\xff\x4f\xff\x51", b"\x00\x00\x00\x0cjP  "),
+}
+_FORMAT_OF_SUFFIX = {
+    ".png": "PNG",
+    ".jpg": "JPEG",
+    ".jpeg": "JPEG",
+    ".tif": "TIFF",
+    ".tiff": "TIFF",
+    ".exr": "OpenEXR",
+    ".bmp": "BMP",
+    ".gif": "GIF",
+    ".webp": "WebP",
+}
+
+
 def check_file(path: Path) -> None:
-    """An InputError naming ``path`` when it is missing or empty."""
+    """An InputError naming ``path`` when it is missing or empty, or named as a common format
+    (``.png``, ``.jpg``, ...) while it begins as none of them (a misnamed photo of another
+    format still opens)."""
     if not Path(path).is_file():
         raise InputError(f"{path}: no such file")
     if Path(path).stat().st_size == 0:
         raise InputError(f"{path}: file is empty")
+    named = _FORMAT_OF_SUFFIX.get(Path(path).suffix.lower())
+    if named is None:
+        return
+    try:
+        with open(path, "rb") as file:
+            start = file.read(16)
+    except OSError as error:
+        raise InputError(f"{path}: cannot read ({error.strerror})") from None
+    known = any(start.startswith(s) for signatures in SIGNATURES.values() for s in signatures)
+    if not known and start[4:8] != b"ftyp":  # nor an ISO media file (HEIC, AVIF) misnamed
+        raise InputError(
+            f"{path}: not a readable image (it begins as no {named} file, nor as another common"
+            " format)"
+        )
 
 
 def check_megapixels(path: Path, width: int, height: int, max_megapixels: float | None) -> None:
