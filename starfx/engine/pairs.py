@@ -254,6 +254,14 @@ def _check_names(pairs: list[Pair]) -> None:
             f"two pairs share the name {clashes[0]!r}: rename one, outputs would collide"
             + (f" (lone shots: {', '.join(lone)}; --lone skip skips them)" if lone else "")
         )
+    by_case: dict[str, Pair] = {}
+    for pair in pairs:
+        other = by_case.setdefault(pair.name.casefold(), pair)
+        if other.name != pair.name:
+            raise ConfigError(
+                f"the pairs {other.name!r} and {pair.name!r} differ only in case: on a disk that"
+                " ignores case (macOS, Windows) their outputs would collide; rename one"
+            )
     for pair in pairs:
         problem = name_problem(pair.name)
         if problem:
