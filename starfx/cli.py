@@ -91,7 +91,7 @@ EXAMPLES = {
   starfx cache ls                  entries, least recently used first
   starfx cache du                  bytes by node, by pair and in all
   starfx cache verify --discard    check every file, remove the damaged entries
-  starfx cache gc --max-size 20G""",
+  starfx cache prune --max-size 2G --keep-days 30 --dry-run""",
     "eval": """examples:
   starfx eval depth
   starfx eval bench --quick""",
@@ -205,7 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("ls", "list the entries, least recently used first"),
         ("du", "bytes by node, by the pair each entry was made for, and in all"),
         ("verify", "check every entry's files against their checksums"),
-        ("gc", "remove least recently used entries down to --max-size"),
+        ("prune", "remove entries unused for --keep-days, then the oldest down to --max-size"),
+        ("gc", "remove least recently used entries down to --max-size (prune --max-size)"),
     ):
         sub = cache_commands.add_parser(name, help=help_text, epilog=EXAMPLES["cache"])
         sub.add_argument(
@@ -217,6 +218,19 @@ def build_parser() -> argparse.ArgumentParser:
             sub.add_argument("--discard", action="store_true", help="remove damaged entries")
         if name == "gc":
             sub.add_argument("--max-size", required=True, type=_size_bytes, help="e.g. 500M, 20G")
+        if name == "prune":
+            sub.add_argument(
+                "--max-size", type=_size_bytes, help="e.g. 500M, 2G: oldest entries go first"
+            )
+            sub.add_argument(
+                "--keep-days",
+                type=_days,
+                metavar="N",
+                help="remove the entries not used in the last N days",
+            )
+            sub.add_argument(
+                "--dry-run", action="store_true", help="say what would be removed; remove nothing"
+            )
 
     evaluate = commands.add_parser(
         "eval", help="measure stages against scenes with known truth", epilog=EXAMPLES["eval"]
@@ -420,6 +434,17 @@ def _size_bytes(text: str) -> int:
     if not (math.isfinite(value) and value >= 0):  # "inf", "-5G": no size
         raise argparse.ArgumentTypeError(f"{text!r} is not a size like 500M or 20G")
     return int(value)
+
+
+def _days(text: str) -> float:
+    """A number of days, 0 or more (``cache prune --keep-days``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of days, 0 or more")
+    return value
 
 
 def _set_option(where: str) -> dict:

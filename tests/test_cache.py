@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import errno
+import fcntl
 import json
+import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -145,3 +148,88 @@ def test_du_of_a_missing_or_empty_cache_is_zero_and_writes_nothing(tmp_path: Pat
     assert main(["cache", "du", "--cache", str(tmp_path / "file")]) == 2
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "names a file, not a folder" in error
+
+
+def _age(cache: Cache, key: str, days: float) -> None:
+    """Make the entry last used ``days`` ago."""
+    when = time.time() - days * 86400
+    os.utime(cache.root / "entries" / key[:2] / key, (when, when))
+
+
+def _prune(cache: Cache, *options: str) -> int:
+    return main(["cache", "prune", "--cache", str(cache.root), *options])
+
+
+def test_prune_removes_the_oldest_first_down_to_max_size(tmp_path: Path, capsys):
+    cache = Cache(tmp_path / "cache")
+    for key, days in (("a", 3), ("b", 1), ("c", 2)):
+        _entry(cache, key * 64, "filtering", key, 872)  # 1000 bytes each
+        _age(cache, key * 64, days)
+    assert _prune(cache, "--max-size", "1500", "--dry-run") == 0
+    said = capsys.readouterr()
+    assert [line.split()[2] for line in said.out.splitlines()] == ["a" * 16, "c" * 16]
+    assert "would remove 2 entries, 2.0 KB; 1 entries, 1000 B left" in said.err
+    assert len(list(cache.entries())) == 3, "a dry run removes nothing"
+    assert _prune(cache, "--max-size", "1500") == 0
+    said = capsys.readouterr()
+    assert said.out.splitlines()[0].startswith("removed " + "a" * 16)
+    assert "removed 2 entries, 2.0 KB; 1 entries, 1000 B left" in said.err
+    assert [entry.key for entry in cache.entries()] == ["b" * 64]
+
+
+def test_prune_keep_days_removes_what_was_not_used_since(tmp_path: Path, capsys):
+    cache = Cache(tmp_path / "cache")
+    for key, days in (("a", 40), ("b", 10), ("c", 31)):
+        _entry(cache, key * 64, "render", None, 10)
+        _age(cache, key * 64, days)
+    assert cache.get("b" * 64) is not None  # a use makes it recent
+    assert _prune(cache, "--keep-days", "30") == 0
+    assert "removed 2 entries" in capsys.readouterr().err
+    assert [entry.key for entry in cache.entries()] == ["b" * 64]
+    assert _prune(cache, "--keep-days", "0.5", "--max-size", "0") == 0
+    assert "kept 1 entries" in capsys.readouterr().err, "used just now: a run may read it"
+    assert [entry.key for entry in cache.entries()] == ["b" * 64]
+
+
+def test_prune_keeps_an_entry_whose_key_is_locked(tmp_path: Path, capsys):
+    cache = Cache(tmp_path / "cache")
+    _entry(cache, "a" * 64, "render", None, 10)
+    _entry(cache, "b" * 64, "render", None, 10)
+    _age(cache, "a" * 64, 5)
+    _age(cache, "b" * 64, 5)
+    (cache.root / "locks").mkdir()
+    with open(cache.root / "locks" / f"{'a' * 64}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_SH)  # a run reading it (``get`` holds it so)
+        assert _prune(cache, "--max-size", "0") == 0
+    assert "removed 1 entries" in capsys.readouterr().err
+    assert [entry.key for entry in cache.entries()] == ["a" * 64]
+
+
+def test_prune_never_follows_a_link_out_of_the_cache(tmp_path: Path, capsys):
+    cache = Cache(tmp_path / "cache")
+    _entry(cache, "a" * 64, "render", None, 10)
+    _age(cache, "a" * 64, 5)
+    victims = tmp_path / "victims"
+    elsewhere = Cache(victims)  # entries of the right shape, out of the cache
+    _entry(elsewhere, "cd" * 32, "render", None, 10)
+    _entry(elsewhere, "b" * 64, "render", None, 10)
+    (cache.root / "entries" / "cd").symlink_to(victims / "entries" / "cd")
+    (cache.root / "entries" / "aa" / ("b" * 64)).symlink_to(victims / "entries" / "bb" / ("b" * 64))
+    for folder in victims.rglob("*"):
+        os.utime(folder, (0, 0), follow_symlinks=False)
+    before = sorted(victims.rglob("*"))
+    assert _prune(cache, "--max-size", "0") == 0
+    assert "removed 1 entries" in capsys.readouterr().err
+    assert sorted(victims.rglob("*")) == before
+    assert (cache.root / "entries" / "cd").is_symlink()
+
+
+def test_prune_usage_mistakes_are_one_line_and_exit_2(tmp_path: Path, capsys):
+    cache = Cache(tmp_path / "cache")
+    for options in ([], ["--keep-days", "-1"], ["--keep-days", "nan"], ["--max-size", "2Q"]):
+        assert _prune(cache, *options) == 2, options
+        error = capsys.readouterr().err
+        assert error.count("\n") == 1 and error.startswith("starfx: error:"), error
+    assert _prune(cache, "--max-size", "2G") == 0, "an empty (missing) cache"
+    assert "removed 0 entries" in capsys.readouterr().err
+    assert not cache.root.exists()

@@ -347,6 +347,8 @@ def test_cache_ls_and_gc_least_recently_used_first(tmp_path: Path):
     assert "base (decoded)" in listing.stdout
     entry_sizes = [line.split() for line in listing.stdout.splitlines()[:-1]]
     assert len(entry_sizes) == len(old_keys) + 2
+    for folder in (cache / "entries").glob("*/*"):  # as if the runs were an hour ago: gc
+        os.utime(folder, (time.time() - 3600,) * 2)  # keeps what a run may be reading
     gc = starfx_cache("gc", "--max-size", "1")
     assert gc.returncode == 0 and f"removed {len(old_keys) + 2} entries" in gc.stderr
     assert "0 entries" in starfx_cache("ls").stdout

@@ -1,4 +1,4 @@
-"""``starfx cache ls|du|verify|gc``: look after the cache of node outputs."""
+"""``starfx cache ls|du|verify|prune|gc``: look after the cache of node outputs."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import sys
 import time
 from typing import Any
 
-from starfx.engine.cache import Cache, Entry, default_cache_root
-from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED
+from starfx.engine.cache import IN_USE_SECONDS, Cache, Entry, default_cache_root
+from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError
+
+_DAY_SECONDS = 86400.0
 
 
 def cache(args: argparse.Namespace) -> int:
@@ -44,10 +46,11 @@ def cache(args: argparse.Namespace) -> int:
         return EXIT_PAIR_FAILED if damaged and not args.discard else EXIT_OK
     if args.cache_command == "du":
         return _usage(cache, args.json)
-    removed = cache.collect_garbage(args.max_size)
-    freed = sum(entry.size_bytes for entry in removed)
-    print(f"starfx: removed {len(removed)} entries, {_human(freed)}", file=sys.stderr)
-    return EXIT_OK
+    if args.cache_command == "gc":
+        return _prune(cache, args.max_size, None, dry_run=False)
+    if args.max_size is None and args.keep_days is None:
+        raise ConfigError("cache prune: give --max-size SIZE, --keep-days N or both")
+    return _prune(cache, args.max_size, args.keep_days, args.dry_run)
 
 
 def _usage(cache: Cache, as_json: bool) -> int:
@@ -92,6 +95,29 @@ def _usage(cache: Cache, as_json: bool) -> int:
     for path, why in unlisted:
         print(f"starfx: error: {path}: {why}; its entries are not counted", file=sys.stderr)
     return EXIT_PAIR_FAILED if unlisted else EXIT_OK
+
+
+def _prune(cache: Cache, max_bytes: int | None, keep_days: float | None, dry_run: bool) -> int:
+    """Remove (``dry_run``: list) the entries unused for ``keep_days``, then the least recently
+    used down to ``max_bytes``; one line per entry on stdout, the sums on stderr."""
+    max_age = None if keep_days is None else keep_days * _DAY_SECONDS
+    pruned = cache.prune(max_bytes, max_age, dry_run)
+    verb = "would remove" if dry_run else "removed"
+    for entry in pruned.removed:
+        print(f"{verb} {_entry_line(_entry_row(entry))}")
+    print(
+        f"starfx: {verb} {len(pruned.removed)} entries, {_human(pruned.freed_bytes)};"
+        f" {pruned.left_entries} entries, {_human(pruned.left_bytes)} left in {cache.root}",
+        file=sys.stderr,
+    )
+    if pruned.in_use:
+        in_use_bytes = sum(entry.size_bytes for entry in pruned.in_use)
+        print(
+            f"starfx: kept {len(pruned.in_use)} entries ({_human(in_use_bytes)}) used in the last"
+            f" {IN_USE_SECONDS / 60:.0f} minutes or locked: a run may be reading them",
+            file=sys.stderr,
+        )
+    return EXIT_OK
 
 
 def _entry_row(entry: Entry) -> dict[str, Any]:

@@ -7,7 +7,11 @@ directory rename, so a reader sees either nothing or the complete entry. ``entry
 each artifact's size and SHA-256: ``get`` checks the sizes, every ``load`` checks the checksum
 and raises ``DamagedEntry`` on a mismatch, so a damaged file is recomputed, never used.
 ``ROOT/locks/KEY.lock`` serialises the computing of one key across processes. An entry
-directory's modification time is its last use, for ``gc``.
+directory's modification time is its last use (``get`` touches it), for ``prune``.
+
+``prune`` removes an entry only while holding its key's lock, and never one used in the last
+``IN_USE_SECONDS``: ``get`` checks and touches an entry under the same lock (shared), so an
+entry a run has just found is not removed under it, and one removed before stays a miss.
 
 The cache never follows a link below its root: a link (or a stray file) where a folder of
 ``entries/`` or ``staging/`` belongs is not an entry; ``verify --discard`` removes the link
@@ -37,6 +41,11 @@ from starfx.errors import ConfigError, OutputError, StarfxError
 
 ENTRY_FILE = "entry.json"
 _FORMAT_VERSION = 3
+# A run reads an entry within one pair's work of finding it (seconds; minutes for the largest
+# photos on a busy host): ``prune`` leaves entries used this recently.
+IN_USE_SECONDS = 300.0
+# (cache root, key) of the locks this process holds: its own ``get`` must not wait for them.
+_HELD: set[tuple[str, str]] = set()
 
 
 class DamagedEntry(Exception):
@@ -217,21 +226,46 @@ class Cache:
     def get(self, key: str) -> Entry | None:
         """The entry if it is complete (every file present at its recorded size), else None."""
         directory = self._entry_dir(key)
-        if not self._inside(directory):
+        if not (self._inside(directory) and _real_folder(directory)):
             return None
-        record = _read_record(directory)
-        if record is None:
-            return None
-        try:
-            for artifact in record["artifacts"].values():
-                status = os.lstat(directory / artifact["file"])
-                if not stat.S_ISREG(status.st_mode) or status.st_size != artifact["bytes"]:
-                    return None
-        except OSError:
-            return None
-        with suppress(OSError):  # a read-only cache is still read
-            os.utime(directory)  # last used, for gc
+        with self._shared(key):
+            record = _read_record(directory)
+            if record is None:
+                return None
+            try:
+                for artifact in record["artifacts"].values():
+                    status = os.lstat(directory / artifact["file"])
+                    if not stat.S_ISREG(status.st_mode) or status.st_size != artifact["bytes"]:
+                        return None
+            except OSError:
+                return None
+            with suppress(OSError):  # a read-only cache is still read
+                os.utime(directory)  # last used, for prune
         return Entry(key, directory, record)
+
+    @contextmanager
+    def _shared(self, key: str) -> Iterator[None]:
+        """The key's lock, shared, when it can be had at once: ``prune`` cannot remove the
+        entry meanwhile. Without it (a read-only cache, the key being computed or removed)
+        the entry is read as it is: a file gone later is a ``DamagedEntry``, recomputed."""
+        if (str(self.root), key) in _HELD:
+            yield
+            return
+        try:
+            handle = open(_own_folder(self.root / "locks") / f"{key}.lock", "a")  # noqa: SIM115 (closed below)
+        except OSError:
+            yield
+            return
+        with handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except OSError:
+                yield
+                return
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
 
     def unwritable(self) -> str | None:
         """Why nothing can be stored in the cache (a read-only disk, no permission, a file in
@@ -257,9 +291,11 @@ class Cache:
             return
         with handle:
             fcntl.flock(handle, fcntl.LOCK_EX)
+            _HELD.add((str(self.root), key))
             try:
                 yield
             finally:
+                _HELD.discard((str(self.root), key))
                 fcntl.flock(handle, fcntl.LOCK_UN)
 
     def put(self, key: str, outputs: dict[str, Any], kinds: dict[str, str], meta: dict) -> Entry:
@@ -358,21 +394,74 @@ class Cache:
         ]
         return sorted(broken + strays)
 
-    def collect_garbage(self, max_bytes: int) -> list[Entry]:
-        """Remove the least recently used entries until the rest take at most ``max_bytes``;
-        also the staging folders of writers that died. Returns the removed entries."""
-        if _real_folder(self.root / "staging"):
+    def prune(
+        self,
+        max_bytes: int | None = None,
+        max_age_seconds: float | None = None,
+        dry_run: bool = False,
+    ) -> Pruned:
+        """Remove the entries unused for more than ``max_age_seconds``, then the least
+        recently used until the rest take at most ``max_bytes``; also the staging folders of
+        writers that died. An entry used in the last ``IN_USE_SECONDS``, or whose key is
+        locked (being computed, read or removed), is kept. ``dry_run``: remove nothing, say
+        what would go."""
+        if not dry_run and _real_folder(self.root / "staging"):
             remove_orphans(self.root / "staging")
-        by_last_use = sorted(self.entries(), key=lambda entry: entry.last_used)
-        total = sum(entry.size_bytes for entry in by_last_use)
-        removed = []
-        for entry in by_last_use:
-            if total <= max_bytes:
-                break
-            self.remove(entry.directory)
-            total -= entry.size_bytes
+        now = time.time()
+        by_last_use = sorted(
+            ((entry.last_used, entry) for entry in self.entries()), key=lambda pair: pair[0]
+        )
+        total = sum(entry.size_bytes for _, entry in by_last_use)
+        removed: list[Entry] = []
+        in_use: list[Entry] = []
+        for used, entry in by_last_use:
+            too_old = max_age_seconds is not None and now - used > max_age_seconds
+            if not (too_old or (max_bytes is not None and total > max_bytes)):
+                break  # the rest were used later: none is older, and the size is met
+            if now - used < IN_USE_SECONDS or not (dry_run or self._remove_unused(entry, now)):
+                in_use.append(entry)
+                continue
             removed.append(entry)
-        return removed
+            total -= entry.size_bytes
+        return Pruned(removed, in_use, total, len(by_last_use) - len(removed))
+
+    def _remove_unused(self, entry: Entry, now: float) -> bool:
+        """Remove ``entry`` under its key's lock, unless the lock is held or the entry was
+        used in the last ``IN_USE_SECONDS``; whether it was removed. A cache that cannot be
+        written is an OutputError naming it."""
+        try:
+            handle = open(_own_folder(self.root / "locks") / f"{entry.key}.lock", "a")  # noqa: SIM115 (closed below)
+        except OSError as error:
+            raise OutputError(cannot_write(self.root, error)) from error
+        with handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return False
+            try:
+                if now - entry.last_used < IN_USE_SECONDS:  # found by a run since it was listed
+                    return False
+                self.remove(entry.directory)
+            except OSError as error:
+                raise OutputError(cannot_write(self.root, error)) from error
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+        return True
+
+
+@dataclass(frozen=True)
+class Pruned:
+    """What ``prune`` removed (or would), what it kept because a run may be using it, and the
+    bytes and entries left."""
+
+    removed: list[Entry]
+    in_use: list[Entry]
+    left_bytes: int
+    left_entries: int
+
+    @property
+    def freed_bytes(self) -> int:
+        return sum(entry.size_bytes for entry in self.removed)
 
 
 def _children(folder: Path, strays: list[tuple[Path, str]]) -> list[Path]:
