@@ -212,3 +212,19 @@ def test_balance_gives_every_texture_the_light_of_the_reference_star():
     assert reaches["aperture-6", True] == reaches["aperture-6", False]
     assert reaches["star-filter-4", False] < 0.8 * reaches["aperture-6", True]
     assert reaches["star-filter-4", True] >= 0.9 * reaches["aperture-6", True]
+
+
+def test_rotation_turns_the_star_and_zero_keeps_it():
+    texture = read_image(shipped_dir("textures") / "aperture-6.png").pixels
+    alpha = render.texture_alpha(texture, 91)
+    assert render.rotated(alpha, 0.0) is alpha and render.rotated(alpha, 360.0) is alpha
+    turned = render.rotated(alpha, 30.0)  # a 6-ray star: its rays where the gaps were, and 60:
+    assert turned[45, 45, 0] == pytest.approx(1.0, abs=0.02)
+    assert turned.mean() == pytest.approx(alpha.mean(), rel=0.05)
+    rows, cols = np.mgrid[:91, :91]
+    rays = np.hypot(rows - 45, cols - 45) > 8  # beyond the central glow
+
+    def likeness(degrees: float) -> float:
+        return np.corrcoef(render.rotated(alpha, degrees)[rays, 0], alpha[rays, 0])[0, 1]
+
+    assert likeness(30.0) < 0.3 < 0.8 < likeness(60.0)

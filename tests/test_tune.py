@@ -4,6 +4,7 @@ after a tab goes away."""
 
 from __future__ import annotations
 
+import base64
 import http.client
 import json
 import socket
@@ -440,3 +441,33 @@ def test_a_refused_save_as_pipeline_keeps_the_one_saved_before(tune):
     assert str(tune.out / "kept.yaml") in answer["error"] and ".w-" not in answer["error"]
     assert (tune.out / "kept.yaml").read_text() == before
     assert not [p for p in tune.out.iterdir() if p.name.startswith(".kept")], "no temporary left"
+
+
+def _decoded(data_url: str) -> np.ndarray:
+    encoded = np.frombuffer(base64.b64decode(data_url.split(",", 1)[1]), np.uint8)
+    return cv2.imdecode(encoded, cv2.IMREAD_COLOR)
+
+
+def test_before_is_the_photo_without_stars_at_the_preview_size(tune):
+    status, after = tune.preview()
+    status_before, before = tune.ask("POST", "/api/before", {"pair": "demo"})
+    assert status == status_before == 200
+    with_stars, photo = _decoded(after["image"]), _decoded(before["image"])
+    assert photo.shape == with_stars.shape
+    base = cv2.imread(str(tune.shoot / "demo_L.png"))
+    shrunk = cv2.resize(base, photo.shape[1::-1], interpolation=cv2.INTER_AREA)
+    # JPEG apart, the photo itself; the stars add light where the lights are
+    assert np.abs(photo.astype(int) - shrunk).mean() < 3
+    assert ((with_stars.astype(int) - photo).max(axis=2) > 30).mean() > 0.002
+    assert tune.ask("POST", "/api/before", {"pair": "nope"})[0] == 404
+
+
+def test_the_look_controls_turn_and_whiten_the_stars(tune):
+    _, plain = tune.preview()
+    _, white = tune.preview({"render": {"saturation": 0.0}})
+    _, turned = tune.preview({"render": {"rotation_deg": 30.0}})
+    plain, white, turned = (_decoded(p["image"]).astype(int) for p in (plain, white, turned))
+    stars = np.abs(turned - plain).max(axis=2) > 40
+    assert stars.mean() > 0.001, "30 degrees turns the rays off where they were"
+    chroma = lambda image: (image.max(axis=2) - image.min(axis=2))[stars].mean()  # noqa: E731
+    assert chroma(white) < chroma(plain)

@@ -37,8 +37,10 @@ def served(demo_run, tmp_path):
 
 
 def _centre(browser: Browser, selector: str) -> tuple[float, float]:
+    """Where the element shows, scrolled into view as a person would scroll to it."""
     box = browser.evaluate(
-        f"(() => {{ const r = document.querySelector('{selector}').getBoundingClientRect();"
+        f"(() => {{ const e = document.querySelector('{selector}'); e.scrollIntoView();"
+        " const r = e.getBoundingClientRect();"
         " return [r.left + r.width / 2, r.top + r.height / 2]; })()"
     )
     return box[0], box[1]

@@ -26,7 +26,8 @@ from starfx.stages._pixels import full_scale, to_preview, to_unit
 CAPTIONS = {"preview": "the result"}
 # the params both renderers take, declared once
 TEXTURE = param(
-    "aperture-6", "the star: a shipped texture, an image file, or {impl, params} of a texture stage"
+    "aperture-6",
+    "the star's shape: a shipped texture, an image file, or {impl, params} of a texture stage",
 )
 SIZE_FRACTION = param(
     0.3, "the largest star's side, as a share of the image's shorter side", bounds=(0.0, 1.0)
@@ -48,6 +49,17 @@ def texture_alpha(texture: np.ndarray, size_px: int) -> np.ndarray:
     alpha = resized.reshape(size_px, size_px, alpha.shape[2])
     peak = float(alpha.max())
     return alpha / peak if peak > 0 else alpha
+
+
+def rotated(alpha: np.ndarray, degrees: float) -> np.ndarray:
+    """The (N, N, C) alpha turned counter-clockwise about its centre pixel; as it is at 0."""
+    if degrees % 360.0 == 0.0:
+        return alpha
+    size = alpha.shape[0]
+    centre = (size - 1) / 2.0
+    turn = cv2.getRotationMatrix2D((centre, centre), degrees, 1.0)
+    turned = cv2.warpAffine(alpha, turn, (size, size), flags=cv2.INTER_LINEAR)
+    return turned.reshape(alpha.shape)
 
 
 def srgb_to_linear(encoded: np.ndarray) -> np.ndarray:
@@ -228,11 +240,19 @@ def eq12(
     *,
     texture: str | np.ndarray = TEXTURE,
     size_fraction: float = SIZE_FRACTION,
-    strength: float = param(1.0, "Eq. 12: every star's alpha is scaled by it"),
+    strength: float = param(1.0, "how bright every star is: Eq. 12's alpha times this"),
     balance: bool = param(
         True,
         "every texture's star carries the light of the shipped aperture-6's at its size, so"
         " textures swap at one strength; false: Eq. 12's texture at peak 1",
+    ),
+    saturation: float = param(
+        1.0,
+        "the stars' colour: each light's saturation (Eq. 7) times this; 0: white stars",
+        bounds=(0.0, 3.0),
+    ),
+    rotation_deg: float = param(
+        0.0, "turns every star, counter-clockwise", unit="deg", bounds=(-360.0, 360.0)
     ),
 ) -> dict:
     """The paper's rendering. ``texture`` names a shipped texture or an image path in the
@@ -241,11 +261,16 @@ def eq12(
     an iris star spreads over its wider ones.
     """
     size = texture_size(base.shape, size_fraction)
-    alpha = texture_alpha(texture, size)
+    alpha = rotated(texture_alpha(texture, size), rotation_deg)
     if balance:
         strength *= balanced_gain(alpha, size)
     stars = [
-        (h["x"], h["y"], strength * hsv_to_rgb(c["hue_deg"], c["saturation"], v["luminance"]))
+        (
+            h["x"],
+            h["y"],
+            strength
+            * hsv_to_rgb(c["hue_deg"], min(1.0, saturation * c["saturation"]), v["luminance"]),
+        )
         for h, c, v in zip(
             highlights["records"], color["records"], luminance["records"], strict=True
         )

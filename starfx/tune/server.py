@@ -106,6 +106,7 @@ class TuneHandler(BaseHTTPRequestHandler):
             return
         routes = {
             "/api/preview": self._preview,
+            "/api/before": self._before,
             "/api/save": self._save,
             "/api/save-pipeline": self._save_pipeline,
         }
@@ -207,6 +208,13 @@ class TuneHandler(BaseHTTPRequestHandler):
             "seconds": round(preview.seconds, 4),
             "warnings": preview.warnings,
         }
+
+    def _before(self, request: dict[str, Any]) -> dict[str, Any]:
+        name = request.get("pair")
+        if not isinstance(name, str):
+            raise ValueError("the request names no pair")
+        jpeg = self.server.session.before(name)
+        return {"image": "data:image/jpeg;base64," + base64.b64encode(jpeg).decode()}
 
     def _save(self, request: dict[str, Any]) -> dict[str, Any]:
         name, edits = self._edits(request)

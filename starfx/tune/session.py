@@ -129,11 +129,8 @@ class TuneSession:
                 self._opened.pop(name, None)
                 opened, outputs, edited, computed, warnings = self._look(name, pipeline, lights)
             image = to_preview(outputs[final_image_node(pipeline)]["image"], self.preview_side)
-        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), _JPEG_QUALITY)
-        if not ok:
-            raise StarfxError(f"{name}: the preview could not be encoded")
         return Preview(
-            jpeg=jpeg.tobytes(),
+            jpeg=_jpeg(image, name),
             width=image.shape[1],
             height=image.shape[0],
             scale=opened.scale,
@@ -143,6 +140,12 @@ class TuneSession:
             seconds=time.perf_counter() - started,
             warnings=warnings,
         )
+
+    def before(self, name: str) -> bytes:
+        """The pair's photo without stars, as a JPEG of the preview's size (the page's Before)."""
+        with self._lock:
+            opened = self._open(name)
+        return _jpeg(to_preview(opened.preview_base, self.preview_side), name)
 
     def _look(
         self, name: str, pipeline: Pipeline, lights: tuple[LightEdit, ...]
@@ -295,3 +298,11 @@ def _rejected_regions(
 
 
 _MAX_REJECTED = 300  # a noisy photo has thousands of rejected specks; the page shows these
+
+
+def _jpeg(image: np.ndarray, name: str) -> bytes:
+    """An RGB preview as the JPEG the page shows."""
+    ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), _JPEG_QUALITY)
+    if not ok:
+        raise StarfxError(f"{name}: the preview could not be encoded")
+    return jpeg.tobytes()

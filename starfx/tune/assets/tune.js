@@ -10,6 +10,7 @@ const tune = {
   lights: [], // light edits: {x, y, star, scale, radius_px}, in image pixels
   preview: null, // the last preview shown
   picked: null, // {x, y, record, kind} of the light clicked, in image pixels
+  before: null, // the pair's photo without stars, at the preview's size
   previews: 0, // how many previews were shown (tests wait on it)
   drafts: {}, // pair -> {params, lights}: edits not saved yet, kept while other pairs show
 };
@@ -62,7 +63,7 @@ function show(preview, milliseconds) {
     tune.previews += 1;
     document.body.dataset.previews = String(tune.previews);
   };
-  image.src = preview.image;
+  image.src = $("#show-before").checked && tune.before ? tune.before : preview.image;
   $("#overlay").setAttribute("viewBox", `0 0 ${preview.width} ${preview.height}`);
   drawLights();
   const computed = preview.computed.length ? preview.computed.join(", ") : "nothing (memory)";
@@ -232,10 +233,27 @@ function setParam(node, param, newValue) {
   changed();
 }
 
-function numberControl(node, param, current, onChange) {
+// The render node's params are the look, shown first in words; every node's are below.
+const LOOK_NAMES = {
+  texture: "Star shape (texture)",
+  size_fraction: "Star size",
+  strength: "Brightness",
+  saturation: "Colour",
+  rotation_deg: "Rotation",
+};
+
+function named(param, look) {
+  return (look && LOOK_NAMES[param.name]) || param.label || param.name;
+}
+
+function helpLine(param) {
+  return Object.assign(document.createElement("small"), { className: "help", textContent: param.help || "" });
+}
+
+function numberControl(node, param, current, onChange, look = false) {
   const row = document.createElement("div");
   row.className = "param";
-  const label = Object.assign(document.createElement("span"), { textContent: param.label || param.name });
+  const label = Object.assign(document.createElement("span"), { textContent: named(param, look) });
   label.title = param.help || "";
   const slider = Object.assign(document.createElement("input"), {
     type: "range", min: param.low, max: param.high, step: param.step, value: current,
@@ -259,62 +277,72 @@ function numberControl(node, param, current, onChange) {
     take(field.value);
   });
   row.append(label, slider, field);
+  if (look) row.append(helpLine(param));
   return row;
 }
 
 function buildControls() {
-  const form = $("#controls");
-  form.replaceChildren();
+  const look = $("#look");
+  look.replaceChildren(Object.assign(document.createElement("legend"), { textContent: "The stars" }));
+  const stages = $("#stages");
+  stages.replaceChildren();
   for (const group of tune.state.controls) {
     const fieldset = document.createElement("fieldset");
     fieldset.append(Object.assign(document.createElement("legend"), {
       textContent: `${group.node} (${group.impl})`,
     }));
-    for (const param of group.params) {
-      const node = group.node;
-      const current = value(node, param.name, param.value);
-      if (param.kind === "number") {
-        fieldset.append(numberControl(node, param, current, (v) => setParam(node, param.name, v)));
-      } else if (param.kind === "numbers") {
-        for (const [entry, number] of Object.entries(current)) {
-          const one = { ...param, name: `${param.name}.${entry}`, label: `${param.name} ${entry}` };
-          fieldset.append(numberControl(node, one, number, (v) => {
-            setParam(node, param.name, { ...value(node, param.name, param.value), [entry]: v });
-          }));
-        }
-      } else if (param.kind === "switch") {
-        const row = document.createElement("label");
-        row.className = "param";
-        const box = Object.assign(document.createElement("input"), { type: "checkbox", checked: current });
-        box.dataset.node = node;
-        box.dataset.param = param.name;
-        box.addEventListener("change", () => setParam(node, param.name, box.checked));
-        row.append(box, document.createTextNode(` ${param.name}`));
-        fieldset.append(row);
-      } else {
-        const row = document.createElement("label");
-        row.className = "param";
-        row.append(Object.assign(document.createElement("span"), { textContent: param.name, title: param.help }));
-        let input;
-        if (param.kind === "choice") {
-          input = document.createElement("select");
-          for (const choice of param.choices) input.append(new Option(choice, choice, false, choice === current));
-          input.addEventListener("change", () => setParam(node, param.name, input.value));
-        } else {
-          input = Object.assign(document.createElement("input"), { type: "text", value: current });
-          input.placeholder = `${param.choices.join(", ")} or a number`;
-          input.addEventListener("change", () => {
-            const number = parseFloat(input.value);
-            setParam(node, param.name, Number.isFinite(number) ? number : input.value.trim());
-          });
-        }
-        input.dataset.node = node;
-        input.dataset.param = param.name;
-        row.append(input);
-        fieldset.append(row);
+    const node = group.node;
+    const isLook = (param) => group.stage === "render" && param.name in LOOK_NAMES;
+    addControls(look, node, group.params.filter(isLook), true);
+    addControls(fieldset, node, group.params.filter((param) => !isLook(param)), false);
+    stages.append(fieldset);
+  }
+}
+
+function addControls(fieldset, node, params, look) {
+  for (const param of params) {
+    const current = value(node, param.name, param.value);
+    if (param.kind === "number") {
+      fieldset.append(numberControl(node, param, current, (v) => setParam(node, param.name, v), look));
+    } else if (param.kind === "numbers") {
+      for (const [entry, number] of Object.entries(current)) {
+        const one = { ...param, name: `${param.name}.${entry}`, label: `${param.name} ${entry}` };
+        fieldset.append(numberControl(node, one, number, (v) => {
+          setParam(node, param.name, { ...value(node, param.name, param.value), [entry]: v });
+        }));
       }
+    } else if (param.kind === "switch") {
+      const row = document.createElement("label");
+      row.className = "param";
+      const box = Object.assign(document.createElement("input"), { type: "checkbox", checked: current });
+      box.dataset.node = node;
+      box.dataset.param = param.name;
+      box.addEventListener("change", () => setParam(node, param.name, box.checked));
+      row.append(box, document.createTextNode(` ${named(param, look)}`));
+      fieldset.append(row);
+    } else {
+      const row = document.createElement("label");
+      row.className = "param";
+      row.append(Object.assign(document.createElement("span"), { textContent: named(param, look), title: param.help }));
+      let input;
+      if (param.kind === "choice") {
+        input = document.createElement("select");
+        for (const choice of param.choices) input.append(new Option(choice, choice, false, choice === current));
+        input.addEventListener("change", () => setParam(node, param.name, input.value));
+      } else {
+        input = Object.assign(document.createElement("input"), { type: "text", value: current });
+        input.placeholder = `${param.choices.join(", ")} or a number`;
+        input.addEventListener("change", () => {
+          const number = parseFloat(input.value);
+          setParam(node, param.name, Number.isFinite(number) ? number : input.value.trim());
+        });
+      }
+      input.dataset.node = node;
+      input.dataset.param = param.name;
+      row.append(input);
+      if (look) row.append(helpLine(param));
+      fieldset.append(row);
     }
-    form.append(fieldset);
   }
 }
 
@@ -333,6 +361,19 @@ function open(name) {
   buildControls();
   say(`${name}: opening (its depth is read from the cache, or computed once)…`);
   refresh();
+  tune.before = null;
+  api("/api/before", { pair: name })
+    .then((before) => {
+      if (tune.pair === name) tune.before = before.image;
+    })
+    .catch((error) => say(error.message, true));
+}
+
+function showBefore() {
+  if (!tune.preview) return;
+  const before = $("#show-before").checked && tune.before;
+  $("#preview").src = before ? tune.before : tune.preview.image;
+  $("#overlay").style.visibility = before ? "hidden" : "";
 }
 
 function buildPairs() {
@@ -370,6 +411,13 @@ async function start() {
   $("#apply-scale").addEventListener("click", () => edit({ scale: parseFloat($("#star-scale").value) }));
   $("#undo-edit").addEventListener("click", () => edit(null));
   $("#add-star").addEventListener("click", () => edit({ star: "add", radius_px: parseFloat($("#add-radius").value) }));
+  $("#show-before").addEventListener("change", showBefore);
+  document.addEventListener("keydown", (event) => {
+    if (event.key === "b" && !["INPUT", "SELECT"].includes(document.activeElement.tagName)) {
+      $("#show-before").checked = !$("#show-before").checked;
+      showBefore();
+    }
+  });
   $("#show-lights").addEventListener("change", drawLights);
   $("#show-rejected").addEventListener("change", drawLights);
   for (const button of document.querySelectorAll("#zoom button")) {
