@@ -299,3 +299,25 @@ def test_the_overrides_folder_is_no_input_folder(demo_run, tmp_path):
     discovery = discover_pairs([folder])
     assert [pair.name for pair in discovery.pairs] == ["p"]
     assert not discovery.unpaired
+
+
+def test_an_overrides_file_is_said_by_run_dry_run_and_compare(demo_run, tmp_path):
+    """It decides over every pipeline: the console, the dry run and compare.html say so."""
+    folder = copy_demo_pair(demo_run, tmp_path / "shoot", "p")
+    pair = discover_pairs([folder]).pairs[0]
+    lights = (LightEdit(100.0, 100.0, "off"),)
+    path = overrides_path(pair)
+    write_overrides(PairOverrides(path, {"render": {"strength": 1.4}}, lights), "p")
+    cache = tmp_path / "cache"
+    done = run_starfx(str(folder), "--quiet", out=tmp_path / "out", cache=cache)
+    assert done.returncode == 0, done.stderr
+    said = f"starfx: p: its overrides file {path} sets params render.strength and 1 light edits"
+    assert said in done.stderr
+    dry = run_starfx("-n", str(folder), "-p", "star-filter", out=tmp_path / "out", cache=cache)
+    assert f"p  {said[len('starfx: p: '):]}" in dry.stdout
+    out = tmp_path / "compare"
+    command = [sys.executable, "-m", "starfx", "compare", str(folder), "-p", "default"]
+    command += ["-p", "star-filter", "-o", str(out), "--cache", str(cache)]
+    done = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert str(path) in (out / "compare.html").read_text()

@@ -15,6 +15,7 @@ from starfx.engine.atomic import write_text
 from starfx.engine.cache import Cache, default_cache_root
 from starfx.engine.codeversion import module_code_hash
 from starfx.engine.imageio import write_image
+from starfx.engine.overrides import overrides_notice
 from starfx.engine.pairs import Pair, discover_pairs
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.planning import final_image_node, plan_pair
@@ -117,6 +118,9 @@ def _say_outcome(manifests: list[dict], unwritten: list[str], prefix: str = "") 
     """The pairs' warnings, then their failures and each contact sheet not written, on stderr
     (pairs named ``prefix`` + name); how many failed."""
     for manifest in manifests:
+        notice = overrides_notice(manifest.get("overrides"))
+        if notice:
+            print(f"starfx: {prefix}{manifest['pair']}: {notice}", file=sys.stderr)
         for warning in manifest["warnings"]:
             print(f"starfx: {prefix}{manifest['pair']}: warning: {warning}", file=sys.stderr)
     failed = [m for m in manifests if m["status"] != "ok"]

@@ -76,6 +76,19 @@ class PairOverrides:
         }
 
 
+def overrides_notice(record: dict[str, Any] | None) -> str | None:
+    """What a pair's overrides file (its manifest's ``overrides`` record) decides, in a line:
+    its params and light edits win over every pipeline run on the pair; None without one."""
+    if not record:
+        return None
+    params = [f"{node}.{name}" for node, values in record["params"].items() for name in values]
+    decided = [f"params {', '.join(params)}"] if params else []
+    if record["lights"]:
+        decided.append(f"{len(record['lights'])} light edits")
+    what = " and ".join(decided) or "nothing"
+    return f"its overrides file {record['file']} sets {what}, over the pipeline's"
+
+
 def _round(value: float) -> float | int:
     rounded = round(float(value), 2)
     return int(rounded) if rounded.is_integer() else rounded

@@ -13,7 +13,8 @@ variant's result measures against the first variant's. ``OUT/compare.html`` show
                        param_values: {param: {variant: value}}, impl: {variant: stage/impl},
                        upstream_differs: [nodes], missing_in: [variants], why: [text],
                        keys: {pair: {variant: key}}}}
-    pairs      {PAIR: {differing_nodes: [nodes], original (the base photo, inside OUT),
+    pairs      {PAIR: {differing_nodes: [nodes], overrides (what its overrides file decides,
+                       or null), original (the base photo, inside OUT),
                        stars: [{x, y, variants: {VARIANT: {luminance, color_class, disparity}
                                                  | {rejected} | {missing}}}],
                        variants: {VARIANT: {status, error, seconds, highlights, stars,

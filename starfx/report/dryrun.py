@@ -8,6 +8,7 @@ from typing import Any
 
 from starfx.engine.cache import Cache
 from starfx.engine.execution import RESULT_REBUILT, output_is_current, previous_manifest
+from starfx.engine.overrides import overrides_notice
 from starfx.engine.pipeline import Pipeline
 from starfx.engine.planning import (
     PairPlan,
@@ -92,6 +93,7 @@ def dry_run_pair(
             for name, node in pipeline.nodes.items()
         },
         "previous": {"nodes": previous.get("nodes") or {}},
+        "overrides": plan.overrides.record() if plan.overrides else None,
     }
     reasons = change_reasons(manifest)
     nodes = {}
@@ -109,7 +111,8 @@ def dry_run_pair(
             nodes[name] = {"verdict": COMPUTE, "reasons": [f"damaged: {'; '.join(damaged[name])}"]}
         else:
             nodes[name] = {"verdict": COMPUTE, "reasons": reasons.get(name, ["missing"])}
-    return {"pair": plan.pair.name, "nodes": nodes}
+    notice = overrides_notice(manifest["overrides"])
+    return {"pair": plan.pair.name, "nodes": nodes, **({"overrides": notice} if notice else {})}
 
 
 def dry_run(
@@ -169,6 +172,8 @@ def format_dry_run(document: dict[str, Any]) -> str:
         where = f"{pair['variant']}/{pair['pair']}" if "variant" in pair else pair["pair"]
         if "error" in pair:
             lines.append(f"{where}  would fail: {pair['error']}")
+        if "overrides" in pair:
+            lines.append(f"{where}  {pair['overrides']}")
         for name, node in pair["nodes"].items():
             lines.append(f"{where}  {name:<12} {node['verdict']}")
             lines.extend(f"    {reason}" for reason in node["reasons"])

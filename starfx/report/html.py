@@ -142,6 +142,7 @@ def _pair_section(pair: str, result: dict[str, Any], comparison: dict[str, Any])
     ]
     return f"""<section class="pair" id="pair-{_attr(pair)}">
 <h2>{escape(pair)}</h2>
+{_overrides_note(result.get("overrides"))}
 {_stats_table(variants, reference)}
 {_zoombar(pair)}
 <h3>Side by side</h3>
@@ -160,6 +161,13 @@ def _pair_section(pair: str, result: dict[str, Any], comparison: dict[str, Any])
 {_previews(result)}
 <p class="links">Contact sheets of every node preview: {_sheet_links(variants)}</p>
 </section>"""
+
+
+def _overrides_note(notice: str | None) -> str:
+    """A pair's overrides file decides for every variant: said above its results."""
+    if not notice:
+        return ""
+    return f'<p class="overrides">Every variant: {escape(notice)}.</p>'
 
 
 def _stats_table(variants: dict[str, Any], reference: str) -> str:

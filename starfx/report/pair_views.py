@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.imageio import read_image, upright, write_image
+from starfx.engine.overrides import overrides_notice
 from starfx.errors import InputError
 from starfx.report.previews import node_previews
 from starfx.report.sheet import sheet_path
@@ -73,6 +74,7 @@ def pair_comparison(
     manifests = {run.variant.name: run.manifests[index] for run in runs}
     return {
         "differing_nodes": differing,
+        "overrides": overrides_notice(runs[0].manifests[index].get("overrides")),
         "original": _original(pair.base, pair.name, out_dir),
         "stars": star_table(manifests),
         "variants": variants,
