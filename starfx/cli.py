@@ -278,6 +278,12 @@ def _add_batch_options(parser: argparse.ArgumentParser) -> None:
         help="also cache each base photo's decoded pixels: reruns of the image stages skip"
         " decoding it (about 60 ms per 4 MP PNG) for a cache one uncompressed photo larger",
     )
+    parser.add_argument(
+        "--sheets",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="a contact sheet of every node's preview beside each result (NAME.sheet.png)",
+    )
 
 
 def _add_lone_option(parser: argparse.ArgumentParser) -> None:

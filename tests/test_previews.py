@@ -83,3 +83,12 @@ def test_a_cached_rerun_leaves_the_sheet_alone(demo_run, tmp_path):
         "--quiet", "--set", "render.strength=0.625", out=tmp_path / "out", cache=cache
     )
     assert changed.returncode == 0 and sheet.stat().st_mtime_ns != made, "new render, new sheet"
+
+
+def test_no_sheets_writes_the_result_alone_tagged_as_starfx_s(demo_run, tmp_path):
+    cache = demo_run.out.parent / "cache"
+    done = run_starfx("--quiet", "--no-sheets", out=tmp_path / "out", cache=cache)
+    assert done.returncode == 0, done.stderr
+    assert not list((tmp_path / "out").glob("*.sheet.*"))
+    result = read_image(tmp_path / "out" / "demo.png")
+    assert result.attributes["Software"].startswith("starfx ")

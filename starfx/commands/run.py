@@ -46,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
         _say_pairing(pairs, skipped)
     options = _run_options(args, scheduler)
     manifests = run_shoot(pairs, pipeline, cache, out_dir, options, skipped).manifests
-    failed = _say_outcome(manifests, write_contact_sheets(manifests, out_dir))
+    unwritten = write_contact_sheets(manifests, out_dir) if args.sheets else []
+    failed = _say_outcome(manifests, unwritten)
     if not args.quiet:
         done = len(manifests) - sum(m["status"] != "ok" for m in manifests)
         lone = sum(pair.lone for pair in pairs)
@@ -104,6 +105,7 @@ def _run_options(args: argparse.Namespace, scheduler: str | None) -> RunOptions:
         scheduler,
         args.keep_decoded,
         args.format,
+        args.sheets,
     )
 
 

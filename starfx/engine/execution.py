@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 import OpenImageIO as oiio
 
+from starfx import __version__
 from starfx.engine import raw, registry
 from starfx.engine.artifacts import to_json
 from starfx.engine.atomic import write_json
@@ -162,6 +163,7 @@ def execute_pair(
 
 _REMEMBERED_FIELDS = ("impl", "key", "params", "inputs", "code", "libraries")
 
+SOFTWARE = f"starfx {__version__}"  # a result's Software tag
 _REPAIR_ATTEMPTS = 3  # damaged cache entries replaced in one pair before it counts as failed
 
 
@@ -187,7 +189,8 @@ def _write_result(path: Path, entry: Entry, image: Any, sources: PairSources) ->
     base = sources.base
     image = entry.load("image") if image is None else image
     stored = in_format(from_upright(image, base.orientation), path.suffix.lower())
-    write_image(path, stored, base.attributes, base.attribute_types, base.pixel_type)
+    attributes = {**base.attributes, "Software": SOFTWARE}  # the EXIF and TIFF tag of its maker
+    write_image(path, stored, attributes, base.attribute_types, base.pixel_type)
 
 
 def in_format(pixels: np.ndarray, suffix: str) -> np.ndarray:

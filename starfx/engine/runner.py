@@ -211,6 +211,7 @@ class RunOptions:
     scheduler: str | None = None
     keep_decoded: bool = False
     result_format: str = "same"  # planning.RESULT_FORMATS
+    sheets: bool = True  # a contact sheet beside each result (the run and compare commands)
     progress_bar: Any = None  # a bar to count the pairs on (compare's, over all variants)
 
 

@@ -115,7 +115,7 @@ def run_variants(
             shoot = run_shoot(
                 pairs, variant.pipeline, cache, folder, replace(options, progress_bar=bar)
             )
-            unwritten = write_contact_sheets(shoot.manifests, folder)
+            unwritten = write_contact_sheets(shoot.manifests, folder) if options.sheets else []
             runs.append(VariantRun(variant, shoot.plans, shoot.manifests, unwritten))
     return runs
 
