@@ -509,7 +509,7 @@ def test_a_strip_too_narrow_for_the_working_size_fails_alone_naming_the_limit(
     demo_run, tmp_path: Path
 ):
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "good")
-    strip = (np.random.default_rng(0).random((64, 100_000, 3)) * 60).astype(np.uint8)
+    strip = np.full((64, 100_000, 3), 40, np.uint8)
     for side in "LR":  # 64 px across, shrunk to 1600 px long: 1 px, an OpenCV assertion
         write_image(shoot / f"strip_{side}.png", strip)
     done = _starfx("run", "--quiet", "shoot", "-o", "out", cwd=tmp_path)
