@@ -7,6 +7,7 @@ from __future__ import annotations
 import base64
 import http.client
 import json
+import shutil
 import socket
 import threading
 import time
@@ -471,3 +472,21 @@ def test_the_look_controls_turn_and_whiten_the_stars(tune):
     assert stars.mean() > 0.001, "30 degrees turns the rays off where they were"
     chroma = lambda image: (image.max(axis=2) - image.min(axis=2))[stars].mean()  # noqa: E731
     assert chroma(white) < chroma(plain)
+
+
+def test_a_lone_shot_gets_the_controls_of_the_lone_variant(demo_run, tmp_path):
+    shoot = tmp_path / "shoot"
+    shoot.mkdir()
+    shutil.copy(demo_run.manifest()["base"], shoot / "night.png")
+    pairs = discover_pairs([shoot]).pairs
+    session = TuneSession(pairs, load_pipeline("default"), Cache(tmp_path / "cache"), tmp_path)
+    server = _serve(session)
+    try:
+        status, state = Tune(server, shoot, tmp_path).ask("GET", "/api/state")
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert status == 200 and [pair["lone"] for pair in state["pairs"]] == [True]
+    impls = {group["node"]: group["impl"] for group in state["lone_controls"]}
+    assert impls["highlights"] == "light-sources"
+    assert {group["node"]: group["impl"] for group in state["controls"]}["highlights"] == "lights"

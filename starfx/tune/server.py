@@ -174,12 +174,14 @@ class TuneHandler(BaseHTTPRequestHandler):
                 entry = {"name": name, "saved": _saved_document(saved), "error": None}
             except ConfigError as error:
                 entry = {"name": name, "saved": None, "error": str(error)}
-            pairs.append(entry)
+            pairs.append({**entry, "lone": session.pair(name).lone})
         return {
             "pipeline": str(session.pipeline.path),
             "out": str(session.out_dir),
             "pairs": pairs,
             "controls": controls(session.look_nodes()),
+            # a lone shot's: the pipeline's lone variant (its own highlights, for one)
+            "lone_controls": controls(session.look_nodes(lone=True)),
         }
 
     def _edits(self, request: dict[str, Any]) -> tuple[str, PairOverrides]:

@@ -91,8 +91,10 @@ class TuneSession:
         self._memo: OrderedDict[Any, Mapping[str, Any]] = OrderedDict()
         self._lock = threading.Lock()  # one preview at a time: they share the memo and cores
 
-    def look_nodes(self) -> list[Node]:
-        return [node for node in self.pipeline.nodes.values() if node.stage in LOOK_STAGES]
+    def look_nodes(self, lone: bool = False) -> list[Node]:
+        """The nodes after depth, of the pipeline's lone shot variant for a ``lone`` shot."""
+        pipeline = self.pipeline.for_lone_shot() if lone else self.pipeline
+        return [node for node in pipeline.nodes.values() if node.stage in LOOK_STAGES]
 
     def folders(self, pairs: Iterable[Pair]) -> list[Path]:
         """Where a request may name a file: the folders of ``pairs``, the output and the cache."""

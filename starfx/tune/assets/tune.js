@@ -286,7 +286,8 @@ function buildControls() {
   look.replaceChildren(Object.assign(document.createElement("legend"), { textContent: "The stars" }));
   const stages = $("#stages");
   stages.replaceChildren();
-  for (const group of tune.state.controls) {
+  const entry = tune.state.pairs.find((pair) => pair.name === tune.pair);
+  for (const group of entry.lone ? tune.state.lone_controls : tune.state.controls) {
     const fieldset = document.createElement("fieldset");
     fieldset.append(Object.assign(document.createElement("legend"), {
       textContent: `${group.node} (${group.impl})`,
