@@ -122,10 +122,14 @@ def test_a_pairs_csv_saved_with_a_bom_or_a_name_with_bidi_controls(tmp_path: Pat
         discover_pairs([tmp_path / "shoot"])
 
 
-def test_pair_names_that_differ_only_in_case_are_refused(tmp_path: Path):
+def test_pair_names_that_differ_only_in_case_or_accent_encoding_are_refused(tmp_path: Path):
     _touch(tmp_path, "street_L.png", "street_R.png", "Street_L.png", "Street_R.png")
     with pytest.raises(ConfigError, match="'Street' and 'street' differ only in case"):
         discover_pairs([tmp_path])
+    composed, decomposed = "caf\u00e9", "cafe\u0301"  # one name, as macOS and Linux spell it
+    _touch(tmp_path / "accents", *(f"{n}_{s}.png" for n in (composed, decomposed) for s in "LR"))
+    with pytest.raises(ConfigError, match="differ only in case or in how their accents"):
+        discover_pairs([tmp_path / "accents"])
 
 
 def test_a_file_name_not_utf8_is_one_line_naming_it(demo_run, tmp_path: Path):

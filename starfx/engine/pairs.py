@@ -15,6 +15,7 @@ each light's own evidence).
 from __future__ import annotations
 
 import re
+import unicodedata
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -256,11 +257,12 @@ def _check_names(pairs: list[Pair]) -> None:
         )
     by_case: dict[str, Pair] = {}
     for pair in pairs:
-        other = by_case.setdefault(pair.name.casefold(), pair)
+        other = by_case.setdefault(unicodedata.normalize("NFC", pair.name).casefold(), pair)
         if other.name != pair.name:
             raise ConfigError(
-                f"the pairs {other.name!r} and {pair.name!r} differ only in case: on a disk that"
-                " ignores case (macOS, Windows) their outputs would collide; rename one"
+                f"the pairs {other.name!r} and {pair.name!r} differ only in case or in how their"
+                " accents are encoded: on a disk that ignores those (macOS, Windows) their"
+                " outputs would collide; rename one"
             )
     for pair in pairs:
         problem = name_problem(pair.name)
