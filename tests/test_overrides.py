@@ -314,7 +314,7 @@ def test_an_overrides_file_is_said_by_run_dry_run_and_compare(demo_run, tmp_path
     said = f"starfx: p: its overrides file {path} sets params render.strength and 1 light edits"
     assert said in done.stderr
     dry = run_starfx("-n", str(folder), "-p", "star-filter", out=tmp_path / "out", cache=cache)
-    assert f"p  {said[len('starfx: p: '):]}" in dry.stdout
+    assert f"p  {said[len('starfx: p: ') :]}" in dry.stdout
     out = tmp_path / "compare"
     command = [sys.executable, "-m", "starfx", "compare", str(folder), "-p", "default"]
     command += ["-p", "star-filter", "-o", str(out), "--cache", str(cache)]

@@ -8,8 +8,8 @@ from conftest import run_starfx
 
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image
+from starfx.pixels import colorize_disparity, draw_scale_bar, viridis
 from starfx.report.sheet import contact_sheet
-from starfx.stages._pixels import colorize_disparity, draw_scale_bar, viridis
 
 
 def test_scale_bar_runs_dark_to_bright_in_the_bottom_right_corner():

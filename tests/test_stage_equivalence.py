@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from starfx import diffraction
-from starfx.stages import _pixels, highlights, render
-from starfx.stages._pixels import full_scale, to_unit
+from starfx import diffraction, pixels
+from starfx.pixels import full_scale, to_unit
+from starfx.stages import highlights, render
 
 RNG_SEEDS = range(5)
 
@@ -38,7 +38,7 @@ def test_histogram_percentiles_are_numpys(seed):
             levels = np.minimum(rng.gamma(0.5, 8.0, size), 255).astype(np.uint8)
         percents = [0.0, 0.5, 25.0, 50.0, 99.5, 100.0, *rng.uniform(0, 100, 4)]
         assert np.array_equal(
-            _pixels.percentiles_u8(levels, percents), np.percentile(levels, percents)
+            pixels.percentiles_u8(levels, percents), np.percentile(levels, percents)
         )
 
 
@@ -46,7 +46,7 @@ def test_histogram_counts_stay_exact_past_float32s_integers():
     """OpenCV counts in float32, which stops at 2^24: a night sky of 18 M black pixels."""
     levels = np.zeros((4500, 4000), np.uint8)
     levels[:10] = 200
-    counts = _pixels.histogram_u8(levels)
+    counts = pixels.histogram_u8(levels)
     assert counts[0] == 4490 * 4000 and counts[200] == 40_000 and counts.sum() == levels.size
 
 
@@ -59,7 +59,7 @@ def test_contrast_stretch_by_lookup_table_is_per_pixel(seed):
         low, high = np.percentile(gray if levels_of is None else levels_of, [0.5, 99.5])
         scaled = (gray.astype(np.float32) - low) * (255.0 / (high - low))
         expected = np.clip(scaled + 0.5, 0, 255).astype(np.uint8)
-        result = _pixels.stretch_contrast(gray, 0.5, 99.5, levels_of=levels_of)
+        result = pixels.stretch_contrast(gray, 0.5, 99.5, levels_of=levels_of)
         assert result.dtype == np.uint8 and np.array_equal(result, expected)
 
 
@@ -81,7 +81,7 @@ def test_previews_are_the_whole_image_converted_then_resized(dtype, shape):
         resized = (
             cv2.resize(expected, size, interpolation=cv2.INTER_AREA) if scale < 1 else expected
         )
-        assert np.array_equal(_pixels.to_preview(image, max_side), resized)
+        assert np.array_equal(pixels.to_preview(image, max_side), resized)
 
 
 # --- highlights --------------------------------------------------------------------------

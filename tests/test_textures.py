@@ -14,7 +14,7 @@ from starfx.engine.imageio import read_image
 from starfx.engine.pipeline import load_pipeline
 from starfx.engine.registry import lookup
 from starfx.engine.resources import shipped_dir, shipped_file, shipped_names
-from starfx.stages._pixels import to_unit
+from starfx.pixels import to_unit
 from starfx.synthetic import night_scene
 
 SHIPPED_RAYS = {

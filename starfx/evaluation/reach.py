@@ -25,7 +25,7 @@ from starfx.engine.execution import compute_node, run_in_memory
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.engine.planning import final_image_node
 from starfx.errors import ConfigError
-from starfx.stages._pixels import full_scale
+from starfx.pixels import full_scale
 
 RAISE_LEVELS = 16.0  # a pixel the star raises by this many 8-bit levels shows the star
 CLIP_FRACTION = 250.0 / 255.0  # a base pixel with a channel this near full scale is clipped

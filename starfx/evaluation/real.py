@@ -58,7 +58,7 @@ from starfx.evaluation.labels import (
 )
 from starfx.evaluation.reach import VISIBLE_REACH, Star, measure_stars, render_node
 from starfx.evaluation.variations import VARIATIONS
-from starfx.stages._pixels import to_uint8
+from starfx.pixels import to_uint8
 
 ENCODINGS = ("png", "jpeg")
 JPEG_QUALITY = 90

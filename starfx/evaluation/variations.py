@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from starfx.evaluation.labels import LabelledPair, PairLabels
-from starfx.stages._pixels import full_scale
+from starfx.pixels import full_scale
 
 SMALLER, LARGER = 0.6, 2.0  # image scales
 EXPOSURE = 1.4  # brighter: every value times this, clipped at full scale

@@ -14,10 +14,10 @@ import numpy as np
 from starfx.engine.imageio import read_image, upright, write_image
 from starfx.engine.overrides import overrides_notice
 from starfx.errors import InputError
+from starfx.pixels import to_preview, to_unit
 from starfx.report.previews import node_previews
 from starfx.report.sheet import sheet_path
 from starfx.report.stars import star_table
-from starfx.stages._pixels import to_preview, to_unit
 
 if TYPE_CHECKING:
     from starfx.report.compare import VariantRun

@@ -23,7 +23,7 @@ import numpy as np
 
 from starfx.engine.registry import implementation, param
 from starfx.errors import InputError
-from starfx.stages._pixels import to_gray8, to_preview
+from starfx.pixels import to_gray8, to_preview
 from starfx.stages.features import preview_of
 from starfx.stages.matching import FilteredMatches, MatchFilter
 from starfx.stages.rectification import (

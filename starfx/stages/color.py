@@ -7,7 +7,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from starfx.engine.registry import implementation, param
-from starfx.stages._pixels import to_unit
+from starfx.pixels import to_unit
 
 
 def rgb_to_hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

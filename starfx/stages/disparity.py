@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation, param
-from starfx.stages._pixels import (
+from starfx.pixels import (
     PREVIEW_MAX_SIDE,
     colorize_disparity,
     noise_level,

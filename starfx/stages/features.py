@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation, param
-from starfx.stages._pixels import (
+from starfx.pixels import (
     PREVIEW_MAX_SIDE,
     full_scale,
     stretch_contrast,

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation, param
-from starfx.stages._pixels import (
+from starfx.pixels import (
     colorize_disparity,
     full_scale,
     noise_level,

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation, param
-from starfx.stages._pixels import full_scale, to_preview
+from starfx.pixels import full_scale, to_preview
 
 HIGHLIGHT_OUTPUTS = {
     "records": "table",

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from starfx.pixels import full_scale
 from starfx.stages import lights
-from starfx.stages._pixels import full_scale
 from starfx.stages.highlights import circumradius
 
 # Levels, as shares of the photo's white level, at which cores are cut: a core is a region

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation, param
-from starfx.stages._pixels import full_scale, percentiles_u8
+from starfx.pixels import full_scale, percentiles_u8
 from starfx.stages.highlights import (
     HIGHLIGHT_CAPTIONS,
     HIGHLIGHT_OUTPUTS,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from starfx.engine.registry import implementation, param
-from starfx.stages._pixels import to_unit
+from starfx.pixels import to_unit
 
 # Eq. (10) as (class, from_deg, to_deg) ranges; hues in no range are "others".
 PAPER_HUE_CLASSES = [

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from starfx.stages._pixels import stretch_contrast
+from starfx.pixels import stretch_contrast
 from starfx.stages.features import shrunk_gray8
 from starfx.stages.rectification import coarse_row_alignment, fundamental_ransac
 

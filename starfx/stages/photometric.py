@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.registry import implementation, param
-from starfx.stages._pixels import to_preview
+from starfx.pixels import to_preview
 from starfx.stages.luminance import (
     C_INTENSITY,
     COLOR_WEIGHTS,

@@ -21,7 +21,7 @@ import numpy as np
 from starfx import diffraction
 from starfx.engine.registry import implementation, param
 from starfx.engine.resources import shipped_dir
-from starfx.stages._pixels import full_scale, to_preview, to_unit
+from starfx.pixels import full_scale, to_preview, to_unit
 
 CAPTIONS = {"preview": "the result"}
 # the params both renderers take, declared once

@@ -42,7 +42,7 @@ from starfx.engine.planning import HIGHLIGHTS_STAGE, PairFiles, final_image_node
 from starfx.engine.runner import RunOptions, run_shoot
 from starfx.engine.sources import PairSources
 from starfx.errors import StarfxError
-from starfx.stages._pixels import to_preview
+from starfx.pixels import to_preview
 
 LOOK_STAGES = ("highlights", "color", "luminance", "render")  # the stages after depth
 PREVIEW_SIDE_PX = 1600  # the preview's long side

@@ -1,4 +1,5 @@
-"""Pixel helpers shared by the stages: value scales, gray conversion and small previews."""
+"""Pixel helpers shared by the stages, the reports and the engine: value scales, gray
+conversion and small previews."""
 
 from __future__ import annotations
 
