@@ -23,6 +23,7 @@ from starfx.engine.overrides import (
     edited_highlights,
     overrides_path,
     read_overrides,
+    with_light_edits,
     write_overrides,
 )
 from starfx.engine.pairs import discover_pairs
@@ -77,6 +78,8 @@ def test_a_light_turned_off_loses_its_star_and_only_the_look_nodes_recompute(sho
         manifest = again.manifest("a")
         assert {n: manifest["nodes"][n]["cached"] for n in STEREO} == dict.fromkeys(STEREO, True)
         assert {n: manifest["nodes"][n]["cached"] for n in LOOK} == dict.fromkeys(LOOK, False)
+        # the edits are a node of their own, between the highlights and what reads them
+        assert manifest["nodes"]["highlights+edits"]["cached"] is False
         assert all(again.cached("b").values()), "the other pair is untouched"
         assert manifest["overrides"]["file"] == str(path)
         assert manifest["overrides"]["lights"][0] == {
@@ -97,7 +100,7 @@ def test_a_light_turned_off_loses_its_star_and_only_the_look_nodes_recompute(sho
             capture_output=True,
             text=True,
         ).stdout
-        assert f"input highlights: the highlights with the light edits of {path}" in explained
+        assert "input highlights: node highlights+edits changed" in explained
         base = read_image(Path(manifest["base"])).pixels
         after = read_image(again.out / "a.png").pixels
         assert _star_change(before, base, target["x"], target["y"]) > 10
@@ -321,3 +324,23 @@ def test_an_overrides_file_is_said_by_run_dry_run_and_compare(demo_run, tmp_path
     done = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert str(path) in (out / "compare.html").read_text()
+
+
+def test_light_edits_are_a_node_after_each_node_of_lights_and_its_readers_read_it():
+    pipeline = load_pipeline("default")
+    assert with_light_edits(pipeline, ()) is pipeline
+    edited = with_light_edits(pipeline, (LightEdit(10.0, 20.0, "off"),))
+    names = list(edited.nodes)
+    assert names.index("highlights+edits") == names.index("highlights") + 1
+    edits = edited.nodes["highlights+edits"]
+    assert edits.inputs == {"highlights": "highlights"}
+    assert edits.params["lights"] == [{"x": 10, "y": 20, "star": "off"}]
+    readers = [
+        name for name, node in pipeline.nodes.items() if "highlights" in node.inputs.values()
+    ]
+    assert readers and all(
+        edited.nodes[name].inputs["highlights"] == "highlights+edits" for name in readers
+    )
+    # the engine knows no stage by name: a node's implementation says its records are lights
+    paper = with_light_edits(load_pipeline("paper"), (LightEdit(1.0, 1.0, "on"),))
+    assert "highlights+edits" in paper.nodes

@@ -200,7 +200,12 @@ def test_a_render_change_recomputes_render_alone_and_a_light_edit_the_look(tune)
     target = max(first["lights"], key=lambda light: light["luminance"])
     off = {"x": target["x"], "y": target["y"], "star": "off"}
     status, edited = tune.preview({"render": {"size_fraction": 0.45}}, [off])
-    assert status == 200 and edited["computed"] == ["color", "luminance", "render"]
+    assert status == 200 and edited["computed"] == [
+        "highlights+edits",
+        "color",
+        "luminance",
+        "render",
+    ]
     turned = [light for light in edited["lights"] if light.get("by_hand") == "off"]
     assert len(turned) == 1 and turned[0]["luminance"] == 0.0
     assert tune.preview({"render": {"size_fraction": 0.45}}, [off])[1]["computed"] == []
@@ -229,7 +234,9 @@ def test_save_writes_the_overrides_that_a_run_then_plans_with(tune):
         assert state["pairs"][0]["saved"]["lights"] == lights
         pair = discover_pairs([tune.shoot]).pairs[0]
         plan = plan_pair(pair, load_pipeline("default"), Cache(tune.out / "cache"))
-        assert plan.pipeline.nodes["luminance"].params["c_intensity"] == 1.3 and plan.lights
+        assert (
+            plan.pipeline.nodes["luminance"].params["c_intensity"] == 1.3 and plan.overrides.lights
+        )
     finally:
         path.unlink(missing_ok=True)
 

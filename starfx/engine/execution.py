@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 import traceback
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,11 +22,10 @@ from starfx.engine.atomic import write_json
 from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
 from starfx.engine.imagefile import check_megapixels
 from starfx.engine.imageio import from_upright, read_image, write_image
-from starfx.engine.overrides import edited_highlights
+from starfx.engine.overrides import LIGHT_EDITS
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.engine.planning import (
-    HIGHLIGHTS_STAGE,
     PairFiles,
     PairPlan,
     file_stamp,
@@ -120,13 +119,12 @@ def execute_pair(
                 )
                 run = _run_nodes(plan, cache, sources, manifest["nodes"], result_current)
                 entries, computed = run.entries, run.computed
-                manifest["highlights"] = _highlight_records(pipeline, entries, run.edited)
+                manifest["highlights"] = _highlight_records(pipeline, entries)
                 manifest["warnings"] = (
                     ([pair.lone_warning] if pair.lone else [])
                     + sources.warnings()
                     + repairs
                     + list(plan.left_out)
-                    + run.unmatched
                     + [
                         f"{name}: {warning}"
                         for name, entry in entries.items()
@@ -219,8 +217,6 @@ def output_is_current(path: Path, key: str, previous: dict | None) -> bool:
 class _NodesRun:
     entries: dict[str, Entry]  # node -> its cache entry
     computed: dict[str, dict[str, Any]]  # node -> its outputs, for the nodes computed
-    edited: dict[str, Mapping[str, Any]]  # highlights node -> its outputs with the light edits
-    unmatched: list[str]  # a line for each light edit that named no light
 
 
 def _run_nodes(
@@ -232,10 +228,9 @@ def _run_nodes(
 ) -> _NodesRun:
     """Every node's cache entry, computing the missing ones; and the outputs of those, still
     in memory. The node whose image only the result file keeps (``result_node``) is computed
-    again when that file is not ``result_current``. The nodes reading a highlights node get
-    its outputs with the pair's light edits."""
+    again when that file is not ``result_current``."""
     pipeline = plan.pipeline
-    run = _NodesRun({}, {}, {}, [])
+    run = _NodesRun({}, {})
     in_memory = run.computed
     rebuilt = None if result_current else result_node(pipeline)
     for name, node in pipeline.nodes.items():
@@ -252,8 +247,6 @@ def _run_nodes(
                     for slot, source in node.inputs.items():
                         if source in registry.PAIR_SOURCES:
                             inputs[slot] = sources.pixels(source)
-                        elif source in run.edited:
-                            inputs[slot] = run.edited[source]
                         elif source in in_memory:
                             inputs[slot] = in_memory[source]
                         else:
@@ -267,10 +260,6 @@ def _run_nodes(
                     in_memory[name] = outputs
         cached = name not in in_memory
         run.entries[name] = entry
-        if plan.lights and node.stage == HIGHLIGHTS_STAGE:
-            outputs = in_memory.get(name) or LazyOutputs(entry)
-            run.edited[name], unmatched = edited_highlights(outputs, plan.lights)
-            run.unmatched += [f"{name}: {line}" for line in unmatched]
         node_records[name] = {
             **node_identity(node, plan.keys),
             "cached": cached,
@@ -382,31 +371,25 @@ class LazyOutputs(dict):
         return self[name]
 
 
-def _highlight_records(
-    pipeline: Pipeline, entries: dict[str, Entry], edited: dict[str, Mapping[str, Any]]
-) -> list[dict[str, Any]]:
-    """The manifest's highlights, from the cache entries (a highlights node's with the edits)."""
-
-    def rows_of(name: str) -> list[dict[str, Any]] | None:
-        if name in edited:
-            return edited[name]["records"]
-        return LazyOutputs(entries[name]).get("records")
-
-    return merged_highlight_rows(pipeline, rows_of)
+def _highlight_records(pipeline: Pipeline, entries: dict[str, Entry]) -> list[dict[str, Any]]:
+    """The manifest's highlights, from the cache entries."""
+    return merged_highlight_rows(pipeline, lambda name: LazyOutputs(entries[name]).get("records"))
 
 
 def merged_highlight_rows(
     pipeline: Pipeline, rows_of: Callable[[str], list[dict[str, Any]] | None]
 ) -> list[dict[str, Any]]:
     """Each highlight's rows of every node with highlight records (``rows_of`` a node's
-    records, None when it has none), merged in graph order."""
+    records, None when it has none), merged in graph order; a light edits node's rows stand
+    for the lights' rows so far (it adds and moves lights)."""
     merged: list[dict[str, Any]] = []
     for name, node in pipeline.nodes.items():
         rows = rows_of(name) if node.implementation.highlight_records else None
         if rows is None:
             continue
-        if not merged:
+        if not merged or (node.stage, node.impl) == LIGHT_EDITS:
             merged = [dict(row) for row in rows]
+            continue
         for target, row in zip(merged, rows, strict=True):
             target.update(row)
     return merged

@@ -11,12 +11,15 @@ honoured by every run of it.
       - {x: 640, y: 300, scale: 1.5}     # this star's luminance times 1.5
       - {x: 700, y: 310, star: add, radius_px: 4}   # a star where no light was found
 
-The params enter the keys of the nodes they change; the light edits are an input of every node
-that reads the highlights (``edited_highlights``), so only those nodes compute again.
+The params enter the keys of the nodes they change. The light edits are a node of their own
+(``with_light_edits``: ``edits/lights``, named ``NODE+edits``) after each node whose records
+are the photo's lights, and the nodes that read those read it instead, so only they compute
+again.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import ChainMap
 from collections.abc import Mapping
@@ -28,7 +31,8 @@ import yaml
 
 from starfx.engine.atomic import write_text
 from starfx.engine.pairs import OVERRIDES_FOLDER, Pair
-from starfx.engine.pipeline import Pipeline
+from starfx.engine.pipeline import Pipeline, build_node
+from starfx.engine.registry import implementation, param
 from starfx.engine.resources import shipped_dir
 from starfx.engine.yamlfile import read_yaml
 from starfx.errors import ConfigError
@@ -175,17 +179,17 @@ def check_override_files(
     inside = folder.resolve()
     for node_name, values in params.items():
         node = after.nodes.get(node_name)
-        for param in values:
-            target = node.files.get(param) if node is not None else None
+        for name in values:
+            target = node.files.get(name) if node is not None else None
             if not isinstance(target, Path):
                 continue
-            own = before.nodes[node_name].files.get(param) if node_name in before.nodes else None
-            kind = node.implementation.files[param]
+            own = before.nodes[node_name].files.get(name) if node_name in before.nodes else None
+            kind = node.implementation.files[name]
             if target == own or target.is_relative_to(shipped_dir(kind).resolve()):
                 continue
             if not target.is_relative_to(inside):
                 raise ConfigError(
-                    f"{where}: {node_name}.{param}: {values[param]!r} is outside the shoot folder"
+                    f"{where}: {node_name}.{name}: {values[name]!r} is outside the shoot folder"
                     f" {folder}: an overrides file names shipped {kind} or files inside the shoot"
                 )
 
@@ -208,6 +212,54 @@ def write_overrides(overrides: PairOverrides, pair_name: str) -> None:
     body = yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=100)
     overrides.path.parent.mkdir(parents=True, exist_ok=True)
     write_text(overrides.path, header + body)
+
+
+LIGHT_EDITS = ("edits", "lights")  # the stage and impl of a pair's light edits node
+
+
+def edits_node_name(node: str) -> str:
+    """The name of the node holding the light edits of ``node``'s records."""
+    return f"{node}+edits"
+
+
+def with_light_edits(pipeline: Pipeline, lights: tuple[LightEdit, ...]) -> Pipeline:
+    """``pipeline`` with, after each node whose records are the photo's lights (its
+    implementation's ``editable_lights``), a node applying ``lights`` to them; the nodes that
+    read that node read the edits node instead. As it is without ``lights``."""
+    if not lights:
+        return pipeline
+    nodes: dict[str, Any] = {}
+    renamed: dict[str, str] = {}
+    for name, node in pipeline.nodes.items():
+        inputs = {slot: renamed.get(source, source) for slot, source in node.inputs.items()}
+        nodes[name] = dataclasses.replace(node, inputs=inputs)
+        if node.implementation.editable_lights:
+            edits = edits_node_name(name)
+            fields = {
+                "stage": LIGHT_EDITS[0],
+                "impl": LIGHT_EDITS[1],
+                "inputs": {"highlights": name},
+                "params": {"lights": edits_document(lights)},
+            }
+            nodes[edits] = build_node(edits, fields, "light edits", pipeline.path.parent)
+            renamed[name] = edits
+    return dataclasses.replace(pipeline, nodes=nodes)
+
+
+@implementation(
+    *LIGHT_EDITS,
+    outputs={"records": "table", "rejected": "table", "warnings": "table"},
+    highlight_records=True,
+)
+def light_edits(
+    highlights: Mapping[str, Any],
+    *,
+    lights: list = param([], "the light edits, each {x, y, star, scale, radius_px}"),
+) -> dict[str, Any]:
+    """A highlights node's lights with a pair's edits (its overrides file's ``lights:``)
+    applied, and a warning for each edit that named no light."""
+    edited, unmatched = edited_highlights(highlights, tuple(LightEdit(**one) for one in lights))
+    return {"records": edited["records"], "rejected": edited["rejected"], "warnings": unmatched}
 
 
 def edits_document(lights: tuple[LightEdit, ...]) -> list[dict[str, Any]]:

@@ -14,15 +14,13 @@ import OpenImageIO as oiio
 from starfx.engine import raw
 from starfx.engine.artifacts import to_json
 from starfx.engine.cache import Cache, file_key, node_key
-from starfx.engine.codeversion import module_code_hash
 from starfx.engine.imageio import openimageio_suffixes
 from starfx.engine.overrides import (
-    LightEdit,
     PairOverrides,
     check_override_files,
-    edits_document,
     overrides_path,
     read_overrides,
+    with_light_edits,
 )
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline, params_that_apply, with_params
@@ -61,10 +59,6 @@ class PairPlan:
     left_out: tuple[str, ...] = ()  # a line for each override param this pipeline does not take
 
     @property
-    def lights(self) -> tuple[LightEdit, ...]:
-        return self.overrides.lights if self.overrides else ()
-
-    @property
     def complete(self) -> bool:
         """Nothing to compute: every node is cached, or the pair fails before any."""
         return all(self.cached.values())
@@ -92,7 +86,7 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
             params, left_out = params_that_apply(pipeline, overrides.params, where)
             overridden = with_params(pipeline, params, where)
             check_override_files(pipeline, overridden, params, pair.base.parent, where)
-            pipeline = overridden
+            pipeline = with_light_edits(overridden, overrides.lights)
     except ConfigError as error:
         return PairPlan(pair, pipeline, {}, {}, error=str(error))
     try:
@@ -118,7 +112,7 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
             for target in node.files.values()
             if isinstance(target, Path)
         }
-        keys = node_keys(pipeline, sources, overrides.lights if overrides else ())
+        keys = node_keys(pipeline, sources)
     except OSError as error:
         reason = f"{error.filename}: cannot read ({error.strerror})"
         return PairPlan(pair, pipeline, {}, {}, error=reason)
@@ -135,36 +129,12 @@ def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
     )
 
 
-def node_keys(
-    pipeline: Pipeline, sources: dict[str, str], lights: tuple[LightEdit, ...] = ()
-) -> dict[str, str]:
-    """Every node's key from the pair images' keys (``sources``); with ``lights``, each
-    highlights node's edited view (``edited_name``) gets a key of its own, which the nodes
-    reading it take as their input's."""
+def node_keys(pipeline: Pipeline, sources: dict[str, str]) -> dict[str, str]:
+    """Every node's key from the pair images' keys (``sources``)."""
     keys = dict(sources)
     for node in pipeline.nodes.values():
         _key_node(node, keys)
-        if lights and node.stage == HIGHLIGHTS_STAGE:
-            keys[edited_name(node.name)] = node_key(
-                "engine/light-edits",
-                module_code_hash("starfx.engine.overrides"),
-                {"lights": edits_document(lights)},
-                {"highlights": keys[node.name]},
-            )
     return keys
-
-
-HIGHLIGHTS_STAGE = "highlights"  # the stage whose records a pair's light edits change
-
-
-def edited_name(node: str) -> str:
-    """The name, in a plan's keys, of a highlights node's outputs with the light edits."""
-    return f"{node}+lights"
-
-
-def input_key(source: str, keys: dict[str, str]) -> str:
-    """The key of what an input reading ``source`` gets: its edited view where there is one."""
-    return keys.get(edited_name(source), keys[source])
 
 
 def source_key(path: Path, content_key: str, decode: dict[str, str]) -> str:
@@ -178,7 +148,7 @@ def source_key(path: Path, content_key: str, decode: dict[str, str]) -> str:
 def _key_node(node: Node, keys: dict[str, str]) -> str:
     """The node's key, stored in ``keys`` with those of its generator nodes (file params)."""
     implementation = node.implementation
-    input_keys = {slot: input_key(source, keys) for slot, source in node.inputs.items()}
+    input_keys = {slot: keys[source] for slot, source in node.inputs.items()}
     for param, target in node.files.items():
         target_key = file_key(target) if isinstance(target, Path) else _key_node(target, keys)
         input_keys[f"file:{param}"] = target_key
@@ -205,7 +175,7 @@ def node_identity(node: Node, keys: dict[str, str]) -> dict[str, Any]:
         "impl": node.impl,
         "key": keys[node.name],
         "params": to_json(node.params),
-        "inputs": {slot: input_key(source, keys) for slot, source in node.inputs.items()},
+        "inputs": {slot: keys[source] for slot, source in node.inputs.items()},
         "code": node.implementation.code_version,
         "libraries": node_libraries(node),
     }

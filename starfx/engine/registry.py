@@ -9,6 +9,7 @@ module registers what it decorates.
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import sys
 from collections.abc import Callable, Mapping
@@ -24,6 +25,7 @@ from starfx.errors import ConfigError, did_you_mean
 PAIR_SOURCES = ("base", "match")
 ARTIFACT_KINDS = ("image", "map", "preview", "table", "array")
 ENTRY_POINT_GROUP = "starfx.stages"
+ENGINE_NODES = "starfx.engine.overrides"  # the engine's own implementations (light edits)
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,7 @@ class Implementation:
     descriptions: Mapping[str, str]  # param -> what it does, with its unit, in one line
     captions: Mapping[str, str]  # preview artifact -> what it shows
     highlight_records: bool  # its "records" hold one row per highlight, for the manifest
+    editable_lights: bool  # its records are the photo's lights, which a pair's light edits change
     generates: str | None  # the file kind ("textures") its "image" may stand in for
     data: tuple[Path, ...]  # files of the package its results depend on (a fitted model)
 
@@ -134,6 +137,7 @@ def implementation(
     files: Mapping[str, str] | None = None,
     captions: Mapping[str, str] | None = None,
     highlight_records: bool = False,
+    editable_lights: bool = False,
     generates: str | None = None,
     data: tuple[Path, ...] = (),
 ):
@@ -147,7 +151,9 @@ def implementation(
     ``captions``
     say what each preview shows (contact sheets, compare pages). With ``highlight_records``,
     the rows of its ``records`` output, one per highlight, join the manifest's ``highlights``
-    (merged in graph order). ``data`` names the files besides its code that its results depend
+    (merged in graph order); with ``editable_lights``, they are the photo's lights, and a pair's
+    light edits (its overrides file's) run as a node after it (``overrides.with_light_edits``).
+    ``data`` names the files besides its code that its results depend
     on (a fitted model): their bytes are in its cache key.
     """
 
@@ -185,6 +191,7 @@ def implementation(
             {name: spec.described for name, spec in specs.items() if spec.text},
             dict(captions or {}),
             highlight_records,
+            editable_lights,
             generates,
             tuple(data),
         )
@@ -231,6 +238,7 @@ def generator_stage(kind: str) -> str:
 def load_all() -> None:
     """Import every module of the entry-point group: the built-in stages (``starfx.stages``,
     registered by starfx's own package metadata) and the plugins."""
+    importlib.import_module(ENGINE_NODES)
     for entry_point in entry_points(group=ENTRY_POINT_GROUP):
         try:
             entry_point.load()

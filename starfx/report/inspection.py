@@ -179,9 +179,6 @@ def _source_name(manifest: dict[str, Any], slot: str, key: str) -> str:
             return f"node {name}"
     if slot in PAIR_SOURCES:
         return f"{slot} image"
-    overrides = manifest.get("overrides") or {}
-    if overrides.get("lights") and slot == "highlights":
-        return f"the highlights with the light edits of {overrides['file']}"
     return "an unknown source"
 
 

@@ -177,6 +177,7 @@ def highlight_outputs(
     outputs=HIGHLIGHT_OUTPUTS,
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
+    editable_lights=True,
 )
 def paper(
     base: np.ndarray,
@@ -207,6 +208,7 @@ def paper(
     outputs=HIGHLIGHT_OUTPUTS,
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
+    editable_lights=True,
 )
 def all_overexposed(
     base: np.ndarray,

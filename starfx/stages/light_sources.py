@@ -63,6 +63,7 @@ def _to_full_size(record: dict, scale: float) -> None:
     outputs=HIGHLIGHT_OUTPUTS,
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
+    editable_lights=True,
     data=(LIGHT_MODEL,),
 )
 def light_sources(

@@ -263,6 +263,7 @@ def merged_cores(labels: np.ndarray, record: dict, first_label: int) -> list[dic
     outputs=HIGHLIGHT_OUTPUTS,
     captions=HIGHLIGHT_CAPTIONS,
     highlight_records=True,
+    editable_lights=True,
 )
 def lights(
     base: np.ndarray,

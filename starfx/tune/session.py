@@ -30,21 +30,24 @@ from starfx.engine.execution import (
     merged_highlight_rows,
 )
 from starfx.engine.overrides import (
+    LIGHT_EDITS,
     LightEdit,
     PairOverrides,
-    edited_highlights,
+    edits_node_name,
     overrides_path,
     read_overrides,
+    with_light_edits,
 )
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline, params_that_apply, with_params
-from starfx.engine.planning import HIGHLIGHTS_STAGE, PairFiles, final_image_node, node_keys
+from starfx.engine.planning import PairFiles, final_image_node, node_keys
 from starfx.engine.runner import RunOptions, run_shoot
 from starfx.engine.sources import PairSources
 from starfx.errors import StarfxError
 from starfx.pixels import to_preview
 
 LOOK_STAGES = ("highlights", "color", "luminance", "render")  # the stages after depth
+COMPUTED_HERE = (*LOOK_STAGES, LIGHT_EDITS[0])  # what a preview computes when not cached
 PREVIEW_SIDE_PX = 1600  # the preview's long side
 _MEMO_ENTRIES = 32  # node outputs kept in memory, the least recently used dropped first
 
@@ -124,20 +127,20 @@ class TuneSession:
             if self.pair(name).lone:  # as a run renders it; a control of another impl left out
                 pipeline = pipeline.for_lone_shot()
                 params, _ = params_that_apply(pipeline, params, "the tune page")
-            pipeline = with_params(pipeline, params, "the tune page")
+            pipeline = with_light_edits(with_params(pipeline, params, "the tune page"), lights)
             try:
-                opened, outputs, edited, computed, warnings = self._look(name, pipeline, lights)
+                opened, outputs, computed, warnings = self._look(name, pipeline)
             except _EntryGone:  # the cache was cleared under the page: run the pair again
                 self._opened.pop(name, None)
-                opened, outputs, edited, computed, warnings = self._look(name, pipeline, lights)
+                opened, outputs, computed, warnings = self._look(name, pipeline)
             image = to_preview(outputs[final_image_node(pipeline)]["image"], self.preview_side)
         return Preview(
             jpeg=_jpeg(image, name),
             width=image.shape[1],
             height=image.shape[0],
             scale=opened.scale,
-            lights=_merged_lights(pipeline, outputs, edited),
-            rejected=_rejected_regions(pipeline, outputs, edited),
+            lights=_merged_lights(pipeline, outputs),
+            rejected=_rejected_regions(pipeline, outputs),
             computed=computed,
             seconds=time.perf_counter() - started,
             warnings=warnings,
@@ -150,31 +153,31 @@ class TuneSession:
         return _jpeg(to_preview(opened.preview_base, self.preview_side), name)
 
     def _look(
-        self, name: str, pipeline: Pipeline, lights: tuple[LightEdit, ...]
-    ) -> tuple[OpenedPair, dict, dict, list[str], list[str]]:
-        """Every node's outputs for the preview, the highlights' edited views, the nodes
-        computed and the edits that named no light."""
+        self, name: str, pipeline: Pipeline
+    ) -> tuple[OpenedPair, dict, list[str], list[str]]:
+        """Every node's outputs for the preview, the nodes computed and the light edits that
+        named no light."""
         opened = self._open(name)
-        keys = node_keys(pipeline, opened.sources, lights)
+        keys = node_keys(pipeline, opened.sources)
         computed: list[str] = []
         outputs: dict[str, Mapping[str, Any]] = {}
-        edited: dict[str, Mapping[str, Any]] = {}
         warnings: list[str] = []
         final = final_image_node(pipeline)
         for node in pipeline.nodes.values():
             inputs = {
-                slot: opened.base if source == "base" else edited.get(source, outputs.get(source))
+                slot: opened.base if source == "base" else outputs.get(source)
                 for slot, source in node.inputs.items()
                 if source != "match"
             }
             if node.name == final:
-                outputs[node.name] = self._preview_image(node, keys, inputs, opened, computed)
+                outputs[node.name] = self._preview_image(
+                    pipeline, node, keys, inputs, opened, computed
+                )
             else:
                 outputs[node.name] = self._outputs(node, keys[node.name], inputs, computed)
-            if lights and node.stage == HIGHLIGHTS_STAGE:
-                edited[node.name], unmatched = edited_highlights(outputs[node.name], lights)
-                warnings += unmatched
-        return opened, outputs, edited, computed, warnings
+            if (node.stage, node.impl) == LIGHT_EDITS:
+                warnings += outputs[node.name]["warnings"]
+        return opened, outputs, computed, warnings
 
     def _open(self, name: str) -> OpenedPair:
         """The pair run once through the engine (the cache then holds its stereo nodes), and
@@ -207,7 +210,7 @@ class TuneSession:
         entry = self.cache.get(key)
         if entry is not None:
             outputs: Mapping[str, Any] = LazyOutputs(entry)
-        elif node.stage not in LOOK_STAGES:
+        elif node.stage not in COMPUTED_HERE:
             raise _EntryGone(node.name)
         else:
             outputs = compute_node(node, inputs, self._file_values(node))
@@ -217,6 +220,7 @@ class TuneSession:
 
     def _preview_image(
         self,
+        pipeline: Pipeline,
         node: Node,
         keys: dict[str, str],
         inputs: dict[str, Any],
@@ -232,10 +236,7 @@ class TuneSession:
         if "base" in node.inputs:
             shrunk["base"] = opened.preview_base
         for slot, source in node.inputs.items():
-            if (
-                source in self.pipeline.nodes
-                and self.pipeline.nodes[source].stage == HIGHLIGHTS_STAGE
-            ):
+            if source in pipeline.nodes and _holds_lights(pipeline.nodes[source]):
                 shrunk[slot] = scaled_highlights(inputs[slot], opened.scale)
         outputs = compute_node(node, shrunk, self._file_values(node))
         computed.append(node.name)
@@ -275,25 +276,28 @@ def scaled_highlights(highlights: Mapping[str, Any], scale: float) -> Mapping[st
     return {"records": records}
 
 
+def _holds_lights(node: Node) -> bool:
+    """Whether the node's records are the photo's lights: a highlights node's, or their edits."""
+    return node.implementation.editable_lights or (node.stage, node.impl) == LIGHT_EDITS
+
+
 def _merged_lights(
-    pipeline: Pipeline, outputs: dict[str, Mapping[str, Any]], edited: dict[str, Mapping]
+    pipeline: Pipeline, outputs: dict[str, Mapping[str, Any]]
 ) -> list[dict[str, Any]]:
     """Each highlight's merged record, as a manifest's highlights."""
-    rows = merged_highlight_rows(
-        pipeline, lambda name: edited.get(name, outputs[name]).get("records")
-    )
-    return to_json(rows)
+    return to_json(merged_highlight_rows(pipeline, lambda name: outputs[name].get("records")))
 
 
 def _rejected_regions(
-    pipeline: Pipeline, outputs: dict[str, Mapping[str, Any]], edited: dict[str, Mapping]
+    pipeline: Pipeline, outputs: dict[str, Mapping[str, Any]]
 ) -> list[dict[str, Any]]:
-    """The regions the highlights nodes rejected, with why: the ``_MAX_REJECTED`` largest."""
+    """The regions the highlights nodes rejected (after the light edits, where a pair has
+    them), with why: the ``_MAX_REJECTED`` largest."""
     regions = []
     for name, node in pipeline.nodes.items():
-        source = edited.get(name, outputs[name])
-        if node.stage == HIGHLIGHTS_STAGE and "rejected" in source:
-            regions += source["rejected"]
+        latest = edits_node_name(name) not in pipeline.nodes
+        if _holds_lights(node) and latest and "rejected" in outputs[name]:
+            regions += outputs[name]["rejected"]
     regions.sort(key=lambda region: -region.get("area_px", 1))
     fields = ("x", "y", "bbox", "reason", "area_px")
     return to_json([{k: r[k] for k in fields if k in r} for r in regions[:_MAX_REJECTED]])
