@@ -6,15 +6,18 @@ import errno
 import fcntl
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_starfx
 
 from starfx.cli import main
 from starfx.engine import cache as cache_module
 from starfx.engine.cache import Cache, default_cache_root, file_key, node_key
+from starfx.engine.imageio import read_image
 from starfx.errors import OutputError
 
 KINDS = {"disparity": "map", "records": "table", "matrix": "array", "preview": "preview"}
@@ -26,8 +29,19 @@ def _outputs(seed: int = 0) -> dict:
         "disparity": rng.random((6, 9), dtype=np.float32),
         "records": [{"x": 1.5, "y": 2.0}],
         "matrix": np.eye(3),
-        "preview": rng.integers(0, 255, (6, 9, 3), dtype=np.uint8),
+        "preview": np.linspace((0, 40, 80), (160, 200, 240), 54).reshape(6, 9, 3).astype(np.uint8),
     }
+
+
+def _same(name: str, loaded, value) -> bool:
+    """Tables and arrays come back as they were, maps at half precision, previews as a JPEG."""
+    if isinstance(value, list):
+        return loaded == value
+    if KINDS.get(name) == "map":
+        return loaded.dtype == np.float32 and np.allclose(loaded, value, rtol=2**-11, atol=0)
+    if KINDS.get(name) == "preview":
+        return loaded.shape == value.shape and np.abs(loaded - value.astype(int)).max() <= 8
+    return np.array_equal(loaded, value)
 
 
 def test_key_depends_on_impl_code_params_and_inputs():
@@ -56,8 +70,7 @@ def test_put_then_get_returns_equal_values(tmp_path: Path):
     entry = cache.get("k" * 64)
     assert entry is not None and entry.record == stored.record
     for name, value in _outputs().items():
-        loaded = entry.load(name)
-        assert loaded == value if isinstance(value, list) else np.array_equal(loaded, value)
+        assert _same(name, entry.load(name), value), name
     assert list((tmp_path / "staging").iterdir()) == []
 
 
@@ -93,7 +106,7 @@ def test_a_damaged_entry_is_a_miss_and_is_replaced(tmp_path: Path, damage):
         (entry.directory / "entry.json").write_text("{not json")
     assert cache.get("e" * 64) is None
     cache.put("e" * 64, _outputs(), KINDS, {})
-    assert np.array_equal(cache.get("e" * 64).load("disparity"), _outputs()["disparity"])
+    assert _same("disparity", cache.get("e" * 64).load("disparity"), _outputs()["disparity"])
 
 
 def test_a_second_writer_of_the_same_key_keeps_the_first_entry(tmp_path: Path):
@@ -233,3 +246,42 @@ def test_prune_usage_mistakes_are_one_line_and_exit_2(tmp_path: Path, capsys):
     assert _prune(cache, "--max-size", "2G") == 0, "an empty (missing) cache"
     assert "removed 0 entries" in capsys.readouterr().err
     assert not cache.root.exists()
+
+
+def test_a_map_is_stored_at_half_precision_unless_out_of_its_range(tmp_path: Path):
+    cache = Cache(tmp_path)
+    rng = np.random.default_rng(1)
+    disparity = (rng.random((40, 60), dtype=np.float32) - 0.2) * 900
+    disparity[3:9, 5:20] = np.nan  # unknown stays unknown
+    disparity[10, 10:13] = (np.inf, -np.inf, 3e-6)
+    entry = cache.put("h" * 64, {"d": disparity}, {"d": "map"}, {})
+    loaded = entry.load("d")
+    assert loaded.dtype == np.float32 and Path(entry.artifact_paths["d"]).suffix == ".png"
+    assert np.array_equal(np.isnan(loaded), np.isnan(disparity))
+    assert loaded[10, 10] == np.inf and loaded[10, 11] == -np.inf
+    known = np.isfinite(disparity) & (np.abs(disparity) > 1e-4)
+    error = np.abs(loaded[known] - disparity[known]) / np.abs(disparity[known])
+    assert 0 < error.max() <= 2**-11, "rounded to half, no further"
+    assert entry.record["artifacts"]["d"]["bytes"] < disparity.nbytes * 0.6
+    wide = disparity.copy()
+    wide[0, 0] = 1e6  # beyond half's 65504: the map keeps float32
+    kept = cache.put("w" * 64, {"d": wide}, {"d": "map"}, {}).load("d")
+    assert np.array_equal(kept, wide, equal_nan=True)
+
+
+def test_a_result_rendered_from_the_stored_maps_is_within_a_level(demo_run, tmp_path: Path):
+    """The demo's result made from its filtered disparity as the cache keeps it (half float)
+    against the cold run's, made from the map in memory: at most 1 level on 8 bits at the
+    99.9th percentile."""
+    cache = tmp_path / "cache"
+    shutil.copytree(demo_run.out.parent / "cache", cache)
+    cold = demo_run.manifest()
+    for node in ("luminance", "render"):
+        Cache(cache).discard(cold["nodes"][node]["key"])
+    rerun = run_starfx("--quiet", out=tmp_path / "out", cache=cache)
+    assert rerun.returncode == 0, rerun.stderr
+    nodes = rerun.manifest()["nodes"]
+    assert nodes["filtering"]["cached"] and not nodes["luminance"]["cached"]
+    before = read_image(Path(cold["output"]["path"])).pixels.astype(int)
+    after = read_image(Path(rerun.manifest()["output"]["path"])).pixels.astype(int)
+    assert np.percentile(np.abs(after - before), 99.9) <= 1

@@ -15,6 +15,7 @@ import OpenImageIO as oiio
 import pytest
 from conftest import PAPER_NODES, copy_demo_pair, run_starfx
 
+import starfx
 from starfx.engine import execution, planning, runner, sources
 from starfx.engine.cache import Cache
 from starfx.engine.imageio import read_image, write_image
@@ -51,9 +52,12 @@ def test_demo_writes_image_manifest_and_run_summary(demo_run):
 
 def test_filtering_disparity_artifact_is_a_base_frame_float_map(demo_run, demo_scene):
     path = Path(demo_run.manifest()["nodes"]["filtering"]["artifacts"]["disparity"])
-    assert path.suffix == ".tif" and path.is_absolute()
-    raw = read_image(path).pixels
-    assert raw.dtype == np.float32 and raw.shape == (*demo_scene.base.shape[:2], 1)
+    assert path.suffix == ".png" and path.is_absolute()
+    stored = read_image(path)
+    assert "half floats" in stored.attributes["ImageDescription"]
+    assert stored.pixels.shape == (*demo_scene.base.shape[:2], 1)
+    loaded = starfx.load(demo_run.out / "demo.json", "filtering")["disparity"]
+    assert loaded.dtype == np.float32 and loaded.shape == demo_scene.base.shape[:2]
 
 
 def test_rerun_is_fully_cached(tmp_path: Path):

@@ -195,7 +195,7 @@ def test_a_damaged_cache_file_is_reported_and_recomputed_never_used(tmp_path: Pa
         text=True,
     )
     assert verify.returncode == 1
-    assert "disparity.tif does not match its checksum" in verify.stdout
+    assert "disparity.png does not match its checksum" in verify.stdout
     assert "base_keypoints.npy is missing" in verify.stdout
 
     def run_with_new_luminance():
@@ -211,7 +211,7 @@ def test_a_damaged_cache_file_is_reported_and_recomputed_never_used(tmp_path: Pa
     second = run_with_new_luminance()
     manifest = second.manifest("street")
     assert manifest["status"] == "ok"
-    assert any("disparity.tif is damaged" in warning for warning in manifest["warnings"])
+    assert any("disparity.png is damaged" in warning for warning in manifest["warnings"])
     assert not second.cached("street")["filtering"], "recomputed, not used"
     third = run_with_new_luminance()
     assert all(third.cached("street").values()) and third.manifest("street")["warnings"] == []

@@ -23,8 +23,6 @@ def _random(shape, dtype, seed=0):
         ("image", _random((31, 47, 3), np.uint8)),
         ("image", _random((31, 47, 3), np.uint16)),
         ("image", _random((31, 47, 3), np.float32)),
-        ("map", _random((31, 47), np.float32)),
-        ("preview", _random((31, 47, 3), np.uint8)),
         ("array", _random((5, 32), np.uint8)),
         ("array", np.eye(3) * 1.0 / 3.0),
         ("table", {"a": [1, 2.5, None], "b": {"c": "text"}}),
@@ -40,15 +38,29 @@ def test_artifact_round_trips_exactly(tmp_path: Path, kind, value):
         assert np.array_equal(loaded, value)
 
 
-def test_map_keeps_nan_and_is_single_channel_float_tiff(tmp_path: Path):
-    disparity = np.arange(12 * 17, dtype=np.float32).reshape(12, 17)
+def test_map_keeps_nan_and_is_half_floats_in_a_single_channel_png(tmp_path: Path):
+    disparity = np.arange(12 * 17, dtype=np.float32).reshape(12, 17)  # whole: exact in half
     disparity[3, 4] = np.nan
     path = write_artifact(tmp_path, "disparity", "map", disparity)
-    assert path.suffix == ".tif"
+    assert path.suffix == ".png"
     raw = read_image(path).pixels
-    assert raw.shape == (12, 17, 1) and raw.dtype == np.float32
+    assert raw.shape == (12, 17, 1) and raw.dtype == np.uint16
     # A 2-D array handed straight to OpenImageIO comes out scrambled; rows must stay rows.
-    assert np.array_equal(raw[:, :, 0], disparity, equal_nan=True)
+    assert np.array_equal(raw[:, :, 0].view(np.float16), disparity, equal_nan=True)
+    loaded = read_artifact(path, "map")
+    assert loaded.dtype == np.float32 and np.array_equal(loaded, disparity, equal_nan=True)
+    noisy = _random((31, 47), np.float32)
+    error = np.abs(read_artifact(write_artifact(tmp_path, "n", "map", noisy), "map") - noisy)
+    assert 0 < (error / np.abs(noisy)).max() <= 2**-11, "half precision"
+
+
+def test_a_preview_is_a_jpeg_close_to_its_pixels(tmp_path: Path):
+    preview = np.linspace((0, 60, 120), (200, 255, 30), 31 * 47).reshape(31, 47, 3)
+    preview = preview.astype(np.uint8)
+    path = write_artifact(tmp_path, "preview", "preview", preview)
+    loaded = read_artifact(path, "preview")
+    assert path.suffix == ".jpg" and loaded.dtype == np.uint8 and loaded.shape == preview.shape
+    assert np.abs(loaded.astype(int) - preview).mean() < 2
 
 
 def test_metadata_survives_a_write(tmp_path: Path):

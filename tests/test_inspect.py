@@ -106,14 +106,23 @@ def test_explain_names_the_input_image_that_changed(demo_run, tmp_path: Path):
 
 
 def test_load_returns_what_each_node_computed(demo_run, demo_outputs):
+    """As computed, but the maps, kept at half precision, and the previews, kept as JPEG."""
     manifest_path = demo_run.out / "demo.json"
+    artifacts = {node: r["artifacts"] for node, r in demo_run.manifest()["nodes"].items()}
     for node, computed in demo_outputs.items():
         loaded = starfx.load(manifest_path, node)
         assert set(loaded) == set(computed), node
         for name, value in computed.items():
             if isinstance(value, np.ndarray):
                 assert loaded[name].dtype == value.dtype, (node, name)
-                np.testing.assert_array_equal(loaded[name], value, err_msg=f"{node}.{name}")
+                suffix = Path(artifacts[node].get(name, "result")).suffix
+                if suffix == ".png":  # a map, at half precision
+                    np.testing.assert_allclose(loaded[name], value, rtol=2**-11, atol=0)
+                elif suffix == ".jpg":
+                    error = np.abs(loaded[name].astype(int) - value)
+                    assert loaded[name].shape == value.shape and error.mean() < 2.5, (node, name)
+                else:
+                    np.testing.assert_array_equal(loaded[name], value, err_msg=f"{node}.{name}")
             else:
                 assert loaded[name] == to_json(value), (node, name)
 

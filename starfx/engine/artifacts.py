@@ -3,12 +3,15 @@
 | kind    | value                                  | file                                  |
 |---------|----------------------------------------|---------------------------------------|
 | image   | (H, W, C) uint8 / uint16 / float32     | TIFF for integers, EXR for float      |
-| map     | (H, W) float32, NaN = unknown          | single-channel float32 TIFF           |
-| preview | (H, W, 3) uint8, for a person          | TIFF                                  |
+| map     | (H, W) float32, NaN = unknown          | 16-bit gray PNG of half floats        |
+| preview | (H, W, 3) uint8, for a person          | JPEG, quality 90, colour 4:4:4        |
 | table   | JSON-able dicts and lists              | JSON                                  |
 | array   | any numpy array                        | .npy; .npz (deflated) from 1 MB       |
 
-Images, maps and previews are written uncompressed.
+Images are written uncompressed. A map is rounded to half float (binary16) and its 16-bit
+patterns stored as a gray PNG, the PNG's description saying so; it is read back as float32.
+One with a value beyond half's range (65504) is float32 EXR. Previews are lossy: no node
+reads a preview.
 """
 
 from __future__ import annotations
@@ -22,11 +25,23 @@ import numpy as np
 
 from starfx.engine.imageio import read_image, write_image
 
-# Images, maps and previews are stored uncompressed: zlib would cost more time than some stages
-# take (a 960 px PNG preview takes 20 ms to write, the TIFF 4 ms), and saves little on float
-# maps (about 15 %). Maps are float TIFF: OpenImageIO writes a 24 MP one in 0.05 s, an
-# uncompressed EXR in 0.33 s. Reports encode what a browser shows.
+# Images are stored uncompressed (a decoded photo, a texture: read back often, and zlib costs
+# more than it saves on their noise).
 _UNCOMPRESSED = {"compression": "none"}
+# Maps are half floats: the 24 MP float32 disparity of a 6000 x 4000 pair took 96 MB as float32
+# TIFF and takes about 13 MB as half floats' bits deflated in a PNG by starfx's encoder, written
+# in about 0.3 s (half-float EXR: 10 MB, but 0.6 to 1.1 s through OpenImageIO). The error is at
+# most 2^-11 of each value, relative, so a far light's small disparity keeps its precision (4096
+# even steps of the range changed 0.36 % of a real pair's result by a level, half floats
+# 0.05 %). A result rendered from it differs by at most 1 level on 8 bits, in under 0.05 % of
+# its pixels (docs/performance.md).
+_HALF_MAX = 65504.0
+_HALF_MAP = "starfx map: 16-bit samples are IEEE half floats (binary16)"
+# Previews are for a person (contact sheets, compare pages): JPEG at quality 90 is 180 KB for
+# a 960 x 640 one where TIFF took 1.8 MB and PNG 0.8 MB, in 5 ms (TIFF 2.4, PNG 17). Colour is
+# kept at full resolution (4:4:4): halved, it smeared the thin coloured lines of the matches'
+# preview (99th percentile of the error 36 levels, 12 at 4:4:4).
+_PREVIEW = {"Compression": "jpeg:90", "jpeg:subsampling": "4:4:4"}
 # Larger arrays are deflated: the one that large, a label map, is nearly all zeros (a 2400 x
 # 1600 one: 3.8 MB as .npy, 6 KB as .npz, 15 ms more to write).
 _DEFLATED_ARRAY_BYTES = 1 << 20
@@ -39,11 +54,10 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
         path = directory / f"{name}{'.exr' if value.dtype == np.float32 else '.tif'}"
         write_image(path, value, _UNCOMPRESSED)
     elif kind == "map":
-        path = directory / f"{name}.tif"
-        write_image(path, np.asarray(value, dtype=np.float32), _UNCOMPRESSED)
+        path = _write_map(directory, name, np.asarray(value, dtype=np.float32))
     elif kind == "preview":
-        path = directory / f"{name}.tif"
-        write_image(path, np.asarray(value, dtype=np.uint8), _UNCOMPRESSED)
+        path = directory / f"{name}.jpg"
+        write_image(path, np.asarray(value, dtype=np.uint8), _PREVIEW)
     elif kind == "table":
         path = directory / f"{name}.json"
         path.write_text(json.dumps(to_json(value), indent=1, sort_keys=True))
@@ -60,11 +74,34 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
     return path
 
 
+def _write_map(directory: Path, name: str, value: np.ndarray) -> Path:
+    """``value`` as half floats in a 16-bit PNG (NaN and infinities too), or as float32 EXR when
+    a finite value lies beyond half's range."""
+    magnitude = np.abs(value)
+    largest = np.fmax.reduce(magnitude, axis=None, initial=0.0, where=magnitude != np.inf)
+    if float(largest) > _HALF_MAX:
+        path = directory / f"{name}.exr"
+        write_image(path, value)
+        return path
+    path = directory / f"{name}.png"
+    write_image(path, value.astype(np.float16).view(np.uint16), {"ImageDescription": _HALF_MAP})
+    return path
+
+
+def _read_map(path: Path) -> np.ndarray:
+    image = read_image(path)
+    if path.suffix == ".exr":
+        return image.pixels[:, :, 0]
+    if image.attributes.get("ImageDescription") != _HALF_MAP:
+        raise ValueError(f"{path}: not a starfx map (its description does not say half floats)")
+    return image.pixels[:, :, 0].view(np.float16).astype(np.float32)
+
+
 def read_artifact(path: Path, kind: str) -> Any:
     if kind in ("image", "preview"):
         return read_image(path).pixels
     if kind == "map":
-        return read_image(path).pixels[:, :, 0]
+        return _read_map(path)
     if kind == "table":
         return json.loads(path.read_text())
     if kind == "array" and path.suffix == ".npz":

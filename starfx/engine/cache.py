@@ -40,7 +40,7 @@ from starfx.engine.userfiles import read_user_bytes
 from starfx.errors import ConfigError, OutputError, StarfxError
 
 ENTRY_FILE = "entry.json"
-_FORMAT_VERSION = 3
+_FORMAT_VERSION = 4  # 4: maps as half floats in PNG, previews as JPEG
 # A run reads an entry within one pair's work of finding it (seconds; minutes for the largest
 # photos on a busy host): ``prune`` leaves entries used this recently.
 IN_USE_SECONDS = 300.0
