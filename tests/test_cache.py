@@ -7,6 +7,8 @@ import fcntl
 import json
 import os
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -285,3 +287,37 @@ def test_a_result_rendered_from_the_stored_maps_is_within_a_level(demo_run, tmp_
     before = read_image(Path(cold["output"]["path"])).pixels.astype(int)
     after = read_image(Path(rerun.manifest()["output"]["path"])).pixels.astype(int)
     assert np.percentile(np.abs(after - before), 99.9) <= 1
+
+
+@pytest.mark.slow  # a run beside a loop of prunes
+def test_a_run_beside_prune_loses_no_entry_it_found(demo_run, tmp_path: Path):
+    """Every entry is an hour old when a fully cached run starts; once the run has looked them
+    all up, another process prunes the cache to 0 bytes again and again while the run reads
+    them. Prune removes none (the lookup's lock and last use), so nothing is recomputed or
+    found damaged."""
+    cache = tmp_path / "cache"
+    shutil.copytree(demo_run.out.parent / "cache", cache)
+    for folder in (cache / "entries").glob("*/*"):
+        os.utime(folder, (time.time() - 3600,) * 2)
+    loop = (
+        "import sys, time\n"
+        "from pathlib import Path\n"
+        "from starfx.engine.cache import Cache\n"
+        "cache, done, until = Cache(Path(sys.argv[1])), Path(sys.argv[2]), time.time() + 60\n"
+        "folders = list((cache.root / 'entries').glob('*/*'))\n"
+        "while time.time() < until and not done.exists():\n"
+        "    if all(f.stat().st_mtime > until - 120 for f in folders):  # all looked up\n"
+        "        assert not cache.prune(max_bytes=0).removed\n"
+    )
+    done = tmp_path / "done"
+    pruning = subprocess.Popen([sys.executable, "-c", loop, str(cache), str(done)])
+    try:
+        run = run_starfx("--quiet", out=tmp_path / "out", cache=cache)
+    finally:
+        done.touch()
+        assert pruning.wait(timeout=90) == 0, "prune removed an entry the run had found"
+    assert run.returncode == 0, run.stderr
+    manifest = run.manifest()
+    recomputed = [n for n, node in manifest["nodes"].items() if not node["cached"]]
+    assert recomputed == ["render"], "its image is the result file, not in this OUT"
+    assert not any("damaged" in warning for warning in manifest["warnings"]), manifest["warnings"]
