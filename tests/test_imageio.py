@@ -54,6 +54,12 @@ def test_map_keeps_nan_and_is_half_floats_in_a_single_channel_png(tmp_path: Path
     assert 0 < (error / np.abs(noisy)).max() <= 2**-11, "half precision"
 
 
+def test_a_map_of_an_older_cache_float_tiff_still_reads(tmp_path: Path):
+    disparity = _random((12, 17), np.float32)
+    write_image(tmp_path / "disparity.tif", disparity, {"compression": "none"})
+    assert np.array_equal(read_artifact(tmp_path / "disparity.tif", "map"), disparity)
+
+
 def test_a_preview_is_a_jpeg_close_to_its_pixels(tmp_path: Path):
     preview = np.linspace((0, 60, 120), (200, 255, 30), 31 * 47).reshape(31, 47, 3)
     preview = preview.astype(np.uint8)

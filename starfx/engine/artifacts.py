@@ -89,8 +89,10 @@ def _write_map(directory: Path, name: str, value: np.ndarray) -> Path:
 
 
 def _read_map(path: Path) -> np.ndarray:
+    """A map as float32: from half floats in a PNG, or from a float image (EXR; the float32
+    TIFF of caches of format 3, which an older run's manifest may still name)."""
     image = read_image(path)
-    if path.suffix == ".exr":
+    if path.suffix != ".png":
         return image.pixels[:, :, 0]
     if image.attributes.get("ImageDescription") != _HALF_MAP:
         raise ValueError(f"{path}: not a starfx map (its description does not say half floats)")
