@@ -217,10 +217,15 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "verify":
             sub.add_argument("--discard", action="store_true", help="remove damaged entries")
         if name == "gc":
-            sub.add_argument("--max-size", required=True, type=_size_bytes, help="e.g. 500M, 20G")
+            sub.add_argument(
+                "--max-size", required=True, type=_size_bytes, metavar="SIZE", help="e.g. 500M, 20G"
+            )
         if name == "prune":
             sub.add_argument(
-                "--max-size", type=_size_bytes, help="e.g. 500M, 2G: oldest entries go first"
+                "--max-size",
+                type=_size_bytes,
+                metavar="SIZE",
+                help="e.g. 500M, 2G: the least recently used go first",
             )
             sub.add_argument(
                 "--keep-days",
