@@ -28,10 +28,14 @@ def _write_pair(folder: Path, name: str, seed: int, suffix: str = ".png") -> Non
 
 
 def _outputs(out: Path) -> dict[str, bytes]:
-    """Every result image and manifest of a run, manifests without their timings."""
+    """Every result image and manifest of a run, manifests without their timings, and the
+    pixels of each contact sheet: a sheet is deflated in pieces of 2 MB, and ISA-L has been
+    seen to choose other (as short) matches for one of them in another process, the file
+    different, its pixels the same."""
     found = {}
     for path in _final_names(out, "*.png"):
-        found[path.name] = path.read_bytes()
+        sheet = path.name.endswith(".sheet.png")
+        found[path.name] = read_image(path).pixels.tobytes() if sheet else path.read_bytes()
     for path in _final_names(out, "*.json"):
         if path.name != "run.json":
             manifest = json.loads(path.read_text())
