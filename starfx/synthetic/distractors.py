@@ -37,6 +37,7 @@ import numpy as np
 
 from starfx.evaluation.labels import Label, LabelledPair, PairLabels
 from starfx.synthetic import GLOW_EXTENT_RADII, LAMP_SPECS, Scene, scenes
+from starfx.synthetic.layout import LED_WHITE, SODIUM
 
 _Sdf = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -45,8 +46,6 @@ _CLEARANCE_RADII = 6.0  # free-standing distractors keep this many lamp core rad
 _MARGIN_PX = 4  # distance of every object from the frame border, in both views
 _HEADLIGHT = (0.75, 0.87, 1.0)  # bluish-white LED / xenon
 _HALOGEN = (1.0, 0.86, 0.62)
-_SODIUM = (1.0, 0.75, 0.2)
-_LED_WHITE = (0.6, 0.8, 1.0)
 _WINDOW_WARM = (1.0, 0.8, 0.5)
 _AMBER = (255.0, 150.0, 30.0)
 _RED_RIM = (230.0, 40.0, 30.0)
@@ -511,8 +510,8 @@ def synthetic_street_distractors() -> LabelledPair:
     p.car_front(480, 615, 200, 7.0, (26.0, 30.0, 40.0), 0.8, reflection_drop=75)
     p.car_front(590, 455, 110, 4.0, (40.0, 34.0, 30.0), 0.5, reflection_drop=45, colour=_HALOGEN)
     # motion-blurred lamps: the camera moved during the exposure
-    p.light("street-lamp", 560, 40, 4.5, _SODIUM, 0.7, None, 2.0, 25)
-    p.light("street-lamp", 860, 40, 4.0, _LED_WHITE, 0.5, None, 1.7, -35)
+    p.light("street-lamp", 560, 40, 4.5, SODIUM, 0.7, None, 2.0, 25)
+    p.light("street-lamp", 860, 40, 4.0, LED_WHITE, 0.5, None, 1.7, -35)
     p.light("headlight", 1162, 720, 5.0, _HEADLIGHT, 0.9, None, 1.8)
     # glints on car bodies and on the wet road
     p.glint(870, 445, 12, irregular=True)
@@ -521,7 +520,7 @@ def synthetic_street_distractors() -> LabelledPair:
     p.glint(480, 580, 10, irregular=True)
     p.glint(760, 640, 9, irregular=True)
     # reflections of lamps in a rear window and a windscreen
-    p.streak(1000, 383, 7, 22, _SODIUM)
+    p.streak(1000, 383, 7, 22, SODIUM)
     p.streak(515, 566, 6, 16, _HEADLIGHT)
     # retroreflective signs on posts (with reflectors on the posts), more reflectors
     p.sign(180, 330, 22, diamond=True, post_rgb=(60.0, 60.0, 64.0))
@@ -546,14 +545,14 @@ def motorcycle_distractors() -> LabelledPair:
     for lamp in scene.lamps[2:4]:
         y = lamp.y + 4.0 * lamp.radius_px + 2.4 * lamp.radius_px
         p.reflection_below(lamp.x, y, lamp.radius_px, lamp.rgb, lamp.disparity)
-    p.light("street-lamp", 380, 100, 4.0, _SODIUM, 0.6, None, 2.0, 20)
-    p.light("street-lamp", 520, 45, 4.0, _LED_WHITE, 0.8, None, 1.7, -30)
+    p.light("street-lamp", 380, 100, 4.0, SODIUM, 0.6, None, 2.0, 20)
+    p.light("street-lamp", 520, 45, 4.0, LED_WHITE, 0.8, None, 1.7, -30)
     p.light("headlight", 30, 150, 5.0, _HEADLIGHT, 0.9, None, 1.8, 75)
     p.glint(650, 420, 11, irregular=True)
     p.glint(250, 330, 10, irregular=True)
     p.glint(478, 176, 8, irregular=False)
     p.glint(245, 434, 8, irregular=False)
-    p.streak(430, 190, 6, 18, _SODIUM)
+    p.streak(430, 190, 6, 18, SODIUM)
     p.sign(700, 300, 20, diamond=False, post_rgb=(70.0, 70.0, 74.0))
     p.sign(90, 70, 22, diamond=True, post_rgb=(70.0, 70.0, 74.0))
     p.window(200, 55, 30, 45)

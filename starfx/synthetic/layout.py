@@ -11,14 +11,14 @@ LEFT_WALL_X_M = -4.0
 RIGHT_WALL_X_M = 5.0
 ROAD_X_M = (-2.8, 3.2)
 
-_SODIUM = (1.0, 0.75, 0.2)
+SODIUM = (1.0, 0.75, 0.2)
 _SODIUM_DEEP = (1.0, 0.72, 0.18)
 _SIGNAL_RED = (1.0, 0.12, 0.06)
 _TAIL_RED = (1.0, 0.16, 0.1)
 _BEACON_RED = (1.0, 0.2, 0.12)
 _SIGNAL_GREEN = (0.15, 1.0, 0.4)
 _WALK_GREEN = (0.25, 1.0, 0.35)
-_LED_WHITE = (0.6, 0.8, 1.0)
+LED_WHITE = (0.6, 0.8, 1.0)
 _LED_COOL = (0.62, 0.76, 1.0)
 _HEADLIGHT = (0.7, 0.85, 1.0)
 
@@ -36,16 +36,16 @@ class LampSpec:
 # Positions are chosen so that, at 1200 x 800, the disparities within each colour class differ
 # by >= 3.5 px and no lamp sits in front of a nearer surface or near another lamp's glow.
 LAMP_SPECS = (
-    LampSpec("street", -3.3, 5.0, 17.5, _SODIUM),
+    LampSpec("street", -3.3, 5.0, 17.5, SODIUM),
     LampSpec("street", -3.3, 5.0, 32.9, _SODIUM_DEEP),
-    LampSpec("street", 4.0, 5.5, 23.3, _SODIUM),
+    LampSpec("street", 4.0, 5.5, 23.3, SODIUM),
     LampSpec("street", 4.0, 5.5, 56.0, _SODIUM_DEEP),
     LampSpec("signal_top", 4.0, 3.0, 10.0, _SIGNAL_RED),
     LampSpec("scooter", 1.0, 0.9, 14.0, _TAIL_RED),
     LampSpec("mast", 0.3, 13.2, 65.0, _BEACON_RED),
     LampSpec("signal_bottom", -3.0, 4.5, 40.0, _SIGNAL_GREEN),
     LampSpec("walk", -3.2, 2.6, 10.8, _WALK_GREEN),
-    LampSpec("bracket", -3.46, 3.2, 8.5, _LED_WHITE),
+    LampSpec("bracket", -3.46, 3.2, 8.5, LED_WHITE),
     LampSpec("motorbike", -1.5, 1.0, 6.2, _HEADLIGHT),
     LampSpec("bracket", 4.5, 4.2, 15.6, _LED_COOL),
 )
