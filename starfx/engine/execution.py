@@ -22,7 +22,7 @@ from starfx.engine.atomic import write_json
 from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
 from starfx.engine.imagefile import check_megapixels
 from starfx.engine.imageio import from_upright, read_image, write_image
-from starfx.engine.overrides import LIGHT_EDITS
+from starfx.engine.overrides import is_light_edits
 from starfx.engine.pairs import Pair
 from starfx.engine.pipeline import Node, Pipeline
 from starfx.engine.planning import (
@@ -387,7 +387,7 @@ def merged_highlight_rows(
         rows = rows_of(name) if node.implementation.highlight_records else None
         if rows is None:
             continue
-        if not merged or (node.stage, node.impl) == LIGHT_EDITS:
+        if not merged or is_light_edits(node):
             merged = [dict(row) for row in rows]
             continue
         for target, row in zip(merged, rows, strict=True):

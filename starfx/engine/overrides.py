@@ -31,7 +31,7 @@ import yaml
 
 from starfx.engine.atomic import write_text
 from starfx.engine.pairs import OVERRIDES_FOLDER, Pair
-from starfx.engine.pipeline import Pipeline, build_node
+from starfx.engine.pipeline import Node, Pipeline, build_node
 from starfx.engine.registry import implementation, param
 from starfx.engine.resources import shipped_dir
 from starfx.engine.yamlfile import read_yaml
@@ -215,6 +215,11 @@ def write_overrides(overrides: PairOverrides, pair_name: str) -> None:
 
 
 LIGHT_EDITS = ("edits", "lights")  # the stage and impl of a pair's light edits node
+
+
+def is_light_edits(node: Node) -> bool:
+    """Whether ``node`` applies a pair's light edits (``with_light_edits``)."""
+    return (node.stage, node.impl) == LIGHT_EDITS
 
 
 def edits_node_name(node: str) -> str:

@@ -34,6 +34,7 @@ from starfx.engine.overrides import (
     LightEdit,
     PairOverrides,
     edits_node_name,
+    is_light_edits,
     overrides_path,
     read_overrides,
     with_light_edits,
@@ -152,9 +153,7 @@ class TuneSession:
             opened = self._open(name)
         return _jpeg(to_preview(opened.preview_base, self.preview_side), name)
 
-    def _look(
-        self, name: str, pipeline: Pipeline
-    ) -> tuple[OpenedPair, dict, list[str], list[str]]:
+    def _look(self, name: str, pipeline: Pipeline) -> tuple[OpenedPair, dict, list[str], list[str]]:
         """Every node's outputs for the preview, the nodes computed and the light edits that
         named no light."""
         opened = self._open(name)
@@ -175,7 +174,7 @@ class TuneSession:
                 )
             else:
                 outputs[node.name] = self._outputs(node, keys[node.name], inputs, computed)
-            if (node.stage, node.impl) == LIGHT_EDITS:
+            if is_light_edits(node):
                 warnings += outputs[node.name]["warnings"]
         return opened, outputs, computed, warnings
 
@@ -278,7 +277,7 @@ def scaled_highlights(highlights: Mapping[str, Any], scale: float) -> Mapping[st
 
 def _holds_lights(node: Node) -> bool:
     """Whether the node's records are the photo's lights: a highlights node's, or their edits."""
-    return node.implementation.editable_lights or (node.stage, node.impl) == LIGHT_EDITS
+    return node.implementation.editable_lights or is_light_edits(node)
 
 
 def _merged_lights(
