@@ -12,9 +12,9 @@ import re
 from pathlib import Path
 from typing import Any
 
-from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
-from starfx.engine.imageio import read_image, upright
-from starfx.engine.userfiles import nesting_problem, read_user_bytes
+from starfx.engine.imaging.imageio import read_image, upright
+from starfx.engine.imaging.userfiles import nesting_problem, read_user_bytes
+from starfx.engine.store.cache import Cache, DamagedEntry, Entry, file_key
 from starfx.errors import ConfigError, StarfxError, one_line
 
 

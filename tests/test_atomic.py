@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from conftest import copy_demo_pair, run_starfx
 
-from starfx.engine import atomic
+from starfx.engine.store import atomic
 
 DEAD_PID = 4_000_000  # above Linux's pid_max: no process here has it
 
@@ -22,7 +22,7 @@ FOREIGN_WRITER = textwrap.dedent(
     """
     import sys, time
     from pathlib import Path
-    from starfx.engine import atomic
+    from starfx.engine.store import atomic
     atomic.os.getpid = lambda: {pid}
 
     staged = atomic.temporary_folder(Path(sys.argv[2]), "0123456789abcdef")

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from conftest import PAPER_NODES
 
-from starfx.engine.execution import compute_node
-from starfx.engine.imageio import read_image
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image
+from starfx.engine.run.execution import compute_node
 from starfx.stages import color, highlights, luminance
 
 BASELINES = ("uniform-size", "random-size", "star-filter")

@@ -17,9 +17,9 @@ import pytest
 from conftest import run_starfx
 
 from starfx.cli import main
-from starfx.engine import cache as cache_module
-from starfx.engine.cache import Cache, default_cache_root, file_key, node_key
-from starfx.engine.imageio import read_image
+from starfx.engine.imaging.imageio import read_image
+from starfx.engine.store import cache as cache_module
+from starfx.engine.store.cache import Cache, default_cache_root, file_key, node_key
 from starfx.errors import OutputError
 
 KINDS = {"disparity": "map", "records": "table", "matrix": "array", "preview": "preview"}
@@ -302,7 +302,7 @@ def test_a_run_beside_prune_loses_no_entry_it_found(demo_run, tmp_path: Path):
     loop = (
         "import sys, time\n"
         "from pathlib import Path\n"
-        "from starfx.engine.cache import Cache\n"
+        "from starfx.engine.store.cache import Cache\n"
         "cache, done, until = Cache(Path(sys.argv[1])), Path(sys.argv[2]), time.time() + 60\n"
         "folders = list((cache.root / 'entries').glob('*/*'))\n"
         "while time.time() < until and not done.exists():\n"

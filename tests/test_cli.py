@@ -16,12 +16,12 @@ import pytest
 from conftest import PAPER_NODES, copy_demo_pair, run_starfx
 
 import starfx
-from starfx.engine import execution, planning, runner, sources
-from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image, write_image
-from starfx.engine.pairs import discover_pairs
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.planning import PairFiles
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image, write_image
+from starfx.engine.run import execution, planning, runner, sources
+from starfx.engine.run.planning import PairFiles
+from starfx.engine.shoot.pairs import discover_pairs
+from starfx.engine.store.cache import Cache
 
 
 def test_demo_writes_image_manifest_and_run_summary(demo_run):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from starfx.engine import codeversion
+from starfx.engine.graph import codeversion
 
 
 @pytest.fixture

@@ -17,7 +17,7 @@ import pytest
 from conftest import PAPER_NODES
 from devtools import CHROMIUM_FLAGS
 
-from starfx.engine.imageio import read_image
+from starfx.engine.imaging.imageio import read_image
 from starfx.report.compare import load_variants
 
 BIG_STARS = """\

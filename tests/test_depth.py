@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import flat_lamp_image, run_in_memory
 
-from starfx.engine.execution import run_in_memory as run_pipeline
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.run.execution import run_in_memory as run_pipeline
 from starfx.errors import InputError
 from starfx.evaluation.depth import DEPTH_NODES, DepthScore, score, targets
 from starfx.stages import calibration, matching, rectification

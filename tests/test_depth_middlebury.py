@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
 from starfx.evaluation import depth
 
 CASES = {case.name: case for case in depth.motorcycle_cases()}

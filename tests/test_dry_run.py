@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 from conftest import copy_demo_pair, run_starfx
 
-from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image, write_image
-from starfx.engine.pairs import discover_pairs
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.planning import plan_pair
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image, write_image
+from starfx.engine.run.planning import plan_pair
+from starfx.engine.shoot.pairs import discover_pairs
+from starfx.engine.store.cache import Cache
 from starfx.report.dryrun import dry_run, format_dry_run
 
 

@@ -14,9 +14,9 @@ import pytest
 import yaml
 
 from starfx.cli import main
-from starfx.engine.execution import compute_node, decoded_file_values
-from starfx.engine.pairs import discover_pairs
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.run.execution import compute_node, decoded_file_values
+from starfx.engine.shoot.pairs import discover_pairs
 from starfx.errors import ConfigError
 from starfx.evaluation import night_photos, reach, real, variations
 from starfx.evaluation.labels import (

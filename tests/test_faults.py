@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import flat_lamp_image, run_starfx, starfx_run_command
 
-from starfx.engine.imageio import read_image, upright, write_image
+from starfx.engine.imaging.imageio import read_image, upright, write_image
 from starfx.synthetic import night_scene
 
 SMALL = {"width": 640, "height": 428}

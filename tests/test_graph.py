@@ -6,7 +6,7 @@ import re
 import subprocess
 import sys
 
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
 
 
 def graph(*args: str) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import run_in_memory
 
-from starfx.engine.imageio import read_image
+from starfx.engine.imaging.imageio import read_image
 from starfx.evaluation.depth import DEPTH_NODES, hand_held, score
 from starfx.stages import rectification
 from starfx.stages.rectification import FORWARD_MIN_EVIDENCE

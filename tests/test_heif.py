@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import run_starfx
 
-from starfx.engine.imageio import read_header, read_image, read_metadata
+from starfx.engine.imaging.imageio import read_header, read_image, read_metadata
 
 pillow_heif = pytest.importorskip("pillow_heif", reason="HEIC needs the heic extra")
 

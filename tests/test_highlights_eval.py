@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
 from starfx.evaluation import highlights as evaluation
 from starfx.synthetic.scenes import SCENES
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import copy_demo_pair
 
-from starfx.engine.imageio import read_image, write_image
+from starfx.engine.imaging.imageio import read_image, write_image
 
 
 def _starfx(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -277,11 +277,11 @@ def test_a_pair_with_a_long_name_is_written(demo_run, tmp_path: Path):
 
 
 def test_an_input_changed_during_a_run_never_poisons_the_cache(demo_run, tmp_path: Path):
-    from starfx.engine.cache import Cache
-    from starfx.engine.execution import execute_pair
-    from starfx.engine.pairs import discover_pairs
-    from starfx.engine.pipeline import load_pipeline
-    from starfx.engine.planning import PairFiles, plan_pair
+    from starfx.engine.graph.pipeline import load_pipeline
+    from starfx.engine.run.execution import execute_pair
+    from starfx.engine.run.planning import PairFiles, plan_pair
+    from starfx.engine.shoot.pairs import discover_pairs
+    from starfx.engine.store.cache import Cache
 
     pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
     pair = discover_pairs([pairs]).pairs[0]
@@ -414,7 +414,7 @@ def test_a_pipeline_with_no_result_is_refused_before_any_work(tmp_path: Path):
 def test_a_half_float_exr_with_nan_and_an_rgba_png_run_and_say_what_changed(
     demo_run, tmp_path: Path
 ):
-    from starfx.engine.imageio import read_metadata
+    from starfx.engine.imaging.imageio import read_metadata
 
     shoot = tmp_path / "shoot"
     shoot.mkdir()

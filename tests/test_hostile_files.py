@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from conftest import copy_demo_pair
 
-from starfx.engine.imageio import write_image
-from starfx.engine.names import MAX_NAME_BYTES
-from starfx.engine.pairs import discover_pairs
-from starfx.engine.userfiles import MAX_NESTING_DEPTH, MAX_USER_FILE_BYTES
+from starfx.engine.imaging.imageio import write_image
+from starfx.engine.imaging.userfiles import MAX_NESTING_DEPTH, MAX_USER_FILE_BYTES
+from starfx.engine.shoot.names import MAX_NAME_BYTES
+from starfx.engine.shoot.pairs import discover_pairs
 from starfx.errors import ConfigError
 
 
@@ -147,7 +147,7 @@ def test_a_file_name_not_utf8_is_one_line_naming_it(demo_run, tmp_path: Path):
 
 
 def _table_entry(cache_root: Path, key: str) -> Path:
-    from starfx.engine.cache import Cache
+    from starfx.engine.store.cache import Cache
 
     return Cache(cache_root).put(key, {"t": {"a": 1}}, {"t": "table"}, {"node": "x"}).directory
 
@@ -178,7 +178,7 @@ def test_cache_verify_discard_never_follows_a_link_out_of_the_cache(tmp_path: Pa
 
 
 def test_a_cache_shard_that_is_a_link_is_never_written_through(tmp_path: Path):
-    from starfx.engine.cache import Cache
+    from starfx.engine.store.cache import Cache
 
     cache, elsewhere = tmp_path / "cache", tmp_path / "elsewhere"
     elsewhere.mkdir()
@@ -205,7 +205,7 @@ def test_a_damaged_entry_in_another_key_s_folder_is_discarded_where_it_is(tmp_pa
 
 
 def test_a_cache_lock_folder_that_is_a_link_is_not_written_through(tmp_path: Path):
-    from starfx.engine.cache import Cache
+    from starfx.engine.store.cache import Cache
 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
@@ -450,7 +450,7 @@ def test_an_overrides_texture_outside_the_shoot_fails_its_pair_naming_it(demo_ru
 
 
 def test_a_semi_transparent_photo_says_it_was_composited_over_black(demo_run, tmp_path: Path):
-    from starfx.engine.imageio import read_image
+    from starfx.engine.imaging.imageio import read_image
 
     shoot = tmp_path / "shoot"
     shoot.mkdir()
@@ -526,10 +526,10 @@ def test_a_strip_too_narrow_for_the_working_size_fails_alone_naming_the_limit(
 
 
 def test_a_texture_replaced_during_a_run_never_poisons_the_cache(demo_run, tmp_path: Path):
-    from starfx.engine.cache import Cache
-    from starfx.engine.execution import execute_pair
-    from starfx.engine.pipeline import load_pipeline
-    from starfx.engine.planning import PairFiles, plan_pair
+    from starfx.engine.graph.pipeline import load_pipeline
+    from starfx.engine.run.execution import execute_pair
+    from starfx.engine.run.planning import PairFiles, plan_pair
+    from starfx.engine.store.cache import Cache
 
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
     texture = np.zeros((65, 65), np.uint16)
@@ -554,7 +554,7 @@ def test_a_texture_replaced_during_a_run_never_poisons_the_cache(demo_run, tmp_p
 def test_a_large_junk_file_named_png_is_refused_from_its_first_bytes(tmp_path: Path):
     import time
 
-    from starfx.engine.imageio import read_image
+    from starfx.engine.imaging.imageio import read_image
     from starfx.errors import InputError
 
     junk = tmp_path / "junk.png"

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from starfx.engine.artifacts import read_artifact, write_artifact
-from starfx.engine.imageio import read_image, read_metadata, write_image
+from starfx.engine.imaging.imageio import read_image, read_metadata, write_image
+from starfx.engine.store.artifacts import read_artifact, write_artifact
 from starfx.errors import InputError
 
 

@@ -12,8 +12,8 @@ import pytest
 from conftest import PAPER_NODES, copy_demo_pair, run_starfx
 
 import starfx
-from starfx.engine.artifacts import to_json
-from starfx.engine.imageio import read_image, write_image
+from starfx.engine.imaging.imageio import read_image, write_image
+from starfx.engine.store.artifacts import to_json
 from starfx.errors import ConfigError
 
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
 from starfx.errors import ConfigError
 from starfx.evaluation.highlights import match_lamps
 from starfx.stages.light_candidates import (

@@ -13,12 +13,12 @@ import pytest
 from conftest import run_starfx
 
 from starfx import load
-from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image, write_image
-from starfx.engine.pairs import discover_pairs
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.planning import PairFiles, plan_pair
-from starfx.engine.sources import PairSources
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image, write_image
+from starfx.engine.run.planning import PairFiles, plan_pair
+from starfx.engine.run.sources import PairSources
+from starfx.engine.shoot.pairs import discover_pairs
+from starfx.engine.store.cache import Cache
 from starfx.stages import features
 from starfx.synthetic import night_scene
 
@@ -177,7 +177,7 @@ def test_a_lone_shot_is_decoded_hashed_and_detected_once(scene, tmp_path: Path, 
     cache = Cache(tmp_path / "cache")
     plan = plan_pair(pair, pipeline, cache)
     assert plan.keys["base"] == plan.keys["match"]
-    from starfx.engine import sources as sources_module
+    from starfx.engine.run import sources as sources_module
 
     decoded = []
     read = sources_module.read_image

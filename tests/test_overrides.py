@@ -15,9 +15,7 @@ import pytest
 from conftest import copy_demo_pair, run_starfx
 
 from starfx import load
-from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image
-from starfx.engine.overrides import (
+from starfx.engine.graph.overrides import (
     LightEdit,
     PairOverrides,
     edited_highlights,
@@ -26,9 +24,11 @@ from starfx.engine.overrides import (
     with_light_edits,
     write_overrides,
 )
-from starfx.engine.pairs import discover_pairs
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.planning import plan_pair
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image
+from starfx.engine.run.planning import plan_pair
+from starfx.engine.shoot.pairs import discover_pairs
+from starfx.engine.store.cache import Cache
 from starfx.errors import ConfigError
 
 STEREO = ("features", "calibration", "disparity", "filtering", "highlights")

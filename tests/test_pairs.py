@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from starfx.engine.imageio import write_image
-from starfx.engine.pairing import NO_CAPTURE_TIME
-from starfx.engine.pairs import discover_pairs, is_image
+from starfx.engine.imaging.imageio import write_image
+from starfx.engine.shoot.pairing import NO_CAPTURE_TIME
+from starfx.engine.shoot.pairs import discover_pairs, is_image
 from starfx.errors import ConfigError
 
 
@@ -283,7 +283,7 @@ def test_every_format_openimageio_reads_is_an_image(tmp_path: Path):
 def test_a_run_says_how_each_pair_was_found_and_what_it_skipped(demo_run, tmp_path: Path):
     from conftest import run_starfx
 
-    from starfx.engine.imageio import read_image
+    from starfx.engine.imaging.imageio import read_image
 
     card = tmp_path / "card"
     card.mkdir()

@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 from conftest import PAPER_NODES
 
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.registry import implementation
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.graph.registry import implementation
 from starfx.errors import ConfigError
 
 

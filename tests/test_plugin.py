@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 from conftest import copy_demo_pair, run_starfx
 
-from starfx.engine import codeversion
-from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image
-from starfx.engine.pairs import discover_pairs
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.planning import plan_pair
+from starfx.engine.graph import codeversion
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image
+from starfx.engine.run.planning import plan_pair
+from starfx.engine.shoot.pairs import discover_pairs
+from starfx.engine.store.cache import Cache
 
 PLUGIN_SOURCE = textwrap.dedent(
     '''
@@ -26,7 +26,7 @@ PLUGIN_SOURCE = textwrap.dedent(
 
     import numpy as np
 
-    from starfx.engine.registry import implementation
+    from starfx.engine.graph.registry import implementation
 
 
     @implementation("render", "squares", outputs={"image": "image"})
@@ -105,7 +105,7 @@ def test_a_plugin_stage_runs_and_its_code_is_part_of_the_key(demo_run, tmp_path:
 DEEP_PLUGIN = {
     "__init__.py": """
         \"\"\"A plugin package: its stage uses a module that uses another.\"\"\"
-        from starfx.engine.registry import implementation
+        from starfx.engine.graph.registry import implementation
 
         from . import marks
 

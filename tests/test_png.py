@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from test_imageio import _random
 
-from starfx.engine import png
-from starfx.engine.imageio import read_image, write_image
+from starfx.engine.imaging import png
+from starfx.engine.imaging.imageio import read_image, write_image
 
 
 @pytest.mark.parametrize("channels", [1, 3])

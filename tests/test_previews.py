@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 from conftest import run_starfx
 
-from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image
+from starfx.engine.imaging.imageio import read_image
+from starfx.engine.store.cache import Cache
 from starfx.pixels import colorize_disparity, draw_scale_bar, viridis
 from starfx.report.sheet import contact_sheet
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import run_starfx
 
-from starfx.engine.imageio import read_image, write_image
+from starfx.engine.imaging.imageio import read_image, write_image
 
 rawpy = pytest.importorskip("rawpy", reason="RAW needs the raw extra")
 pidng = pytest.importorskip("pidng.core", reason="the DNG writer of the test extra")
@@ -119,7 +119,7 @@ def test_a_raw_pair_runs_end_to_end_as_the_tiff_of_its_scene(shoots, tmp_path):
 
 
 def test_a_raw_s_highlights_are_where_the_sensor_clipped(shoots):
-    from starfx.engine.imageio import read_metadata
+    from starfx.engine.imaging.imageio import read_metadata
 
     image = read_image(shoots["raw"] / "night_L.dng")
     metadata = (image.attributes, image.attribute_types, image.pixel_type)
@@ -161,10 +161,10 @@ def test_a_damaged_raw_fails_its_pair_alone(shoots, demo_run, tmp_path):
 
 
 def test_the_decode_params_are_a_pipeline_s_and_part_of_the_keys(shoots, tmp_path):
-    from starfx.engine.cache import Cache
-    from starfx.engine.pairs import discover_pairs
-    from starfx.engine.pipeline import load_pipeline
-    from starfx.engine.planning import plan_pair
+    from starfx.engine.graph.pipeline import load_pipeline
+    from starfx.engine.run.planning import plan_pair
+    from starfx.engine.shoot.pairs import discover_pairs
+    from starfx.engine.store.cache import Cache
     from starfx.errors import ConfigError
 
     pair = discover_pairs([shoots["raw"]]).pairs[0]

@@ -112,7 +112,7 @@ def test_the_paper_box_test_rejects_the_oval_lamp(street):
 
 
 def test_clip_level_takes_auto_or_a_number(tmp_path):
-    from starfx.engine.pipeline import load_pipeline
+    from starfx.engine.graph.pipeline import load_pipeline
     from starfx.errors import ConfigError
 
     assert load_pipeline("default", ["highlights.clip_level=0.97"]).nodes["highlights"].params[

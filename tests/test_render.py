@@ -10,9 +10,9 @@ import pytest
 from conftest import run_starfx
 
 from starfx import diffraction
-from starfx.engine.imageio import read_image, write_image
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.resources import shipped_dir
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.graph.resources import shipped_dir
+from starfx.engine.imaging.imageio import read_image, write_image
 from starfx.errors import ConfigError
 from starfx.stages import render
 from starfx.synthetic import night_scene

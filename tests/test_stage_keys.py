@@ -13,9 +13,9 @@ import pytest
 from conftest import PAPER_NODES, copy_demo_pair
 
 import starfx
-from starfx.engine import codeversion
-from starfx.engine.registry import lookup
-from starfx.engine.resources import shipped_dir
+from starfx.engine.graph import codeversion
+from starfx.engine.graph.registry import lookup
+from starfx.engine.graph.resources import shipped_dir
 
 EDIT = "\n\ndef _an_edit_of_this_module():\n    return 1\n"
 
@@ -56,7 +56,7 @@ def test_an_engine_edit_keeps_every_node_and_a_stage_edit_recomputes_it_and_belo
     pair = copy_demo_pair(demo_run, tmp_path / "shoot", "shot")
     out, cache = tmp_path / "out", tmp_path / "cache"
     assert not any(_run_copy(package_copy, pair, out, cache).values())
-    for engine_module in ("engine/atomic.py", "engine/registry.py", "errors.py"):
+    for engine_module in ("engine/store/atomic.py", "engine/graph/registry.py", "errors.py"):
         with (package_copy / "starfx" / engine_module).open("a") as module:
             module.write(EDIT)
     cached = _run_copy(package_copy, pair, out, cache)

@@ -9,11 +9,11 @@ import pytest
 from test_diffraction import expected_ray_angles_deg, ray_angles_deg
 
 from starfx import cli, diffraction
-from starfx.engine.execution import run_in_memory
-from starfx.engine.imageio import read_image
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.registry import lookup
-from starfx.engine.resources import shipped_dir, shipped_file, shipped_names
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.graph.registry import lookup
+from starfx.engine.graph.resources import shipped_dir, shipped_file, shipped_names
+from starfx.engine.imaging.imageio import read_image
+from starfx.engine.run.execution import run_in_memory
 from starfx.pixels import to_unit
 from starfx.synthetic import night_scene
 

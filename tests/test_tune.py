@@ -19,12 +19,12 @@ import pytest
 from conftest import copy_demo_pair
 
 from starfx.cli import build_parser, main
-from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image
-from starfx.engine.overrides import read_overrides
-from starfx.engine.pairs import discover_pairs
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.planning import plan_pair
+from starfx.engine.graph.overrides import read_overrides
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image
+from starfx.engine.run.planning import plan_pair
+from starfx.engine.shoot.pairs import discover_pairs
+from starfx.engine.store.cache import Cache
 from starfx.tune import controls
 from starfx.tune.server import TOKEN_HEADER, TuneServer
 from starfx.tune.session import TuneSession

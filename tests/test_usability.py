@@ -11,8 +11,8 @@ import pytest
 from conftest import run_starfx
 
 from starfx.cli import main
-from starfx.engine import registry
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph import registry
+from starfx.engine.graph.pipeline import load_pipeline
 
 
 def _error_of(capsys, *argv: str) -> str:

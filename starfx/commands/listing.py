@@ -8,10 +8,11 @@ from typing import Any
 
 import yaml
 
-from starfx.engine import raw, registry
-from starfx.engine.artifacts import to_json
-from starfx.engine.pipeline import choice_name
-from starfx.engine.resources import shipped_names
+from starfx.engine.graph import registry
+from starfx.engine.graph.pipeline import choice_name
+from starfx.engine.graph.resources import shipped_names
+from starfx.engine.imaging import raw
+from starfx.engine.store.artifacts import to_json
 from starfx.errors import EXIT_OK
 
 

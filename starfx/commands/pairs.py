@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from starfx.engine.pairs import discover_pairs
+from starfx.engine.shoot.pairs import discover_pairs
 from starfx.errors import EXIT_OK
 
 

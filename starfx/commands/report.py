@@ -6,7 +6,7 @@ import argparse
 import json
 
 from starfx.api import read_manifest
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
 from starfx.errors import EXIT_OK
 from starfx.report import graph as graphs
 from starfx.report import inspection

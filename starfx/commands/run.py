@@ -11,15 +11,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-from starfx.engine.atomic import write_text
-from starfx.engine.cache import Cache, default_cache_root
-from starfx.engine.codeversion import module_code_hash
-from starfx.engine.imageio import write_image
-from starfx.engine.overrides import overrides_notice
-from starfx.engine.pairs import Pair, discover_pairs
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.planning import final_image_node, plan_pair
-from starfx.engine.runner import ALL_CORES, RunOptions, run_shoot
+from starfx.engine.graph.codeversion import module_code_hash
+from starfx.engine.graph.overrides import overrides_notice
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import write_image
+from starfx.engine.run.planning import final_image_node, plan_pair
+from starfx.engine.run.runner import ALL_CORES, RunOptions, run_shoot
+from starfx.engine.shoot.pairs import Pair, discover_pairs
+from starfx.engine.store.atomic import write_text
+from starfx.engine.store.cache import Cache, default_cache_root
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError, OutputError
 from starfx.report.sheet import write_contact_sheets
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from starfx.engine import registry
-from starfx.engine.execution import compute_node
-from starfx.engine.imageio import write_image
-from starfx.engine.pipeline import build_node
+from starfx.engine.graph import registry
+from starfx.engine.graph.pipeline import build_node
+from starfx.engine.imaging.imageio import write_image
+from starfx.engine.run.execution import compute_node
 from starfx.errors import EXIT_OK, ConfigError, OutputError
 
 TEXTURE_SUFFIXES = (".png", ".tif", ".tiff", ".exr")  # 16-bit or float: a texture's tones

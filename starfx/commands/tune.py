@@ -7,8 +7,8 @@ import ipaddress
 import sys
 
 from starfx.commands.run import input_pairs, output_folder, refuse_overwriting_inputs
-from starfx.engine.cache import Cache, default_cache_root
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.store.cache import Cache, default_cache_root
 from starfx.errors import EXIT_OK, ConfigError
 from starfx.tune.server import TuneServer
 from starfx.tune.session import TuneSession

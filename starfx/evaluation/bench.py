@@ -54,12 +54,12 @@ import numpy as np
 import OpenImageIO as oiio
 from joblib.externals.loky import get_reusable_executor
 
-from starfx.engine.atomic import write_json
-from starfx.engine.cache import Cache
-from starfx.engine.imageio import read_image, write_image
-from starfx.engine.pairs import Pair, discover_pairs
-from starfx.engine.pipeline import load_pipeline
-from starfx.engine.runner import ALL_CORES, RunOptions, run_shoot
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image, write_image
+from starfx.engine.run.runner import ALL_CORES, RunOptions, run_shoot
+from starfx.engine.shoot.pairs import Pair, discover_pairs
+from starfx.engine.store.atomic import write_json
+from starfx.engine.store.cache import Cache
 from starfx.evaluation import add_pipeline_options
 from starfx.synthetic import night_scene
 from starfx.tune.server import TOKEN_HEADER, TuneServer

@@ -19,10 +19,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from starfx.engine.atomic import write_json
-from starfx.engine.execution import run_in_memory
-from starfx.engine.imageio import read_image
-from starfx.engine.pipeline import load_pipeline
+from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.imaging.imageio import read_image
+from starfx.engine.run.execution import run_in_memory
+from starfx.engine.store.atomic import write_json
 from starfx.errors import StarfxError
 from starfx.evaluation import add_pipeline_options, require
 

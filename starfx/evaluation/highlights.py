@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from starfx.engine.atomic import write_json
-from starfx.engine.execution import compute_node, run_in_memory
-from starfx.engine.pipeline import Pipeline, load_pipeline
+from starfx.engine.graph.pipeline import Pipeline, load_pipeline
+from starfx.engine.run.execution import compute_node, run_in_memory
+from starfx.engine.store.atomic import write_json
 from starfx.errors import ConfigError
 from starfx.evaluation import add_pipeline_options, nearest_matches, require
 from starfx.evaluation.depth import DEPTH_NODES

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from starfx.engine.yamlfile import read_yaml
+from starfx.engine.graph.yamlfile import read_yaml
 from starfx.errors import ConfigError
 from starfx.evaluation import nearest_matches
 

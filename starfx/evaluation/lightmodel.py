@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from starfx.engine.atomic import write_json
-from starfx.engine.pairs import discover_pairs
+from starfx.engine.shoot.pairs import discover_pairs
+from starfx.engine.store.atomic import write_json
 from starfx.errors import EXIT_OK
 from starfx.evaluation.labels import (
     Label,

@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from starfx.engine.execution import run_in_memory
-from starfx.engine.pipeline import Pipeline
-from starfx.engine.planning import final_image_node
+from starfx.engine.graph.pipeline import Pipeline
+from starfx.engine.run.execution import run_in_memory
+from starfx.engine.run.planning import final_image_node
 from starfx.evaluation.labels import PairLabels, match_labels, rejection
 from starfx.evaluation.reach import (
     VISIBLE_REACH,

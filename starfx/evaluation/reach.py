@@ -21,9 +21,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from starfx.engine.execution import compute_node, run_in_memory
-from starfx.engine.pipeline import Node, Pipeline
-from starfx.engine.planning import final_image_node
+from starfx.engine.graph.pipeline import Node, Pipeline
+from starfx.engine.run.execution import compute_node, run_in_memory
+from starfx.engine.run.planning import final_image_node
 from starfx.errors import ConfigError
 from starfx.pixels import full_scale
 

@@ -36,13 +36,13 @@ from typing import Any
 import cv2
 import numpy as np
 
-from starfx.engine.artifacts import to_json
-from starfx.engine.atomic import write_json
-from starfx.engine.execution import decoded_file_values
-from starfx.engine.imageio import read_image, upright, write_image
-from starfx.engine.pairs import Pair, discover_pairs
-from starfx.engine.pipeline import Pipeline, load_pipeline
-from starfx.engine.sources import as_rgb
+from starfx.engine.graph.pipeline import Pipeline, load_pipeline
+from starfx.engine.imaging.imageio import read_image, upright, write_image
+from starfx.engine.run.execution import decoded_file_values
+from starfx.engine.run.sources import as_rgb
+from starfx.engine.shoot.pairs import Pair, discover_pairs
+from starfx.engine.store.artifacts import to_json
+from starfx.engine.store.atomic import write_json
 from starfx.errors import ConfigError, InputError, StarfxError
 from starfx.evaluation import add_pipeline_options, night_photos
 from starfx.evaluation.labels import (

@@ -35,12 +35,12 @@ from typing import Any
 
 from tqdm import tqdm
 
-from starfx.engine.atomic import write_text
-from starfx.engine.cache import Cache
-from starfx.engine.pairs import Pair
-from starfx.engine.pipeline import Node, Pipeline, load_pipeline
-from starfx.engine.planning import PairPlan, final_image_node
-from starfx.engine.runner import RunOptions, run_shoot
+from starfx.engine.graph.pipeline import Node, Pipeline, load_pipeline
+from starfx.engine.run.planning import PairPlan, final_image_node
+from starfx.engine.run.runner import RunOptions, run_shoot
+from starfx.engine.shoot.pairs import Pair
+from starfx.engine.store.atomic import write_text
+from starfx.engine.store.cache import Cache
 from starfx.report.html import compare_page
 from starfx.report.pair_views import PREVIEWS_FOLDER, pair_comparison
 from starfx.report.sheet import write_contact_sheets

@@ -6,11 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from starfx.engine.cache import Cache
-from starfx.engine.execution import RESULT_REBUILT, output_is_current, previous_manifest
-from starfx.engine.overrides import overrides_notice
-from starfx.engine.pipeline import Pipeline
-from starfx.engine.planning import (
+from starfx.engine.graph.overrides import overrides_notice
+from starfx.engine.graph.pipeline import Pipeline
+from starfx.engine.run.execution import RESULT_REBUILT, output_is_current, previous_manifest
+from starfx.engine.run.planning import (
     PairPlan,
     final_image_node,
     final_image_path,
@@ -18,6 +17,7 @@ from starfx.engine.planning import (
     read_nodes,
     result_node,
 )
+from starfx.engine.store.cache import Cache
 from starfx.report.inspection import change_reasons
 
 CACHED, COMPUTE = "cached", "would compute"

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from starfx.engine.pipeline import Node, Pipeline
-from starfx.engine.registry import PAIR_SOURCES
+from starfx.engine.graph.pipeline import Node, Pipeline
+from starfx.engine.graph.registry import PAIR_SOURCES
 
 
 def graph_text(pipeline: Pipeline) -> str:

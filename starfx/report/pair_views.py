@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
-from starfx.engine.imageio import read_image, upright, write_image
-from starfx.engine.overrides import overrides_notice
+from starfx.engine.graph.overrides import overrides_notice
+from starfx.engine.imaging.imageio import read_image, upright, write_image
 from starfx.errors import InputError
 from starfx.pixels import to_preview, to_unit
 from starfx.report.previews import node_previews

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from starfx.engine import registry
-from starfx.engine.artifacts import read_artifact
+from starfx.engine.graph import registry
+from starfx.engine.store.artifacts import read_artifact
 from starfx.errors import ConfigError
 
 

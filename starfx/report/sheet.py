@@ -10,8 +10,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from starfx.engine.codeversion import module_code_hash
-from starfx.engine.imageio import read_metadata, write_image
+from starfx.engine.graph.codeversion import module_code_hash
+from starfx.engine.imaging.imageio import read_metadata, write_image
 from starfx.errors import InputError, OutputError
 from starfx.report.previews import Preview, run_previews
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.errors import InputError
 from starfx.pixels import to_gray8, to_preview
 from starfx.stages.features import preview_of

@@ -6,7 +6,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import to_unit
 
 

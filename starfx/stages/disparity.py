@@ -26,7 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import (
     PREVIEW_MAX_SIDE,
     colorize_disparity,

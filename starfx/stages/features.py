@@ -9,7 +9,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import (
     PREVIEW_MAX_SIDE,
     full_scale,

@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import (
     colorize_disparity,
     full_scale,

@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import full_scale, to_preview
 
 HIGHLIGHT_OUTPUTS = {

@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.stages.highlights import HIGHLIGHT_CAPTIONS, HIGHLIGHT_OUTPUTS, highlight_outputs
 from starfx.stages.light_candidates import FEATURE_NAMES, measured_cores
 from starfx.stages.light_model import LIGHT_MODEL, load_model, source_probability

@@ -14,7 +14,7 @@ from collections import deque
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import full_scale, percentiles_u8
 from starfx.stages.highlights import (
     HIGHLIGHT_CAPTIONS,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import to_unit
 
 # Eq. (10) as (class, from_deg, to_deg) ranges; hues in no range are "others".
@@ -191,7 +191,7 @@ def highlight_depths(
 
 
 def hand_luminance(highlight: Mapping, value: float) -> float:
-    """V_S after a photographer's marks on the highlight (``starfx.engine.overrides``): 0 for
+    """V_S after a photographer's marks on the highlight (``starfx.engine.graph.overrides``): 0 for
     a star turned off, else times its ``hand_scale``."""
     if highlight.get("by_hand") == "off":
         return 0.0

@@ -30,7 +30,7 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import to_preview
 from starfx.stages.luminance import (
     C_INTENSITY,

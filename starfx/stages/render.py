@@ -19,8 +19,8 @@ import cv2
 import numpy as np
 
 from starfx import diffraction
-from starfx.engine.registry import implementation, param
-from starfx.engine.resources import shipped_dir
+from starfx.engine.graph.registry import implementation, param
+from starfx.engine.graph.resources import shipped_dir
 from starfx.pixels import full_scale, to_preview, to_unit
 
 CAPTIONS = {"preview": "the result"}

@@ -9,7 +9,7 @@ like any node. The tone ``gamma`` defaults to 0.6, the tone of the shipped textu
 from __future__ import annotations
 
 from starfx import diffraction
-from starfx.engine.registry import implementation, param
+from starfx.engine.graph.registry import implementation, param
 
 # the params both generators take, declared once
 ROTATION = param(0.0, "turns the star, counter-clockwise", unit="deg", bounds=(None, None))

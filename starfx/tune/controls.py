@@ -8,10 +8,10 @@ from typing import Any
 
 import yaml
 
-from starfx.engine import registry
-from starfx.engine.atomic import write_with
-from starfx.engine.pipeline import Node, Pipeline, load_pipeline
-from starfx.engine.resources import shipped_dir, shipped_names
+from starfx.engine.graph import registry
+from starfx.engine.graph.pipeline import Node, Pipeline, load_pipeline
+from starfx.engine.graph.resources import shipped_dir, shipped_names
+from starfx.engine.store.atomic import write_with
 from starfx.errors import ConfigError
 
 

@@ -22,15 +22,15 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from starfx.engine.overrides import (
+from starfx.engine.graph.overrides import (
     PairOverrides,
     check_override_files,
     parse_overrides,
     write_overrides,
 )
-from starfx.engine.pipeline import load_pipeline, with_params
-from starfx.engine.resources import shipped_names
-from starfx.engine.userfiles import nesting_problem
+from starfx.engine.graph.pipeline import load_pipeline, with_params
+from starfx.engine.graph.resources import shipped_names
+from starfx.engine.imaging.userfiles import nesting_problem
 from starfx.errors import ConfigError, StarfxError, one_line
 from starfx.tune.controls import controls, saved_nodes, write_tuned_pipeline
 from starfx.tune.session import TuneSession

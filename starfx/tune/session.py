@@ -20,16 +20,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from starfx.engine import registry
-from starfx.engine.artifacts import to_json
-from starfx.engine.cache import Cache
-from starfx.engine.execution import (
-    LazyOutputs,
-    compute_node,
-    decoded_file_values,
-    merged_highlight_rows,
-)
-from starfx.engine.overrides import (
+from starfx.engine.graph import registry
+from starfx.engine.graph.overrides import (
     LIGHT_EDITS,
     LightEdit,
     PairOverrides,
@@ -39,11 +31,19 @@ from starfx.engine.overrides import (
     read_overrides,
     with_light_edits,
 )
-from starfx.engine.pairs import Pair
-from starfx.engine.pipeline import Node, Pipeline, params_that_apply, with_params
-from starfx.engine.planning import PairFiles, final_image_node, node_keys
-from starfx.engine.runner import RunOptions, run_shoot
-from starfx.engine.sources import PairSources
+from starfx.engine.graph.pipeline import Node, Pipeline, params_that_apply, with_params
+from starfx.engine.run.execution import (
+    LazyOutputs,
+    compute_node,
+    decoded_file_values,
+    merged_highlight_rows,
+)
+from starfx.engine.run.planning import PairFiles, final_image_node, node_keys
+from starfx.engine.run.runner import RunOptions, run_shoot
+from starfx.engine.run.sources import PairSources
+from starfx.engine.shoot.pairs import Pair
+from starfx.engine.store.artifacts import to_json
+from starfx.engine.store.cache import Cache
 from starfx.errors import StarfxError
 from starfx.pixels import to_preview
 

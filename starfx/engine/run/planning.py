@@ -11,19 +11,19 @@ from typing import Any
 
 import OpenImageIO as oiio
 
-from starfx.engine import raw
-from starfx.engine.artifacts import to_json
-from starfx.engine.cache import Cache, file_key, node_key
-from starfx.engine.imageio import openimageio_suffixes
-from starfx.engine.overrides import (
+from starfx.engine.graph.overrides import (
     PairOverrides,
     check_override_files,
     overrides_path,
     read_overrides,
     with_light_edits,
 )
-from starfx.engine.pairs import Pair
-from starfx.engine.pipeline import Node, Pipeline, params_that_apply, with_params
+from starfx.engine.graph.pipeline import Node, Pipeline, params_that_apply, with_params
+from starfx.engine.imaging import raw
+from starfx.engine.imaging.imageio import openimageio_suffixes
+from starfx.engine.shoot.pairs import Pair
+from starfx.engine.store.artifacts import to_json
+from starfx.engine.store.cache import Cache, file_key, node_key
 from starfx.errors import ConfigError
 
 ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image and file param

@@ -31,7 +31,7 @@ from importlib.metadata import PackageNotFoundError, packages_distributions, ver
 from pathlib import Path
 from typing import Any
 
-from starfx.engine.atomic import write_json
+from starfx.engine.store.atomic import write_json
 from starfx.errors import ConfigError, OutputError
 
 MEMO_VARIABLE = "STARFX_CODE_MEMO"

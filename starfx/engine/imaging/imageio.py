@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from starfx.engine import heif, png, raw
-from starfx.engine.atomic import write_with
-from starfx.engine.imagefile import ImageFile, check_file, check_megapixels
+from starfx.engine.imaging import heif, png, raw
+from starfx.engine.imaging.imagefile import ImageFile, check_file, check_megapixels
+from starfx.engine.store.atomic import write_with
 from starfx.errors import InputError
 
 # mkstemp makes owner-only files; a finished image gets the permissions the user's umask asks for.

@@ -29,12 +29,12 @@ from typing import Any
 
 import yaml
 
-from starfx.engine.atomic import write_text
-from starfx.engine.pairs import OVERRIDES_FOLDER, Pair
-from starfx.engine.pipeline import Node, Pipeline, build_node
-from starfx.engine.registry import implementation, param
-from starfx.engine.resources import shipped_dir
-from starfx.engine.yamlfile import read_yaml
+from starfx.engine.graph.pipeline import Node, Pipeline, build_node
+from starfx.engine.graph.registry import implementation, param
+from starfx.engine.graph.resources import shipped_dir
+from starfx.engine.graph.yamlfile import read_yaml
+from starfx.engine.shoot.pairs import OVERRIDES_FOLDER, Pair
+from starfx.engine.store.atomic import write_text
 from starfx.errors import ConfigError
 
 STARS = ("on", "off", "add")

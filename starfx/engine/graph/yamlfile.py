@@ -3,8 +3,8 @@
 Safe YAML with YAML 1.2's numbers (``3e4`` is a float), duplicate keys refused, the line of
 every mapping key remembered, aliases of aliases refused before they expand to billions, and
 documents nested deeper than ``MAX_NESTING_DEPTH`` refused before they are built. The file is
-read by ``starfx.engine.userfiles`` (regular files of a bounded size only). Every problem is one
-``ConfigError`` line naming the file and, where known, the line.
+read by ``starfx.engine.imaging.userfiles`` (regular files of a bounded size only). Every
+problem is one ``ConfigError`` line naming the file and, where known, the line.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from starfx.engine.userfiles import MAX_NESTING_DEPTH, read_user_text
+from starfx.engine.imaging.userfiles import MAX_NESTING_DEPTH, read_user_text
 from starfx.errors import ConfigError
 
 MAX_VALUES = 100_000  # a pipeline has a few hundred; YAML aliases can nest to billions

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-_PACKAGE_DIR = Path(__file__).resolve().parent.parent
+_PACKAGE_DIR = Path(__file__).resolve().parents[2]
 _SUFFIXES = {"pipelines": (".yaml",), "textures": (".png", ".exr", ".tif", ".tiff")}
 
 

@@ -13,15 +13,15 @@ import cv2
 import numpy as np
 import OpenImageIO as oiio
 
-from starfx.engine.cache import Cache, DamagedEntry, node_key
-from starfx.engine.imageio import (
+from starfx.engine.imaging.imageio import (
     ImageFile,
     read_image,
     read_metadata,
     upright,
 )
-from starfx.engine.pairs import Pair
-from starfx.engine.planning import PairFiles, file_stamp
+from starfx.engine.run.planning import PairFiles, file_stamp
+from starfx.engine.shoot.pairs import Pair
+from starfx.engine.store.cache import Cache, DamagedEntry, node_key
 from starfx.errors import InputError
 
 _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image

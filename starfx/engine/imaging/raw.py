@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from starfx.engine.imagefile import ImageFile, check_file, check_megapixels
+from starfx.engine.imaging.imagefile import ImageFile, check_file, check_megapixels
 from starfx.errors import ConfigError, InputError, one_line
 
 RAW_SUFFIXES = {".cr2", ".cr3", ".nef", ".arw", ".raf", ".orf", ".rw2", ".dng"}
@@ -143,7 +143,7 @@ class _opened:
 def _exif(path: Path) -> dict[str, object]:
     """The EXIF OpenImageIO's TIFF reader finds in the file (DNG, CR2, NEF, ARW...); none
     for the formats that are no TIFF."""
-    from starfx.engine.imageio import read_file_header
+    from starfx.engine.imaging.imageio import read_file_header
 
     try:
         return {

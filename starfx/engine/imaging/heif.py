@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from starfx.engine.imagefile import ImageFile, check_file, check_megapixels
+from starfx.engine.imaging.imagefile import ImageFile, check_file, check_megapixels
 from starfx.errors import ConfigError, InputError, one_line
 
 HEIF_SUFFIXES = {".heic", ".heif", ".hif"}

@@ -16,7 +16,7 @@ are taken a moment apart. In a folder without ``NAME_L`` / ``NAME_R`` names:
   photo's depth; a lone shot still renders, and ``NAME_L`` / ``NAME_R`` names, ``pairs.csv``
   or a subfolder of the two pair them.
 
-What is left out here, with why, ``starfx.engine.pairs`` runs as lone shots or skips.
+What is left out here, with why, ``starfx.engine.shoot.pairs`` runs as lone shots or skips.
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from starfx.engine.imageio import read_header
-from starfx.engine.names import name_problem, shoot_path_problem
-from starfx.engine.userfiles import read_user_text
+from starfx.engine.imaging.imageio import read_header
+from starfx.engine.imaging.userfiles import read_user_text
+from starfx.engine.shoot.names import name_problem, shoot_path_problem
 from starfx.errors import ConfigError, InputError
 
 PAIRING_FILE = "pairs.csv"

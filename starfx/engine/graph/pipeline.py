@@ -32,10 +32,11 @@ from typing import Any
 
 import yaml
 
-from starfx.engine import raw, registry
-from starfx.engine.artifacts import to_json
-from starfx.engine.resources import shipped_file, shipped_names
-from starfx.engine.yamlfile import MAX_VALUES, LinedDict, expanded_size, parse_yaml, read_yaml
+from starfx.engine.graph import registry
+from starfx.engine.graph.resources import shipped_file, shipped_names
+from starfx.engine.graph.yamlfile import MAX_VALUES, LinedDict, expanded_size, parse_yaml, read_yaml
+from starfx.engine.imaging import raw
+from starfx.engine.store.artifacts import to_json
 from starfx.errors import ConfigError, did_you_mean
 
 _NODE_FIELDS = ("stage", "impl", "inputs", "params")

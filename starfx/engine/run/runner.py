@@ -19,13 +19,13 @@ from typing import Any
 
 from tqdm import tqdm
 
-from starfx.engine.artifacts import to_json
-from starfx.engine.atomic import remove_orphans, write_json
-from starfx.engine.cache import Cache
-from starfx.engine.execution import execute_pair
-from starfx.engine.pairs import RUN_SUMMARY, Pair
-from starfx.engine.pipeline import Pipeline
-from starfx.engine.planning import PairFiles, PairPlan, final_image_node, plan_pair
+from starfx.engine.graph.pipeline import Pipeline
+from starfx.engine.run.execution import execute_pair
+from starfx.engine.run.planning import PairFiles, PairPlan, final_image_node, plan_pair
+from starfx.engine.shoot.pairs import RUN_SUMMARY, Pair
+from starfx.engine.store.artifacts import to_json
+from starfx.engine.store.atomic import remove_orphans, write_json
+from starfx.engine.store.cache import Cache
 from starfx.errors import ConfigError
 
 ALL_CORES = os.cpu_count() or 1  # the default -j

@@ -34,9 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from starfx.engine.artifacts import read_artifact, to_json, write_artifact
-from starfx.engine.atomic import cannot_write, remove_orphans, temporary_folder
-from starfx.engine.userfiles import read_user_bytes
+from starfx.engine.imaging.userfiles import read_user_bytes
+from starfx.engine.store.artifacts import read_artifact, to_json, write_artifact
+from starfx.engine.store.atomic import cannot_write, remove_orphans, temporary_folder
 from starfx.errors import ConfigError, OutputError, StarfxError
 
 ENTRY_FILE = "entry.json"

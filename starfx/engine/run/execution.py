@@ -16,16 +16,14 @@ import numpy as np
 import OpenImageIO as oiio
 
 from starfx import __version__
-from starfx.engine import raw, registry
-from starfx.engine.artifacts import to_json
-from starfx.engine.atomic import write_json
-from starfx.engine.cache import Cache, DamagedEntry, Entry, file_key
-from starfx.engine.imagefile import check_megapixels
-from starfx.engine.imageio import from_upright, read_image, write_image
-from starfx.engine.overrides import is_light_edits
-from starfx.engine.pairs import Pair
-from starfx.engine.pipeline import Node, Pipeline
-from starfx.engine.planning import (
+from starfx.engine.graph import registry
+from starfx.engine.graph.overrides import is_light_edits
+from starfx.engine.graph.pipeline import Node, Pipeline
+from starfx.engine.imaging import raw
+from starfx.engine.imaging.imagefile import check_megapixels
+from starfx.engine.imaging.imageio import from_upright, read_image, write_image
+from starfx.engine.imaging.userfiles import read_user_bytes
+from starfx.engine.run.planning import (
     PairFiles,
     PairPlan,
     file_stamp,
@@ -34,8 +32,11 @@ from starfx.engine.planning import (
     node_identity,
     result_node,
 )
-from starfx.engine.sources import PairSources
-from starfx.engine.userfiles import read_user_bytes
+from starfx.engine.run.sources import PairSources
+from starfx.engine.shoot.pairs import Pair
+from starfx.engine.store.artifacts import to_json
+from starfx.engine.store.atomic import write_json
+from starfx.engine.store.cache import Cache, DamagedEntry, Entry, file_key
 from starfx.errors import InputError, OutputError, StarfxError
 
 

@@ -2,7 +2,7 @@
 
 A pair is ``NAME_L.ext`` + ``NAME_R.ext`` (also ``_left``/``_right``, ``_base``/``_match``, any
 case), or a subfolder holding exactly two images (sorted by name, the first is the base), or
-two images a folder's ``pairs.csv`` or their capture times pair (``starfx.engine.pairing``).
+two images a folder's ``pairs.csv`` or their capture times pair (``starfx.engine.shoot.pairing``).
 The folder named itself is a shoot, not a pair: two loose images there, without those names,
 a ``pairs.csv`` or capture times, are two lone shots (as likely unrelated photos as one scene).
 
@@ -20,11 +20,11 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from starfx.engine.heif import HEIF_SUFFIXES
-from starfx.engine.imageio import openimageio_suffixes
-from starfx.engine.names import name_problem
-from starfx.engine.pairing import PAIRING_FILE, Paired, pair_by_capture, pairs_from_file
-from starfx.engine.raw import RAW_SUFFIXES
+from starfx.engine.imaging.heif import HEIF_SUFFIXES
+from starfx.engine.imaging.imageio import openimageio_suffixes
+from starfx.engine.imaging.raw import RAW_SUFFIXES
+from starfx.engine.shoot.names import name_problem
+from starfx.engine.shoot.pairing import PAIRING_FILE, Paired, pair_by_capture, pairs_from_file
 from starfx.errors import ConfigError
 
 # Every suffix OpenImageIO reads, HEIC / HEIF and camera RAW.
@@ -36,7 +36,7 @@ _BASE_SIDES = {"l", "left", "base"}
 _SIDE_FOLDERS = (("left", "right"), ("base", "match"), ("l", "r"))  # a stereo dataset's cameras
 
 RESERVED_NAMES = ("run", "compare")  # OUT/run.json, OUT/compare.json and .html
-OVERRIDES_FOLDER = "starfx-overrides"  # per-pair overrides (starfx.engine.overrides)
+OVERRIDES_FOLDER = "starfx-overrides"  # per-pair overrides (starfx.engine.graph.overrides)
 RUN_SUMMARY = "run.json"  # what a run writes into OUT; a folder holding it is never an input
 LONE_SHOT = "lone shot"  # how a lone shot's reason starts: "lone shot: WHY"
 
@@ -91,7 +91,7 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
     The images named directly are one group, each folder's and subfolder's another. In a group,
     names pair first (``NAME_L`` / ``NAME_R``); a subfolder of exactly two images is a pair; a
     folder's ``pairs.csv``, or else capture times, pair images whose names say nothing
-    (``starfx.engine.pairing``; one without a capture time pairs no other way). Subfolders
+    (``starfx.engine.shoot.pairing``; one without a capture time pairs no other way). Subfolders
     ``left/`` and ``right/`` (or ``base/`` and ``match/``) pair their images of the same name.
     """
     given: list[Path] = []

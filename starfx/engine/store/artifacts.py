@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from starfx.engine.imageio import read_image, write_image
+from starfx.engine.imaging.imageio import read_image, write_image
 
 # Images are stored uncompressed (a decoded photo, a texture: read back often, and zlib costs
 # more than it saves on their noise).

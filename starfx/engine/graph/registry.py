@@ -19,13 +19,13 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from starfx.engine.codeversion import code_and_data_hash, library_versions
+from starfx.engine.graph.codeversion import code_and_data_hash, library_versions
 from starfx.errors import ConfigError, did_you_mean
 
 PAIR_SOURCES = ("base", "match")
 ARTIFACT_KINDS = ("image", "map", "preview", "table", "array")
 ENTRY_POINT_GROUP = "starfx.stages"
-ENGINE_NODES = "starfx.engine.overrides"  # the engine's own implementations (light edits)
+ENGINE_NODES = "starfx.engine.graph.overrides"  # the engine's own implementations (light edits)
 
 
 @dataclass(frozen=True)

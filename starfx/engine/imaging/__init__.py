@@ -1,0 +1,1 @@
+"""Reading and writing images: OpenImageIO, PNG, HEIF, RAW, a user's files."""

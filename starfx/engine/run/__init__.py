@@ -1,0 +1,1 @@
+"""Running pairs: the plan of each, the one walker of its nodes, execution, the shoot."""

@@ -1,0 +1,1 @@
+"""The cache of node outputs: entries, their artifacts, atomic writes."""
