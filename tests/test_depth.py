@@ -12,8 +12,7 @@ from starfx.engine.graph.pipeline import load_pipeline
 from starfx.engine.run.execution import run_in_memory as run_pipeline
 from starfx.errors import InputError
 from starfx.evaluation.depth import DEPTH_NODES, DepthScore, score, targets
-from starfx.stages import calibration, matching, rectification
-from starfx.stages import disparity as disparity_stage
+from starfx.stages import calibration, matching, rectification, stereo_matching
 from starfx.stages.filtering import fill_occlusions
 from starfx.synthetic import night_scene
 
@@ -111,8 +110,8 @@ def test_matchers_keep_pixels_near_the_sides_that_the_match_view_sees():
     rng = np.random.default_rng(5)
     texture = cv2.GaussianBlur(rng.integers(0, 256, (120, 260), dtype=np.uint8), (0, 0), 1.0)
     base, match = texture[:, 0:200], texture[:, 12:212]  # base x is match x - 12
-    matcher = disparity_stage.make_matcher("sgbm", 0, 64, 5, 15, 100)
-    found = disparity_stage.checked_disparity(
+    matcher = stereo_matching.make_matcher("sgbm", 0, 64, 5, 15, 100)
+    found = stereo_matching.checked_disparity(
         matcher, base.copy(), match.copy(), np.ones(base.shape, bool), 1.0
     )
     assert np.isnan(found[:, :11]).all()
@@ -131,8 +130,8 @@ def test_the_search_range_reaches_near_content_without_features(demo_scene, demo
         summary["min_disparity_px"] + summary["num_disparities"] / summary["working_scale"]
     )
     assert demo_outputs["calibration"]["summary"]["match_disparity_px"][2] < 0.9 * nearest
-    low, count = disparity_stage.search_range((3.0, 12.0, 51.0), 1200, 0.25, 16, 90.0)
-    assert low <= 3 - 12 and low + count >= 90 + disparity_stage.COARSE_FACTOR
+    low, count = stereo_matching.search_range((3.0, 12.0, 51.0), 1200, 0.25, 16, 90.0)
+    assert low <= 3 - 12 and low + count >= 90 + stereo_matching.COARSE_FACTOR
 
 
 def test_refined_matches_undo_orbs_pyramid_grid():

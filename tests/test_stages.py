@@ -88,7 +88,7 @@ def test_disparity_matches_the_truth_in_the_base_frame(demo_scene, demo_outputs)
 
 
 def test_search_range_covers_the_matches_with_a_margin():
-    low, count = pytest.importorskip("starfx.stages.disparity").search_range(
+    low, count = pytest.importorskip("starfx.stages.stereo_matching").search_range(
         (3.0, 12.0, 51.0), width=1200, margin=0.25, floor_px=16
     )
     assert low <= 3 - 12 and low + count >= 51 + 12 and count % 16 == 0

@@ -34,8 +34,9 @@ from starfx.pixels import (
     to_preview,
     to_uint8,
 )
-from starfx.stages.disparity import preview_size, row_neighbours
+from starfx.stages.disparity import preview_size
 from starfx.stages.features import shrink
+from starfx.stages.stereo_matching import row_neighbours
 
 MIN_WEIGHT = 1e-3  # share of the window's weight that must be known for a filtered value
 NOISE_REFERENCE = 2.0  # guide noise (levels) the colour sigmas hold for; above, they grow
