@@ -9,7 +9,7 @@ from typing import Any
 import yaml
 
 from starfx.engine.graph import registry
-from starfx.engine.graph.pipeline import choice_name
+from starfx.engine.graph.nodes import choice_name
 from starfx.engine.graph.resources import shipped_names
 from starfx.engine.imaging import raw
 from starfx.engine.store.artifacts import to_json

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.graph import registry
-from starfx.engine.graph.pipeline import build_node
+from starfx.engine.graph.nodes import build_node
 from starfx.engine.imaging.imageio import write_image
 from starfx.engine.run.execution import compute_node
 from starfx.errors import EXIT_OK, ConfigError, OutputError

@@ -21,7 +21,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from starfx.engine.graph.pipeline import Node, Pipeline
+from starfx.engine.graph.nodes import Node
+from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.run.execution import compute_node, run_in_memory
 from starfx.engine.run.planning import final_image_node
 from starfx.errors import ConfigError

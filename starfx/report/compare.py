@@ -35,7 +35,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-from starfx.engine.graph.pipeline import Node, Pipeline, load_pipeline
+from starfx.engine.graph.nodes import Node
+from starfx.engine.graph.pipeline import Pipeline, load_pipeline
 from starfx.engine.run.planning import PairPlan, final_image_node
 from starfx.engine.run.runner import RunOptions, run_shoot
 from starfx.engine.shoot.pairs import Pair

@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from starfx.engine.graph.pipeline import Node, Pipeline
+from starfx.engine.graph.nodes import Node
+from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.graph.registry import PAIR_SOURCES
 
 

@@ -9,7 +9,8 @@ from typing import Any
 import yaml
 
 from starfx.engine.graph import registry
-from starfx.engine.graph.pipeline import Node, Pipeline, load_pipeline
+from starfx.engine.graph.nodes import Node
+from starfx.engine.graph.pipeline import Pipeline, load_pipeline
 from starfx.engine.graph.resources import shipped_dir, shipped_names
 from starfx.engine.store.atomic import write_with
 from starfx.errors import ConfigError

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.graph import registry
+from starfx.engine.graph.nodes import Node
 from starfx.engine.graph.overrides import (
     LIGHT_EDITS,
     LightEdit,
@@ -31,7 +32,7 @@ from starfx.engine.graph.overrides import (
     read_overrides,
     with_light_edits,
 )
-from starfx.engine.graph.pipeline import Node, Pipeline, params_that_apply, with_params
+from starfx.engine.graph.pipeline import Pipeline, params_that_apply, with_params
 from starfx.engine.run.execution import (
     LazyOutputs,
     compute_node,

@@ -29,7 +29,8 @@ from typing import Any
 
 import yaml
 
-from starfx.engine.graph.pipeline import Node, Pipeline, build_node
+from starfx.engine.graph.nodes import Node, build_node
+from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.graph.registry import implementation, param
 from starfx.engine.graph.resources import shipped_dir
 from starfx.engine.graph.yamlfile import read_yaml

@@ -17,8 +17,9 @@ import OpenImageIO as oiio
 
 from starfx import __version__
 from starfx.engine.graph import registry
+from starfx.engine.graph.nodes import Node
 from starfx.engine.graph.overrides import is_light_edits
-from starfx.engine.graph.pipeline import Node, Pipeline
+from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.imaging import raw
 from starfx.engine.imaging.imagefile import check_megapixels
 from starfx.engine.imaging.imageio import from_upright, read_image, write_image

@@ -11,6 +11,7 @@ from typing import Any
 
 import OpenImageIO as oiio
 
+from starfx.engine.graph.nodes import Node
 from starfx.engine.graph.overrides import (
     PairOverrides,
     check_override_files,
@@ -18,7 +19,7 @@ from starfx.engine.graph.overrides import (
     read_overrides,
     with_light_edits,
 )
-from starfx.engine.graph.pipeline import Node, Pipeline, params_that_apply, with_params
+from starfx.engine.graph.pipeline import Pipeline, params_that_apply, with_params
 from starfx.engine.imaging import raw
 from starfx.engine.imaging.imageio import openimageio_suffixes
 from starfx.engine.shoot.pairs import Pair
