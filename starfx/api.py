@@ -14,7 +14,9 @@ from typing import Any
 
 from starfx.engine.imaging.imageio import read_image, upright
 from starfx.engine.imaging.userfiles import nesting_problem, read_user_bytes
-from starfx.engine.store.cache import Cache, DamagedEntry, Entry, file_key
+from starfx.engine.store.cache import Cache
+from starfx.engine.store.entries import DamagedEntry, Entry
+from starfx.engine.store.keys import file_key
 from starfx.errors import ConfigError, StarfxError, one_line
 
 

@@ -19,7 +19,8 @@ from conftest import run_starfx
 from starfx.cli import main
 from starfx.engine.imaging.imageio import read_image
 from starfx.engine.store import cache as cache_module
-from starfx.engine.store.cache import Cache, default_cache_root, file_key, node_key
+from starfx.engine.store.cache import Cache, default_cache_root
+from starfx.engine.store.keys import file_key, node_key
 from starfx.errors import OutputError
 
 KINDS = {"disparity": "map", "records": "table", "matrix": "array", "preview": "preview"}

@@ -8,7 +8,8 @@ import sys
 import time
 from typing import Any
 
-from starfx.engine.store.cache import IN_USE_SECONDS, Cache, Entry, default_cache_root
+from starfx.engine.store.cache import IN_USE_SECONDS, Cache, default_cache_root
+from starfx.engine.store.entries import Entry
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError
 
 _DAY_SECONDS = 86400.0

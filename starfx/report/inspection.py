@@ -14,7 +14,7 @@ import numpy as np
 
 from starfx.api import node_entry
 from starfx.engine.graph.registry import PAIR_SOURCES
-from starfx.engine.store.cache import DamagedEntry
+from starfx.engine.store.entries import DamagedEntry
 from starfx.report.previews import artifact_names
 
 _SHORT_KEY = 12

@@ -6,7 +6,7 @@ Python and of the third-party libraries those modules import.
 A stage's closure stops at the stage API (``STAGE_API``: the engine, which registers and runs
 it, and the error types it raises): that code computes nothing of a node's result, so an edit
 of the engine keeps every cached node. The engine's storage has its own format version in the
-key (``cache.node_key``).
+key (``keys.node_key``).
 
 Parsing the modules and listing the installed distributions take about 0.1 s each, on every
 run; both are memoised on disk (``$STARFX_CODE_MEMO``, else ``$XDG_CACHE_HOME/starfx/code``

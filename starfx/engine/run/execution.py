@@ -37,7 +37,9 @@ from starfx.engine.run.sources import PairSources
 from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.artifacts import to_json
 from starfx.engine.store.atomic import write_json
-from starfx.engine.store.cache import Cache, DamagedEntry, Entry, file_key
+from starfx.engine.store.cache import Cache
+from starfx.engine.store.entries import DamagedEntry, Entry
+from starfx.engine.store.keys import file_key
 from starfx.errors import InputError, OutputError, StarfxError
 
 

@@ -24,7 +24,8 @@ from starfx.engine.imaging import raw
 from starfx.engine.imaging.imageio import openimageio_suffixes
 from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.artifacts import to_json
-from starfx.engine.store.cache import Cache, file_key, node_key
+from starfx.engine.store.cache import Cache
+from starfx.engine.store.keys import file_key, node_key
 from starfx.errors import ConfigError
 
 ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image and file param

@@ -21,7 +21,9 @@ from starfx.engine.imaging.imageio import (
 )
 from starfx.engine.run.planning import PairFiles, file_stamp
 from starfx.engine.shoot.pairs import Pair
-from starfx.engine.store.cache import Cache, DamagedEntry, node_key
+from starfx.engine.store.cache import Cache
+from starfx.engine.store.entries import DamagedEntry
+from starfx.engine.store.keys import node_key
 from starfx.errors import InputError
 
 _DECODER = f"OpenImageIO {oiio.__version__}"  # what decoded a cached base image

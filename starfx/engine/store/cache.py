@@ -4,10 +4,11 @@ only while its files are what was written.
 Layout: ``ROOT/entries/KEY[:2]/KEY/`` holds the artifact files and ``entry.json``. An entry is
 staged in ``ROOT/staging/`` (artifacts first, ``entry.json`` last) and moved into place by one
 directory rename, so a reader sees either nothing or the complete entry. ``entry.json`` records
-each artifact's size and SHA-256: ``get`` checks the sizes, every ``load`` checks the checksum
-and raises ``DamagedEntry`` on a mismatch, so a damaged file is recomputed, never used.
-``ROOT/locks/KEY.lock`` serialises the computing of one key across processes. An entry
-directory's modification time is its last use (``get`` touches it), for ``prune``.
+each artifact's size and SHA-256: ``get`` checks the sizes, every ``Entry.load`` checks the
+checksum and raises ``DamagedEntry`` on a mismatch (``starfx.engine.store.entries``), so a
+damaged file is recomputed, never used. ``ROOT/locks/KEY.lock`` serialises the computing of one
+key across processes. An entry directory's modification time is its last use (``get`` touches
+it), for ``prune``.
 
 ``prune`` removes an entry only while holding its key's lock, and never one used in the last
 ``IN_USE_SECONDS``: ``get`` checks and touches an entry under the same lock (shared), so an
@@ -20,9 +21,7 @@ itself, never what it points to, and ``put`` replaces it with a folder of its ow
 
 from __future__ import annotations
 
-import errno
 import fcntl
-import hashlib
 import json
 import os
 import shutil
@@ -34,27 +33,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from starfx.engine.imaging.userfiles import read_user_bytes
-from starfx.engine.store.artifacts import read_artifact, to_json, write_artifact
+from starfx.engine.store.artifacts import to_json, write_artifact
 from starfx.engine.store.atomic import cannot_write, remove_orphans, temporary_folder
-from starfx.errors import ConfigError, OutputError, StarfxError
+from starfx.engine.store.entries import ENTRY_FILE, Entry, read_record, real_folder
+from starfx.engine.store.keys import file_key
+from starfx.errors import ConfigError, OutputError
 
-ENTRY_FILE = "entry.json"
-_FORMAT_VERSION = 4  # 4: maps as half floats in PNG, previews as JPEG
 # A run reads an entry within one pair's work of finding it (seconds; minutes for the largest
 # photos on a busy host): ``prune`` leaves entries used this recently.
 IN_USE_SECONDS = 300.0
 # (cache root, key) of the locks this process holds: its own ``get`` must not wait for them.
 _HELD: set[tuple[str, str]] = set()
-
-
-class DamagedEntry(Exception):
-    """A cache entry's file no longer matches the checksum recorded when it was written."""
-
-    def __init__(self, key: str, file_name: str):
-        super().__init__(f"cache entry {key[:12]}: {file_name} is damaged")
-        self.key = key
-        self.file_name = file_name
 
 
 def default_cache_root(explicit: str | Path | None) -> Path:
@@ -67,140 +56,10 @@ def default_cache_root(explicit: str | Path | None) -> Path:
     return root
 
 
-def node_key(
-    impl_ident: str,
-    code_version: str,
-    params: dict[str, Any],
-    input_keys: dict,
-    libraries: dict[str, str] | None = None,
-) -> str:
-    """Hash of the implementation, its code, its canonical params, its inputs' keys and the
-    versions of the libraries that compute it."""
-    document = {
-        "format": _FORMAT_VERSION,
-        "impl": impl_ident,
-        "code": code_version,
-        "libraries": libraries or {},
-        "params": to_json(params),
-        "inputs": input_keys,
-    }
-    return hashlib.sha256(json.dumps(document, sort_keys=True).encode()).hexdigest()
-
-
-def file_key(path: Path) -> str:
-    """Key of a file: the SHA-256 of its bytes. A FIFO or device put where a file was is an
-    OSError, never read (a FIFO would hang, ``/dev/zero`` never end)."""
-    digest = hashlib.sha256()
-    descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    with open(descriptor, "rb") as stream:
-        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
-            raise OSError(errno.EINVAL, "not a regular file", str(path))
-        os.set_blocking(descriptor, True)
-        for block in iter(lambda: stream.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-@dataclass(frozen=True)
-class Entry:
-    key: str
-    directory: Path
-    record: dict[str, Any]
-
-    @property
-    def artifact_paths(self) -> dict[str, str]:
-        return {
-            name: str(self.directory / a["file"]) for name, a in self.record["artifacts"].items()
-        }
-
-    @property
-    def last_used(self) -> float:
-        """When it was last used: its folder's modification time (0 once it is gone)."""
-        try:
-            return self.directory.stat().st_mtime
-        except OSError:
-            return 0.0
-
-    @property
-    def size_bytes(self) -> int:
-        return sum(a["bytes"] for a in self.record["artifacts"].values())
-
-    def load(self, name: str) -> Any:
-        """The artifact's value, after checking its file against the recorded checksum."""
-        artifact = self.record["artifacts"][name]
-        path = self.directory / artifact["file"]
-        try:
-            intact = file_key(path) == artifact.get("sha256")
-        except OSError:
-            intact = False
-        if not intact:
-            raise DamagedEntry(self.key, artifact["file"])
-        return read_artifact(path, artifact["kind"])
-
-    def problems(self) -> list[str]:
-        """Every artifact file that is missing or does not match its checksum."""
-        found = []
-        for artifact in self.record["artifacts"].values():
-            path = self.directory / artifact["file"]
-            if not _regular_file(path):
-                found.append(f"{artifact['file']} is missing (or not a file of its own)")
-            elif "sha256" not in artifact:
-                found.append(f"{artifact['file']} has no checksum (an older starfx wrote it)")
-            else:
-                try:
-                    intact = file_key(path) == artifact["sha256"]
-                except OSError as error:
-                    found.append(f"{artifact['file']} cannot be read ({error.strerror})")
-                    continue
-                if not intact:
-                    found.append(f"{artifact['file']} does not match its checksum")
-        return found
-
-
-def _read_record(directory: Path) -> dict[str, Any] | None:
-    """The entry's ``entry.json`` when it is what ``put`` writes, else None: valid JSON of
-    another shape is as good as none."""
-    if not _real_folder(directory):
-        return None
-    try:
-        record = json.loads(read_user_bytes(directory / ENTRY_FILE, "entry", follow_links=False))
-    except (OSError, ValueError, RecursionError, StarfxError):
-        return None
-    artifacts = record.get("artifacts") if isinstance(record, dict) else None
-    if not isinstance(artifacts, dict):
-        return None
-    for artifact in artifacts.values():
-        if not (
-            isinstance(artifact, dict)
-            and isinstance(artifact.get("file"), str)
-            and Path(artifact["file"]).name == artifact["file"] not in ("", ".", "..")
-            and isinstance(artifact.get("bytes"), int)
-            and isinstance(artifact.get("kind"), str)
-        ):
-            return None
-    return record
-
-
-def _real_folder(path: Path) -> bool:
-    """A folder itself, not a link to one."""
-    try:
-        return stat.S_ISDIR(os.lstat(path).st_mode)
-    except OSError:
-        return False
-
-
-def _regular_file(path: Path) -> bool:
-    """A file itself, not a link, a FIFO or a device."""
-    try:
-        return stat.S_ISREG(os.lstat(path).st_mode)
-    except OSError:
-        return False
-
-
 def _own_folder(path: Path) -> Path:
     """``path`` as a folder of the cache's own: a link or stray file there is removed (never
     what a link points to) and a folder made."""
-    if os.path.lexists(path) and not _real_folder(path):
+    if os.path.lexists(path) and not real_folder(path):
         path.unlink()
     path.mkdir(parents=True, exist_ok=True)
     return path
@@ -221,15 +80,15 @@ class Cache:
     def _inside(self, directory: Path) -> bool:
         """Whether the folders from the root down to ``directory``'s are the cache's own (no
         link among them)."""
-        return all(_real_folder(folder) for folder in (self.root / "entries", directory.parent))
+        return all(real_folder(folder) for folder in (self.root / "entries", directory.parent))
 
     def get(self, key: str) -> Entry | None:
         """The entry if it is complete (every file present at its recorded size), else None."""
         directory = self._entry_dir(key)
-        if not (self._inside(directory) and _real_folder(directory)):
+        if not (self._inside(directory) and real_folder(directory)):
             return None
         with self._shared(key):
-            record = _read_record(directory)
+            record = read_record(directory)
             if record is None:
                 return None
             try:
@@ -344,7 +203,7 @@ class Cache:
     def remove(self, path: Path) -> None:
         """Remove what is at ``path`` in the cache: a folder renamed away first, a link or a
         stray file unlinked (never what a link points to)."""
-        if not _real_folder(path):
+        if not real_folder(path):
             with suppress(FileNotFoundError):
                 path.unlink()
             return
@@ -359,16 +218,16 @@ class Cache:
         entries = self.root / "entries"
         folders: list[Path] = []
         strays: list[tuple[Path, str]] = []
-        if not _real_folder(entries):
+        if not real_folder(entries):
             if os.path.lexists(entries):
                 strays.append((entries, _not_a_folder(entries)))
             return folders, strays
         for shard in _children(entries, strays):
-            if not _real_folder(shard):
+            if not real_folder(shard):
                 strays.append((shard, _not_a_folder(shard)))
                 continue
             for directory in _children(shard, strays):
-                if _real_folder(directory):
+                if real_folder(directory):
                     folders.append(directory)
                 else:
                     strays.append((directory, _not_a_folder(directory)))
@@ -378,7 +237,7 @@ class Cache:
         """Every entry whose record can be read and has the shape starfx writes, damaged
         files or not."""
         for directory in self._listing()[0]:
-            record = _read_record(directory)
+            record = read_record(directory)
             if record is not None:
                 yield Entry(directory.name, directory, record)
 
@@ -390,7 +249,7 @@ class Cache:
         broken = [
             (directory, "no readable entry.json")
             for directory in folders
-            if _read_record(directory) is None
+            if read_record(directory) is None
         ]
         return sorted(broken + strays)
 
@@ -405,7 +264,7 @@ class Cache:
         writers that died. An entry used in the last ``IN_USE_SECONDS``, or whose key is
         locked (being computed, read or removed), is kept. ``dry_run``: remove nothing, say
         what would go."""
-        if not dry_run and _real_folder(self.root / "staging"):
+        if not dry_run and real_folder(self.root / "staging"):
             remove_orphans(self.root / "staging")
         now = time.time()
         by_last_use = sorted(
