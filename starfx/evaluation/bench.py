@@ -23,9 +23,14 @@ its peak RSS is that of the largest process, worker processes included.
   encoder, on one core and on two;
 - tune: ``starfx tune``'s preview after a slider change, over HTTP as the page asks for it,
   for the demo scene at 1600 px on the long side (its pair opened first, not timed): the
-  median of ``TUNE_CHANGES`` changes, each on top of the ones before.
+  median of ``TUNE_CHANGES`` changes, each on top of the ones before;
+- shoot: ``--shoot-pairs`` pairs of ``SHOOT_SIZE`` as a camera gives them (the demo
+  generator's, with Gaussian sensor noise added and written as JPEG quality 95), run by
+  whole ``starfx run`` processes at the default ``-j``: cold, fully cached, and warm after a
+  render change, against the reference on one of its pairs, timed in the same bench.
 
-Cold runs also measure the cache they leave: its bytes per pair against the pair's files.
+Cold runs also measure the cache they leave: its bytes against the pairs' files. The rows,
+their ratios, the tables and the targets are ``starfx.evaluation.bench_table``'s.
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ import time
 import urllib.request
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +66,34 @@ from starfx.engine.shoot.pairs import Pair, discover_pairs
 from starfx.engine.store.atomic import write_json
 from starfx.engine.store.cache import Cache
 from starfx.evaluation import add_pipeline_options
+from starfx.evaluation.bench_table import (
+    CACHED,
+    CLI_CACHED,
+    CLI_COLD,
+    CLI_REFERENCE,
+    CLI_WARM,
+    COLD,
+    REFERENCE,
+    SHOOT_CACHED,
+    SHOOT_COLD,
+    SHOOT_REFERENCE,
+    SHOOT_WARM,
+    STARTUP,
+    TUNE,
+    VERSION,
+    WARM,
+    WARM_CHANGE,
+    Figure,
+    batch_name,
+    cli_targets,
+    median_figure,
+    node_table,
+    png_name,
+    relate,
+    shoot_targets,
+    table,
+    targets,
+)
 from starfx.synthetic import night_scene
 from starfx.tune.server import TOKEN_HEADER, TuneServer
 from starfx.tune.session import TuneSession
@@ -69,7 +102,12 @@ SIZES = ((2400, 1600), (6000, 4000))
 QUICK_SIZES = ((600, 400), (900, 600))
 BATCH_PAIRS, QUICK_BATCH_PAIRS = 8, 2
 SLOW_REFERENCE_SECONDS = 20.0  # a reference slower than this (6000 x 4000: ~80 s) runs once
-WARM_CHANGE = "render.strength=1.5"  # a render param off its default: only render recomputes
+# The shoot: pairs as a camera writes them, JPEG at quality 95 with the sensor's noise (the
+# demo generator's own, and Gaussian noise of SENSOR_NOISE_LEVELS on 8 bits, seeded per pair).
+SHOOT_SIZE, SHOOT_PAIRS = (6000, 4000), 6
+QUICK_SHOOT_SIZE, QUICK_SHOOT_PAIRS = (640, 480), 2
+SHOOT_JPEG_QUALITY = 95
+SENSOR_NOISE_LEVELS = 3.0
 _SPAWN = multiprocessing.get_context("spawn")
 
 
@@ -146,29 +184,52 @@ def naive_paper_depth(base: np.ndarray, match: np.ndarray) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class Workspace:
-    pairs: Path  # the generated pairs: PAIRS/WxH/NAME_L.png
+    pairs: Path  # the generated pairs: PAIRS/WxH/NAME_L.png, the shoot's PAIRS/shoot-WxH/*.jpg
     runs: Path  # caches and output folders
 
 
-def pair_folder(workspace: Workspace, size: tuple[int, int]) -> Path:
-    return workspace.pairs / f"{size[0]}x{size[1]}"
+def pair_folder(workspace: Workspace, size: tuple[int, int], shoot: bool = False) -> Path:
+    return workspace.pairs / f"{'shoot-' if shoot else ''}{size[0]}x{size[1]}"
 
 
-def _write_pair(folder: Path, width: int, height: int, seed: int) -> float:
-    """Write the demo generator's pair ``seed`` into ``folder``; seconds it took."""
+def _write_pair(folder: Path, width: int, height: int, seed: int, shoot: bool = False) -> float:
+    """Write the demo generator's pair ``seed`` into ``folder``, as PNG or (``shoot``) as a
+    camera's JPEG with sensor noise; seconds it took."""
     started = time.perf_counter()
     scene = night_scene(width, height, seed=seed)
-    write_image(folder / f"street{seed}_L.png", scene.base)
-    write_image(folder / f"street{seed}_R.png", scene.match)
+    if shoot:
+        noise = np.random.default_rng(seed)
+        for side, image in (("L", scene.base), ("R", scene.match)):
+            write_image(
+                folder / f"street{seed}_{side}.jpg",
+                with_sensor_noise(image, noise),
+                {"Compression": f"jpeg:{SHOOT_JPEG_QUALITY}"},
+            )
+    else:
+        write_image(folder / f"street{seed}_L.png", scene.base)
+        write_image(folder / f"street{seed}_R.png", scene.match)
     return time.perf_counter() - started
 
 
-def _pairs(workspace: Workspace, size: tuple[int, int], count: int) -> list[Pair]:
-    return discover_pairs([pair_folder(workspace, size)]).pairs[:count]
+def with_sensor_noise(image: np.ndarray, generator: np.random.Generator) -> np.ndarray:
+    """The 8-bit image with Gaussian noise of ``SENSOR_NOISE_LEVELS`` levels added."""
+    noisy = generator.standard_normal(image.shape, dtype=np.float32)
+    noisy *= SENSOR_NOISE_LEVELS
+    noisy += image
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
 
 
-def reference_figure(workspace: Workspace, size: tuple[int, int]) -> dict[str, Any]:
-    pair = _pairs(workspace, size, 1)[0]
+def _pairs(
+    workspace: Workspace, size: tuple[int, int], count: int, shoot: bool = False
+) -> list[Pair]:
+    return discover_pairs([pair_folder(workspace, size, shoot)]).pairs[:count]
+
+
+def reference_figure(
+    workspace: Workspace, size: tuple[int, int], shoot: bool = False
+) -> dict[str, Any]:
+    """The reference on the first pair of the size (of the shoot's, with ``shoot``)."""
+    pair = _pairs(workspace, size, 1, shoot)[0]
     base, match = (read_image(path).pixels[:, :, :3] for path in (pair.base, pair.match))
     steps = naive_paper_depth(base, match)
     return {"seconds": sum(steps.values()), "pairs": 1, "steps": steps}
@@ -212,21 +273,36 @@ def engine_figure(
     if jobs > 1:
         # joblib keeps its workers for reuse: stopped, they are reaped and their peak RSS counts.
         get_reusable_executor().shutdown(wait=True)
-    failed = [f"{m['pair']}: {m['error']}" for m in manifests if m["status"] != "ok"]
-    if failed:
-        raise RuntimeError(f"bench pairs failed: {failed}")
-    first = manifests[0]
-    nodes = {name: record["seconds"] for name, record in first["nodes"].items()}
     return {
         "seconds": seconds,
         "pairs": len(pairs),
-        "cache_bytes": _folder_bytes(folder / "cache"),
-        "input_bytes": sum(p.base.stat().st_size + p.match.stat().st_size for p in pairs),
         "plan_seconds": plan_seconds,
-        "pair_seconds": first["seconds"],
-        "nodes": nodes,
-        "computed": [name for name, record in first["nodes"].items() if not record["cached"]],
+        **_run_detail(manifests, folder / "cache"),
     }
+
+
+def _run_detail(manifests: list[dict[str, Any]], cache: Path) -> dict[str, Any]:
+    """What a run's manifests and cache tell: the median pair's seconds and each node's, the
+    nodes any pair computed, the cache's bytes and the pairs' files' bytes."""
+    failed = [f"{m['pair']}: {m['error']}" for m in manifests if m["status"] != "ok"]
+    if failed:
+        raise RuntimeError(f"bench pairs failed: {failed}")
+    nodes = list(manifests[0]["nodes"])
+    return {
+        "cache_bytes": _folder_bytes(cache),
+        "input_bytes": sum(Path(m[side]).stat().st_size for m in manifests for side in SIDES),
+        "pair_seconds": statistics.median(m["seconds"] for m in manifests),
+        "nodes": {
+            node: statistics.median(m["nodes"][node]["seconds"] for m in manifests)
+            for node in nodes
+        },
+        "computed": [
+            node for node in nodes if any(not m["nodes"][node]["cached"] for m in manifests)
+        ],
+    }
+
+
+SIDES = ("base", "match")
 
 
 def _folder_bytes(folder: Path) -> int:
@@ -234,17 +310,34 @@ def _folder_bytes(folder: Path) -> int:
 
 
 def cli_figure(
-    workspace: Workspace, size: tuple[int, int], run_name: str, changes: list[str]
+    workspace: Workspace,
+    size: tuple[int, int],
+    run_name: str,
+    changes: list[str],
+    shoot: bool = False,
 ) -> dict[str, Any]:
-    """``starfx run`` of the size's first pair as a process of its own, with its sheets."""
-    pair = _pairs(workspace, size, 1)[0]
+    """``starfx run`` as a process of its own at the default ``-j``, with its sheets: of the
+    size's first pair, or (``shoot``) of the shoot's folder."""
+    if shoot:
+        inputs = [pair_folder(workspace, size, shoot)]
+    else:
+        pair = _pairs(workspace, size, 1)[0]
+        inputs = [pair.base, pair.match]
     folder = workspace.runs / run_name
-    command = [sys.executable, "-m", "starfx", "run", "--quiet", str(pair.base), str(pair.match)]
+    command = [sys.executable, "-m", "starfx", "run", "--quiet", *map(str, inputs)]
     command += ["-o", str(folder / "out"), "--cache", str(folder / "cache")]
     command += [arg for change in changes for arg in ("--set", change)]
     started = time.perf_counter()
     _process(command, stdout=subprocess.DEVNULL)
-    return {"seconds": time.perf_counter() - started, "pairs": 1}
+    seconds = time.perf_counter() - started
+    run = json.loads((folder / "out" / "run.json").read_text())
+    manifests = [json.loads((folder / "out" / f"{name}.json").read_text()) for name in run["pairs"]]
+    return {
+        "seconds": seconds,
+        "pairs": len(manifests),
+        "jobs": ALL_CORES,
+        **_run_detail(manifests, folder / "cache"),
+    }
 
 
 def reference_process_figure(workspace: Workspace, size: tuple[int, int]) -> dict[str, Any]:
@@ -375,235 +468,87 @@ def in_fresh_process(figure: Callable[..., dict], *args: Any) -> dict[str, Any]:
     return result
 
 
-# --- the table -------------------------------------------------------------------------------
-
-
-@dataclass
-class Figure:
-    figure: str
-    size: str
-    pairs: int
-    seconds: float  # median over the repeats
-    runs: list[float]
-    peak_rss_mb: float  # largest over the repeats
-    x_reference: float | None = None  # seconds per pair / the reference's at the same size
-    x_cold: float | None = None
-    detail: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def per_pair(self) -> float:
-        return self.seconds / self.pairs
-
-
-def _median_figure(name: str, size: tuple[int, int], results: list[dict]) -> Figure:
-    runs = [r["seconds"] for r in results]
-    middle = min(results, key=lambda r: abs(r["seconds"] - statistics.median(runs)))
-    detail = {k: v for k, v in middle.items() if k not in ("seconds", "pairs", "peak_rss_bytes")}
-    if "nodes" in results[0]:
-        detail["nodes"] = {
-            node: statistics.median(r["nodes"][node] for r in results) for node in middle["nodes"]
-        }
-    return Figure(
-        figure=name,
-        size=f"{size[0]}x{size[1]}",
-        pairs=results[0]["pairs"],
-        seconds=statistics.median(runs),
-        runs=runs,
-        peak_rss_mb=max(r["peak_rss_bytes"] for r in results) / 2**20,
-        detail=detail,
-    )
-
-
-STARTUP = "process start (import starfx.cli)"
-REFERENCE = "naive paper pipeline (reference)"
-COLD = "default pipeline, cold"
-CACHED = "fully cached rerun"
-WARM = f"warm rerun ({WARM_CHANGE})"
-CLI_REFERENCE = "reference, as a process"
-CLI_COLD = "starfx run, cold (process, sheets)"
-CLI_CACHED = "starfx run, fully cached (process)"
-CLI_WARM = "starfx run, warm (process)"
-VERSION = "starfx --version (process)"
-TUNE = "starfx tune, preview after a slider change"
-
-
-def png_name(writer: str, cores: int) -> str:
-    return f"PNG write, {'OpenImageIO (libpng)' if writer == 'oiio' else 'starfx'}, {cores} core"
-
-
-def batch_name(batch: int, jobs: int) -> str:
-    return f"batch of {batch}, -j {jobs}"
-
-
 def measure(
-    workspace: Workspace, sizes: tuple, batch: int, repeat: int, overrides: list[str]
+    workspace: Workspace,
+    sizes: tuple,
+    batch: int,
+    shoot_size: tuple[int, int],
+    repeat: int,
+    overrides: list[str],
 ) -> list[Figure]:
     """Every figure ``repeat`` times, the repeats interleaved (reference, cold, cached, warm,
-    then the batches), so a machine that gets busier slows alike the figures compared."""
+    then the batches, the processes and the shoot), so a machine that gets busier slows alike
+    the figures compared."""
     results: dict[tuple[str, tuple[int, int]], list[dict]] = {}
 
     def record(name: str, size: tuple[int, int], figure: Callable[..., dict], *args) -> None:
         results.setdefault((name, size), []).append(in_fresh_process(figure, *args))
 
+    def reference(name: str, size: tuple[int, int], shoot: bool = False) -> None:
+        if all(r["seconds"] < SLOW_REFERENCE_SECONDS for r in results.get((name, size), [])):
+            record(name, size, reference_figure, workspace, size, shoot)
+
+    def reruns(cold: str, cached: str, warm: str) -> tuple[tuple[str, list[str]], ...]:
+        """Cold, the same run again, then with ``WARM_CHANGE``: each row with its changes."""
+        return (cold, overrides), (cached, overrides), (warm, overrides + [WARM_CHANGE])
+
     for run in range(repeat):
         record(STARTUP, sizes[0], startup_figure)
         for size in sizes:
-            earlier = results.get((REFERENCE, size), [])
-            if all(r["seconds"] < SLOW_REFERENCE_SECONDS for r in earlier):
-                record(REFERENCE, size, reference_figure, workspace, size)
+            reference(REFERENCE, size)
             folder = f"{size[0]}x{size[1]}-single-{run}"
-            for name, changes in ((COLD, []), (CACHED, []), (WARM, [WARM_CHANGE])):
-                args = (workspace, size, 1, folder, ALL_CORES, overrides + changes)
-                record(name, size, engine_figure, *args)
+            for name, changes in reruns(COLD, CACHED, WARM):
+                record(name, size, engine_figure, workspace, size, 1, folder, ALL_CORES, changes)
         for jobs in (1, 2):
             args = (workspace, sizes[0], batch, f"batch-j{jobs}-{run}", jobs, overrides)
             record(batch_name(batch, jobs), sizes[0], engine_figure, *args)
         size, folder = sizes[0], f"cli-{run}"
         record(VERSION, size, version_figure)
         record(CLI_REFERENCE, size, reference_process_figure, workspace, size)
-        for name, changes in ((CLI_COLD, []), (CLI_CACHED, []), (CLI_WARM, [WARM_CHANGE])):
-            record(name, size, cli_figure, workspace, size, folder, overrides + changes)
+        for name, changes in reruns(CLI_COLD, CLI_CACHED, CLI_WARM):
+            record(name, size, cli_figure, workspace, size, folder, changes)
         for writer in ("oiio", "starfx"):
             for cores in (1, 2):
                 record(png_name(writer, cores), size, png_figure, workspace, size, writer, cores)
         record(TUNE, TUNE_SIZE, tune_figure, workspace)
-    figures = {key: _median_figure(*key, runs) for key, runs in results.items()}
-    for (name, size), figure in figures.items():
-        if name in (CLI_COLD, CLI_CACHED, CLI_WARM):
-            figure.x_reference = figure.seconds / figures[(CLI_REFERENCE, size)].seconds
-        elif name in (COLD, CACHED, WARM, REFERENCE) or name.startswith("batch"):
-            figure.x_reference = figure.per_pair / figures[(REFERENCE, size)].seconds
-        if name in (CACHED, WARM):
-            figure.x_cold = figure.seconds / figures[(COLD, size)].seconds
-        if name in (CLI_CACHED, CLI_WARM):
-            figure.x_cold = figure.seconds / figures[(CLI_COLD, size)].seconds
-    return list(figures.values())
+        reference(SHOOT_REFERENCE, shoot_size, shoot=True)
+        for name, changes in reruns(SHOOT_COLD, SHOOT_CACHED, SHOOT_WARM):
+            record(
+                name, shoot_size, cli_figure, workspace, shoot_size, f"shoot-{run}", changes, True
+            )
+    figures = [median_figure(*key, runs) for key, runs in results.items()]
+    relate(figures)
+    return figures
 
 
-def make_pairs(workspace: Workspace, sizes: tuple, batch: int) -> dict[str, float]:
-    """Generate the pairs two at a time; seconds per pair for each size."""
-    jobs = [(sizes[0], seed) for seed in range(batch)] + [(size, 0) for size in sizes[1:]]
-    for size, _ in jobs:
-        pair_folder(workspace, size).mkdir(parents=True, exist_ok=True)
+def make_pairs(
+    workspace: Workspace, sizes: tuple, batch: int, shoot: tuple[tuple[int, int], int]
+) -> dict[str, float]:
+    """Generate the pairs two at a time (``shoot``: its size and its number of pairs); seconds
+    per pair for each size and for the shoot."""
+    shoot_size, shoot_pairs = shoot
+    jobs = [(sizes[0], seed, False) for seed in range(batch)]
+    jobs += [(size, 0, False) for size in sizes[1:]]
+    jobs += [(shoot_size, seed, True) for seed in range(shoot_pairs)]
+    folders = [pair_folder(workspace, size, in_shoot) for size, _, in_shoot in jobs]
+    for folder in folders:
+        folder.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(2, mp_context=_SPAWN) as pool:
         seconds = list(
             pool.map(
                 _write_pair,
-                [pair_folder(workspace, size) for size, _ in jobs],
-                [size[0] for size, _ in jobs],
-                [size[1] for size, _ in jobs],
-                [seed for _, seed in jobs],
+                folders,
+                [size[0] for size, _, _ in jobs],
+                [size[1] for size, _, _ in jobs],
+                [seed for _, seed, _ in jobs],
+                [in_shoot for _, _, in_shoot in jobs],
             )
         )
     per_size: dict[str, list[float]] = {}
-    for (size, _), spent in zip(jobs, seconds, strict=True):
-        per_size.setdefault(f"{size[0]}x{size[1]}", []).append(spent)
+    for (size, _, in_shoot), spent in zip(jobs, seconds, strict=True):
+        label = f"{'shoot ' if in_shoot else ''}{size[0]}x{size[1]}"
+        per_size.setdefault(label, []).append(spent)
     return {label: statistics.median(spent) for label, spent in per_size.items()}
-
-
-def _ratio(value: float | None) -> str:
-    return "" if value is None else f"{value:.3f}"
-
-
-def table(figures: list[Figure]) -> str:
-    lines = [
-        f"{'figure':40} {'size':>9} {'pairs':>5} {'seconds':>8} {'s/pair':>7}"
-        f" {'x ref':>6} {'x cold':>6} {'peak RSS MB':>11}"
-    ]
-    for f in figures:
-        lines.append(
-            f"{f.figure:40} {f.size:>9} {f.pairs:>5} {f.seconds:8.3f} {f.per_pair:7.3f}"
-            f" {_ratio(f.x_reference):>6} {_ratio(f.x_cold):>6} {f.peak_rss_mb:11.0f}"
-        )
-    return "\n".join(lines)
-
-
-def node_table(figures: list[Figure]) -> str:
-    """Where a cold run's seconds go, per node (each node's compute and cache write)."""
-    colds = [f for f in figures if f.figure == COLD]
-    nodes = list(colds[0].detail["nodes"])
-    lines = ["cold run, per node (s)".ljust(40) + "".join(f"{f.size:>11}" for f in colds)]
-    rows = [("plan (hash the pair's files)", [f.detail["plan_seconds"] for f in colds])]
-    rows += [(node, [f.detail["nodes"][node] for f in colds]) for node in nodes]
-    rows.append(
-        (
-            "decode, result, manifest",
-            [f.detail["pair_seconds"] - sum(f.detail["nodes"].values()) for f in colds],
-        )
-    )
-    rows.append(("total", [f.seconds for f in colds]))
-    for name, values in rows:
-        lines.append(f"{name:40}" + "".join(f"{v:11.3f}" for v in values))
-    return "\n".join(lines)
-
-
-def targets(figures: list[Figure]) -> list[dict[str, Any]]:
-    """The issue's targets against the full run's figures."""
-    by_name = {(f.figure, f.size): f for f in figures}
-    small, large = (f"{w}x{h}" for w, h in SIZES)
-    cold, cached, warm = (by_name[(name, small)] for name in (COLD, CACHED, WARM))
-    large_cold = by_name[(COLD, large)]
-    serial, parallel = (f for f in figures if f.figure.startswith("batch"))
-    speedup = serial.seconds / parallel.seconds
-    return [
-        _target(
-            f"cold {small} <= 0.25 x reference",
-            f"{cold.x_reference:.3f} x ({cold.seconds:.2f} s)",
-            cold.x_reference <= 0.25,
-        ),
-        _target(
-            "warm rerun <= 0.05 x cold",
-            f"{warm.x_cold:.3f} x ({warm.seconds:.3f} s)",
-            warm.x_cold <= 0.05,
-        ),
-        _target(
-            "fully cached <= 0.1 s per pair", f"{cached.per_pair:.3f} s", cached.per_pair <= 0.1
-        ),
-        _target(
-            f"cold {large} <= 4 s, peak RSS <= 2.5 GB",
-            f"{large_cold.seconds:.2f} s, {large_cold.peak_rss_mb / 1024:.2f} GB",
-            large_cold.seconds <= 4.0 and large_cold.peak_rss_mb <= 2.5 * 1024,
-        ),
-        _target("batch -j 2 vs -j 1 >= 1.7 x throughput", f"{speedup:.3f} x", speedup >= 1.7),
-        *cli_targets(figures),
-    ]
-
-
-def _target(target: str, measured: str, met: bool) -> dict[str, Any]:
-    return {"target": target, "measured": measured, "met": met}
-
-
-def cli_targets(figures: list[Figure]) -> list[dict[str, Any]]:
-    """The targets of the user's wall clock and of the cache's footprint."""
-    by_name = {(f.figure, f.size): f for f in figures}
-    small = next(f.size for f in figures if f.figure == CLI_COLD)
-    cold, warm, version = (by_name[(name, small)] for name in (CLI_COLD, CLI_WARM, VERSION))
-    tune = next(f for f in figures if f.figure == TUNE)
-    engine_cold = by_name[(COLD, small)]
-    footprint = engine_cold.detail["cache_bytes"] / engine_cold.detail["input_bytes"]
-    return [
-        _target(
-            f"CLI cold {small} <= 0.25 x reference process",
-            f"{cold.x_reference:.3f} x ({cold.seconds:.2f} s)",
-            cold.x_reference <= 0.25,
-        ),
-        _target(
-            f"CLI warm {small} <= 0.07 x reference process",
-            f"{warm.x_reference:.3f} x ({warm.seconds:.2f} s)",
-            warm.x_reference <= 0.07,
-        ),
-        _target("starfx --version <= 0.15 s", f"{version.seconds:.3f} s", version.seconds <= 0.15),
-        _target(
-            "tune preview after a change <= 150 ms",
-            f"{1000 * tune.seconds:.0f} ms (slowest {1000 * tune.detail['slowest']:.0f})",
-            tune.seconds <= 0.15,
-        ),
-        _target(
-            f"cache of a {small} pair <= 3 x its files",
-            f"{footprint:.2f} x ({engine_cold.detail['cache_bytes'] / 2**20:.1f} MB)",
-            footprint <= 3.0,
-        ),
-    ]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -611,6 +556,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help="small sizes, 2 pairs, one run: a smoke test"
     )
     parser.add_argument("--repeat", type=int, help="runs per figure, the median kept (default 3)")
+    parser.add_argument(
+        "--shoot-pairs",
+        type=int,
+        metavar="N",
+        help=f"pairs in the shoot (default {SHOOT_PAIRS} of {SHOOT_SIZE[0]}x{SHOOT_SIZE[1]};"
+        f" --quick: {QUICK_SHOOT_PAIRS} of {QUICK_SHOOT_SIZE[0]}x{QUICK_SHOOT_SIZE[1]})",
+    )
     add_pipeline_options(parser, pipeline=False)
     parser.add_argument("--work", type=Path, help="keep pairs and runs here (default: a temp dir)")
     parser.add_argument("--json", type=Path, help="also write the figures as JSON")
@@ -620,25 +572,28 @@ def run(args: argparse.Namespace) -> int:
     sizes = QUICK_SIZES if args.quick else SIZES
     batch = QUICK_BATCH_PAIRS if args.quick else BATCH_PAIRS
     repeat = args.repeat or (1 if args.quick else 3)
+    shoot_size = QUICK_SHOOT_SIZE if args.quick else SHOOT_SIZE
+    shoot_pairs = args.shoot_pairs or (QUICK_SHOOT_PAIRS if args.quick else SHOOT_PAIRS)
     root = args.work or Path(tempfile.mkdtemp(prefix="starfx-bench-"))
     workspace = Workspace(root / "pairs", root / "runs")
     try:
-        generation = make_pairs(workspace, sizes, batch)
+        generation = make_pairs(workspace, sizes, batch, (shoot_size, shoot_pairs))
         shutil.rmtree(workspace.runs, ignore_errors=True)
-        figures = measure(workspace, sizes, batch, repeat, args.overrides)
+        figures = measure(workspace, sizes, batch, shoot_size, repeat, args.overrides)
     finally:
         if args.work is None:
             shutil.rmtree(root, ignore_errors=True)
     print(
         f"starfx bench: {os.cpu_count()} cores, median of {repeat} run(s) per figure;"
-        " pairs by the demo generator, PNG (not timed: "
+        " pairs by the demo generator, PNG, the shoot's JPEG q"
+        f"{SHOOT_JPEG_QUALITY} with Gaussian noise of {SENSOR_NOISE_LEVELS:g} levels (not timed: "
         + ", ".join(f"{label} {s:.1f} s per pair" for label, s in generation.items())
         + ")"
     )
     print(table(figures))
     print()
     print(node_table(figures))
-    checked = cli_targets(figures) if args.quick else targets(figures)
+    checked = cli_targets(figures) + shoot_targets(figures) if args.quick else targets(figures)
     if checked:
         print()
         print(f"{'target':44} {'measured':24} met")
@@ -649,6 +604,12 @@ def run(args: argparse.Namespace) -> int:
             "cores": os.cpu_count(),
             "repeat": repeat,
             "generation_seconds_per_pair": generation,
+            "shoot": {
+                "size": list(shoot_size),
+                "pairs": shoot_pairs,
+                "jpeg_quality": SHOOT_JPEG_QUALITY,
+                "noise_levels": SENSOR_NOISE_LEVELS,
+            },
             "figures": [{**asdict(f), "per_pair": f.per_pair} for f in figures],
             "targets": checked,
         }
