@@ -18,7 +18,7 @@ from conftest import PAPER_NODES, copy_demo_pair, run_starfx
 import starfx
 from starfx.engine.graph.pipeline import load_pipeline
 from starfx.engine.imaging.imageio import read_image, write_image
-from starfx.engine.run import execution, planning, runner, sources
+from starfx.engine.run import execution, planning, runner, sources, walk
 from starfx.engine.run.planning import PairFiles
 from starfx.engine.shoot.pairs import discover_pairs
 from starfx.engine.store.cache import Cache
@@ -409,7 +409,7 @@ def test_the_result_image_is_kept_once_as_the_result_file(tmp_path: Path):
     (pair,) = json.loads(dry.stdout)["pairs"]
     planned = {name: node["verdict"] for name, node in pair["nodes"].items()}
     assert [name for name, verdict in planned.items() if verdict != "cached"] == ["render"]
-    assert pair["nodes"]["render"]["reasons"] == [execution.RESULT_REBUILT]
+    assert pair["nodes"]["render"]["reasons"] == [walk.RESULT_REBUILT]
     again = run_starfx("--quiet", out=out, cache=cache)
     assert [n for n, cached in again.cached().items() if not cached] == ["render"]
     assert (out / "demo.png").read_bytes() == written

@@ -8,7 +8,7 @@ from typing import Any
 
 from starfx.engine.graph.overrides import overrides_notice
 from starfx.engine.graph.pipeline import Pipeline
-from starfx.engine.run.execution import RESULT_REBUILT, output_is_current, previous_manifest
+from starfx.engine.run.execution import output_is_current, previous_manifest
 from starfx.engine.run.planning import (
     PairPlan,
     final_image_node,
@@ -17,6 +17,7 @@ from starfx.engine.run.planning import (
     read_nodes,
     result_node,
 )
+from starfx.engine.run.walk import MISSING, RESULT_REBUILT, walk
 from starfx.engine.store.cache import Cache
 from starfx.report.inspection import change_reasons
 
@@ -30,23 +31,25 @@ def dry_run_pair(
     made_before: dict[str, str] | None = None,
     result_format: str = "same",
 ) -> dict:
-    """The verdict of every node of the pair's run, as ``run_pairs`` would reach it.
-
-    A node is computed when its key has no cache entry, or when its entry is damaged and the
-    run reads it: its records or warnings (``read_nodes``), the final image when the result
-    file is not the one already written, and the inputs of every node computed. The result
-    node (``result_node``) is computed again when the result file is not the one written from
-    its key: the cache does not keep its image. A key in
-    ``made_before`` (key -> who) is one an earlier run of the same command computes first:
-    cached by then.
+    """The verdict of every node of the pair's run, as ``run_pairs`` would reach it: the run's
+    own walker (``walk``) told what the run would find. That is the cache's entries, those of
+    them damaged (a run reads the records and warnings of ``read_nodes``, the final image when
+    the result file is not the one already written, and the inputs of every node computed),
+    and whether the result file is current (the cache does not keep the result node's image).
+    A key in ``made_before`` (key -> who) is one an earlier run of the same command computes
+    first: cached by then.
     """
     if plan.error is not None:
         return {"pair": plan.pair.name, "error": plan.error, "nodes": {}}
     pipeline = plan.pipeline
     made_before = made_before or {}
-    entries = {
-        name: None if plan.keys[name] in made_before else cache.get(plan.keys[name])
+    earlier = {
+        name: made_before[plan.keys[name]]
         for name in pipeline.nodes
+        if plan.keys[name] in made_before
+    }
+    entries = {
+        name: None if name in earlier else cache.get(plan.keys[name]) for name in pipeline.nodes
     }
     damaged = {
         name: problems
@@ -56,61 +59,41 @@ def dry_run_pair(
     previous = previous_manifest(out_dir, plan.pair)
     final = final_image_node(pipeline)
     read = set(read_nodes(pipeline))
-    computed = {
-        name
-        for name, entry in entries.items()
-        if entry is None and plan.keys[name] not in made_before
-    }
-    rebuilt = set()
-    if not output_is_current(
+    result_current = output_is_current(
         final_image_path(out_dir, plan.pair, result_format),
         plan.keys[final],
         previous.get("output"),
-    ):
-        if result_node(pipeline) == final and final not in computed:
-            rebuilt.add(final)  # its image is kept only as the result file
+    )
+    if not result_current:
         read.add(final)
-    computed |= rebuilt
-    while True:
-        feeding = {
-            source
-            for name in computed
-            for source in pipeline.nodes[name].inputs.values()
-            if source in pipeline.nodes
-        }
-        more = (set(damaged) & (read | feeding)) - computed
-        if not more:
-            break
-        computed |= more
+    rebuild = [] if result_current else [result_node(pipeline)]
+    verdicts = walk(
+        pipeline, lambda name: entries[name] is not None, None, read, damaged, rebuild, earlier
+    )
     manifest = {
         "pair": plan.pair.name,
         "nodes": {
             name: {
                 **node_identity(node, plan.keys),
-                "cached": name not in computed,
-                **({"rebuilt": RESULT_REBUILT} if name in rebuilt else {}),
+                "cached": not verdicts[name].compute,
+                **(
+                    {"rebuilt": RESULT_REBUILT}
+                    if verdicts[name].reasons == (RESULT_REBUILT,)
+                    else {}
+                ),
             }
             for name, node in pipeline.nodes.items()
         },
         "previous": {"nodes": previous.get("nodes") or {}},
         "overrides": plan.overrides.record() if plan.overrides else None,
     }
-    reasons = change_reasons(manifest)
+    changes = change_reasons(manifest)
     nodes = {}
-    for name in pipeline.nodes:
-        if name in rebuilt:
-            nodes[name] = {"verdict": COMPUTE, "reasons": [RESULT_REBUILT]}
-        elif plan.keys[name] in made_before:
-            nodes[name] = {
-                "verdict": CACHED,
-                "reasons": [f"computed by {made_before[plan.keys[name]]}"],
-            }
-        elif name not in computed:
-            nodes[name] = {"verdict": CACHED, "reasons": []}
-        elif name in damaged:
-            nodes[name] = {"verdict": COMPUTE, "reasons": [f"damaged: {'; '.join(damaged[name])}"]}
-        else:
-            nodes[name] = {"verdict": COMPUTE, "reasons": reasons.get(name, ["missing"])}
+    for name, verdict in verdicts.items():
+        reasons = list(verdict.reasons)
+        if reasons == [MISSING]:
+            reasons = changes.get(name, reasons)
+        nodes[name] = {"verdict": COMPUTE if verdict.compute else CACHED, "reasons": reasons}
     notice = overrides_notice(manifest["overrides"])
     return {"pair": plan.pair.name, "nodes": nodes, **({"overrides": notice} if notice else {})}
 

@@ -42,6 +42,7 @@ from starfx.engine.run.execution import (
 from starfx.engine.run.planning import PairFiles, final_image_node, node_keys
 from starfx.engine.run.runner import RunOptions, run_shoot
 from starfx.engine.run.sources import PairSources
+from starfx.engine.run.walk import walk
 from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.artifacts import to_json
 from starfx.engine.store.cache import Cache
@@ -155,29 +156,45 @@ class TuneSession:
         return _jpeg(to_preview(opened.preview_base, self.preview_side), name)
 
     def _look(self, name: str, pipeline: Pipeline) -> tuple[OpenedPair, dict, list[str], list[str]]:
-        """Every node's outputs for the preview, the nodes computed and the light edits that
-        named no light."""
+        """Every node's outputs for the preview (those ``walk`` names computed, the others from
+        memory or the cache), the nodes computed and the light edits that named no light."""
         opened = self._open(name)
         keys = node_keys(pipeline, opened.sources)
+        final = final_image_node(pipeline)
+        memo_keys = {node: keys[node] for node in pipeline.nodes}
+        memo_keys[final] = ("preview", opened.pair.name, keys[final])  # at the preview's size
+        found = {node: self._held(key, node == final) for node, key in memo_keys.items()}
+        verdicts = walk(pipeline, lambda node: found[node] is not None)
         computed: list[str] = []
         outputs: dict[str, Mapping[str, Any]] = {}
         warnings: list[str] = []
-        final = final_image_node(pipeline)
         for node in pipeline.nodes.values():
-            inputs = {
-                slot: opened.base if source == "base" else outputs.get(source)
-                for slot, source in node.inputs.items()
-                if source != "match"
-            }
-            if node.name == final:
-                outputs[node.name] = self._preview_image(
-                    pipeline, node, keys, inputs, opened, computed
-                )
+            if not verdicts[node.name].compute:
+                outputs[node.name] = found[node.name]
+                self._remember(memo_keys[node.name], found[node.name])
+            elif node.stage not in COMPUTED_HERE:
+                raise _EntryGone(node.name)
             else:
-                outputs[node.name] = self._outputs(node, keys[node.name], inputs, computed)
+                inputs = {
+                    slot: opened.base if source == "base" else outputs.get(source)
+                    for slot, source in node.inputs.items()
+                    if source != "match"
+                }
+                if node.name == final:
+                    inputs = _at_preview_size(pipeline, node, inputs, opened)
+                outputs[node.name] = compute_node(node, inputs, self._file_values(node))
+                computed.append(node.name)
+                self._remember(memo_keys[node.name], outputs[node.name])
             if is_light_edits(node):
                 warnings += outputs[node.name]["warnings"]
         return opened, outputs, computed, warnings
+
+    def _held(self, key: Any, memo_only: bool) -> Mapping[str, Any] | None:
+        """The outputs kept for ``key``: in memory, else (unless ``memo_only``) in the cache."""
+        if key in self._memo:
+            return self._memo[key]
+        entry = None if memo_only else self.cache.get(key)
+        return None if entry is None else LazyOutputs(entry)
 
     def _open(self, name: str) -> OpenedPair:
         """The pair run once through the engine (the cache then holds its stereo nodes), and
@@ -200,49 +217,6 @@ class TuneSession:
         self._opened[name] = OpenedPair(pair, keys, base, shrunk, scale)
         return self._opened[name]
 
-    def _outputs(
-        self, node: Node, key: str, inputs: dict[str, Any], computed: list[str]
-    ) -> Mapping[str, Any]:
-        """The node's outputs for ``key``: from memory, from the cache, or computed."""
-        if key in self._memo:
-            self._memo.move_to_end(key)
-            return self._memo[key]
-        entry = self.cache.get(key)
-        if entry is not None:
-            outputs: Mapping[str, Any] = LazyOutputs(entry)
-        elif node.stage not in COMPUTED_HERE:
-            raise _EntryGone(node.name)
-        else:
-            outputs = compute_node(node, inputs, self._file_values(node))
-            computed.append(node.name)
-        self._remember(key, outputs)
-        return outputs
-
-    def _preview_image(
-        self,
-        pipeline: Pipeline,
-        node: Node,
-        keys: dict[str, str],
-        inputs: dict[str, Any],
-        opened: OpenedPair,
-        computed: list[str],
-    ) -> Mapping[str, Any]:
-        """The final node at preview size: on the shrunk base, its highlights scaled."""
-        memo_key = ("preview", opened.pair.name, keys[node.name])
-        if memo_key in self._memo:
-            self._memo.move_to_end(memo_key)
-            return self._memo[memo_key]
-        shrunk = dict(inputs)
-        if "base" in node.inputs:
-            shrunk["base"] = opened.preview_base
-        for slot, source in node.inputs.items():
-            if source in pipeline.nodes and _holds_lights(pipeline.nodes[source]):
-                shrunk[slot] = scaled_highlights(inputs[slot], opened.scale)
-        outputs = compute_node(node, shrunk, self._file_values(node))
-        computed.append(node.name)
-        self._remember(memo_key, outputs)
-        return outputs
-
     def _file_values(self, node: Node) -> dict[str, Any]:
         memo_key = ("files", tuple(repr(node.params[param]) for param in node.files))
         if memo_key not in self._memo:
@@ -251,6 +225,7 @@ class TuneSession:
 
     def _remember(self, key: Any, outputs: Mapping[str, Any]) -> None:
         self._memo[key] = outputs
+        self._memo.move_to_end(key)
         while len(self._memo) > _MEMO_ENTRIES:
             self._memo.popitem(last=False)
 
@@ -260,6 +235,19 @@ _JPEG_QUALITY = [cv2.IMWRITE_JPEG_QUALITY, 90]
 
 class _EntryGone(Exception):
     """A stereo node's cache entry went missing after its pair was opened."""
+
+
+def _at_preview_size(
+    pipeline: Pipeline, node: Node, inputs: dict[str, Any], opened: OpenedPair
+) -> dict[str, Any]:
+    """The final node's inputs for the preview: the shrunk base, its highlights scaled."""
+    shrunk = dict(inputs)
+    if "base" in node.inputs:
+        shrunk["base"] = opened.preview_base
+    for slot, source in node.inputs.items():
+        if source in pipeline.nodes and _holds_lights(pipeline.nodes[source]):
+            shrunk[slot] = scaled_highlights(inputs[slot], opened.scale)
+    return shrunk
 
 
 def scaled_highlights(highlights: Mapping[str, Any], scale: float) -> Mapping[str, Any]:

@@ -34,6 +34,7 @@ from starfx.engine.run.planning import (
     result_node,
 )
 from starfx.engine.run.sources import PairSources
+from starfx.engine.run.walk import RESULT_REBUILT, to_compute, walk
 from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.artifacts import to_json
 from starfx.engine.store.atomic import write_json
@@ -230,19 +231,21 @@ def _run_nodes(
     node_records: dict[str, Any],
     result_current: bool,
 ) -> _NodesRun:
-    """Every node's cache entry, computing the missing ones; and the outputs of those, still
-    in memory. The node whose image only the result file keeps (``result_node``) is computed
-    again when that file is not ``result_current``."""
+    """Every node's cache entry, computing those ``walk`` names; and the outputs of those,
+    still in memory. The node whose image only the result file keeps (``result_node``) is
+    computed again when that file is not ``result_current``."""
     pipeline = plan.pipeline
     run = _NodesRun({}, {})
     in_memory = run.computed
     rebuilt = None if result_current else result_node(pipeline)
+    found = {name: cache.get(plan.keys[name]) for name in pipeline.nodes}
+    verdicts = walk(pipeline, lambda name: found[name] is not None, rebuild=[rebuilt])
     for name, node in pipeline.nodes.items():
         started = time.perf_counter()
         key = plan.keys[name]
-        entry = cache.get(key)
+        entry = found[name]
         rebuilding = False
-        if entry is None or name == rebuilt:
+        if verdicts[name].compute:
             with cache.lock(key):
                 entry = cache.get(key)  # another process may have made it while we waited
                 rebuilding = entry is not None and name == rebuilt
@@ -273,9 +276,6 @@ def _run_nodes(
         if rebuilding:
             node_records[name]["rebuilt"] = RESULT_REBUILT
     return run
-
-
-RESULT_REBUILT = "cached, but its image is kept only as the result file: missing or another"
 
 
 def stored_outputs(pipeline: Pipeline, node: Node) -> dict[str, str]:
@@ -416,20 +416,18 @@ def compute_node(node: Node, inputs: dict[str, Any], file_values: dict[str, Any]
 def run_in_memory(
     pipeline: Pipeline, base: Any, match: Any, names: Iterable[str] | None = None
 ) -> dict[str, dict[str, Any]]:
-    """The pipeline's nodes (all, or ``names`` in graph order) on two RGB arrays, no cache.
+    """The pipeline's nodes (all, or ``names`` and what they need) on two RGB arrays, no cache.
 
     For evaluations and notebooks: stage algorithms on arrays, the outputs kept in memory.
     """
-    wanted = set(pipeline.nodes if names is None else names)
     images = {"base": base, "match": match}
     outputs: dict[str, dict[str, Any]] = {}
-    for name, node in pipeline.nodes.items():
-        if name in wanted:
-            inputs = {
-                slot: images.get(source, outputs.get(source))
-                for slot, source in node.inputs.items()
-            }
-            outputs[name] = compute_node(node, inputs, decoded_file_values(node))
+    for name in to_compute(walk(pipeline, lambda name: False, names)):
+        node = pipeline.nodes[name]
+        inputs = {
+            slot: images.get(source, outputs.get(source)) for slot, source in node.inputs.items()
+        }
+        outputs[name] = compute_node(node, inputs, decoded_file_values(node))
     return outputs
 
 
