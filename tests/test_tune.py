@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from conftest import copy_demo_pair
 
-from starfx.cli import build_parser, main
+from starfx.cli import main, parse
 from starfx.engine.graph.overrides import read_overrides
 from starfx.engine.graph.pipeline import load_pipeline
 from starfx.engine.imaging.imageio import read_image
@@ -268,7 +268,7 @@ def test_a_tuned_pipeline_keeps_what_tune_s_set_changed(tmp_path):
         if name != "render":
             assert (tuned.nodes[name].impl, tuned.nodes[name].params) == (node.impl, node.params)
     assert tuned.nodes["render"].params == {**pipeline.nodes["render"].params, "size_fraction": 0.4}
-    args = build_parser().parse_args(["tune", "shoot", "--set", "render.strength=1.2"])
+    _, args = parse(["tune", "shoot", "--set", "render.strength=1.2"])
     assert args.overrides == ["render.strength=1.2"]
 
 

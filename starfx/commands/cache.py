@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from typing import Any
 
+from starfx.commands import options
 from starfx.engine.store.cache import IN_USE_SECONDS, Cache, default_cache_root
 from starfx.engine.store.entries import Entry
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError
@@ -15,7 +17,53 @@ from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError
 _DAY_SECONDS = 86400.0
 
 
-def cache(args: argparse.Namespace) -> int:
+EXAMPLES = """examples:
+  starfx cache ls                  entries, least recently used first
+  starfx cache du                  bytes by node, by pair and in all
+  starfx cache verify --discard    check every file, remove the damaged entries
+  starfx cache prune --max-size 2G --keep-days 30 --dry-run"""
+
+SUBCOMMANDS = {
+    "ls": "list the entries, least recently used first",
+    "du": "bytes by node, by the pair each entry was made for, and in all",
+    "verify": "check every entry's files against their checksums",
+    "prune": "remove entries unused for --keep-days, then the oldest down to --max-size",
+    "gc": "remove least recently used entries down to --max-size (prune --max-size)",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    commands = parser.add_subparsers(
+        dest="cache_command", required=True, parser_class=options.Parser
+    )
+    for name, help_text in SUBCOMMANDS.items():
+        sub = commands.add_parser(name, help=help_text, epilog=EXAMPLES)
+        options.add_cache_option(sub)
+        if name in ("ls", "du"):
+            sub.add_argument("--json", action="store_true", help="the same as JSON")
+        if name == "verify":
+            sub.add_argument("--discard", action="store_true", help="remove damaged entries")
+        if name in ("gc", "prune"):
+            sub.add_argument(
+                "--max-size",
+                required=name == "gc",
+                type=_size_bytes,
+                metavar="SIZE",
+                help="e.g. 500M, 2G: the least recently used go first",
+            )
+        if name == "prune":
+            sub.add_argument(
+                "--keep-days",
+                type=_days,
+                metavar="N",
+                help="remove the entries not used in the last N days",
+            )
+            sub.add_argument(
+                "--dry-run", action="store_true", help="say what would be removed; remove nothing"
+            )
+
+
+def main(args: argparse.Namespace) -> int:
     cache = Cache(default_cache_root(args.cache))
     if args.cache_command == "ls":
         rows = [_entry_row(entry) for entry in cache.entries()]
@@ -146,3 +194,28 @@ def _human(size_bytes: float) -> str:
             return f"{size_bytes:.0f} {unit}" if unit == "B" else f"{size_bytes:.1f} {unit}"
         size_bytes /= 1024
     return ""
+
+
+def _size_bytes(text: str) -> int:
+    """``500M``, ``20G``, ``1.5GB``, ``123`` (bytes) as a number of bytes."""
+    units = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+    number = text.strip().upper().removesuffix("B").removesuffix("I")
+    unit = number[-1:] if number[-1:] in units else ""
+    try:
+        value = float(number[: len(number) - len(unit)]) * units[unit]
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):  # "inf", "-5G": no size
+        raise argparse.ArgumentTypeError(f"{text!r} is not a size like 500M or 20G")
+    return int(value)
+
+
+def _days(text: str) -> float:
+    """A number of days, 0 or more (``cache prune --keep-days``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of days, 0 or more")
+    return value

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import inspect
 import json
 from typing import Any
@@ -14,6 +15,31 @@ from starfx.engine.graph.resources import shipped_names
 from starfx.engine.imaging import raw
 from starfx.engine.store.artifacts import to_json
 from starfx.errors import EXIT_OK
+
+EXAMPLES = """examples:
+  starfx list                    stages, implementations, pipelines, textures
+  starfx list render             each render implementation's params and ranges
+  starfx list highlights/lights
+  starfx list --markdown > docs/parameters.md"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "target",
+        nargs="?",
+        metavar="STAGE[/IMPL]",
+        help="also each implementation's inputs, params with their defaults, and outputs",
+    )
+    parser.add_argument(
+        "--markdown",
+        action="store_true",
+        help="every implementation's params as the Markdown of docs/parameters.md",
+    )
+    parser.add_argument("--json", action="store_true", help="everything it lists, as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    return list_shipped(args.target, args.markdown, args.json)
 
 
 def list_shipped(target: str | None, markdown: bool = False, as_json: bool = False) -> int:

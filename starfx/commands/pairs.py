@@ -5,12 +5,25 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
+from starfx.commands import options
 from starfx.engine.shoot.pairs import discover_pairs
 from starfx.errors import EXIT_OK
 
+EXAMPLES = """examples:
+  starfx pairs SHOOT/            each pair with why (names, folder, pairs.csv, capture time),
+                                 each lone shot with why it paired with nothing
+  starfx pairs SHOOT/ --json"""
 
-def pairs(args: argparse.Namespace) -> int:
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", nargs="+", type=Path, help="folders or images")
+    options.add_lone_option(parser)
+    parser.add_argument("--json", action="store_true", help="the same as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
     discovery = discover_pairs(args.inputs, args.lone_shots)
     if args.json:
         document = {

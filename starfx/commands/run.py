@@ -1,16 +1,19 @@
-"""``starfx run`` and ``starfx compare``: pipelines over the pairs of a shoot."""
+"""``starfx run``: a pipeline over the pairs and lone shots of a shoot, or the demo; and what
+``compare`` and ``tune`` share with it (the pairs of the user's inputs, the output folder)."""
 
 from __future__ import annotations
 
 import argparse
 import atexit
 import json
+import os
 import re
 import shutil
 import sys
 import tempfile
 from pathlib import Path
 
+from starfx.commands import options
 from starfx.engine.graph.codeversion import module_code_hash
 from starfx.engine.graph.overrides import overrides_notice
 from starfx.engine.graph.pipeline import load_pipeline
@@ -23,9 +26,41 @@ from starfx.engine.store.cache import Cache, default_cache_root
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError, OutputError
 from starfx.report.sheet import write_contact_sheets
 
+EXAMPLES = """examples:
+  starfx run                               the demo pair, into ./starfx-out
+  starfx run SHOOT/ -o out                 every pair in SHOOT, and every lone shot
+  starfx run IMG.jpg -o out                one photo: a lone shot, stars sized without depth
+  starfx run SHOOT/ -o out --lone skip     the pairs only
+  starfx run SHOOT/ -o out -p star-filter --set render.strength=1.5
+  starfx run SHOOT/ -o out -n              what a run would compute, and why
+  starfx run SHOOT/ -o out --set luminance.color_weights.red=0.5"""
 
-def run(args: argparse.Namespace) -> int:
-    args.jobs = _jobs(args.jobs)
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", nargs="*", type=Path, help="folders or images; none: the demo")
+    options.add_pipeline_option(parser)
+    parser.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
+    options.add_batch_options(parser)
+    options.add_lone_option(parser)
+    options.add_set_option(parser)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    options.add_dry_run_options(parser)
+    parser.add_argument(
+        "--backend",
+        choices=("loky", "dask"),
+        default="loky",
+        help="loky: local worker processes; dask: the cluster at --scheduler",
+    )
+    parser.add_argument(
+        "--scheduler",
+        default=os.environ.get("STARFX_SCHEDULER"),
+        metavar="tcp://HOST:PORT",
+        help="dask scheduler (else $STARFX_SCHEDULER); cache and -o must be on shared storage",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    args.jobs = jobs_to_use(args.jobs)
     pipeline = load_pipeline(args.pipeline, args.overrides)
     final_image_node(pipeline)  # a pipeline with no result to write: refused before any work
     scheduler = _scheduler(args)
@@ -39,15 +74,15 @@ def run(args: argparse.Namespace) -> int:
         from starfx.report.dryrun import dry_run
 
         plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
-        return _print_dry_run(dry_run(plans, pipeline, cache, out_dir, args.format), args.json)
+        return print_dry_run(dry_run(plans, pipeline, cache, out_dir, args.format), args.json)
     if args.json:
         raise ConfigError("--json goes with --dry-run")
     if not args.quiet and args.inputs:
         _say_pairing(pairs, skipped)
-    options = _run_options(args, scheduler)
+    options = run_options(args, scheduler)
     manifests = run_shoot(pairs, pipeline, cache, out_dir, options, skipped).manifests
     unwritten = write_contact_sheets(manifests, out_dir) if args.sheets else []
-    failed = _say_outcome(manifests, unwritten)
+    failed = say_outcome(manifests, unwritten)
     if not args.quiet:
         done = len(manifests) - sum(m["status"] != "ok" for m in manifests)
         lone = sum(pair.lone for pair in pairs)
@@ -58,45 +93,7 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
 
 
-def compare(args: argparse.Namespace) -> int:
-    args.jobs = _jobs(args.jobs)
-    if len(args.pipelines) < 2:
-        raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
-    from starfx.report import compare as comparison
-
-    variants = comparison.load_variants(args.pipelines, args.overrides)
-    out_dir = output_folder(args.out.resolve(), args.dry_run)
-    pairs, _, unreadable = input_pairs(
-        args.inputs, out_dir, make_demo=not args.dry_run, lone_shots=args.lone_shots
-    )
-    for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
-        refuse_overwriting_inputs(pairs, folder)
-    cache = Cache(default_cache_root(args.cache))
-    if args.dry_run:
-        from starfx.report.dryrun import dry_run_variants
-
-        planned = [
-            (v.name, v.pipeline, [plan_pair(pair, v.pipeline, cache) for pair in pairs])
-            for v in variants
-        ]
-        document = dry_run_variants(planned, cache, out_dir, args.format)
-        return _print_dry_run(document, args.json)
-    if args.json:
-        raise ConfigError("--json goes with --dry-run")
-    runs = comparison.run_variants(variants, pairs, cache, out_dir, _run_options(args, None))
-    document = comparison.write_comparison(runs, out_dir)
-    failed = sum(_say_outcome(run.manifests, run.unwritten, f"{run.variant.name}/") for run in runs)
-    print(comparison.summary_table(document), end="")
-    if not args.quiet:
-        page = out_dir / "compare.html"
-        print(
-            f"starfx: {len(variants)} variants over {len(pairs)} pairs compared: {page}",
-            file=sys.stderr,
-        )
-    return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
-
-
-def _run_options(args: argparse.Namespace, scheduler: str | None) -> RunOptions:
+def run_options(args: argparse.Namespace, scheduler: str | None) -> RunOptions:
     """The RunOptions of ``run`` and ``compare``'s shared flags."""
     return RunOptions(
         args.jobs,
@@ -109,14 +106,14 @@ def _run_options(args: argparse.Namespace, scheduler: str | None) -> RunOptions:
     )
 
 
-def _print_dry_run(document: dict, as_json: bool) -> int:
+def print_dry_run(document: dict, as_json: bool) -> int:
     from starfx.report.dryrun import format_dry_run
 
     print(json.dumps(document, indent=1) if as_json else format_dry_run(document), end="")
     return EXIT_OK
 
 
-def _say_outcome(manifests: list[dict], unwritten: list[str], prefix: str = "") -> int:
+def say_outcome(manifests: list[dict], unwritten: list[str], prefix: str = "") -> int:
     """The pairs' warnings, then their failures and each contact sheet not written, on stderr
     (pairs named ``prefix`` + name); how many failed."""
     for manifest in manifests:
@@ -235,7 +232,8 @@ def _say_pairing(pairs: list[Pair], skipped: dict[str, str]) -> None:
     )
 
 
-def _jobs(jobs: int | None) -> int:
+def jobs_to_use(jobs: int | None) -> int:
+    """``-j``: the cores to use (None: all)."""
     if jobs is None:
         return ALL_CORES
     if jobs < 1:

@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from starfx.commands import options
 from starfx.engine.graph import registry
 from starfx.engine.graph.nodes import build_node
 from starfx.engine.imaging.imageio import write_image
@@ -21,7 +22,24 @@ FLAGS = {"rotation_deg": "--rotation"}  # a param's flag, where not its own name
 STAR_FILTER = "star-filter"  # --star-filter POINTS makes this generator's star, else an iris's
 
 
+EXAMPLES = """examples:
+  starfx texture make --blades 8 --roundness 0.2 -o star8.png --preview star8-small.png
+  starfx texture make --star-filter 6 -o cross6.exr"""
+MAKE = "write a diffraction star (or a star-filter star) as a 16-bit PNG, TIFF or EXR"
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    commands = parser.add_subparsers(
+        dest="texture_command", required=True, parser_class=options.Parser
+    )
+    make_flags(commands.add_parser("make", help=MAKE, description=MAKE, epilog=EXAMPLES))
+
+
+def main(args: argparse.Namespace) -> int:
+    return make(args)
+
+
+def make_flags(parser: argparse.ArgumentParser) -> None:
     """A flag per param of the texture generators, made from their specs (the registry's)."""
     iris = registry.lookup("texture", "aperture")
     star_filter = registry.lookup("texture", STAR_FILTER)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import sys
+from pathlib import Path
 
+from starfx.commands import options
 from starfx.commands.run import input_pairs, output_folder, refuse_overwriting_inputs
 from starfx.engine.graph.pipeline import load_pipeline
 from starfx.engine.store.cache import Cache, default_cache_root
@@ -13,8 +15,27 @@ from starfx.errors import EXIT_OK, ConfigError
 from starfx.tune.server import TuneServer
 from starfx.tune.session import TuneSession
 
+EXAMPLES = """examples:
+  starfx tune SHOOT/ -o out        then open the URL it prints; Ctrl-C stops it
+  starfx tune SHOOT/ -o out -p star-filter --port 8800"""
 
-def tune(args: argparse.Namespace) -> int:
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", nargs="+", type=Path, help="the shoot's folders or images")
+    options.add_lone_option(parser)
+    options.add_pipeline_option(parser, "the pipeline to start from")
+    options.add_set_option(parser, ", to start from")
+    parser.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
+    options.add_cache_option(parser)
+    parser.add_argument("--port", type=_port, default=8765, help="port to serve on (0: any free)")
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to serve on; another than loopback lets anyone who has the URL tune",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
     out_dir = output_folder(args.out.resolve(), dry_run=False)
     pairs, _, _ = input_pairs(args.inputs, out_dir, lone_shots=args.lone_shots)
@@ -46,6 +67,13 @@ def tune(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             print("starfx tune: stopped", file=sys.stderr)
     return EXIT_OK
+
+
+def _port(text: str) -> int:
+    """A TCP port, 0 (any free one) to 65535."""
+    if not (text.strip().isdigit() and 0 <= int(text) <= 65535):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port: 0 (any free one) to 65535")
+    return int(text)
 
 
 def _loopback(host: str) -> bool:

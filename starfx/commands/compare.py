@@ -1,0 +1,83 @@
+"""``starfx compare``: pipeline variants over the same pairs, side by side (A/B)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from starfx.commands import options
+from starfx.commands.run import (
+    input_pairs,
+    jobs_to_use,
+    output_folder,
+    print_dry_run,
+    refuse_overwriting_inputs,
+    run_options,
+    say_outcome,
+)
+from starfx.engine.run.planning import plan_pair
+from starfx.engine.store.cache import Cache, default_cache_root
+from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError
+
+EXAMPLES = """examples:
+  starfx compare SHOOT/ -p default -p star-filter -o ab   then open ab/compare.html
+  starfx compare -p default -p my.yaml -n                what each variant would compute"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", nargs="*", type=Path, help="folders or images; none: the demo")
+    parser.add_argument(
+        "-p",
+        "--pipeline",
+        dest="pipelines",
+        action="append",
+        required=True,
+        help="YAML path or shipped name; give two or more",
+    )
+    parser.add_argument(
+        "-o", "--out", type=Path, default=Path("starfx-compare"), help="output folder"
+    )
+    options.add_batch_options(parser)
+    options.add_lone_option(parser)
+    options.add_set_option(parser, ", in every pipeline")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    options.add_dry_run_options(parser)
+
+
+def main(args: argparse.Namespace) -> int:
+    args.jobs = jobs_to_use(args.jobs)
+    if len(args.pipelines) < 2:
+        raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
+    from starfx.report import compare as comparison
+
+    variants = comparison.load_variants(args.pipelines, args.overrides)
+    out_dir = output_folder(args.out.resolve(), args.dry_run)
+    pairs, _, unreadable = input_pairs(
+        args.inputs, out_dir, make_demo=not args.dry_run, lone_shots=args.lone_shots
+    )
+    for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
+        refuse_overwriting_inputs(pairs, folder)
+    cache = Cache(default_cache_root(args.cache))
+    if args.dry_run:
+        from starfx.report.dryrun import dry_run_variants
+
+        planned = [
+            (v.name, v.pipeline, [plan_pair(pair, v.pipeline, cache) for pair in pairs])
+            for v in variants
+        ]
+        document = dry_run_variants(planned, cache, out_dir, args.format)
+        return print_dry_run(document, args.json)
+    if args.json:
+        raise ConfigError("--json goes with --dry-run")
+    runs = comparison.run_variants(variants, pairs, cache, out_dir, run_options(args, None))
+    document = comparison.write_comparison(runs, out_dir)
+    failed = sum(say_outcome(run.manifests, run.unwritten, f"{run.variant.name}/") for run in runs)
+    print(comparison.summary_table(document), end="")
+    if not args.quiet:
+        page = out_dir / "compare.html"
+        print(
+            f"starfx: {len(variants)} variants over {len(pairs)} pairs compared: {page}",
+            file=sys.stderr,
+        )
+    return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
