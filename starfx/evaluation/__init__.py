@@ -8,21 +8,15 @@ import importlib
 
 import numpy as np
 
+from starfx.commands import options
 from starfx.errors import ConfigError
 
 
 def add_pipeline_options(parser: argparse.ArgumentParser, pipeline: bool = True) -> None:
     """``-p PIPELINE`` (unless ``pipeline`` is false) and repeatable ``--set NODE.PARAM=VALUE``."""
     if pipeline:
-        parser.add_argument("-p", "--pipeline", default="default", help="YAML path or shipped name")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="NODE.PARAM=VALUE",
-        help="override a param; repeatable",
-    )
+        options.add_pipeline_option(parser)
+    options.add_set_option(parser)
 
 
 def nearest_matches(
