@@ -263,8 +263,8 @@ def test_an_overrides_file_that_is_special_huge_or_deep_fails_its_pair_alone(
 ):
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
     copy_demo_pair(demo_run, shoot, "b")
-    (shoot / "starfx-overrides").mkdir()
-    _special(shoot / "starfx-overrides" / "a.yaml", kind)
+    (tmp_path / "out" / "starfx-overrides").mkdir(parents=True)
+    _special(tmp_path / "out" / "starfx-overrides" / "a.yaml", kind)
     done = _starfx("run", "-n", "--json", "shoot", "-o", "out", cwd=tmp_path, timeout=60)
     assert done.returncode == 0, done.stderr
     errors = {pair["pair"]: pair.get("error") for pair in json.loads(done.stdout)["pairs"]}
@@ -275,8 +275,8 @@ def test_an_overrides_file_that_is_special_huge_or_deep_fails_its_pair_alone(
 def test_a_fifo_for_overrides_neither_hangs_nor_stops_the_other_pairs(demo_run, tmp_path: Path):
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
     copy_demo_pair(demo_run, shoot, "b")
-    (shoot / "starfx-overrides").mkdir()
-    os.mkfifo(shoot / "starfx-overrides" / "a.yaml")
+    (tmp_path / "out" / "starfx-overrides").mkdir(parents=True)
+    os.mkfifo(tmp_path / "out" / "starfx-overrides" / "a.yaml")
     done = _starfx("run", "--quiet", "shoot", "-o", "out", cwd=tmp_path, timeout=300)
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
     summary = json.loads((tmp_path / "out" / "run.json").read_text())["pairs"]
@@ -432,20 +432,19 @@ def test_a_texture_holding_nan_fails_the_pair_naming_it(demo_run, tmp_path: Path
 def test_an_overrides_texture_outside_the_shoot_fails_its_pair_naming_it(demo_run, tmp_path: Path):
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
     copy_demo_pair(demo_run, shoot, "b")
-    (shoot / "starfx-overrides").mkdir()
+    overrides = tmp_path / "out" / "starfx-overrides"
+    overrides.mkdir(parents=True)
     texture = np.zeros((65, 65), np.uint16)
     texture[28:37, 28:37] = 65535
     write_image(tmp_path / "outside.png", texture)
     write_image(shoot / "textures" / "inside.png", texture)
     for name, value in (("a", tmp_path / "outside.png"), ("b", shoot / "textures" / "inside.png")):
-        (shoot / "starfx-overrides" / f"{name}.yaml").write_text(
-            f"params:\n  render: {{texture: {value}}}\n"
-        )
+        (overrides / f"{name}.yaml").write_text(f"params:\n  render: {{texture: {value}}}\n")
     done = _starfx("run", "-n", "--json", "shoot", "-o", "out", cwd=tmp_path, timeout=60)
     assert done.returncode == 0, done.stderr
     errors = {pair["pair"]: pair.get("error") for pair in json.loads(done.stdout)["pairs"]}
     assert errors["b"] is None, "a file inside the shoot is fine"
-    assert errors["a"].startswith("shoot/starfx-overrides/a.yaml: render.texture:")
+    assert errors["a"].startswith(f"{overrides / 'a.yaml'}: render.texture:")
     assert "outside.png' is outside the shoot folder" in errors["a"]
 
 

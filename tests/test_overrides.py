@@ -63,8 +63,8 @@ def test_a_light_turned_off_loses_its_star_and_only_the_look_nodes_recompute(sho
     lights = first.manifest("a")["highlights"]
     target = max(lights, key=lambda light: light["luminance"])  # the most visible star
     added = {"x": 100.0, "y": 700.0}  # a dark spot of the street, no light there
-    path = folder / "starfx-overrides" / "a.yaml"
-    path.parent.mkdir(exist_ok=True)
+    path = root / "out" / "starfx-overrides" / "a.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(
         "lights:\n"
         f"  - {{x: {target['x']:.1f}, y: {target['y']:.1f}, star: off}}\n"
@@ -121,8 +121,8 @@ def test_a_rejected_region_turned_on_gets_a_star(shoot):
     root, folder, first = shoot
     rejected = load(first.out / "b.json", "highlights")["rejected"]
     speck = next(region for region in rejected if region["reason"] == "too small")
-    path = folder / "starfx-overrides" / "b.yaml"
-    path.parent.mkdir(exist_ok=True)
+    path = root / "out" / "starfx-overrides" / "b.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(f"lights: [{{x: {speck['x']}, y: {speck['y']}, star: on}}]\n")
     try:
         again = _rerun(root, folder)
@@ -135,8 +135,8 @@ def test_a_rejected_region_turned_on_gets_a_star(shoot):
 
 def test_a_malformed_override_file_fails_only_its_pair_in_one_line(shoot):
     root, folder, _ = shoot
-    path = folder / "starfx-overrides" / "b.yaml"
-    path.parent.mkdir(exist_ok=True)
+    path = root / "out" / "starfx-overrides" / "b.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("lights:\n  - {x: 10, y: 20, star: maybe}\n")
     try:
         again = _rerun(root, folder)
@@ -195,13 +195,19 @@ def test_overrides_read_numbers_as_pipeline_files_do(tmp_path):
     assert overrides.lights[0].scale == 2.0
 
 
+def OVERRIDES(tmp_path: Path) -> Path:  # noqa: N802 - the tests' overrides folder
+    return tmp_path / "out" / "starfx-overrides"
+
+
 def _plans(demo_run, tmp_path, params=None, lights=()):
     folder = copy_demo_pair(demo_run, tmp_path / "shoot", "p")
     pair = discover_pairs([folder]).pairs[0]
     pipeline, cache = load_pipeline("default"), Cache(tmp_path / "cache")
-    plain = plan_pair(pair, pipeline, cache)
-    write_overrides(PairOverrides(overrides_path(pair), params or {}, lights), pair.name)
-    return plain, plan_pair(pair, pipeline, cache)
+    plain = plan_pair(pair, pipeline, cache, OVERRIDES(tmp_path))
+    write_overrides(
+        PairOverrides(overrides_path(OVERRIDES(tmp_path), pair), params or {}, lights), pair.name
+    )
+    return plain, plan_pair(pair, pipeline, cache, OVERRIDES(tmp_path))
 
 
 def test_override_params_change_the_keys_of_their_node_and_those_after(demo_run, tmp_path):
@@ -213,41 +219,40 @@ def test_override_params_change_the_keys_of_their_node_and_those_after(demo_run,
 
 def test_an_override_param_the_node_lacks_fails_the_pair_naming_the_file(demo_run, tmp_path):
     _, tuned = _plans(demo_run, tmp_path, params={"render": {"sise_fraction": 0.2}})
-    assert tuned.error.startswith(str(tmp_path / "shoot" / "starfx-overrides" / "p.yaml:"))
+    assert tuned.error.startswith(str(OVERRIDES(tmp_path) / "p.yaml:"))
     assert "unknown param 'sise_fraction'" in tuned.error and "did you mean" in tuned.error
 
 
 def test_params_of_another_implementation_are_left_out_with_a_line(demo_run, tmp_path):
     params = {"highlights": {"min_glow": 0.3, "min_radius_px": 2.5}}
-    folder = copy_demo_pair(demo_run, tmp_path / "shoot", "p")
-    pair = discover_pairs([folder]).pairs[0]
-    write_overrides(PairOverrides(overrides_path(pair), params), pair.name)
+    pair = discover_pairs([copy_demo_pair(demo_run, tmp_path / "shoot", "p")]).pairs[0]
+    folder = OVERRIDES(tmp_path)
+    write_overrides(PairOverrides(overrides_path(folder, pair), params), pair.name)
     cache = Cache(tmp_path / "cache")
-    tuned = plan_pair(pair, load_pipeline("default"), cache)
+    tuned = plan_pair(pair, load_pipeline("default"), cache, folder)
     assert tuned.error is None and tuned.left_out == ()
     assert tuned.pipeline.nodes["highlights"].params["min_glow"] == 0.3
-    paper = plan_pair(pair, load_pipeline("paper"), cache)
+    paper = plan_pair(pair, load_pipeline("paper"), cache, folder)
     assert paper.error is None
     assert paper.pipeline.nodes["highlights"].params["min_radius_px"] == 2.5, "a shared param"
     (line,) = paper.left_out
-    assert line == (
-        f"{overrides_path(pair)}: highlights.min_glow is no param of highlights/paper, left out"
-    )
-    write_overrides(PairOverrides(overrides_path(pair), {"sharpen": {"amount": 1.0}}), pair.name)
-    lacking = plan_pair(pair, load_pipeline("default"), cache)
-    assert lacking.error is None and lacking.keys == _keys_without_overrides(pair, cache)
+    path = overrides_path(folder, pair)
+    assert line == f"{path}: highlights.min_glow is no param of highlights/paper, left out"
+    write_overrides(PairOverrides(path, {"sharpen": {"amount": 1.0}}), pair.name)
+    lacking = plan_pair(pair, load_pipeline("default"), cache, folder)
+    assert lacking.error is None and lacking.keys == _keys_without_overrides(pair, cache, folder)
     assert lacking.left_out == (
-        f"{overrides_path(pair)}: no node 'sharpen' in this pipeline, its params left out",
+        f"{overrides_path(folder, pair)}: no node 'sharpen' in this pipeline, its params left out",
     )
 
 
-def _keys_without_overrides(pair, cache):
+def _keys_without_overrides(pair, cache, folder):
     """The pair's keys with its overrides file moved away for the moment."""
-    path = overrides_path(pair)
+    path = overrides_path(folder, pair)
     kept = path.read_bytes()
     path.unlink()
     try:
-        return plan_pair(pair, load_pipeline("default"), cache).keys
+        return plan_pair(pair, load_pipeline("default"), cache, folder).keys
     finally:
         path.write_bytes(kept)
 
@@ -255,10 +260,14 @@ def _keys_without_overrides(pair, cache):
 def test_a_compare_variant_without_an_override_s_param_still_runs_the_pair(demo_run, tmp_path):
     folder = copy_demo_pair(demo_run, tmp_path / "shoot", "p")
     pair = discover_pairs([folder]).pairs[0]
-    write_overrides(PairOverrides(overrides_path(pair), {"highlights": {"min_glow": 0.2}}), "p")
+    tuned = tmp_path / "tuned"  # named with --overrides
+    write_overrides(
+        PairOverrides(overrides_path(tuned, pair), {"highlights": {"min_glow": 0.2}}), "p"
+    )
     out = tmp_path / "compare"
     command = [sys.executable, "-m", "starfx", "compare", str(folder), "-p", "default"]
     command += ["-p", "paper", "-o", str(out), "--cache", str(tmp_path / "cache")]
+    command += ["--overrides", str(tuned)]
     done = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "highlights.min_glow is no param of highlights/paper, left out" in done.stderr
@@ -309,7 +318,7 @@ def test_an_overrides_file_is_said_by_run_dry_run_and_compare(demo_run, tmp_path
     folder = copy_demo_pair(demo_run, tmp_path / "shoot", "p")
     pair = discover_pairs([folder]).pairs[0]
     lights = (LightEdit(100.0, 100.0, "off"),)
-    path = overrides_path(pair)
+    path = overrides_path(OVERRIDES(tmp_path), pair)
     write_overrides(PairOverrides(path, {"render": {"strength": 1.4}}, lights), "p")
     cache = tmp_path / "cache"
     done = run_starfx(str(folder), "--quiet", out=tmp_path / "out", cache=cache)
@@ -321,6 +330,7 @@ def test_an_overrides_file_is_said_by_run_dry_run_and_compare(demo_run, tmp_path
     out = tmp_path / "compare"
     command = [sys.executable, "-m", "starfx", "compare", str(folder), "-p", "default"]
     command += ["-p", "star-filter", "-o", str(out), "--cache", str(cache)]
+    command += ["--overrides", str(path.parent)]
     done = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert str(path) in (out / "compare.html").read_text()
@@ -344,3 +354,27 @@ def test_light_edits_are_a_node_after_each_node_of_lights_and_its_readers_read_i
     # the engine knows no stage by name: a node's implementation says its records are lights
     paper = with_light_edits(load_pipeline("paper"), (LightEdit(1.0, 1.0, "on"),))
     assert "highlights+edits" in paper.nodes
+
+
+def test_overrides_are_read_beside_the_results_and_no_overrides_ignores_them(demo_run, tmp_path):
+    folder = copy_demo_pair(demo_run, tmp_path / "shoot", "p")
+    pair = discover_pairs([folder]).pairs[0]
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    stray = overrides_path(folder / "starfx-overrides", pair)  # where no run looks
+    write_overrides(PairOverrides(stray, {"render": {"strength": 1.3}}), "p")
+    done = run_starfx(str(folder), "--quiet", out=out, cache=cache)
+    assert done.returncode == 0, done.stderr
+    manifest = json.loads((out / "p.json").read_text())
+    assert manifest["overrides"] is None
+    said = f"{stray}: not read; this run reads overrides from {OVERRIDES(tmp_path)}"
+    assert any(warning.startswith(said) for warning in manifest["warnings"])
+    OVERRIDES(tmp_path).mkdir()
+    stray.rename(overrides_path(OVERRIDES(tmp_path), pair))
+    done = run_starfx(str(folder), "--quiet", out=out, cache=cache)
+    manifest = json.loads((out / "p.json").read_text())
+    assert manifest["overrides"]["params"] == {"render": {"strength": 1.3}}
+    assert not manifest["nodes"]["render"]["cached"]
+    done = run_starfx(str(folder), "--quiet", "--no-overrides", out=out, cache=cache)
+    manifest = json.loads((out / "p.json").read_text())
+    assert manifest["overrides"] is None and manifest["nodes"]["render"]["params"]["strength"] == 1
+    assert done.returncode == 0 and "overrides file" not in done.stderr

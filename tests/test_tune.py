@@ -121,7 +121,7 @@ def test_requests_without_the_token_or_from_elsewhere_are_refused(tune, token, h
     ):
         status, answer = tune.ask(method, path, body, token=token, headers=headers)
         assert status == 403 and why in answer["error"], (method, path)
-    assert not (tune.shoot / "starfx-overrides").exists(), "nothing was saved"
+    assert not (tune.out / "starfx-overrides").exists(), "nothing was saved"
 
 
 def test_the_page_own_origin_is_accepted(tune):
@@ -129,15 +129,15 @@ def test_the_page_own_origin_is_accepted(tune):
     assert tune.ask("GET", "/api/state", headers=origin)[0] == 200
 
 
-def test_paths_outside_the_shoot_output_and_cache_are_refused(tune, tmp_path):
+def test_no_file_outside_the_assets_is_served_and_any_readable_texture_is_tried(tune, tmp_path):
     for path in ("/../../etc/passwd", "/assets/../server.py", "/assets/%2e%2e/session.py"):
         assert tune.ask("GET", path)[0] == 404, path
     outside = tmp_path / "texture.png"
     outside.write_bytes((tune.shoot / "demo_L.png").read_bytes())
     status, answer = tune.preview({"render": {"texture": str(outside)}})
-    assert status == 400 and "outside the shoot, output and cache" in answer["error"]
+    assert status == 200, answer
     status, answer = tune.preview({"render": {"texture": "/etc/passwd"}})
-    assert status == 400
+    assert status == 422 and "/etc/passwd" in answer["error"], "checked as a run checks it"
     status, answer = tune.ask("POST", "/api/preview", {"pair": "../demo"})
     assert status == 404 and "no pair" in answer["error"]
     for name in ("../escaped", "/tmp/escaped", "a/b", ".hidden"):
@@ -224,7 +224,7 @@ def test_save_writes_the_overrides_that_a_run_then_plans_with(tune):
     lights = [{"x": 100.0, "y": 700.0, "star": "add", "radius_px": 3}]
     body = {"pair": "demo", "params": {"luminance": {"c_intensity": 1.3}}, "lights": lights}
     status, saved = tune.ask("POST", "/api/save", body)
-    path = tune.shoot / "starfx-overrides" / "demo.yaml"
+    path = tune.out / "starfx-overrides" / "demo.yaml"
     try:
         assert status == 200 and saved["path"] == str(path) and path.is_file()
         overrides = read_overrides(path)
@@ -233,7 +233,8 @@ def test_save_writes_the_overrides_that_a_run_then_plans_with(tune):
         state = tune.ask("GET", "/api/state")[1]
         assert state["pairs"][0]["saved"]["lights"] == lights
         pair = discover_pairs([tune.shoot]).pairs[0]
-        plan = plan_pair(pair, load_pipeline("default"), Cache(tune.out / "cache"))
+        cache = Cache(tune.out / "cache")
+        plan = plan_pair(pair, load_pipeline("default"), cache, path.parent)
         assert (
             plan.pipeline.nodes["luminance"].params["c_intensity"] == 1.3 and plan.overrides.lights
         )
@@ -363,9 +364,8 @@ def test_save_as_pipeline_takes_a_texture_of_the_shoot_and_refuses_one_elsewhere
         body = {"name": "textured", "params": {"render": {"texture": str(inside)}}}
         assert tune.ask("POST", "/api/save-pipeline", body)[0] == 200
         body = {"name": "elsewhere", "params": {"render": {"texture": str(outside)}}}
-        status, answer = tune.ask("POST", "/api/save-pipeline", body)
-        assert status == 400 and "outside the shoot, output and cache" in answer["error"]
-        assert not (tune.out / "elsewhere.yaml").exists()
+        assert tune.ask("POST", "/api/save-pipeline", body)[0] == 200, "a pipeline names any file"
+        assert str(outside) in (tune.out / "elsewhere.yaml").read_text()
     finally:
         inside.unlink()
 
@@ -423,20 +423,26 @@ def test_a_deeply_nested_request_or_a_light_at_1e300_is_a_400(tune, lights, word
     assert words.encode() in answer
 
 
-def test_save_takes_only_a_texture_a_run_of_the_saved_file_accepts(tune):
-    """A preview may try a texture of the output folder; a save names only shipped textures or
-    files of the shoot, as ``starfx run`` reads an overrides file."""
+def test_save_keeps_a_texture_from_anywhere_where_a_run_of_the_saved_file_reads_it(tune):
+    """A texture outside the shoot is copied beside the overrides file, which names the copy:
+    a run of it accepts it, whatever happens to the original."""
     tune.out.mkdir(exist_ok=True)
-    in_out = tune.out / "tried.png"
-    in_out.write_bytes((tune.shoot / "demo_L.png").read_bytes())
+    tried = tune.out / "tried.png"
+    tried.write_bytes((tune.shoot / "demo_L.png").read_bytes())
+    path = tune.out / "starfx-overrides" / "demo.yaml"
     try:
-        assert tune.preview({"render": {"texture": str(in_out)}})[0] == 200
-        body = {"pair": "demo", "params": {"render": {"texture": str(in_out)}}, "lights": []}
-        status, answer = tune.ask("POST", "/api/save", body)
-        assert status == 400 and "is outside the shoot folder" in answer["error"]
-        assert read_overrides(tune.shoot / "starfx-overrides" / "demo.yaml") is None
+        assert tune.preview({"render": {"texture": str(tried)}})[0] == 200
+        body = {"pair": "demo", "params": {"render": {"texture": str(tried)}}, "lights": []}
+        assert tune.ask("POST", "/api/save", body)[0] == 200
+        copy = Path(read_overrides(path).params["render"]["texture"])
+        assert copy.parent == path.parent / "textures" and copy.read_bytes() == tried.read_bytes()
+        tried.unlink()
+        pair = discover_pairs([tune.shoot]).pairs[0]
+        plan = plan_pair(pair, load_pipeline("default"), Cache(tune.out / "cache"), path.parent)
+        assert plan.error is None and plan.pipeline.nodes["render"].files["texture"] == copy
     finally:
-        in_out.unlink()
+        path.unlink(missing_ok=True)
+        tried.unlink(missing_ok=True)
 
 
 def test_a_refused_save_as_pipeline_keeps_the_one_saved_before(tune):

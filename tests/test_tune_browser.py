@@ -96,7 +96,7 @@ def test_slider_click_a_light_off_save_and_the_run_honours_it(served, tmp_path):
         assert browser.evaluate("starfxTune.params.render.size_fraction") == 0.45
     finally:
         browser.close()
-    path = shoot / "starfx-overrides" / "demo.yaml"
+    path = out / "starfx-overrides" / "demo.yaml"
     assert saved == str(path) and path.is_file()
     assert "star: 'off'" in path.read_text() or "star: off" in path.read_text()
     picture = cv2.imread(str(shot))

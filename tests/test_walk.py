@@ -97,8 +97,9 @@ def _change_texture(pairs: Path, args: list[str]) -> None:
 
 
 def _change_overrides(pairs: Path, args: list[str]) -> None:
-    (pairs / "starfx-overrides").mkdir()
-    (pairs / "starfx-overrides" / "a.yaml").write_text("params:\n  render: {size_fraction: 0.25}\n")
+    (pairs.parent / "out" / "starfx-overrides").mkdir()
+    path = pairs.parent / "out" / "starfx-overrides" / "a.yaml"
+    path.write_text("params:\n  render: {size_fraction: 0.25}\n")
 
 
 def _change_photo(pairs: Path, args: list[str]) -> None:

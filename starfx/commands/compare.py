@@ -42,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_lone_option(parser)
     options.add_set_option(parser, ", in every pipeline")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    options.add_overrides_options(parser)
     options.add_dry_run_options(parser)
 
 
@@ -62,15 +63,21 @@ def main(args: argparse.Namespace) -> int:
     if args.dry_run:
         from starfx.report.dryrun import dry_run_variants
 
+        overrides_dir = options.overrides_folder(args, out_dir)
         planned = [
-            (v.name, v.pipeline, [plan_pair(pair, v.pipeline, cache) for pair in pairs])
+            (
+                v.name,
+                v.pipeline,
+                [plan_pair(pair, v.pipeline, cache, overrides_dir) for pair in pairs],
+            )
             for v in variants
         ]
         document = dry_run_variants(planned, cache, out_dir, args.format)
         return print_dry_run(document, args.json)
     if args.json:
         raise ConfigError("--json goes with --dry-run")
-    runs = comparison.run_variants(variants, pairs, cache, out_dir, run_options(args, None))
+    settings = run_options(args, None, out_dir)
+    runs = comparison.run_variants(variants, pairs, cache, out_dir, settings)
     document = comparison.write_comparison(runs, out_dir)
     failed = sum(say_outcome(run.manifests, run.unwritten, f"{run.variant.name}/") for run in runs)
     print(comparison.summary_table(document), end="")

@@ -10,6 +10,7 @@ import os
 import re
 from pathlib import Path
 
+from starfx.engine.shoot.names import OVERRIDES_FOLDER
 from starfx.errors import ConfigError, did_you_mean
 
 DEFAULT_MAX_MEGAPIXELS = 100.0
@@ -141,6 +142,34 @@ def add_set_option(parser: argparse.ArgumentParser, where: str = "") -> None:
 
 def add_pipeline_option(parser: argparse.ArgumentParser, text: str = "YAML path or shipped name"):
     parser.add_argument("-p", "--pipeline", default="default", help=text)
+
+
+def add_overrides_options(parser: argparse.ArgumentParser, ignorable: bool = True) -> None:
+    """``--overrides DIR`` (``args.overrides_dir``) and, when ``ignorable``, ``--no-overrides``:
+    where the per-pair overrides files that ``starfx tune`` saves are, or that none are read."""
+    parser.add_argument(
+        "--overrides",
+        dest="overrides_dir",
+        type=Path,
+        metavar="DIR",
+        help="the folder of the per-pair overrides files tune saves (default: OUT/"
+        f"{OVERRIDES_FOLDER})",
+    )
+    if ignorable:
+        parser.add_argument(
+            "--no-overrides",
+            dest="use_overrides",
+            action="store_false",
+            help="read no overrides file: the pipeline and --set alone decide every pair",
+        )
+
+
+def overrides_folder(args: argparse.Namespace, out_dir: Path) -> Path | None:
+    """The overrides folder of a command's ``--overrides`` and ``--no-overrides`` (None: read
+    none)."""
+    if not getattr(args, "use_overrides", True):
+        return None
+    return (args.overrides_dir or out_dir / OVERRIDES_FOLDER).absolute()
 
 
 def positive_number(text: str) -> float:

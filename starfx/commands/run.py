@@ -44,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_lone_option(parser)
     options.add_set_option(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    options.add_overrides_options(parser)
     options.add_dry_run_options(parser)
     parser.add_argument(
         "--backend",
@@ -73,14 +74,15 @@ def main(args: argparse.Namespace) -> int:
     if args.dry_run:
         from starfx.report.dryrun import dry_run
 
-        plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
+        overrides_dir = options.overrides_folder(args, out_dir)
+        plans = [plan_pair(pair, pipeline, cache, overrides_dir) for pair in pairs]
         return print_dry_run(dry_run(plans, pipeline, cache, out_dir, args.format), args.json)
     if args.json:
         raise ConfigError("--json goes with --dry-run")
     if not args.quiet and args.inputs:
         _say_pairing(pairs, skipped)
-    options = run_options(args, scheduler)
-    manifests = run_shoot(pairs, pipeline, cache, out_dir, options, skipped).manifests
+    settings = run_options(args, scheduler, out_dir)
+    manifests = run_shoot(pairs, pipeline, cache, out_dir, settings, skipped).manifests
     unwritten = write_contact_sheets(manifests, out_dir) if args.sheets else []
     failed = say_outcome(manifests, unwritten)
     if not args.quiet:
@@ -93,8 +95,8 @@ def main(args: argparse.Namespace) -> int:
     return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
 
 
-def run_options(args: argparse.Namespace, scheduler: str | None) -> RunOptions:
-    """The RunOptions of ``run`` and ``compare``'s shared flags."""
+def run_options(args: argparse.Namespace, scheduler: str | None, out_dir: Path) -> RunOptions:
+    """The RunOptions of ``run`` and ``compare``'s shared flags, into ``out_dir``."""
     return RunOptions(
         args.jobs,
         not args.quiet,
@@ -103,6 +105,7 @@ def run_options(args: argparse.Namespace, scheduler: str | None) -> RunOptions:
         args.keep_decoded,
         args.format,
         args.sheets,
+        overrides_dir=options.overrides_folder(args, out_dir),
     )
 
 

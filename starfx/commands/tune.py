@@ -27,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_set_option(parser, ", to start from")
     parser.add_argument("-o", "--out", type=Path, default=Path("starfx-out"), help="output folder")
     options.add_cache_option(parser)
+    options.add_overrides_options(parser, ignorable=False)
     parser.add_argument("--port", type=_port, default=8765, help="port to serve on (0: any free)")
     parser.add_argument(
         "--host",
@@ -40,7 +41,9 @@ def main(args: argparse.Namespace) -> int:
     out_dir = output_folder(args.out.resolve(), dry_run=False)
     pairs, _, _ = input_pairs(args.inputs, out_dir, lone_shots=args.lone_shots)
     refuse_overwriting_inputs(pairs, out_dir)
-    session = TuneSession(pairs, pipeline, Cache(default_cache_root(args.cache)), out_dir)
+    cache = Cache(default_cache_root(args.cache))
+    overrides_dir = options.overrides_folder(args, out_dir)
+    session = TuneSession(pairs, pipeline, cache, out_dir, overrides_dir=overrides_dir)
     try:
         server = TuneServer(session, args.host, args.port)
     except OSError as error:

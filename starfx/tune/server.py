@@ -24,12 +24,10 @@ from urllib.parse import parse_qs, urlsplit
 
 from starfx.engine.graph.overrides import (
     PairOverrides,
-    check_override_files,
     parse_overrides,
     write_overrides,
 )
-from starfx.engine.graph.pipeline import load_pipeline, with_params
-from starfx.engine.graph.resources import shipped_names
+from starfx.engine.graph.pipeline import load_pipeline
 from starfx.engine.imaging.userfiles import nesting_problem
 from starfx.errors import ConfigError, StarfxError, one_line
 from starfx.tune.controls import controls, saved_nodes, write_tuned_pipeline
@@ -190,10 +188,9 @@ class TuneHandler(BaseHTTPRequestHandler):
         if not isinstance(name, str):
             raise ValueError("the request names no pair")
         session = self.server.session
-        pair = session.pair(name)
+        session.pair(name)  # a KeyError for a pair it does not hold
         document = {"params": request.get("params") or {}, "lights": request.get("lights") or []}
         edits = parse_overrides(document, Path("the tune page"))
-        check_files(session, edits.params, session.folders([pair]))
         return name, edits
 
     def _preview(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -222,12 +219,8 @@ class TuneHandler(BaseHTTPRequestHandler):
         name, edits = self._edits(request)
         session = self.server.session
         path = session.overrides_file(name)
-        tuned = with_params(
-            session.pipeline, edits.params, "the tune page"
-        )  # refused before writing
-        folder = session.pair(name).base.parent  # what a run of the saved file accepts
-        check_override_files(session.pipeline, tuned, edits.params, folder, "the tune page")
-        write_overrides(PairOverrides(path, edits.params, edits.lights), name)
+        params = session.keep_outside_files(name, edits.params)  # copied where runs read them
+        write_overrides(PairOverrides(path, params, edits.lights), name)
         return {"path": str(path), "exists": path.is_file()}
 
     def _save_pipeline(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -240,7 +233,6 @@ class TuneHandler(BaseHTTPRequestHandler):
         session = self.server.session
         params = request.get("params") or {}
         document = parse_overrides({"params": params}, Path("the tune page"))
-        check_files(session, document.params, session.folders(session.pairs.values()))
         started_from = load_pipeline(session.pipeline.path)
         tuned = saved_nodes(started_from, session.pipeline, document.params)
         path = write_tuned_pipeline(tuned, session.out_dir / f"{name}.yaml", started_from)
@@ -268,27 +260,6 @@ def _saved_document(saved: PairOverrides | None) -> dict[str, Any] | None:
     if saved is None:
         return None
     return {"path": str(saved.path), **{k: v for k, v in saved.record().items() if k != "file"}}
-
-
-def check_files(
-    session: TuneSession, params: dict[str, dict[str, Any]], inside: list[Path]
-) -> None:
-    """A file param (a texture) a request sets must be a shipped name, or a file inside
-    ``inside`` (the shoot, output and cache folders): a ValueError for any other path."""
-    for node_name, values in params.items():
-        node = session.pipeline.nodes.get(node_name)
-        for param, value in values.items():
-            if node is None or param not in node.implementation.files or not isinstance(value, str):
-                continue
-            kind = node.implementation.files[param]
-            if value in shipped_names(kind) or value == node.params.get(param):
-                continue
-            path = Path(value).expanduser().resolve()
-            if not any(path.is_relative_to(folder.resolve()) for folder in inside):
-                raise ValueError(
-                    f"{node_name}.{param}: {value!r} is outside the shoot, output and cache"
-                    " folders: refused"
-                )
 
 
 def page(token: str) -> bytes:

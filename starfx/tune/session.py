@@ -9,10 +9,11 @@ the base photo shrunk to the preview's size, its lights scaled with it.
 
 from __future__ import annotations
 
+import hashlib
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,11 +29,13 @@ from starfx.engine.graph.overrides import (
     PairOverrides,
     edits_node_name,
     is_light_edits,
+    outside_files,
     overrides_path,
     read_overrides,
     with_light_edits,
 )
 from starfx.engine.graph.pipeline import Pipeline, params_that_apply, with_params
+from starfx.engine.imaging.userfiles import read_user_bytes
 from starfx.engine.run.execution import (
     LazyOutputs,
     compute_node,
@@ -43,8 +46,10 @@ from starfx.engine.run.planning import PairFiles, final_image_node, node_keys
 from starfx.engine.run.runner import RunOptions, run_shoot
 from starfx.engine.run.sources import PairSources
 from starfx.engine.run.walk import walk
+from starfx.engine.shoot.names import OVERRIDES_FOLDER
 from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.artifacts import to_json
+from starfx.engine.store.atomic import write_with
 from starfx.engine.store.cache import Cache
 from starfx.errors import StarfxError
 from starfx.pixels import to_preview
@@ -52,6 +57,7 @@ from starfx.pixels import to_preview
 LOOK_STAGES = ("highlights", "color", "luminance", "render")  # the stages after depth
 COMPUTED_HERE = (*LOOK_STAGES, LIGHT_EDITS[0])  # what a preview computes when not cached
 PREVIEW_SIDE_PX = 1600  # the preview's long side
+MAX_TEXTURE_BYTES = 1 << 30  # a texture file Save copies beside the overrides
 _MEMO_ENTRIES = 32  # node outputs kept in memory, the least recently used dropped first
 
 
@@ -87,11 +93,15 @@ class TuneSession:
         cache: Cache,
         out_dir: Path,
         preview_side: int = PREVIEW_SIDE_PX,
+        overrides_dir: Path | None = None,
     ) -> None:
+        """``overrides_dir``: where Save writes each pair's overrides file and the runs read
+        them (None: ``OUT/starfx-overrides``)."""
         self.pairs = {pair.name: pair for pair in pairs}
         self.pipeline = pipeline
         self.cache = cache
         self.out_dir = out_dir
+        self.overrides_dir = overrides_dir or out_dir / OVERRIDES_FOLDER
         self.preview_side = preview_side
         self._opened: dict[str, OpenedPair] = {}
         self._memo: OrderedDict[Any, Mapping[str, Any]] = OrderedDict()
@@ -102,12 +112,30 @@ class TuneSession:
         pipeline = self.pipeline.for_lone_shot() if lone else self.pipeline
         return [node for node in pipeline.nodes.values() if node.stage in LOOK_STAGES]
 
-    def folders(self, pairs: Iterable[Pair]) -> list[Path]:
-        """Where a request may name a file: the folders of ``pairs``, the output and the cache."""
-        return [*{pair.base.parent for pair in pairs}, self.out_dir, self.cache.root]
-
     def overrides_file(self, name: str) -> Path:
-        return overrides_path(self.pair(name))
+        return overrides_path(self.overrides_dir, self.pair(name))
+
+    def keep_outside_files(
+        self, name: str, params: Mapping[str, Mapping[str, Any]]
+    ) -> dict[str, dict[str, Any]]:
+        """``params`` as a run of the pair's saved overrides file takes them (a ConfigError for
+        one the pipeline refuses): each texture outside the pair's folder and the overrides
+        folder copied into ``OVERRIDES/textures/`` (named by its bytes' hash) and named there."""
+        pair = self.pair(name)
+        pipeline = self.pipeline.for_lone_shot() if pair.lone else self.pipeline
+        applying, _ = params_that_apply(pipeline, params, "the tune page")
+        tuned = with_params(pipeline, applying, "the tune page")
+        kept = {node: dict(values) for node, values in params.items()}
+        folders = (pair.base.parent, self.overrides_dir)
+        for node, param, path in outside_files(pipeline, tuned, applying, folders):
+            data = read_user_bytes(path, "texture", MAX_TEXTURE_BYTES)
+            digest = hashlib.sha256(data).hexdigest()[:12]
+            copy = self.overrides_dir / "textures" / f"{digest}-{path.name}"
+            if not copy.is_file():
+                copy.parent.mkdir(parents=True, exist_ok=True)
+                write_with(copy, lambda temporary, data=data: temporary.write_bytes(data))
+            kept[node][param] = str(copy)
+        return kept
 
     def saved(self, name: str) -> PairOverrides | None:
         """The pair's overrides file as it is now (a ConfigError when malformed)."""
@@ -202,7 +230,13 @@ class TuneSession:
         if name in self._opened:
             return self._opened[name]
         pair = self.pair(name)
-        run = run_shoot([pair], self.pipeline, self.cache, self.out_dir, RunOptions(jobs=1))
+        run = run_shoot(
+            [pair],
+            self.pipeline,
+            self.cache,
+            self.out_dir,
+            RunOptions(jobs=1, overrides_dir=self.overrides_dir),
+        )
         manifest, plan = run.manifests[0], run.plans[0]
         if manifest["status"] != "ok":
             raise StarfxError(f"{name}: {manifest['error']}")

@@ -1,7 +1,8 @@
-"""Per-pair overrides: a photographer's hand edits of one pair, kept beside the shoot and
-honoured by every run of it.
+"""Per-pair overrides: a photographer's hand edits of one pair, kept beside the results and
+honoured by every run that reads them.
 
-``FOLDER/starfx-overrides/NAME.yaml``, FOLDER holding the pair's base image::
+``OVERRIDES/NAME.yaml``, OVERRIDES the folder a run names (``--overrides DIR``; by default
+``OUT/starfx-overrides``, where ``starfx tune -o OUT`` saves them)::
 
     params:                    # over the pipeline's, for this pair only
       render: {size_fraction: 0.35}
@@ -34,7 +35,8 @@ from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.graph.registry import implementation, param
 from starfx.engine.graph.resources import shipped_dir
 from starfx.engine.graph.yamlfile import read_yaml
-from starfx.engine.shoot.pairs import OVERRIDES_FOLDER, Pair
+from starfx.engine.shoot.names import OVERRIDES_FOLDER
+from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.atomic import write_text
 from starfx.errors import ConfigError
 
@@ -99,9 +101,21 @@ def _round(value: float) -> float | int:
     return int(rounded) if rounded.is_integer() else rounded
 
 
-def overrides_path(pair: Pair) -> Path:
-    """``FOLDER/starfx-overrides/NAME.yaml``, FOLDER holding the pair's base image."""
-    return pair.base.parent / OVERRIDES_FOLDER / f"{pair.name}.yaml"
+def overrides_path(folder: Path, pair: Pair) -> Path:
+    """``FOLDER/NAME.yaml``: the pair's overrides file in the overrides folder ``folder``."""
+    return folder / f"{pair.name}.yaml"
+
+
+def unread_overrides(folder: Path | None, pair: Pair) -> str | None:
+    """A line when the pair has an overrides file in its photo folder's ``starfx-overrides``,
+    where no run reads them unless told (``folder``, the run's overrides folder, is another)."""
+    stray = overrides_path(pair.base.parent / OVERRIDES_FOLDER, pair)
+    if folder is None or stray.parent.resolve() == folder.resolve() or not stray.is_file():
+        return None
+    return (
+        f"{stray}: not read; this run reads overrides from {folder}"
+        f" (move the file there, or pass --overrides {stray.parent})"
+    )
 
 
 def read_overrides(path: Path) -> PairOverrides | None:
@@ -167,17 +181,16 @@ def _light(item: Any, index: int, path: Path) -> LightEdit:
     )
 
 
-def check_override_files(
+def outside_files(
     before: Pipeline,
     after: Pipeline,
     params: Mapping[str, Mapping[str, Any]],
-    folder: Path,
-    where: str,
-) -> None:
-    """A file param (a texture) an overrides file sets names a shipped file, the pipeline's own,
-    or a file inside the shoot's ``folder``: a ConfigError naming ``where`` for any other, as
-    ``pairs.csv`` names only images inside its folder."""
-    inside = folder.resolve()
+    folders: tuple[Path, ...],
+) -> list[tuple[str, str, Path]]:
+    """The file params (textures) ``params`` set that name neither a shipped file, nor the
+    pipeline's own, nor a file inside one of ``folders``: (node, param, path) each."""
+    inside = [folder.resolve() for folder in folders]
+    found = []
     for node_name, values in params.items():
         node = after.nodes.get(node_name)
         for name in values:
@@ -188,11 +201,27 @@ def check_override_files(
             kind = node.implementation.files[name]
             if target == own or target.is_relative_to(shipped_dir(kind).resolve()):
                 continue
-            if not target.is_relative_to(inside):
-                raise ConfigError(
-                    f"{where}: {node_name}.{name}: {values[name]!r} is outside the shoot folder"
-                    f" {folder}: an overrides file names shipped {kind} or files inside the shoot"
-                )
+            if not any(target.is_relative_to(folder) for folder in inside):
+                found.append((node_name, name, target))
+    return found
+
+
+def check_override_files(
+    before: Pipeline,
+    after: Pipeline,
+    params: Mapping[str, Mapping[str, Any]],
+    folders: tuple[Path, ...],
+    where: str,
+) -> None:
+    """A file param (a texture) an overrides file sets names a shipped file, the pipeline's own,
+    or a file inside one of ``folders`` (the shoot's, the overrides'): a ConfigError naming
+    ``where`` for any other, as ``pairs.csv`` names only images inside its folder."""
+    for node_name, name, _ in outside_files(before, after, params, folders)[:1]:
+        raise ConfigError(
+            f"{where}: {node_name}.{name}: {params[node_name][name]!r} is outside the shoot"
+            f" folder {folders[0]}: an overrides file names shipped textures or files inside the"
+            " shoot or its own folder"
+        )
 
 
 def write_overrides(overrides: PairOverrides, pair_name: str) -> None:
@@ -207,7 +236,8 @@ def write_overrides(overrides: PairOverrides, pair_name: str) -> None:
     if overrides.lights:
         document["lights"] = edits_document(overrides.lights)
     header = (
-        f"# starfx overrides for the pair {pair_name}: every `starfx run` of it reads them.\n"
+        f"# starfx overrides for the pair {pair_name}: read by every run into this folder's OUT\n"
+        "# (or given --overrides with this folder).\n"
         "# lights: star on / off / add at a point (image pixels), scale: its luminance times.\n"
     )
     body = yaml.safe_dump(document, sort_keys=False, default_flow_style=None, width=100)

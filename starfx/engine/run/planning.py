@@ -17,6 +17,7 @@ from starfx.engine.graph.overrides import (
     check_override_files,
     overrides_path,
     read_overrides,
+    unread_overrides,
     with_light_edits,
 )
 from starfx.engine.graph.pipeline import Pipeline, params_that_apply, with_params
@@ -58,7 +59,7 @@ class PairPlan:
     file_stamps: dict[str, tuple[int, ...]] = field(default_factory=dict)  # file param's path
     error: str | None = None  # why the pair cannot run (an image that cannot be read)
     overrides: PairOverrides | None = None  # the pair's hand edits, from its overrides file
-    left_out: tuple[str, ...] = ()  # a line for each override param this pipeline does not take
+    left_out: tuple[str, ...] = ()  # an override param this pipeline does not take, a file unread
 
     @property
     def complete(self) -> bool:
@@ -73,21 +74,29 @@ def file_stamp(path: Path) -> tuple[int, ...]:
     return (status.st_size, status.st_ino, status.st_mtime_ns, status.st_ctime_ns)
 
 
-def plan_pair(pair: Pair, pipeline: Pipeline, cache: Cache) -> PairPlan:
-    """The pair's keys and what the cache holds of them, with its overrides file applied (a lone
-    shot: of the pipeline's lone shot variant, ``Pipeline.for_lone_shot``); a pair whose
-    images or overrides cannot be read gets a plan with its ``error``, and fails alone when it
-    runs."""
-    left_out: list[str] = []
+def plan_pair(
+    pair: Pair, pipeline: Pipeline, cache: Cache, overrides_dir: Path | None = None
+) -> PairPlan:
+    """The pair's keys and what the cache holds of them, with its overrides file in
+    ``overrides_dir`` applied (None: none read; a lone shot: of the pipeline's lone shot
+    variant, ``Pipeline.for_lone_shot``); a pair whose images or overrides cannot be read gets
+    a plan with its ``error``, and fails alone when it runs."""
+    stray = unread_overrides(overrides_dir, pair)
+    left_out: list[str] = [stray] if stray else []
     if pair.lone:
         pipeline = pipeline.for_lone_shot()
     try:
-        overrides = read_overrides(overrides_path(pair))
+        overrides = None
+        if overrides_dir is not None:
+            overrides = read_overrides(overrides_path(overrides_dir, pair))
         if overrides is not None:
             where = str(overrides.path)
-            params, left_out = params_that_apply(pipeline, overrides.params, where)
+            params, unused = params_that_apply(pipeline, overrides.params, where)
+            left_out += unused
             overridden = with_params(pipeline, params, where)
-            check_override_files(pipeline, overridden, params, pair.base.parent, where)
+            check_override_files(
+                pipeline, overridden, params, (pair.base.parent, overrides_dir), where
+            )
             pipeline = with_light_edits(overridden, overrides.lights)
     except ConfigError as error:
         return PairPlan(pair, pipeline, {}, {}, error=str(error))

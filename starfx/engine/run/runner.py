@@ -203,7 +203,8 @@ def write_run_summary(
 class RunOptions:
     """How to run a shoot: ``jobs`` cores (one pair on each), a progress bar, the largest image
     accepted, whether the base photos' decoded pixels are kept in the cache (faster warm
-    reruns, a larger cache), and a dask scheduler's address (None: local loky workers)."""
+    reruns, a larger cache), a dask scheduler's address (None: local loky workers), and the
+    folder of the pairs' overrides files (None: none read)."""
 
     jobs: int = ALL_CORES
     progress: bool = False
@@ -213,6 +214,7 @@ class RunOptions:
     result_format: str = "same"  # planning.RESULT_FORMATS
     sheets: bool = True  # a contact sheet beside each result (the run and compare commands)
     progress_bar: Any = None  # a bar to count the pairs on (compare's, over all variants)
+    overrides_dir: Path | None = None  # OVERRIDES/NAME.yaml (starfx.engine.graph.overrides)
 
 
 @dataclass(frozen=True)
@@ -236,7 +238,7 @@ def run_shoot(
     before any work."""
     final_image_node(pipeline)
     started = time.perf_counter()
-    plans = [plan_pair(pair, pipeline, cache) for pair in pairs]
+    plans = [plan_pair(pair, pipeline, cache, options.overrides_dir) for pair in pairs]
     plan_seconds = time.perf_counter() - started
     _check_cache_writable(plans, cache)
     if not (out_dir / RUN_SUMMARY).is_file():  # marks OUT as an output folder from the start

@@ -1,7 +1,7 @@
 """The names of the files starfx writes for a pair, and the paths a shoot's own files may name.
 
 A pair's name becomes file names: ``OUT/NAME.<ext>``, ``OUT/NAME.json``, ``OUT/NAME.sheet.png``
-and ``FOLDER/starfx-overrides/NAME.yaml``. So it must be one file name, the same on every
+and ``OUT/starfx-overrides/NAME.yaml``. So it must be one file name, the same on every
 disk: not a path (no ``/``, not ``.`` or ``..``), not hidden (starfx's temporaries start with a
 dot), no control characters (a NUL, a newline) nor bidirectional ones (which show it
 reordered), UTF-8 text, and short enough that ``NAME.sheet.png`` fits in a file name's 255
@@ -20,6 +20,7 @@ from pathlib import PurePath
 FILE_NAME_BYTES = 255  # the most a file name holds on Linux, macOS and Windows file systems
 LONGEST_SUFFIX = ".sheet.png"  # of the files named after a pair
 MAX_NAME_BYTES = FILE_NAME_BYTES - len(LONGEST_SUFFIX)  # 245
+OVERRIDES_FOLDER = "starfx-overrides"  # OUT/starfx-overrides/NAME.yaml: tune saves them there
 _BIDI_CONTROLS = {"LRE", "RLE", "LRO", "RLO", "PDF", "LRI", "RLI", "FSI", "PDI"}
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from starfx.engine.imaging.heif import HEIF_SUFFIXES
 from starfx.engine.imaging.imageio import openimageio_suffixes
 from starfx.engine.imaging.raw import RAW_SUFFIXES
-from starfx.engine.shoot.names import name_problem
+from starfx.engine.shoot.names import OVERRIDES_FOLDER, name_problem
 from starfx.engine.shoot.pairing import PAIRING_FILE, Paired, pair_by_capture, pairs_from_file
 from starfx.errors import ConfigError
 
@@ -36,7 +36,6 @@ _BASE_SIDES = {"l", "left", "base"}
 _SIDE_FOLDERS = (("left", "right"), ("base", "match"), ("l", "r"))  # a stereo dataset's cameras
 
 RESERVED_NAMES = ("run", "compare")  # OUT/run.json, OUT/compare.json and .html
-OVERRIDES_FOLDER = "starfx-overrides"  # per-pair overrides (starfx.engine.graph.overrides)
 RUN_SUMMARY = "run.json"  # what a run writes into OUT; a folder holding it is never an input
 LONE_SHOT = "lone shot"  # how a lone shot's reason starts: "lone shot: WHY"
 
