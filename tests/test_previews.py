@@ -48,7 +48,8 @@ def test_colorized_disparity_keeps_its_colours_outside_the_bar():
 def test_run_writes_a_labelled_contact_sheet_of_every_preview(demo_run):
     manifest = demo_run.manifest()
     cache = Cache(demo_run.out.parent / "cache")
-    sheet, tiles = contact_sheet(manifest)
+    made = contact_sheet(manifest)
+    sheet, tiles = made.pixels, made.tiles
     written = read_image(demo_run.out / "demo.sheet.png").pixels
     np.testing.assert_array_equal(written, sheet)
     previews = [

@@ -1,8 +1,11 @@
-"""``OUT/NAME.sheet.png``: one contact sheet per pair, every node preview labelled."""
+"""``OUT/NAME.sheet.png``: one contact sheet per pair. It opens with the photo before and after
+(each ``PHOTO_WIDTH`` wide, or the photo's own width if smaller), then every node preview,
+labelled."""
 
 from __future__ import annotations
 
 import hashlib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -11,20 +14,24 @@ import cv2
 import numpy as np
 
 from starfx.engine.graph.codeversion import module_code_hash
-from starfx.engine.imaging.imageio import read_metadata, write_image
+from starfx.engine.imaging.imageio import read_image, read_metadata, upright, write_image
 from starfx.errors import InputError, OutputError
+from starfx.pixels import to_preview
 from starfx.report.previews import Preview, run_previews
 
 TILE_HEIGHT = 300
-MAX_WIDTH = 1840
+MAX_WIDTH = 1840  # of the rows of previews, unless the photos make the sheet wider
+PHOTO_WIDTH = 1200  # px: before and after, each, where the photo is wider
+PANORAMA = 2.0  # a photo wider than this (width / height) is shown before above after
 _LABEL_HEIGHT = 32
 _TITLE_HEIGHT = 48
 _GAP = 6
 _SIGNATURE_ATTRIBUTE = "starfx:sheet"  # PNG text chunk: what the sheet was made from
 _BACKGROUND = (24, 24, 28)
+_NO_PICTURE = (40, 40, 46)
 # Duplex: strokes two pixels wide, legible where a browser shows the sheet at 3/4 size.
 _FONT = cv2.FONT_HERSHEY_DUPLEX
-_LABEL_SCALE, _TITLE_SCALE = 0.6, 0.9
+_LABEL_SCALE, _TITLE_SCALE, _PHOTO_SCALE = 0.6, 0.9, 0.8
 
 
 @dataclass(frozen=True)
@@ -36,16 +43,32 @@ class Tile:
     height: int
 
 
+@dataclass(frozen=True)
+class PhotoTile:
+    label: str  # "before", "after"
+    left: int
+    top: int  # of the picture; its label is the strip just above
+    width: int
+    height: int
+
+
+@dataclass(frozen=True)
+class Sheet:
+    pixels: np.ndarray  # (H, W, 3) uint8
+    photos: list[PhotoTile]  # before and after, first on the sheet (none: the photo is gone)
+    tiles: list[Tile]  # the node previews, after the photos
+
+
 def sheet_path(out_dir: Path, pair_name: str) -> Path:
     return out_dir / f"{pair_name}.sheet.png"
 
 
 def write_contact_sheets(manifests: list[dict[str, Any]], out_dir: Path) -> list[str]:
-    """A sheet for every pair whose nodes left previews, failed pairs included (what ran); the
-    errors of the sheets that could not be written (a full disk), one line each.
+    """A sheet for every pair whose photo or nodes' previews can be read, failed pairs included
+    (what ran); the errors of the sheets that could not be written (a full disk), one line each.
 
-    A sheet already made of the same previews by the same code is left alone, so a cached
-    rerun costs reading one PNG header per pair.
+    A sheet already made of the same photos and previews by the same code is left alone, so a
+    cached rerun costs reading one PNG header per pair.
     """
     errors = []
     for manifest in manifests:
@@ -59,47 +82,106 @@ def write_contact_sheets(manifests: list[dict[str, Any]], out_dir: Path) -> list
         sheet = contact_sheet(manifest)
         if sheet is not None:
             try:
-                write_image(path, sheet[0], {_SIGNATURE_ATTRIBUTE: signature})
+                write_image(path, sheet.pixels, {_SIGNATURE_ATTRIBUTE: signature})
             except OutputError as error:
                 errors.append(str(error))
     return errors
 
 
-def contact_sheet(manifest: dict[str, Any]) -> tuple[np.ndarray, list[Tile]] | None:
-    """The sheet of the run of ``manifest`` and where each preview sits on it; None when no
-    preview is in the cache. Previews are scaled to one height and laid in rows, graph order."""
+def contact_sheet(manifest: dict[str, Any]) -> Sheet | None:
+    """The sheet of the run of ``manifest``: the photo before and after, then the previews
+    scaled to one height in rows, graph order; None when neither the photo nor any preview can
+    be read."""
+    output = manifest.get("output")
+    with ThreadPoolExecutor(2) as decoding:  # the decoders let go of the GIL: both at once
+        before_job = decoding.submit(_photo, Path(manifest["base"]), manifest.get("decode"))
+        after_job = decoding.submit(_photo, Path(output["path"])) if output else None
+        before = before_job.result()
+        after = after_job.result() if after_job and before is not None else None
     pictures = []
     for preview in run_previews(manifest):
         try:
             pictures.append((preview, preview.pixels()))
         except InputError:
             continue  # removed from the cache since the run: the sheet shows the rest
-    if not pictures:
+    if before is None and not pictures:
         return None
-    tiles = _layout(pictures)
-    width = max(tile.left + tile.width for tile in tiles) + _GAP
-    height = max(tile.top + tile.height for tile in tiles) + _GAP
+    photos = [] if before is None else photo_layout(before.shape[1], before.shape[0])
+    top = max((p.top + p.height for p in photos), default=_TITLE_HEIGHT - _GAP) + _GAP
+    sheet_width = max((p.left + p.width + _GAP for p in photos), default=0)
+    tiles = _layout(pictures, top, max(MAX_WIDTH, sheet_width))
+    width = max([sheet_width, *(tile.left + tile.width + _GAP for tile in tiles)])
+    height = max([top, *(tile.top + tile.height + _GAP for tile in tiles)])
     sheet = np.empty((height, width, 3), np.uint8)
     sheet[:] = _BACKGROUND
     title_origin = (_GAP + 4, _TITLE_HEIGHT - 15)
     _put_text(sheet, _title(manifest), title_origin, _TITLE_SCALE, width - 2 * _GAP)
+    for tile, pixels in zip(photos, (before, after), strict=False):
+        area = sheet[tile.top : tile.top + tile.height, tile.left : tile.left + tile.width]
+        label = tile.label
+        if pixels is None:
+            area[:] = _NO_PICTURE
+            label += ": none, " + (manifest.get("error") or "the result cannot be read")
+        else:
+            area[:] = _shrunk(pixels, tile.width, tile.height)
+        baseline = (tile.left + 4, tile.top - 9)
+        _put_text(sheet, label, baseline, _PHOTO_SCALE, tile.width - 8)
     for tile, (_, pixels) in zip(tiles, pictures, strict=True):
         resized = cv2.resize(pixels, (tile.width, tile.height), interpolation=cv2.INTER_AREA)
         sheet[tile.top : tile.top + tile.height, tile.left : tile.left + tile.width] = resized
         baseline = (tile.left + 4, tile.top - 10)
         _put_text(sheet, tile.preview.caption, baseline, _LABEL_SCALE, tile.width - 8)
-    return sheet, tiles
+    return Sheet(sheet, photos, tiles)
 
 
-def _layout(pictures: list[tuple[Preview, np.ndarray]]) -> list[Tile]:
-    """Rows of tiles TILE_HEIGHT high, filled left to right up to MAX_WIDTH."""
+def photo_layout(width: int, height: int) -> list[PhotoTile]:
+    """Where before and after go on the sheet for a photo of ``width`` x ``height``: each
+    ``PHOTO_WIDTH`` wide (or ``width``, if smaller), side by side, or one above the other for
+    a panorama (wider than ``PANORAMA``), where side by side would leave each a strip."""
+    shown_width = min(width, PHOTO_WIDTH)
+    shown_height = max(1, round(height * shown_width / width))
+    stacked = width > PANORAMA * height
+    tiles = []
+    for number, label in enumerate(("before", "after")):
+        left = _GAP + (0 if stacked else number * (shown_width + _GAP))
+        row = number if stacked else 0
+        top = _TITLE_HEIGHT + _LABEL_HEIGHT + row * (shown_height + _GAP + _LABEL_HEIGHT)
+        tiles.append(PhotoTile(label, left, top, shown_width, shown_height))
+    return tiles
+
+
+def _photo(path: Path, decode: dict[str, str] | None = None) -> np.ndarray | None:
+    """The photo upright, shrunk to what the sheet shows (uint8); None when it is unreadable."""
+    try:
+        photo = read_image(path, decode=decode or None)
+    except InputError:
+        return None
+    pixels = photo.pixels
+    if pixels.shape[2] != 3:  # gray, gray and alpha, RGBA: the colour channels as RGB
+        pixels = pixels[:, :, :1].repeat(3, axis=2) if pixels.shape[2] < 3 else pixels[:, :, :3]
+    scale = PHOTO_WIDTH / pixels.shape[1 if photo.orientation <= 4 else 0]
+    if scale < 1:  # shrunk first: the conversion to 8 bits and the turn handle fewer pixels
+        size = (max(1, round(pixels.shape[1] * scale)), max(1, round(pixels.shape[0] * scale)))
+        pixels = cv2.resize(pixels, size, interpolation=cv2.INTER_AREA)
+    pixels = to_preview(np.ascontiguousarray(pixels), max_side=max(pixels.shape[:2]))
+    return upright(pixels, photo.orientation)
+
+
+def _shrunk(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
+    if pixels.shape[:2] == (height, width):
+        return pixels
+    return cv2.resize(pixels, (width, height), interpolation=cv2.INTER_AREA)
+
+
+def _layout(pictures: list[tuple[Preview, np.ndarray]], top: int, max_width: int) -> list[Tile]:
+    """Rows of tiles TILE_HEIGHT high from ``top``, filled left to right up to ``max_width``."""
     tiles: list[Tile] = []
-    left, row_top = _GAP, _TITLE_HEIGHT
+    left, row_top = _GAP, top
     for preview, pixels in pictures:
         height, width = pixels.shape[:2]
-        scale = min(TILE_HEIGHT / height, (MAX_WIDTH - 2 * _GAP) / width)
+        scale = min(TILE_HEIGHT / height, (max_width - 2 * _GAP) / width)
         tile_width, tile_height = max(1, round(width * scale)), max(1, round(height * scale))
-        if left > _GAP and left + tile_width + _GAP > MAX_WIDTH:
+        if left > _GAP and left + tile_width + _GAP > max_width:
             left, row_top = _GAP, row_top + _LABEL_HEIGHT + TILE_HEIGHT + _GAP
         tiles.append(Tile(preview, left, row_top + _LABEL_HEIGHT, tile_width, tile_height))
         left += tile_width + _GAP
@@ -108,9 +190,19 @@ def _layout(pictures: list[tuple[Preview, np.ndarray]]) -> list[Tile]:
 
 def _signature(manifest: dict[str, Any], previews: list[Preview]) -> str:
     """Hash of what the sheet shows and of the code that draws it."""
-    shown = [_title(manifest), module_code_hash(__name__)]
+    shown = [_title(manifest), module_code_hash(__name__), _file_stamp(Path(manifest["base"]))]
+    shown.append(str((manifest.get("output") or {}).get("sha256")))
     shown += [f"{preview.key}/{preview.artifact}" for preview in previews]
     return hashlib.sha256("\n".join(shown).encode()).hexdigest()
+
+
+def _file_stamp(path: Path) -> str:
+    """The base photo as the signature knows it: its path, size and time of change."""
+    try:
+        status = path.stat()
+    except OSError:
+        return f"{path} gone"
+    return f"{path} {status.st_size} {status.st_mtime_ns}"
 
 
 def _title(manifest: dict[str, Any]) -> str:
