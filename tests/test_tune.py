@@ -313,8 +313,8 @@ def test_a_missing_shoot_or_a_taken_port_is_one_line(tune, tmp_path, capsys):
 
 def test_a_large_photo_is_previewed_shrunk_and_looks_like_its_result_shrunk(tune, demo_run):
     """At preview size the render works on the photo shrunk, its lights scaled: the preview
-    is nearer the full result shrunk than a preview of another look is, and the records stay
-    in image pixels."""
+    is the full result shrunk (a mean of at most 3 levels off on the stars' pixels), nearer it
+    than a preview of another look is, and the records stay in image pixels."""
     pairs = list(tune.server.session.pairs.values())
     session = TuneSession(pairs, load_pipeline("default"), tune.server.session.cache, tune.out, 600)
     preview = session.preview("demo", {}, ())
@@ -334,7 +334,7 @@ def test_a_large_photo_is_previewed_shrunk_and_looks_like_its_result_shrunk(tune
         decoded = cv2.imdecode(np.frombuffer(shown, np.uint8), cv2.IMREAD_COLOR)
         return float(np.abs(cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB) - result)[star].mean())
 
-    assert off_by(preview.jpeg) < 0.4 * np.abs(base - result)[star].mean()
+    assert off_by(preview.jpeg) <= 3.0, "the preview is the export shrunk, within 3 levels"
     for other in ({"size_fraction": 0.45}, {"strength": 0.7}):
         assert off_by(preview.jpeg) < off_by(session.preview("demo", {"render": other}, ()).jpeg)
 

@@ -57,6 +57,10 @@ from starfx.pixels import to_preview
 LOOK_STAGES = ("highlights", "color", "luminance", "render")  # the stages after depth
 COMPUTED_HERE = (*LOOK_STAGES, LIGHT_EDITS[0])  # what a preview computes when not cached
 PREVIEW_SIDE_PX = 1600  # the preview's long side
+# The preview's stars are drawn at twice its size, then shrunk as the result would be: drawn at
+# its size, a thin ray's sub-pixel blur differs from the result's shrunk (MAD 2.2 levels on the
+# stars of a 6000 x 4000 pair, 0.8 drawn at twice the size).
+RENDER_OVERSAMPLE = 2.0
 MAX_TEXTURE_BYTES = 1 << 30  # a texture file Save copies beside the overrides
 _MEMO_ENTRIES = 32  # node outputs kept in memory, the least recently used dropped first
 
@@ -68,6 +72,8 @@ class OpenedPair:
     base: np.ndarray  # upright full-size pixels, as the engine decodes them
     preview_base: np.ndarray  # the same, shrunk to the preview's size
     scale: float  # preview px per image px
+    render_base: np.ndarray  # the same, shrunk to where the preview's stars are drawn
+    render_scale: float  # its px per image px: RENDER_OVERSAMPLE x scale, at most 1
 
 
 @dataclass(frozen=True)
@@ -164,7 +170,7 @@ class TuneSession:
             except _EntryGone:  # the cache was cleared under the page: run the pair again
                 self._opened.pop(name, None)
                 opened, outputs, computed, warnings = self._look(name, pipeline)
-            image = to_preview(outputs[final_image_node(pipeline)]["image"], self.preview_side)
+            image = shrunk_to(outputs[final_image_node(pipeline)]["image"], opened.preview_base)
         return Preview(
             jpeg=_jpeg(image, name),
             width=image.shape[1],
@@ -247,8 +253,15 @@ class TuneSession:
         scale = min(1.0, self.preview_side / max(base.shape[:2]))
         size = (max(1, round(base.shape[1] * scale)), max(1, round(base.shape[0] * scale)))
         shrunk = base if scale == 1.0 else cv2.resize(base, size, interpolation=cv2.INTER_AREA)
+        render_scale = min(1.0, RENDER_OVERSAMPLE * scale)
+        render_size = tuple(max(1, round(side * render_scale)) for side in base.shape[1::-1])
+        render_base = (
+            base
+            if render_scale == 1.0
+            else cv2.resize(base, render_size, interpolation=cv2.INTER_AREA)
+        )
         keys = {side: plan.keys[side] for side in registry.PAIR_SOURCES}
-        self._opened[name] = OpenedPair(pair, keys, base, shrunk, scale)
+        self._opened[name] = OpenedPair(pair, keys, base, shrunk, scale, render_base, render_scale)
         return self._opened[name]
 
     def _file_values(self, node: Node) -> dict[str, Any]:
@@ -264,7 +277,13 @@ class TuneSession:
             self._memo.popitem(last=False)
 
 
-_JPEG_QUALITY = [cv2.IMWRITE_JPEG_QUALITY, 90]
+# 4:4:4 at 95: chroma subsampling smears a red star's thin rays (the preview is the export)
+_JPEG_QUALITY = [
+    cv2.IMWRITE_JPEG_QUALITY,
+    95,
+    cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+    cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+]
 
 
 class _EntryGone(Exception):
@@ -277,21 +296,31 @@ def _at_preview_size(
     """The final node's inputs for the preview: the shrunk base, its highlights scaled."""
     shrunk = dict(inputs)
     if "base" in node.inputs:
-        shrunk["base"] = opened.preview_base
+        shrunk["base"] = opened.render_base
     for slot, source in node.inputs.items():
         if source in pipeline.nodes and _holds_lights(pipeline.nodes[source]):
-            shrunk[slot] = scaled_highlights(inputs[slot], opened.scale)
+            shrunk[slot] = scaled_highlights(inputs[slot], opened.render_scale)
     return shrunk
 
 
+def shrunk_to(image: np.ndarray, like: np.ndarray) -> np.ndarray:
+    """The image as an 8-bit picture of ``like``'s size, shrunk as ``to_preview`` shrinks."""
+    picture = to_preview(image, max(image.shape[:2]))
+    if picture.shape[:2] == like.shape[:2]:
+        return picture
+    return cv2.resize(picture, like.shape[1::-1], interpolation=cv2.INTER_AREA)
+
+
 def scaled_highlights(highlights: Mapping[str, Any], scale: float) -> Mapping[str, Any]:
-    """Highlight records with their positions and sizes in the preview's pixels."""
+    """Highlight records with their positions and sizes in the preview's pixels: a point at the
+    place that shrinking the image (``cv2.resize``, pixel centres at +0.5) moves it to."""
     if scale == 1.0:
         return highlights
     records = []
     for record in highlights["records"]:
         scaled = dict(record)
-        scaled["x"], scaled["y"] = record["x"] * scale, record["y"] * scale
+        scaled["x"] = (record["x"] + 0.5) * scale - 0.5
+        scaled["y"] = (record["y"] + 0.5) * scale - 0.5
         scaled["radius_px"] = record["radius_px"] * scale
         scaled["bbox"] = [round(value * scale) for value in record["bbox"]]
         records.append(scaled)
