@@ -36,7 +36,7 @@ from starfx.engine.run.planning import (
 from starfx.engine.run.sources import PairSources
 from starfx.engine.run.walk import RESULT_REBUILT, to_compute, walk
 from starfx.engine.shoot.pairs import Pair
-from starfx.engine.store.artifacts import to_json
+from starfx.engine.store.artifacts import as_stored, to_json
 from starfx.engine.store.atomic import write_json
 from starfx.engine.store.cache import Cache
 from starfx.engine.store.entries import DamagedEntry, Entry
@@ -259,7 +259,8 @@ def _run_nodes(
                         else:
                             inputs[slot] = LazyOutputs(run.entries[source])
                     file_values = _file_values(node, plan, cache, sources.files.max_megapixels)
-                    outputs = compute_node(node, inputs, file_values)
+                    fresh = compute_node(node, inputs, file_values)
+                    outputs = as_stored(fresh, node.implementation.outputs)  # as cached
                     if entry is None:
                         made = {"pair": plan.pair.name, "seconds": time.perf_counter() - started}
                         kinds = stored_outputs(pipeline, node)

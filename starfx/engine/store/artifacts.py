@@ -8,10 +8,10 @@
 | table   | JSON-able dicts and lists              | JSON                                  |
 | array   | any numpy array                        | .npy; .npz (deflated) from 1 MB       |
 
-Images are written uncompressed. A map is rounded to half float (binary16) and its 16-bit
-patterns stored as a gray PNG, the PNG's description saying so; it is read back as float32.
-One with a value beyond half's range (65504) is float32 EXR. Previews are lossy: no node
-reads a preview.
+Images are written uncompressed. A map is rounded to 8 significant bits (``stored_map``) and
+stored as half floats (binary16), their 16-bit patterns a gray PNG, the PNG's description
+saying so; it is read back as float32. One with a value beyond half's range (65504) is
+float32 EXR. Previews are lossy: no node reads a preview.
 """
 
 from __future__ import annotations
@@ -35,6 +35,11 @@ _UNCOMPRESSED = {"compression": "none"}
 # even steps of the range changed 0.36 % of a real pair's result by a level, half floats
 # 0.05 %). A result rendered from it differs by at most 1 level on 8 bits, in under 0.05 % of
 # its pixels (docs/performance.md).
+# ... and of those, 8 significant bits are kept (bfloat16's 7 of the mantissa, rounded to the
+# nearest): the other 3 are noise deflate cannot shrink. The 6000 x 4000 disparity takes 5.5 MB
+# instead of 12.7; rendered from it, the demo pair's result differs by 1 level in 0.08 % of its
+# pixels, an Oxford pair's in 0.10 % (none by more), 0.2 % at 6 bits (by 2).
+MAP_DROPPED_BITS = 16  # of float32's 23 mantissa bits: 7 kept
 _HALF_MAX = 65504.0
 _HALF_MAP = "starfx map: 16-bit samples are IEEE half floats (binary16)"
 # Previews are for a person (contact sheets, compare pages): JPEG at quality 90 is 180 KB for
@@ -74,9 +79,29 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
     return path
 
 
+def stored_map(value: np.ndarray) -> np.ndarray:
+    """A float32 map at the precision the cache keeps: 8 significant bits, rounded to the
+    nearest (NaN and infinities as they are). A run hands this to the nodes reading the map,
+    whether it computed the map or read it back: a result does not depend on the cache."""
+    bits = np.asarray(value, dtype=np.float32).view(np.uint32)
+    half_step = np.uint32(1 << (MAP_DROPPED_BITS - 1))
+    kept = np.uint32((0xFFFFFFFF >> MAP_DROPPED_BITS) << MAP_DROPPED_BITS)
+    rounded = ((bits + half_step) & kept).view(np.float32)
+    return np.where(np.isfinite(value), rounded, value).astype(np.float32)
+
+
+def as_stored(outputs: dict[str, Any], kinds: dict[str, str]) -> dict[str, Any]:
+    """A node's outputs as the cache keeps them: its maps at ``stored_map``'s precision."""
+    return {
+        name: stored_map(value) if kinds.get(name) == "map" else value
+        for name, value in outputs.items()
+    }
+
+
 def _write_map(directory: Path, name: str, value: np.ndarray) -> Path:
-    """``value`` as half floats in a 16-bit PNG (NaN and infinities too), or as float32 EXR when
-    a finite value lies beyond half's range."""
+    """``value`` at ``stored_map``'s precision, as half floats in a 16-bit PNG (NaN and
+    infinities too), or as float32 EXR when a finite value lies beyond half's range."""
+    value = stored_map(value)
     magnitude = np.abs(value)
     largest = np.fmax.reduce(magnitude, axis=None, initial=0.0, where=magnitude != np.inf)
     if float(largest) > _HALF_MAX:
