@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from starfx.engine.imaging import heif, png, raw
+from starfx.engine.imaging import heif, jpeg, png, raw
 from starfx.engine.imaging.imagefile import ImageFile, check_file, check_megapixels
 from starfx.engine.store.atomic import write_with
 from starfx.errors import InputError
@@ -24,6 +24,7 @@ _NATIVE_DTYPES = {"uint8": np.uint8, "uint16": np.uint16, "float": np.float32}
 _PNG_FILTER_SUB = 0x10  # libpng's PNG_FILTER_SUB
 # Formats written with zip compression unless the attributes ask for another (or a level).
 _ZIP_DEFAULT = (".tif", ".tiff", ".exr")
+JPEG_SUFFIXES = (".jpg", ".jpeg")
 _OTHER_FLOATS = ("half", "double")  # decoded as float32, written back as they were
 _TYPEDESCS = {
     np.dtype(np.uint8): "uint8",
@@ -153,7 +154,8 @@ def write_image(
     pixel_type: str | None = None,
 ) -> None:
     """Write (H, W), (H, W, C) pixels atomically (``atomic.write_with``). Float pixels are
-    stored as ``pixel_type`` when it is another float type ("half": an input's own)."""
+    stored as ``pixel_type`` when it is another float type ("half": an input's own). A JPEG's
+    EXIF tags are kept in the sections the standard puts them in (``jpeg.mend_exif``)."""
     path = Path(path)
     if pixels.ndim == 2:
         pixels = pixels[:, :, np.newaxis]
@@ -192,6 +194,8 @@ def write_image(
             _write_png(temporary, pixels, spec, path)
         else:
             _write_with_oiio(str(temporary), pixels, spec, path)
+        if suffix in JPEG_SUFFIXES:
+            jpeg.mend_exif(temporary)  # the lens tags back in the Exif IFD (``jpeg``)
 
     write_with(path, write, suffix=path.suffix)
 

@@ -17,6 +17,8 @@ import cv2
 import numpy as np
 from isal import isal_zlib
 
+from starfx.engine.imaging import exif
+
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PIECE_BYTES = 2 << 20  # pixel rows deflated as one piece; the pieces run in threads
 _ADLER_MODULUS = 65521
@@ -24,7 +26,8 @@ _ADLER_MODULUS = 65521
 
 def write_png(path: Path, pixels: np.ndarray, template: bytes) -> None:
     """Write gray or RGB, 8 or 16-bit ``pixels`` to ``path`` as a PNG with the metadata chunks
-    of ``template`` (a PNG of the same type, its IHDR's size and its pixel data replaced).
+    of ``template`` (a PNG of the same type, its IHDR's size and its pixel data replaced), its
+    EXIF laid out as the standard says (``exif.mended``).
 
     The rows are Sub-filtered and deflated by ISA-L at its level 1 in pieces of about
     ``PIECE_BYTES`` on as many threads as OpenCV may use (the engine sets that from ``-j``),
@@ -32,7 +35,10 @@ def write_png(path: Path, pixels: np.ndarray, template: bytes) -> None:
     that any PNG reader opens. The pieces depend on the image alone, so the file's bytes do not
     depend on the number of cores.
     """
-    chunks = png_chunks(template)
+    chunks = [
+        (kind, (exif.mended(body) or body) if kind == b"eXIf" else body)  # tags in their IFDs
+        for kind, body in png_chunks(template)
+    ]
     kinds = [kind for kind, _ in chunks]
     first, last = kinds.index(b"IDAT"), len(kinds) - 1 - kinds[::-1].index(b"IDAT")
     height, width, channels = pixels.shape
