@@ -126,8 +126,9 @@ def test_cache_location_precedence(tmp_path: Path, monkeypatch):
     assert default_cache_root(tmp_path / "flag") == (tmp_path / "flag").resolve()
     assert default_cache_root(None) == (tmp_path / "env").resolve()
     monkeypatch.delenv("STARFX_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     monkeypatch.chdir(tmp_path)
-    assert default_cache_root(None) == (tmp_path / ".starfx-cache").resolve()
+    assert default_cache_root(None) == (tmp_path / "xdg" / "starfx").resolve()
 
 
 def _entry(cache: Cache, key: str, node: str, pair: str | None, size: int) -> None:

@@ -26,6 +26,7 @@ import json
 import os
 import shutil
 import stat
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
@@ -47,13 +48,24 @@ _HELD: set[tuple[str, str]] = set()
 
 
 def default_cache_root(explicit: str | Path | None) -> Path:
-    """``--cache DIR``, else ``$STARFX_CACHE``, else ``./.starfx-cache``."""
-    chosen = explicit or os.environ.get("STARFX_CACHE") or ".starfx-cache"
+    """``--cache DIR``, else ``$STARFX_CACHE``, else the user's cache folder's ``starfx``:
+    ``$XDG_CACHE_HOME/starfx``, else ``~/.cache/starfx`` (on macOS ``~/Library/Caches/starfx``),
+    wherever the command runs."""
+    chosen = explicit or os.environ.get("STARFX_CACHE") or user_cache_folder() / "starfx"
     root = Path(chosen).expanduser().resolve()
     if root.exists() and not root.is_dir():
         given = "--cache" if explicit else "$STARFX_CACHE" if os.environ.get("STARFX_CACHE") else ""
         raise ConfigError(f"{root}: {given or 'the cache'} names a file, not a folder")
     return root
+
+
+def user_cache_folder() -> Path:
+    """Where the user's programs keep their caches: ``$XDG_CACHE_HOME`` (an absolute path, as
+    the XDG spec asks), else ``~/Library/Caches`` on macOS, ``~/.cache`` elsewhere."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if os.path.isabs(xdg):
+        return Path(xdg)
+    return Path.home() / ("Library/Caches" if sys.platform == "darwin" else ".cache")
 
 
 def _own_folder(path: Path) -> Path:
