@@ -10,7 +10,13 @@ import os
 import re
 from pathlib import Path
 
-from starfx.engine.shoot.names import OVERRIDES_FOLDER
+from starfx.engine.imaging.jpeg import (
+    DEFAULT_QUALITY,
+    FULL_CHROMA_QUALITY,
+    MAX_QUALITY,
+    MIN_QUALITY,
+)
+from starfx.engine.shoot.names import DEFAULT_RESULT_NAME, OVERRIDES_FOLDER, result_name_problem
 from starfx.errors import ConfigError, did_you_mean
 
 DEFAULT_MAX_MEGAPIXELS = 100.0
@@ -46,7 +52,10 @@ class Parser(argparse.ArgumentParser):
 
 def add_cache_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--cache", type=Path, help="cache folder (else $STARFX_CACHE, ./.starfx-cache)"
+        "--cache",
+        type=Path,
+        help="cache folder (else $STARFX_CACHE, else $XDG_CACHE_HOME/starfx, ~/.cache/starfx;"
+        " macOS: ~/Library/Caches/starfx)",
     )
 
 
@@ -75,6 +84,24 @@ def add_batch_options(parser: argparse.ArgumentParser) -> None:
         " photos give TIFF, in their bit depth), or jpg, png, tiff, exr",
     )
     parser.add_argument(
+        "--quality",
+        type=_quality,
+        metavar=f"{MIN_QUALITY}-{MAX_QUALITY}",
+        help="a JPEG result's quality (default: the base photo's, estimated from its JPEG"
+        f" tables; {DEFAULT_QUALITY} for other photos); colour at full resolution (4:4:4) from"
+        f" {FULL_CHROMA_QUALITY} up, 4:2:0 below",
+    )
+    parser.add_argument(
+        "--name",
+        dest="result_name",
+        type=_result_name,
+        default=DEFAULT_RESULT_NAME,
+        metavar="PATTERN",
+        help="the result image's name in OUT, from {name} (the pair's) and {stem} (its base"
+        " photo's file stem), e.g. '{stem}-star'; the manifest and contact sheet stay"
+        " NAME.json and NAME.sheet.png (default: %(default)s)",
+    )
+    parser.add_argument(
         "--keep-decoded",
         action="store_true",
         help="also cache each base photo's decoded pixels: reruns of the image stages skip"
@@ -84,8 +111,32 @@ def add_batch_options(parser: argparse.ArgumentParser) -> None:
         "--sheets",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="a contact sheet of every node's preview beside each result (NAME.sheet.png)",
+        help="a contact sheet of every node's preview beside each result (NAME.sheet.png);"
+        " --no-sheet is --no-sheets",
     )
+    parser.add_argument("--no-sheet", dest="sheets", action="store_false", help=argparse.SUPPRESS)
+
+
+def _quality(text: str) -> int:
+    """``--quality``: a whole number from ``MIN_QUALITY`` to ``MAX_QUALITY``."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = MIN_QUALITY - 1
+    if not MIN_QUALITY <= value <= MAX_QUALITY:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: a JPEG quality is a whole number from {MIN_QUALITY} to {MAX_QUALITY}"
+        )
+    return value
+
+
+def _result_name(text: str) -> str:
+    """``--name``: a pattern ``names.result_name`` fills in (each pair's result is checked
+    once the pairs are found, ``PairFiles.result_names``)."""
+    problem = result_name_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{text!r} {problem}")
+    return text
 
 
 def add_lone_option(parser: argparse.ArgumentParser) -> None:

@@ -71,17 +71,19 @@ def main(args: argparse.Namespace) -> int:
     )
     refuse_overwriting_inputs(pairs, out_dir)
     cache = Cache(default_cache_root(args.cache))
+    settings = run_options(args, scheduler, out_dir)
+    files = settings.pair_files
+    files.result_names(pairs)  # a result name --name cannot make: refused before any work
     if args.dry_run:
         from starfx.report.dryrun import dry_run
 
-        overrides_dir = options.overrides_folder(args, out_dir)
-        plans = [plan_pair(pair, pipeline, cache, overrides_dir) for pair in pairs]
-        return print_dry_run(dry_run(plans, pipeline, cache, out_dir, args.format), args.json)
+        plans = [plan_pair(pair, pipeline, cache, settings.overrides_dir) for pair in pairs]
+        # The files, not the format alone: the result's name too is the run's.
+        return print_dry_run(dry_run(plans, pipeline, cache, out_dir, files), args.json)
     if args.json:
         raise ConfigError("--json goes with --dry-run")
     if not args.quiet and args.inputs:
         _say_pairing(pairs, skipped)
-    settings = run_options(args, scheduler, out_dir)
     manifests = run_shoot(pairs, pipeline, cache, out_dir, settings, skipped).manifests
     unwritten = write_contact_sheets(manifests, out_dir) if args.sheets else []
     failed = say_outcome(manifests, unwritten)
@@ -105,6 +107,8 @@ def run_options(args: argparse.Namespace, scheduler: str | None, out_dir: Path) 
         args.keep_decoded,
         args.format,
         args.sheets,
+        quality=args.quality,
+        result_name=args.result_name,
         overrides_dir=options.overrides_folder(args, out_dir),
     )
 

@@ -15,14 +15,13 @@ import cv2
 import numpy as np
 import OpenImageIO as oiio
 
-from starfx import __version__
 from starfx.engine.graph import registry
 from starfx.engine.graph.nodes import Node
 from starfx.engine.graph.overrides import is_light_edits
 from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.imaging import raw
 from starfx.engine.imaging.imagefile import check_megapixels
-from starfx.engine.imaging.imageio import from_upright, read_image, write_image
+from starfx.engine.imaging.imageio import read_image
 from starfx.engine.imaging.userfiles import read_user_bytes
 from starfx.engine.run.planning import (
     PairFiles,
@@ -33,6 +32,7 @@ from starfx.engine.run.planning import (
     node_identity,
     result_node,
 )
+from starfx.engine.run.results import output_quality, write_result
 from starfx.engine.run.sources import PairSources
 from starfx.engine.run.walk import RESULT_REBUILT, to_compute, walk
 from starfx.engine.shoot.pairs import Pair
@@ -118,10 +118,12 @@ def execute_pair(
         for attempt in range(_REPAIR_ATTEMPTS + 1):
             try:
                 final = final_image_node(pipeline)
-                result_path = final_image_path(out_dir, pair, files.result_format)
-                result_current = output_is_current(
-                    result_path, plan.keys[final], previous.get("output")
-                )
+                result_path = final_image_path(out_dir, pair, files)
+                quality = output_quality(result_path, files.quality, pair.base)
+                result_current = (
+                    output_is_current(result_path, plan.keys[final], previous.get("output"))
+                    and previous["output"].get("quality") == quality
+                )  # a JPEG's asked for
                 run = _run_nodes(plan, cache, sources, manifest["nodes"], result_current)
                 entries, computed = run.entries, run.computed
                 manifest["highlights"] = _highlight_records(pipeline, entries)
@@ -139,11 +141,12 @@ def execute_pair(
                 )
                 if not result_current:
                     image = computed.get(final, {}).get("image")
-                    _write_result(result_path, entries[final], image, sources)
+                    write_result(result_path, entries[final], image, sources, quality)
                 manifest["output"] = {
                     "path": str(result_path),
                     "key": plan.keys[final],
                     "sha256": file_key(result_path),
+                    "quality": quality,  # a JPEG result's; None for the lossless formats
                 }
                 break
             except DamagedEntry as damaged:
@@ -166,7 +169,6 @@ def execute_pair(
 
 _REMEMBERED_FIELDS = ("impl", "key", "params", "inputs", "code", "libraries")
 
-SOFTWARE = f"starfx {__version__}"  # a result's Software tag
 _REPAIR_ATTEMPTS = 3  # damaged cache entries replaced in one pair before it counts as failed
 
 
@@ -184,30 +186,6 @@ def previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
     if not isinstance(previous.get("output"), dict):
         previous.pop("output", None)
     return previous
-
-
-def _write_result(path: Path, entry: Entry, image: Any, sources: PairSources) -> None:
-    """Write the pair's final image, stored as the base photo is (orientation, metadata, pixel
-    type). ``image`` is the one this run computed (None: read from the entry)."""
-    base = sources.base
-    image = entry.load("image") if image is None else image
-    stored = in_format(from_upright(image, base.orientation), path.suffix.lower())
-    attributes = {**base.attributes, "Software": SOFTWARE}  # the EXIF and TIFF tag of its maker
-    write_image(path, stored, attributes, base.attribute_types, base.pixel_type)
-
-
-def in_format(pixels: np.ndarray, suffix: str) -> np.ndarray:
-    """Pixels a format of ``suffix`` holds: 8-bit for JPEG, 8 or 16-bit for PNG (float given
-    as 16-bit), float for EXR; TIFF and the base photo's own format as they are. Float is
-    clipped to full scale in an integer format."""
-    full = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(pixels.dtype, 1.0)
-    if suffix in (".jpg", ".jpeg") and pixels.dtype != np.uint8:
-        return np.round(np.clip(pixels / full, 0.0, 1.0) * 255.0).astype(np.uint8)
-    if suffix == ".png" and pixels.dtype == np.float32:
-        return np.round(np.clip(pixels, 0.0, 1.0) * 65535.0).astype(np.uint16)
-    if suffix == ".exr" and pixels.dtype != np.float32:
-        return (pixels / full).astype(np.float32)
-    return pixels
 
 
 def output_is_current(path: Path, key: str, previous: dict | None) -> bool:

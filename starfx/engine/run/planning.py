@@ -4,6 +4,7 @@ pipeline and the code and libraries of each node, and which keys the cache alrea
 from __future__ import annotations
 
 import os
+import unicodedata
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +24,13 @@ from starfx.engine.graph.overrides import (
 from starfx.engine.graph.pipeline import Pipeline, params_that_apply, with_params
 from starfx.engine.imaging import raw
 from starfx.engine.imaging.imageio import openimageio_suffixes
-from starfx.engine.shoot.pairs import Pair
+from starfx.engine.shoot.names import (
+    DEFAULT_RESULT_NAME,
+    name_problem,
+    result_name,
+    result_name_problem,
+)
+from starfx.engine.shoot.pairs import RESERVED_NAMES, Pair
 from starfx.engine.store.artifacts import to_json
 from starfx.engine.store.cache import Cache
 from starfx.engine.store.keys import file_key, node_key
@@ -36,11 +43,44 @@ ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image a
 class PairFiles:
     """How a run reads its pairs and writes their results: the largest image it accepts
     (megapixels; None: any), whether each base photo's decoded pixels are kept in the cache
-    (``keep_decoded``), and the results' format (``result_format``, ``RESULT_FORMATS``)."""
+    (``keep_decoded``), the results' format (``result_format``, ``RESULT_FORMATS``), a JPEG
+    result's quality (``quality``, 1-100; None: the base photo's, ``results.output_quality``)
+    and the result image's name (``result_name``, a ``names.result_name`` pattern)."""
 
     max_megapixels: float | None = None
     keep_decoded: bool = False
     result_format: str = "same"
+    quality: int | None = None
+    result_name: str = DEFAULT_RESULT_NAME
+
+    def result_names(self, pairs: list[Pair]) -> dict[str, str]:
+        """Each pair's result file name in OUT (pair name -> file name); a ConfigError, before
+        any work, when ``result_name`` gives one that is no file name, that the run's own files
+        or contact sheets would overwrite, or that two pairs share (in case or accents alone
+        too: on a disk that ignores those they collide)."""
+        problem = result_name_problem(self.result_name)
+        if problem:
+            raise ConfigError(f"--name {self.result_name!r} {problem}")
+        names, seen = {}, {}
+        for pair in pairs:
+            path = final_image_path(Path(), pair, self)
+            stem, suffix = path.name[: -len(path.suffix)], path.suffix
+            problem = name_problem(stem, suffix)
+            if stem.lower() in RESERVED_NAMES or stem.lower().endswith(".sheet"):
+                problem = "would overwrite the run's own files (run.json, compare.*, *.sheet.png)"
+            if problem:
+                raise ConfigError(
+                    f"--name {self.result_name!r}: the result {path.name!r} of {pair.name!r}"
+                    f" {problem}"
+                )
+            other = seen.setdefault(unicodedata.normalize("NFC", path.name).casefold(), pair)
+            if other is not pair:
+                raise ConfigError(
+                    f"--name {self.result_name!r}: the pairs {other.name!r} and {pair.name!r}"
+                    f" would both write the result {path.name!r}"
+                )
+            names[pair.name] = path.name
+        return names
 
 
 # --format: the result's suffix; "same" keeps the base photo's where OpenImageIO writes it.
@@ -209,11 +249,15 @@ def result_node(pipeline: Pipeline) -> str | None:
     return None if readers else final
 
 
-def final_image_path(out_dir: Path, pair: Pair, result_format: str = "same") -> Path:
-    """``OUT/NAME.ext``: the base photo's suffix, or the one ``result_format`` names; a photo
-    OpenImageIO cannot write (HEIC, RAW) gives a TIFF."""
-    suffix = RESULT_FORMATS[result_format] or pair.base.suffix.lower()
-    return out_dir / f"{pair.name}{suffix if suffix in WRITABLE_SUFFIXES else UNWRITABLE_RESULT}"
+def final_image_path(out_dir: Path, pair: Pair, files: PairFiles | str = "same") -> Path:
+    """``OUT/NAME.ext``, the name ``files.result_name`` makes (``--name``), the base photo's
+    suffix or the one ``files.result_format`` names (a bare string: that format, the name the
+    pair's); a photo OpenImageIO cannot write (HEIC, RAW) gives a TIFF."""
+    if isinstance(files, str):
+        files = PairFiles(result_format=files)
+    suffix = RESULT_FORMATS[files.result_format] or pair.base.suffix.lower()
+    name = result_name(files.result_name, pair.name, pair.base.stem)
+    return out_dir / f"{name}{suffix if suffix in WRITABLE_SUFFIXES else UNWRITABLE_RESULT}"
 
 
 def read_nodes(pipeline: Pipeline) -> set[str]:

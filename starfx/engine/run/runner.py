@@ -22,6 +22,7 @@ from tqdm import tqdm
 from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.run.execution import execute_pair
 from starfx.engine.run.planning import PairFiles, PairPlan, final_image_node, plan_pair
+from starfx.engine.shoot.names import DEFAULT_RESULT_NAME
 from starfx.engine.shoot.pairs import RUN_SUMMARY, Pair
 from starfx.engine.store.artifacts import to_json
 from starfx.engine.store.atomic import remove_orphans, write_json
@@ -213,8 +214,21 @@ class RunOptions:
     keep_decoded: bool = False
     result_format: str = "same"  # planning.RESULT_FORMATS
     sheets: bool = True  # a contact sheet beside each result (the run and compare commands)
+    quality: int | None = None  # a JPEG result's (None: the base photo's)
+    result_name: str = DEFAULT_RESULT_NAME  # the result image's name (names.result_name)
     progress_bar: Any = None  # a bar to count the pairs on (compare's, over all variants)
     overrides_dir: Path | None = None  # OVERRIDES/NAME.yaml (starfx.engine.graph.overrides)
+
+    @property
+    def pair_files(self) -> PairFiles:
+        """How each pair is read and its result written (the run's and its dry run's)."""
+        return PairFiles(
+            self.max_megapixels,
+            self.keep_decoded,
+            self.result_format,
+            self.quality,
+            self.result_name,
+        )
 
 
 @dataclass(frozen=True)
@@ -234,9 +248,12 @@ def run_shoot(
 ) -> ShootRun:
     """Run ``pipeline`` over ``pairs`` into ``out_dir``: plan every pair, compute what the cache
     lacks, write each result and manifest and the run summary ``run.json`` (with the input
-    images ``skipped``: path -> why). A pipeline with no result to write is a ConfigError
-    before any work."""
+    images ``skipped``: path -> why). A pipeline with no result to write, or result names
+    ``options.result_name`` cannot make (``PairFiles.result_names``), is a ConfigError before
+    any work."""
     final_image_node(pipeline)
+    files = options.pair_files
+    files.result_names(pairs)  # a name --name makes that cannot be written: before any work
     started = time.perf_counter()
     plans = [plan_pair(pair, pipeline, cache, options.overrides_dir) for pair in pairs]
     plan_seconds = time.perf_counter() - started
@@ -249,7 +266,7 @@ def run_shoot(
         out_dir,
         options.jobs,
         options.progress,
-        PairFiles(options.max_megapixels, options.keep_decoded, options.result_format),
+        files,
         options.scheduler,
         options.progress_bar,
     )

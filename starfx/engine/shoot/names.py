@@ -8,24 +8,32 @@ reordered), UTF-8 text, and short enough that ``NAME.sheet.png`` fits in a file 
 bytes. ``name_problem`` says what is wrong with
 a name; pair discovery refuses such a pair before any work, naming its file.
 
+``--name`` gives the result image another name, from the pair's name and its base photo's
+stem (``result_name``); the same rules hold for it (``planning.PairFiles.result_names``).
+
 A file of the shoot (``pairs.csv``) names images in its folder: ``shoot_path_problem`` refuses
 an absolute path or one that climbs out with ``..``.
 """
 
 from __future__ import annotations
 
+import string
 import unicodedata
 from pathlib import PurePath
 
 FILE_NAME_BYTES = 255  # the most a file name holds on Linux, macOS and Windows file systems
 LONGEST_SUFFIX = ".sheet.png"  # of the files named after a pair
 MAX_NAME_BYTES = FILE_NAME_BYTES - len(LONGEST_SUFFIX)  # 245
+# --name: the fields of a result's name, the pair's name and its base photo's file stem.
+RESULT_NAME_FIELDS = ("name", "stem")
+DEFAULT_RESULT_NAME = "{name}"  # OUT/NAME.<ext>
 OVERRIDES_FOLDER = "starfx-overrides"  # OUT/starfx-overrides/NAME.yaml: tune saves them there
 _BIDI_CONTROLS = {"LRE", "RLE", "LRO", "RLO", "PDF", "LRI", "RLI", "FSI", "PDI"}
 
 
-def name_problem(name: str) -> str | None:
-    """What keeps ``name`` from naming a pair's files, or None when it can."""
+def name_problem(name: str, longest_suffix: str = LONGEST_SUFFIX) -> str | None:
+    """What keeps ``name`` from naming a pair's files (the longest ending in
+    ``longest_suffix``), or None when it can."""
     if not name:
         return "is empty"
     if name in (".", ".."):
@@ -42,12 +50,41 @@ def name_problem(name: str) -> str | None:
         size = len(name.encode("utf-8"))
     except UnicodeEncodeError:
         return "is not UTF-8 text (a file name from another system's encoding): rename it"
-    if size > MAX_NAME_BYTES:
+    most = FILE_NAME_BYTES - len(longest_suffix.encode("utf-8"))
+    if size > most:
         return (
-            f"is {size} bytes long: at most {MAX_NAME_BYTES}, for NAME{LONGEST_SUFFIX} to fit"
+            f"is {size} bytes long: at most {most}, for NAME{longest_suffix} to fit"
             f" in a file name's {FILE_NAME_BYTES} bytes"
         )
     return None
+
+
+def result_name_problem(pattern: str) -> str | None:
+    """What is wrong with ``pattern`` (``--name``) as a result's name before any pair fills it
+    in, or None: a field other than ``RESULT_NAME_FIELDS``, a format spec, a ``/``."""
+    if not pattern:
+        return "is empty"
+    try:
+        parts = list(string.Formatter().parse(pattern))
+    except ValueError as error:
+        return f"is not a pattern ({error}; a literal brace is written {{{{ or }}}})"
+    for literal, field, spec, conversion in parts:
+        if "/" in literal:
+            return "holds a '/': it names one file in OUT, not a path"
+        if field is None:
+            continue
+        if field not in RESULT_NAME_FIELDS:
+            known = ", ".join(f"{{{known}}}" for known in RESULT_NAME_FIELDS)
+            return f"has the field {{{field}}}: the fields are {known}"
+        if spec or conversion:
+            return f"formats the field {{{field}}}: give it plain, as {{{field}}}"
+    return None
+
+
+def result_name(pattern: str, name: str, stem: str) -> str:
+    """A result's file name before its suffix: ``pattern`` (``result_name_problem`` found
+    nothing wrong with it) with the pair's ``name`` and its base photo's ``stem``."""
+    return pattern.format(name=name, stem=stem)
 
 
 def shoot_path_problem(text: str) -> str | None:

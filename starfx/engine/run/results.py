@@ -1,0 +1,60 @@
+"""A pair's result file: its image stored as the base photo is (orientation, metadata, pixel
+type), in the format and, for JPEG, at the quality the run asks for."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from starfx import __version__
+from starfx.engine.imaging import jpeg
+from starfx.engine.imaging.imageio import JPEG_SUFFIXES, from_upright, write_image
+from starfx.engine.run.sources import PairSources
+from starfx.engine.store.entries import Entry
+
+SOFTWARE = f"starfx {__version__}"  # a result's Software tag
+
+
+def write_result(
+    path: Path, entry: Entry, image: Any, sources: PairSources, quality: int | None
+) -> None:
+    """Write the pair's final image, stored as the base photo is (orientation, metadata, pixel
+    type), a JPEG at ``quality`` (``output_quality``). ``image`` is the one this run computed
+    (None: read from the entry)."""
+    base = sources.base
+    image = entry.load("image") if image is None else image
+    stored = in_format(from_upright(image, base.orientation), path.suffix.lower())
+    attributes = {**base.attributes, "Software": SOFTWARE}  # the EXIF and TIFF tag of its maker
+    if quality is not None:
+        attributes.update(jpeg.writer_attributes(quality))
+    write_image(path, stored, attributes, base.attribute_types, base.pixel_type)
+
+
+def output_quality(path: Path, asked: int | None, base: Path) -> int | None:
+    """The quality of a JPEG result at ``path``: ``asked`` (``--quality``), else the base
+    photo's, estimated from its quantisation table (``jpeg.estimated_quality``), else
+    ``jpeg.DEFAULT_QUALITY`` (a photo that is no JPEG). None for a result in a lossless format."""
+    if path.suffix.lower() not in JPEG_SUFFIXES:
+        return None
+    if asked is not None:
+        return asked
+    try:
+        return jpeg.estimated_quality(base) or jpeg.DEFAULT_QUALITY
+    except OSError:
+        return jpeg.DEFAULT_QUALITY
+
+
+def in_format(pixels: np.ndarray, suffix: str) -> np.ndarray:
+    """Pixels a format of ``suffix`` holds: 8-bit for JPEG, 8 or 16-bit for PNG (float given
+    as 16-bit), float for EXR; TIFF and the base photo's own format as they are. Float is
+    clipped to full scale in an integer format."""
+    full = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(pixels.dtype, 1.0)
+    if suffix in JPEG_SUFFIXES and pixels.dtype != np.uint8:
+        return np.round(np.clip(pixels / full, 0.0, 1.0) * 255.0).astype(np.uint8)
+    if suffix == ".png" and pixels.dtype == np.float32:
+        return np.round(np.clip(pixels, 0.0, 1.0) * 65535.0).astype(np.uint16)
+    if suffix == ".exr" and pixels.dtype != np.float32:
+        return (pixels / full).astype(np.float32)
+    return pixels
