@@ -168,23 +168,13 @@ def compared_three(tmp_path_factory) -> Compared:
 
 def test_the_terminal_gets_a_summary_table_and_one_labelled_bar(compared_three):
     lines = (compared_three.out / "terminal.txt").read_text().splitlines()
-    assert lines[0].split() == [
-        "variant",
-        "pairs",
-        "ok",
-        "stars",
-        "V_S",
-        "mean",
-        "V_S",
-        "max",
-        "PSNR",
-        "computed",
-    ]
+    assert lines[0].split() == ["variant", "pairs", "ok", "stars", "computed", "changes"]
     rows = {line.split()[0]: line.split() for line in lines[1:]}
     assert list(rows) == ["default", "star-filter", "strict"]
     assert rows["default"][1:3] == ["1/1", "12"] and "reference" in rows["default"]
     assert rows["strict"][2] == "9", "three lamps fail the strict elongation test"
-    assert rows["star-filter"][-3:] == ["1", "of", "8"], "only its render is computed"
+    assert rows["star-filter"][3:6] == ["1", "of", "8"], "only its render is computed"
+    assert rows["strict"][-1] == "highlights.max_elongation=1.05", "what it changes"
     progress = (compared_three.out / "progress.txt").read_text()
     assert "compare strict" in progress and "compare default" in progress
     assert not re.search(r"starfx:\s+\d+%\|", progress), "no bar per variant"

@@ -26,6 +26,8 @@ EXAMPLES = """examples:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from starfx.report.ranking import RANKS
+
     parser.add_argument("inputs", nargs="*", type=Path, help="folders or images; none: the demo")
     parser.add_argument(
         "-p",
@@ -33,7 +35,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         dest="pipelines",
         action="append",
         required=True,
-        help="YAML path or shipped name; give two or more",
+        help="YAML path or shipped name; give two or more, or one with --vary",
+    )
+    parser.add_argument(
+        "--vary",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=V1,V2,...",
+        help="one variant per value of the param (YAML, as --set's) on the first -p pipeline,"
+        " named PARAM=V; repeated, one per combination of the values; any further -p"
+        " pipelines follow those as variants of their own",
+    )
+    parser.add_argument(
+        "--rank",
+        choices=RANKS,
+        default="given",
+        help="the order of the variants' tables: as given, by stars (most first), or by psnr"
+        " against the first variant (closest first; only then is PSNR shown)",
     )
     parser.add_argument(
         "-o", "--out", type=Path, default=Path("starfx-compare"), help="output folder"
@@ -48,11 +66,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     args.jobs = jobs_to_use(args.jobs)
-    if len(args.pipelines) < 2:
-        raise ConfigError("compare needs two or more pipelines (-p A.yaml -p B.yaml)")
+    if len(args.pipelines) < 2 and not args.vary:
+        raise ConfigError(
+            "compare needs two or more pipelines (-p A.yaml -p B.yaml), or one with --vary"
+            " NODE.PARAM=V1,V2"
+        )
     from starfx.report import compare as comparison
 
-    variants = comparison.load_variants(args.pipelines, args.overrides)
+    variants = comparison.load_variants(args.pipelines, args.overrides, args.vary)
+    if len(variants) < 2:
+        raise ConfigError(f"compare needs two or more variants; --vary gives {len(variants)}")
     out_dir = output_folder(args.out.resolve(), args.dry_run)
     pairs, _, unreadable = input_pairs(
         args.inputs, out_dir, make_demo=not args.dry_run, lone_shots=args.lone_shots
@@ -78,7 +101,7 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError("--json goes with --dry-run")
     settings = run_options(args, None, out_dir)
     runs = comparison.run_variants(variants, pairs, cache, out_dir, settings)
-    document = comparison.write_comparison(runs, out_dir)
+    document = comparison.write_comparison(runs, out_dir, args.rank)
     failed = sum(say_outcome(run.manifests, run.unwritten, f"{run.variant.name}/") for run in runs)
     print(comparison.summary_table(document), end="")
     if not args.quiet:

@@ -8,13 +8,16 @@ variant's result measures against the first variant's. ``OUT/compare.html`` show
 
 ``compare.json``::
 
-    variants   [{name, pipeline, overrides, folder}], the first is the reference
+    variants   [{name, pipeline, overrides, changes (NODE.PARAM=VALUE against the reference),
+                folder}], the first is the reference
+    rank       the order the tables list the variants in: given, stars or psnr
     nodes      {NODE: {key: "shared" | "differs", params_differ: [names],
                        param_values: {param: {variant: value}}, impl: {variant: stage/impl},
                        upstream_differs: [nodes], missing_in: [variants], why: [text],
                        keys: {pair: {variant: key}}}}
     pairs      {PAIR: {differing_nodes: [nodes], overrides (what its overrides file decides,
-                       or null), original (the base photo, inside OUT),
+                       or null), original (the base photo, inside OUT), size ([width,
+                       height] of the results),
                        stars: [{x, y, variants: {VARIANT: {luminance, color_class, disparity}
                                                  | {rejected} | {missing}}}],
                        variants: {VARIANT: {status, error, seconds, highlights, stars,
@@ -27,6 +30,7 @@ variant's result measures against the first variant's. ``OUT/compare.html`` show
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 from dataclasses import dataclass, replace
@@ -42,8 +46,10 @@ from starfx.engine.run.runner import RunOptions, run_shoot
 from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.atomic import write_text
 from starfx.engine.store.cache import Cache
+from starfx.errors import ConfigError
 from starfx.report.html import compare_page
 from starfx.report.pair_views import PREVIEWS_FOLDER, pair_comparison
+from starfx.report.ranking import psnr_text, ranked, variant_changes, variant_totals
 from starfx.report.sheet import write_contact_sheets
 
 
@@ -62,26 +68,87 @@ class VariantRun:
     unwritten: list[str]  # contact sheets that could not be written, one error each
 
 
-def load_variants(pipelines: list[str], overrides: list[str]) -> list[Variant]:
+def load_variants(
+    pipelines: list[str], overrides: list[str], vary: list[str] = ()
+) -> list[Variant]:
     """Every pipeline loaded and checked (``--set`` applies to all) before any work starts.
 
     A pipeline is a path or shipped name, or a variant written inline,
     ``NAME=PIPELINE+NODE.PARAM=VALUE+...``: that pipeline with those overrides, named NAME.
+    With ``vary`` (``NODE.PARAM=V1,V2,...`` each), the first pipeline gives one variant per
+    value (per combination of values, of several), named ``PARAM=V``; the others follow.
     """
     variants: list[Variant] = []
     taken = {PREVIEWS_FOLDER, "demo-pair"}  # folders of OUT that are not variants
-    for spec in pipelines:
+    specs: list[tuple[str | None, str, list[str], tuple[str, ...]]] = []
+    for number, spec in enumerate(pipelines):
         given_name, name_or_path, own = _inline_variant(spec)
-        pipeline = load_pipeline(name_or_path, [*overrides, *own])
+        if number == 0 and vary:
+            for name, varied in _varied(vary):
+                specs.append((name, name_or_path, own, varied))
+        else:
+            specs.append((given_name, name_or_path, own, ()))
+    for given_name, name_or_path, own, varied in specs:
+        try:
+            pipeline = load_pipeline(name_or_path, [*overrides, *own, *varied])
+        except ConfigError as error:
+            raise ConfigError(_said_as_vary(str(error), varied, vary)) from None
         stem = given_name or pipeline.path.stem
-        stem = re.sub(r"[^\w.-]", "_", stem).strip(".") or "variant"
+        stem = re.sub(r"[^\w.=,-]", "_", stem).strip(".") or "variant"
         name, number = stem, 2
         while name in taken:
             name, number = f"{stem}-{number}", number + 1
         taken.add(name)
         final_image_node(pipeline)
-        variants.append(Variant(name, pipeline, tuple(own)))
+        variants.append(Variant(name, pipeline, (*own, *varied)))
     return variants
+
+
+def _varied(vary: list[str]) -> list[tuple[str, tuple[str, ...]]]:
+    """Each combination of the ``--vary`` values: its name (``PARAM=V,...``) and its
+    overrides (``NODE.PARAM=V``, as ``--set`` takes them)."""
+    axes = []
+    for spec in vary:
+        target, equals, text = spec.partition("=")
+        node, dot, param = target.strip().partition(".")
+        values = [value.strip() for value in _split_values(text)]
+        if not equals or not dot or not node or not param or not all(values):
+            raise ConfigError(f"--vary {spec}: expected NODE.PARAM=V1,V2,... (YAML values)")
+        axes.append([(f"{param}={value}", f"{node}.{param}={value}") for value in values])
+    return [
+        (",".join(name for name, _ in combination), tuple(o for _, o in combination))
+        for combination in itertools.product(*axes)
+    ]
+
+
+def _split_values(text: str) -> list[str]:
+    """``1,1.5,[2, 3]`` as ``["1", "1.5", "[2, 3]"]``: split at the commas outside brackets
+    and quotes."""
+    values, current, depth, quote = [], "", 0, ""
+    for char in text:
+        if quote:
+            quote = "" if char == quote else quote
+        elif char in "\"'":
+            quote = char
+        elif char in "[{":
+            depth += 1
+        elif char in "]}":
+            depth -= 1
+        elif char == "," and depth == 0:
+            values.append(current)
+            current = ""
+            continue
+        current += char
+    return [*values, current]
+
+
+def _said_as_vary(message: str, varied: tuple[str, ...], vary: list[str]) -> str:
+    """A pipeline's error about a ``--vary`` value, naming the ``--vary`` it came from."""
+    for override, spec in zip(varied, vary, strict=True):
+        if message.startswith(f"--set {override}:"):
+            value = override.partition("=")[2]
+            return f"--vary {spec}: value {value}:" + message.removeprefix(f"--set {override}:")
+    return message
 
 
 _INLINE = re.compile(r"(?P<name>[\w.-]+)=(?P<rest>.+)")
@@ -122,36 +189,28 @@ def run_variants(
 
 
 def summary_table(comparison: dict[str, Any]) -> str:
-    """The terminal's view of a comparison: per variant, pairs rendered, stars, their V_S
-    (mean of the pairs' means, largest), mean PSNR against the reference, nodes computed."""
-    header = ("variant", "pairs ok", "stars", "V_S mean", "V_S max", "PSNR", "computed")
-    rows = [header]
-    for variant in comparison["variants"]:
-        name = variant["name"]
-        results = [pair["variants"][name] for pair in comparison["pairs"].values()]
-        means = [r["luminance_mean"] for r in results if r["luminance_mean"] is not None]
-        maxima = [r["luminance_max"] for r in results if r["luminance_max"] is not None]
-        psnrs = [r["psnr_db"] for r in results if r["psnr_db"] is not None]
-        if name == comparison["reference"]:
-            psnr = "reference"
-        elif psnrs:
-            psnr = f"{sum(psnrs) / len(psnrs):.1f} dB"
-        else:
-            psnr = "identical" if all(r["identical"] for r in results) else "-"
-        computed = sum(len(r["computed"]) for r in results)
-        nodes = computed + sum(len(r["cached"]) for r in results)
+    """The terminal's view of a comparison: per variant, in the order of its ``rank``, pairs
+    rendered, stars, node runs computed and the params it changes from the reference; the mean
+    PSNR against the reference only when ranked by it."""
+    figures = variant_totals(comparison)
+    by_psnr = comparison.get("rank") == "psnr"
+    header = ("variant", "pairs ok", "stars", *(("PSNR",) if by_psnr else ()), "computed")
+    rows = [(*header, "changes")]
+    for name in ranked(comparison, figures):
+        shown = figures[name]
+        psnr = (psnr_text(name, shown, comparison["reference"]),) if by_psnr else ()
+        changes = next(v["changes"] for v in comparison["variants"] if v["name"] == name)
         rows.append(
             (
                 name,
-                f"{sum(r['status'] == 'ok' for r in results)}/{len(results)}",
-                str(sum(r["stars"] for r in results)),
-                f"{sum(means) / len(means):.3g}" if means else "-",
-                f"{max(maxima):.3g}" if maxima else "-",
-                psnr,
-                f"{computed} of {nodes}",
+                f"{shown['ok']}/{shown['pairs']}",
+                str(shown["stars"]),
+                *psnr,
+                f"{shown['computed']} of {shown['nodes']}",
+                " ".join(changes) or ("reference" if name == comparison["reference"] else "-"),
             )
         )
-    widths = [max(len(row[column]) for row in rows) for column in range(len(header))]
+    widths = [max(len(row[column]) for row in rows) for column in range(len(rows[0]))]
     return "".join(
         "  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip()
         + "\n"
@@ -159,21 +218,25 @@ def summary_table(comparison: dict[str, Any]) -> str:
     )
 
 
-def write_comparison(runs: list[VariantRun], out_dir: Path) -> dict[str, Any]:
+def write_comparison(runs: list[VariantRun], out_dir: Path, rank: str = "given") -> dict[str, Any]:
     """Write ``OUT/compare.json`` and ``OUT/compare.html`` (with the previews it shows copied
-    into ``OUT/previews/``); return the comparison."""
+    into ``OUT/previews/``), the variants listed in the order ``rank`` says; return the
+    comparison."""
     nodes = _node_comparison(runs)
+    reference = runs[0].variant.name
     comparison = {
         "variants": [
             {
                 "name": run.variant.name,
                 "pipeline": str(run.variant.pipeline.path),
                 "overrides": list(run.variant.overrides),
+                "changes": variant_changes(nodes, run.variant.name, reference),
                 "folder": run.variant.name,
             }
             for run in runs
         ],
-        "reference": runs[0].variant.name,
+        "reference": reference,
+        "rank": rank,
         "nodes": nodes,
         "pairs": {
             plan.pair.name: pair_comparison(runs, index, nodes, out_dir)

@@ -11,8 +11,11 @@ import json
 from functools import cache
 from html import escape
 from importlib.resources import files
+from pathlib import Path
 from typing import Any
 from urllib.parse import quote
+
+from starfx.report.ranking import psnr_text, ranked, variant_totals
 
 ORIGINAL = "original"  # the base photo, as a picture to flip the results against
 
@@ -41,10 +44,13 @@ def compare_page(comparison: dict[str, Any]) -> str:
 <header>
 <h1>{escape(title)}</h1>
 <p class="lede">{len(pairs)} pair{"s" if len(pairs) != 1 else ""}, {len(names)} variants of the
-pipeline, one shared cache. <b>{escape(comparison["reference"])}</b> is the reference the others
-are measured against. Pairs: {navigation}</p>
+pipeline, one shared cache; what each changes is against <b>{escape(comparison["reference"])}</b>.
+Pairs: {navigation}</p>
 {_variants_table(comparison)}
+<details class="engineering"><summary>engineering: the nodes the variants share, and why the
+others differ</summary>
 {_nodes_summary(comparison)}
+</details>
 </header>
 <main>
 {sections}
@@ -56,18 +62,35 @@ are measured against. Pairs: {navigation}</p>
 
 
 def _variants_table(comparison: dict[str, Any]) -> str:
-    rows = "".join(
-        f"<tr><td><b>{escape(v['name'])}</b></td><td><code>{escape(v['pipeline'])}</code>"
-        + "".join(f" + <code>{escape(o)}</code>" for o in v.get("overrides", []))
-        + "</td>"
-        f'<td><a href="{_url(v["folder"] + "/run.json")}">{escape(v["folder"])}/run.json</a>'
-        "</td></tr>"
-        for v in comparison["variants"]
-    )
+    """The variants, in the order of the comparison's rank: what each changes, its stars, the
+    pairs it rendered (PSNR only when ranked by it), its pipeline and run summary."""
+    figures = variant_totals(comparison)
+    by_psnr = comparison.get("rank") == "psnr"
+    variants = {variant["name"]: variant for variant in comparison["variants"]}
+    rows = []
+    for name in ranked(comparison, figures):
+        v, shown = variants[name], figures[name]
+        psnr = f"<td>{psnr_text(name, shown, comparison['reference'])}</td>" if by_psnr else ""
+        rows.append(
+            f'<tr><td><b>{escape(name)}</b></td><td class="changes">{_changes(v, comparison)}</td>'
+            f"<td>{shown['stars']}</td><td>{shown['ok']} of {shown['pairs']}</td>{psnr}"
+            f"<td><code>{escape(Path(v['pipeline']).name)}</code></td>"
+            f'<td><a href="{_url(v["folder"] + "/run.json")}">{escape(v["folder"])}/run.json</a>'
+            "</td></tr>"
+        )
+    psnr_head = "<th>PSNR vs reference</th>" if by_psnr else ""
     return (
-        '<table class="variants"><tr><th>variant</th><th>pipeline</th><th>run summary</th></tr>'
-        f"{rows}</table>"
+        '<table class="variants"><tr><th>variant</th><th>what it changes</th><th>stars</th>'
+        f"<th>pairs rendered</th>{psnr_head}<th>pipeline</th><th>run summary</th></tr>"
+        f"{''.join(rows)}</table>"
     )
+
+
+def _changes(variant: dict[str, Any], comparison: dict[str, Any]) -> str:
+    if variant["name"] == comparison["reference"]:
+        return '<span class="dim">the reference</span>'
+    changes = variant.get("changes", [])
+    return " ".join(f"<code>{escape(c)}</code>" for c in changes) or "nothing"
 
 
 def _nodes_summary(comparison: dict[str, Any]) -> str:
@@ -126,9 +149,11 @@ def _pair_section(pair: str, result: dict[str, Any], comparison: dict[str, Any])
     shown = [(name, v["display"]) for name, v in variants.items() if v["display"]]
     if result.get("original"):
         shown.append((ORIGINAL, result["original"]))
-    figures = [_result_figure(pair, name, v) for name, v in variants.items()]
+    size = result.get("size")
+    figures = [(name, _result_figure(pair, name, v, size)) for name, v in variants.items()]
     if result.get("original"):
-        figures.insert(0, _view_figure(pair, result["original"], "the base photo", ORIGINAL))
+        before = _view_figure(pair, result["original"], "the photo", "before", size)
+        figures.insert(0, ("before", before))
     differences = [
         _view_figure(
             pair,
@@ -136,6 +161,7 @@ def _pair_section(pair: str, result: dict[str, Any], comparison: dict[str, Any])
             f"{name}: difference from {reference}",
             f"{name} against {reference}: black unchanged, white a change of"
             f" {v['difference']['largest']:.3g} of full scale",
+            size,
         )
         for name, v in variants.items()
         if v.get("difference")
@@ -143,14 +169,12 @@ def _pair_section(pair: str, result: dict[str, Any], comparison: dict[str, Any])
     return f"""<section class="pair" id="pair-{_attr(pair)}">
 <h2>{escape(pair)}</h2>
 {_overrides_note(result.get("overrides"))}
-{_stats_table(variants, reference)}
-{_zoombar(pair)}
-<h3>Side by side</h3>
-<div class="grid" style="grid-template-columns: repeat({len(figures)}, minmax(0, 1fr))">
-{"".join(figures)}
-</div>
+{_stats_table(variants, reference, comparison.get("rank") == "psnr")}
+{_viewer(pair, figures)}
 {_comparer(pair, shown) if len(shown) >= 2 else ""}
 {_differences_grid(differences)}
+<details class="engineering"><summary>engineering: each light's star in each variant, the
+nodes that differ, their previews</summary>
 {_star_table(result.get("stars", []), list(variants), reference)}
 <h3>What differs for this pair</h3>
 {
@@ -159,8 +183,33 @@ def _pair_section(pair: str, result: dict[str, Any], comparison: dict[str, Any])
         else "<p>Nothing: every node has the same key in every variant.</p>"
     }
 {_previews(result)}
-<p class="links">Contact sheets of every node preview: {_sheet_links(variants)}</p>
+</details>
+<p class="links">Contact sheets (before and after, every node preview): {_sheet_links(variants)}</p>
 </section>"""
+
+
+def _viewer(pair: str, figures: list[tuple[str, str]]) -> str:
+    """The photo and every variant's result, large: side by side, or one at a time (the
+    buttons, or keys 1 to 9 and the arrows, pick which); they zoom together."""
+    picks = "".join(
+        f'<button class="pick{" active" if i == 0 else ""}" type="button" data-index="{i}">'
+        f"<kbd>{i + 1}</kbd> {escape(label)}</button>"
+        for i, (label, _) in enumerate(figures)
+    )
+    frames = "".join(
+        f'<div class="frame{" active" if i == 0 else ""}" data-index="{i}">{figure}</div>'
+        for i, (_, figure) in enumerate(figures)
+    )
+    columns = min(2, len(figures))
+    return f"""<div class="viewer" data-group="{_attr(pair)}" data-mode="side">
+<div class="viewerbar">
+<button class="mode mode-side active" type="button" data-mode="side">side by side</button>
+<button class="mode mode-one" type="button" data-mode="one">one at a time</button>
+<span class="picks">{picks}</span>
+{_zoombar(pair)}
+</div>
+<div class="frames" style="--columns: {columns}">{frames}</div>
+</div>"""
 
 
 def _overrides_note(notice: str | None) -> str:
@@ -170,55 +219,71 @@ def _overrides_note(notice: str | None) -> str:
     return f'<p class="overrides">Every variant: {escape(notice)}.</p>'
 
 
-def _stats_table(variants: dict[str, Any], reference: str) -> str:
-    rows = []
+def _stats_table(variants: dict[str, Any], reference: str, by_psnr: bool) -> str:
+    """Per variant: its stars and status (PSNR only when ranked by it); the engineering
+    figures (highlights, V_S, the nodes computed, time) folded away below."""
+    rows, details = [], []
     for name, v in variants.items():
-        if name == reference:
-            psnr = "reference"
-        elif v["identical"]:
-            psnr = "identical"
-        elif v["psnr_db"] is None:
-            psnr = "-"
-        else:
-            psnr = f"{v['psnr_db']:.1f} dB"
         status = (
             "ok"
             if v["status"] == "ok"
             else f'<span class="failed">failed: {escape(v["error"] or "")}</span>'
         )
+        psnr = f"<td>{_psnr(name, v, reference)}</td>" if by_psnr else ""
+        rows.append(
+            f"<tr><td><b>{escape(name)}</b></td><td>{v['stars']}</td>{psnr}"
+            f'<td class="status">{status}</td></tr>'
+        )
         computed = len(v["computed"])
         nodes = computed + len(v["cached"])
-        rows.append(
-            f'<tr><td><b>{escape(name)}</b></td><td class="status">{status}</td>'
+        details.append(
+            f"<tr><td><b>{escape(name)}</b></td>"
             f"<td>{v['highlights']}</td><td>{_number(v['luminance_mean'])}</td>"
-            f"<td>{_number(v['luminance_max'])}</td><td>{psnr}</td>"
+            f"<td>{_number(v['luminance_max'])}</td>"
             f'<td title="{_attr(", ".join(v["computed"]))}">{computed} of {nodes}'
             f"{': ' + escape(', '.join(v['computed'])) if 0 < computed < nodes else ''}</td>"
             f"<td>{v['seconds']:.2f} s</td>"
             f'<td><a href="{_url(v["manifest"])}">manifest</a></td></tr>'
         )
+    psnr_head = "<th>PSNR vs reference</th>" if by_psnr else ""
     return (
-        '<table class="stats"><tr><th>variant</th><th>status</th><th>highlights</th>'
-        "<th>star luminance V<sub>S</sub> mean</th><th>max</th><th>PSNR vs reference</th>"
-        "<th>nodes computed (rest from the cache)</th><th>time</th><th></th></tr>"
+        f'<table class="stats"><tr><th>variant</th><th>stars</th>{psnr_head}<th>status</th></tr>'
         f"{''.join(rows)}</table>"
+        '<details class="engineering"><summary>engineering figures</summary>'
+        '<table class="figures"><tr><th>variant</th><th>highlights</th>'
+        "<th>star luminance V<sub>S</sub> mean</th><th>max</th>"
+        "<th>nodes computed (rest from the cache)</th><th>time</th><th></th></tr>"
+        f"{''.join(details)}</table></details>"
     )
 
 
-def _result_figure(pair: str, name: str, variant: dict[str, Any]) -> str:
+def _psnr(name: str, v: dict[str, Any], reference: str) -> str:
+    if name == reference:
+        return "reference"
+    if v["identical"]:
+        return "identical"
+    return "-" if v["psnr_db"] is None else f"{v['psnr_db']:.1f} dB"
+
+
+def _result_figure(
+    pair: str, name: str, variant: dict[str, Any], size: list[int] | None = None
+) -> str:
     if not variant["display"]:
         return (
             f'<figure><div class="missing">no result: {escape(variant["error"] or "failed")}'
             f"</div><figcaption>{escape(name)}</figcaption></figure>"
         )
-    return _view_figure(pair, variant["display"], f"{name}: result", name)
+    return _view_figure(pair, variant["display"], f"{name}: result", name, size)
 
 
-def _view_figure(pair: str, path: str, alt: str, caption: str) -> str:
-    """A picture in a view that zooms and pans with every other view of the pair, and a link
-    to it at full size."""
+def _view_figure(
+    pair: str, path: str, alt: str, caption: str, size: list[int] | None = None
+) -> str:
+    """A picture in a view that zooms and pans with every other view of the pair, fitted to
+    the window (the shape of the results, ``size``), and a link to it at full size."""
+    shape = f' style="--aspect: {size[0] / max(1, size[1]):.5f}"' if size else ""
     return (
-        f'<figure><div class="view" data-group="{_attr(pair)}"><div class="zoom">'
+        f'<figure><div class="view" data-group="{_attr(pair)}"{shape}><div class="zoom">'
         f'<img src="{_url(path)}" alt="{_attr(alt)}"></div></div>'
         f'<figcaption>{escape(caption)}<a href="{_url(path)}">full size</a></figcaption></figure>'
     )
@@ -232,8 +297,8 @@ def _zoombar(pair: str) -> str:
         '<button class="zoom-fit" type="button">fit</button>'
         '<button class="zoom-actual" type="button">1:1</button>'
         '<span class="zoom-level">100%</span>'
-        '<span class="hint">wheel to zoom, drag to pan, double-click to fit: every picture'
-        " of the pair follows</span></div>"
+        '<span class="hint">click or wheel to zoom into a spot, drag to pan, click again to'
+        " fit: every picture of the pair follows</span></div>"
     )
 
 

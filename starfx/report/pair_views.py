@@ -1,7 +1,8 @@
-"""What the compare page shows of one pair: each variant's result against the reference (PSNR,
-a difference heat map), the original photo to flip against, the previews of the nodes that
-differ, and the stars of every variant side by side. Everything it shows is copied into
-``OUT/previews/PAIR/``, so the page does not depend on the cache or the input folders."""
+"""What the compare page shows of one pair: each variant's result and its size, against the
+reference (PSNR, a difference heat map), the original photo to flip against, the previews of
+the nodes that differ, and the stars of every variant side by side. Everything it shows is
+copied into ``OUT/previews/PAIR/``, so the page does not depend on the cache or the input
+folders."""
 
 from __future__ import annotations
 
@@ -41,9 +42,12 @@ def pair_comparison(
     ]
     reference = _result_pixels(runs[0].manifests[index])
     variants = {}
+    size = None if reference is None else [reference.shape[1], reference.shape[0]]
     for number, run in enumerate(runs):
         manifest = run.manifests[index]
         pixels = _result_pixels(manifest)
+        if size is None and pixels is not None:
+            size = [pixels.shape[1], pixels.shape[0]]
         luminances = [
             h["luminance"] for h in manifest["highlights"] if h.get("luminance") is not None
         ]
@@ -76,6 +80,7 @@ def pair_comparison(
         "differing_nodes": differing,
         "overrides": overrides_notice(runs[0].manifests[index].get("overrides")),
         "original": _original(pair.base, pair.name, out_dir),
+        "size": size,  # [width, height] of the results, upright: the page's views' shape
         "stars": star_table(manifests),
         "variants": variants,
     }

@@ -1,4 +1,6 @@
-// starfx compare page: synchronized zoom and pan, the flip / slide comparer, and F to flip.
+// starfx compare page: the results large (side by side or one at a time), zoom and pan in sync
+// across every picture of a pair (click or wheel into a spot), the flip / slide comparer, F to
+// flip.
 "use strict";
 
 // Every .view of a pair shares one zoom: scale, and the offset of its top-left corner in
@@ -19,6 +21,10 @@ function capture(view, event) {
   try { view.setPointerCapture(event.pointerId); } catch (error) { /* not a live pointer */ }
 }
 
+// The first view of the zoom that shows (one at a time, the others are hidden): its shape is
+// the one the zoom is clamped to.
+const shownView = (zoom) => zoom.views.find((view) => view.clientWidth > 0) || zoom.views[0];
+
 function showZoom(zoom) {
   for (const view of zoom.views) {
     const width = view.clientWidth;
@@ -34,7 +40,7 @@ const between = (value, a, b) => Math.min(Math.max(a, b), Math.max(Math.min(a, b
 
 // Larger than its view, a picture covers it; smaller (1:1 in a wide window), it stays inside.
 function clampZoom(zoom) {
-  const view = zoom.views[0];
+  const view = shownView(zoom);
   const aspect = view.clientHeight / Math.max(1, view.clientWidth);
   zoom.scale = between(zoom.scale, MIN_SCALE, MAX_SCALE);
   zoom.x = between(zoom.x, 0, 1 - zoom.scale);
@@ -52,7 +58,7 @@ function zoomAt(zoom, factor, x, y) {
 }
 
 function zoomCentre(zoom, scale) {
-  const view = zoom.views[0];
+  const view = shownView(zoom);
   const aspect = view.clientHeight / Math.max(1, view.clientWidth);
   zoomAt(zoom, scale / zoom.scale, 0.5, 0.5 * aspect);
 }
@@ -65,8 +71,9 @@ document.querySelectorAll(".view").forEach((view) => {
     const factor = Math.pow(1.0015, -event.deltaY);
     zoomAt(zoom, factor, (event.clientX - box.left) / box.width, (event.clientY - box.top) / box.width);
   }, { passive: false });
-  let last = null;
+  let last = null, pressed = null;
   view.addEventListener("pointerdown", (event) => {
+    pressed = { x: event.clientX, y: event.clientY };
     if (zoom.scale <= 1) return;  // not enlarged, a comparer's drag moves its split
     capture(view, event);
     last = { x: event.clientX, y: event.clientY };
@@ -81,7 +88,53 @@ document.querySelectorAll(".view").forEach((view) => {
     showZoom(zoom);
   });
   view.addEventListener("pointerup", () => { last = null; });
+  // A click (not the end of a drag) zooms into that spot, to the result's own pixels (at least
+  // twice), in every view of the pair; a click on an enlarged picture fits it again. The
+  // comparer's clicks move its split.
+  if (!view.closest(".comparer")) {
+    view.addEventListener("click", (event) => {
+      const moved = pressed ? Math.hypot(event.clientX - pressed.x, event.clientY - pressed.y) : 0;
+      if (moved > 4) return;
+      if (zoom.scale > 1.01) { zoomCentre(zoom, 1); return; }
+      const image = view.querySelector("img");
+      const box = view.getBoundingClientRect();
+      const target = Math.max(2, image.naturalWidth / Math.max(1, image.clientWidth));
+      zoomAt(zoom, target / zoom.scale, (event.clientX - box.left) / box.width,
+        (event.clientY - box.top) / box.width);
+    });
+  }
   view.addEventListener("dblclick", () => { zoomCentre(zoom, 1); });
+});
+
+// Side by side, or one at a time: the buttons of the viewer pick the mode and the picture;
+// keys 1 to 9 and the arrows pick one of the viewer last pointed at. The zoom stays.
+document.querySelectorAll(".viewer").forEach((viewer) => {
+  const frames = Array.from(viewer.querySelectorAll(".frame"));
+  const picks = Array.from(viewer.querySelectorAll(".pick"));
+  const zoom = zooms[viewer.dataset.group];
+  const refresh = () => { if (zoom) { clampZoom(zoom); showZoom(zoom); } };
+  const setMode = (mode) => {
+    viewer.dataset.mode = mode;
+    viewer.querySelectorAll(".mode").forEach((button) => {
+      button.classList.toggle("active", button.dataset.mode === mode);
+    });
+    refresh();
+  };
+  const show = (index) => {
+    const chosen = (index + frames.length) % frames.length;
+    frames.forEach((frame, i) => frame.classList.toggle("active", i === chosen));
+    picks.forEach((pick, i) => pick.classList.toggle("active", i === chosen));
+    viewer.active = chosen;
+    setMode("one");
+  };
+  viewer.active = 0;
+  viewer.show = show;
+  viewer.querySelectorAll(".mode").forEach((button) => {
+    button.addEventListener("click", () => setMode(button.dataset.mode));
+  });
+  picks.forEach((pick, i) => pick.addEventListener("click", () => show(i)));
+  viewer.addEventListener("pointerenter", () => { document.activeViewer = viewer; });
+  if (!document.activeViewer) document.activeViewer = viewer;
 });
 
 document.querySelectorAll(".zoombar").forEach((bar) => {
@@ -137,7 +190,13 @@ document.querySelectorAll(".comparer").forEach((comparer) => {
 });
 document.addEventListener("keydown", (event) => {
   const typing = ["INPUT", "SELECT", "TEXTAREA"].includes(event.target.tagName);
-  if (!typing && event.key.toLowerCase() === "f" && document.activeComparer) {
+  if (typing) return;
+  if (event.key.toLowerCase() === "f" && document.activeComparer) {
     document.activeComparer();
   }
+  const viewer = document.activeViewer;
+  if (!viewer) return;
+  if (/^[1-9]$/.test(event.key)) viewer.show(Number(event.key) - 1);
+  if (event.key === "ArrowRight") viewer.show(viewer.active + 1);
+  if (event.key === "ArrowLeft") viewer.show(viewer.active - 1);
 });
