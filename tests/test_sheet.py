@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.imaging.imageio import read_image, write_image
-from starfx.report.sheet import PHOTO_WIDTH, contact_sheet, photo_layout
+from starfx.report.sheet import PHOTO_WIDTH, _jpeg_reduced, contact_sheet, photo_layout
 
 
 def _shown(sheet: np.ndarray, tile) -> np.ndarray:
@@ -77,3 +77,20 @@ def test_before_and_after_sit_side_by_side_unless_the_photo_is_a_panorama():
     assert [(t.width, t.height) for t in small] == [(800, 600)] * 2
     panorama = photo_layout(9000, 3000)
     assert panorama[0].left == panorama[1].left and panorama[1].top > panorama[0].top + 400
+
+
+def test_a_large_turned_jpeg_is_decoded_reduced_and_shown_upright(demo_run, tmp_path):
+    manifest = demo_run.manifest()
+    base = read_image(Path(manifest["base"])).pixels
+    stored = cv2.resize(base, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)  # 3600 x 2400
+    photo = tmp_path / "turned.jpg"
+    write_image(photo, stored, {"Orientation": 6, "Compression": "jpeg:95"})
+    assert _jpeg_reduced(photo)[0].shape == (1200, 1800, 3), "decoded at half its size"
+    changed = {**json.loads(json.dumps(manifest)), "base": str(photo)}
+    made = contact_sheet(changed)
+    before = made.photos[0]
+    assert (before.width, before.height) == (PHOTO_WIDTH, 1800), "upright: a portrait"
+    turned = np.rot90(read_image(photo).pixels, k=-1)
+    expected = cv2.resize(turned, (PHOTO_WIDTH, 1800), interpolation=cv2.INTER_AREA)
+    difference = np.abs(_shown(made.pixels, before).astype(int) - expected)
+    assert difference.mean() < 2

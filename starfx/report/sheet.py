@@ -14,7 +14,13 @@ import cv2
 import numpy as np
 
 from starfx.engine.graph.codeversion import module_code_hash
-from starfx.engine.imaging.imageio import read_image, read_metadata, upright, write_image
+from starfx.engine.imaging.imageio import (
+    read_header,
+    read_image,
+    read_metadata,
+    upright,
+    write_image,
+)
 from starfx.errors import InputError, OutputError
 from starfx.pixels import to_preview
 from starfx.report.previews import Preview, run_previews
@@ -23,6 +29,12 @@ TILE_HEIGHT = 300
 MAX_WIDTH = 1840  # of the rows of previews, unless the photos make the sheet wider
 PHOTO_WIDTH = 1200  # px: before and after, each, where the photo is wider
 PANORAMA = 2.0  # a photo wider than this (width / height) is shown before above after
+_JPEG_SUFFIXES = (".jpg", ".jpeg")
+_REDUCED_READS = (  # libjpeg's scaled decodings, the smallest first
+    (8, cv2.IMREAD_REDUCED_COLOR_8),
+    (4, cv2.IMREAD_REDUCED_COLOR_4),
+    (2, cv2.IMREAD_REDUCED_COLOR_2),
+)
 _LABEL_HEIGHT = 32
 _TITLE_HEIGHT = 48
 _GAP = 6
@@ -152,19 +164,44 @@ def photo_layout(width: int, height: int) -> list[PhotoTile]:
 
 def _photo(path: Path, decode: dict[str, str] | None = None) -> np.ndarray | None:
     """The photo upright, shrunk to what the sheet shows (uint8); None when it is unreadable."""
-    try:
-        photo = read_image(path, decode=decode or None)
-    except InputError:
-        return None
-    pixels = photo.pixels
+    reduced = _jpeg_reduced(path)
+    if reduced is not None:
+        pixels, orientation = reduced
+    else:
+        try:
+            photo = read_image(path, decode=decode or None)
+        except InputError:
+            return None
+        pixels, orientation = photo.pixels, photo.orientation
     if pixels.shape[2] != 3:  # gray, gray and alpha, RGBA: the colour channels as RGB
         pixels = pixels[:, :, :1].repeat(3, axis=2) if pixels.shape[2] < 3 else pixels[:, :, :3]
-    scale = PHOTO_WIDTH / pixels.shape[1 if photo.orientation <= 4 else 0]
+    scale = PHOTO_WIDTH / pixels.shape[1 if orientation <= 4 else 0]
     if scale < 1:  # shrunk first: the conversion to 8 bits and the turn handle fewer pixels
         size = (max(1, round(pixels.shape[1] * scale)), max(1, round(pixels.shape[0] * scale)))
         pixels = cv2.resize(pixels, size, interpolation=cv2.INTER_AREA)
     pixels = to_preview(np.ascontiguousarray(pixels), max_side=max(pixels.shape[:2]))
-    return upright(pixels, photo.orientation)
+    return upright(pixels, orientation)
+
+
+def _jpeg_reduced(path: Path) -> tuple[np.ndarray, int] | None:
+    """A large JPEG decoded at 1/2, 1/4 or 1/8 of its size by libjpeg's scaled decoding (at
+    24 MP about half the time of the whole), the most it can be while still at least
+    ``PHOTO_WIDTH`` wide upright; RGB, as stored, and its EXIF Orientation. None for another
+    format, a JPEG too small to reduce, or one OpenCV cannot read."""
+    if path.suffix.lower() not in _JPEG_SUFFIXES:
+        return None
+    try:
+        width, height, attributes = read_header(path)
+    except InputError:
+        return None
+    orientation = attributes.get("Orientation", 1)
+    orientation = orientation if orientation in range(1, 9) else 1
+    shown_width = width if orientation <= 4 else height
+    for factor, flag in _REDUCED_READS:
+        if shown_width >= factor * PHOTO_WIDTH:
+            pixels = cv2.imread(str(path), flag | cv2.IMREAD_IGNORE_ORIENTATION)
+            return None if pixels is None else (pixels[:, :, ::-1], orientation)
+    return None
 
 
 def _shrunk(pixels: np.ndarray, width: int, height: int) -> np.ndarray:
