@@ -15,6 +15,7 @@ from conftest import copy_demo_pair
 from devtools import Browser
 
 from starfx.engine.imaging.imageio import read_image
+from starfx.report.ranking import RANKS
 
 VARIED = ["strength=1", "strength=2"]
 # Each view's zoom as scale and offsets in widths of the view (what agrees when in sync), of
@@ -155,3 +156,21 @@ def test_in_chromium_the_results_are_large_and_a_click_zooms_every_one(varied, t
         browser.screenshot(varied / "side-by-side.png")
     finally:
         browser.close()
+
+
+def test_rank_orders_the_variants_as_given_by_stars_or_by_psnr():
+    from starfx.report.ranking import ranked
+
+    figures = {
+        "a": {"stars": 1, "identical": True, "psnr_db": None},
+        "b": {"stars": 5, "identical": False, "psnr_db": 30.0},
+        "c": {"stars": 3, "identical": False, "psnr_db": 40.0},
+        "d": {"stars": 0, "identical": True, "psnr_db": None},
+    }
+    comparison = {"variants": [{"name": name} for name in figures], "reference": "a"}
+    orders = {rank: ranked({**comparison, "rank": rank}, figures) for rank in RANKS}
+    assert orders == {
+        "given": ["a", "b", "c", "d"],
+        "stars": ["b", "c", "a", "d"],
+        "psnr": ["a", "d", "c", "b"],
+    }
