@@ -82,12 +82,14 @@ PAPER_NODES = {
 }
 
 
-def run_in_memory(base, match, names=None, pipeline: str = "default") -> dict[str, dict]:
+def run_in_memory(
+    base, match, names=None, pipeline: str = "default", as_run: bool = False
+) -> dict[str, dict]:
     """The pipeline's node functions (all, or ``names``) run in memory, without the cache."""
     from starfx.engine.graph.pipeline import load_pipeline
     from starfx.engine.run.execution import run_in_memory as run
 
-    return run(load_pipeline(pipeline), base, match, names)
+    return run(load_pipeline(pipeline), base, match, names, as_run)
 
 
 @pytest.fixture(scope="session")

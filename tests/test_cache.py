@@ -19,6 +19,7 @@ from conftest import run_starfx
 from starfx.cli import main
 from starfx.engine.imaging.imageio import read_image
 from starfx.engine.store import cache as cache_module
+from starfx.engine.store.artifacts import stored_map
 from starfx.engine.store.cache import Cache, default_cache_root
 from starfx.engine.store.keys import file_key, node_key
 from starfx.errors import OutputError
@@ -37,11 +38,12 @@ def _outputs(seed: int = 0) -> dict:
 
 
 def _same(name: str, loaded, value) -> bool:
-    """Tables and arrays come back as they were, maps at half precision, previews as a JPEG."""
+    """Tables and arrays come back as they were, maps at the precision the cache keeps
+    (``stored_map``), previews as a JPEG."""
     if isinstance(value, list):
         return loaded == value
     if KINDS.get(name) == "map":
-        return loaded.dtype == np.float32 and np.allclose(loaded, value, rtol=2**-11, atol=0)
+        return loaded.dtype == np.float32 and np.array_equal(loaded, stored_map(value), True)
     if KINDS.get(name) == "preview":
         return loaded.shape == value.shape and np.abs(loaded - value.astype(int)).max() <= 8
     return np.array_equal(loaded, value)
@@ -252,7 +254,7 @@ def test_prune_usage_mistakes_are_one_line_and_exit_2(tmp_path: Path, capsys):
     assert not cache.root.exists()
 
 
-def test_a_map_is_stored_at_half_precision_unless_out_of_its_range(tmp_path: Path):
+def test_a_map_is_stored_at_9_significant_bits_as_half_floats_unless_beyond_them(tmp_path: Path):
     cache = Cache(tmp_path)
     rng = np.random.default_rng(1)
     disparity = (rng.random((40, 60), dtype=np.float32) - 0.2) * 900
@@ -265,12 +267,13 @@ def test_a_map_is_stored_at_half_precision_unless_out_of_its_range(tmp_path: Pat
     assert loaded[10, 10] == np.inf and loaded[10, 11] == -np.inf
     known = np.isfinite(disparity) & (np.abs(disparity) > 1e-4)
     error = np.abs(loaded[known] - disparity[known]) / np.abs(disparity[known])
-    assert 0 < error.max() <= 2**-11, "rounded to half, no further"
+    assert 2**-11 < error.max() <= 2**-9, "9 significant bits, rounded to the nearest"
     assert entry.record["artifacts"]["d"]["bytes"] < disparity.nbytes * 0.6
     wide = disparity.copy()
     wide[0, 0] = 1e6  # beyond half's 65504: the map keeps float32
     kept = cache.put("w" * 64, {"d": wide}, {"d": "map"}, {}).load("d")
-    assert np.array_equal(kept, wide, equal_nan=True)
+    assert Path(cache.get("w" * 64).artifact_paths["d"]).suffix == ".exr"
+    assert np.array_equal(kept, stored_map(wide), equal_nan=True)
 
 
 def test_a_result_rendered_from_the_stored_maps_is_within_a_level(demo_run, tmp_path: Path):

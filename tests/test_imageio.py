@@ -51,7 +51,7 @@ def test_map_keeps_nan_and_is_half_floats_in_a_single_channel_png(tmp_path: Path
     assert loaded.dtype == np.float32 and np.array_equal(loaded, disparity, equal_nan=True)
     noisy = _random((31, 47), np.float32)
     error = np.abs(read_artifact(write_artifact(tmp_path, "n", "map", noisy), "map") - noisy)
-    assert 0 < (error / np.abs(noisy)).max() <= 2**-11, "half precision"
+    assert 0 < (error / np.abs(noisy)).max() <= 2**-9, "9 significant bits"
 
 
 def test_a_map_of_an_older_cache_float_tiff_still_reads(tmp_path: Path):

@@ -1,4 +1,4 @@
-"""Maps are cached at 8 significant bits, and a run hands its nodes the map at that precision
+"""Maps are cached at 9 significant bits, and a run hands its nodes the map at that precision
 whether it computed it or read it back: a result does not depend on what the cache held."""
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ from starfx.engine.imaging.imageio import read_image
 from starfx.engine.store.artifacts import read_artifact, stored_map, write_artifact
 
 
-def test_a_map_keeps_8_significant_bits_and_its_unknowns(tmp_path):
+def test_a_map_keeps_9_significant_bits_and_its_unknowns(tmp_path):
     rng = np.random.default_rng(0)
     values = rng.uniform(0.01, 900.0, (64, 64)).astype(np.float32)
     values[0, :4] = [np.nan, np.inf, -np.inf, 0.0]
     kept = stored_map(values)
     finite = np.isfinite(values)
     relative = np.abs(kept[finite] - values[finite]) / np.maximum(np.abs(values[finite]), 1e-30)
-    assert relative.max() <= 2.0**-8 and relative.max() > 2.0**-12, "rounded, not truncated"
+    assert relative.max() <= 2.0**-9 and relative.max() > 2.0**-12, "rounded, not truncated"
     assert np.isnan(kept[0, 0]) and kept[0, 1] == np.inf and kept[0, 2] == -np.inf
     assert np.array_equal(stored_map(kept), kept, equal_nan=True), "stored again: the same"
     path = write_artifact(tmp_path, "map", "map", values)

@@ -68,7 +68,30 @@ def node_detail(manifest: dict[str, Any], node: str) -> str:
             summary = f"DAMAGED ({damaged})"
         lines.append(f"  {name:<20} {stored['kind']:<8} {summary}")
         lines.append(f"  {'':<20} {entry.directory / stored['file']}")
+    for name in artifact_names(record, entry.record["artifacts"]):
+        if entry.record["artifacts"][name]["kind"] == "table":
+            lines += _point_rows(name, entry.load(name))
     return "\n".join(lines) + "\n"
+
+
+POINT_FIELDS = ("reason", "radius_px", "probability", "luminance")  # shown where a row has them
+MAX_POINT_ROWS = 25
+
+
+def _point_rows(name: str, rows: Any) -> list[str]:
+    """A table of points (lights, rejected regions) as lines: each row's position and what it
+    holds of ``POINT_FIELDS``, the first ``MAX_POINT_ROWS``; nothing for another table."""
+    if not (isinstance(rows, list) and rows and all(isinstance(r, dict) for r in rows)):
+        return []
+    if not all("x" in row and "y" in row for row in rows):
+        return []
+    lines = [f"{name} ({len(rows)})"]
+    for row in rows[:MAX_POINT_ROWS]:
+        fields = [f"{field} {_brief(row[field])}" for field in POINT_FIELDS if field in row]
+        lines.append(f"  ({row['x']:.0f}, {row['y']:.0f})  " + "  ".join(fields))
+    if len(rows) > MAX_POINT_ROWS:
+        lines.append(f"  ... {len(rows) - MAX_POINT_ROWS} more: inspect --json, or the file above")
+    return lines
 
 
 def as_document(manifest: dict[str, Any], node: str | None, explain: bool) -> dict[str, Any]:
@@ -204,6 +227,11 @@ def _summary(value: Any) -> str:
         shown = ", ".join(list(value)[:6]) + (", ..." if len(value) > 6 else "")
         return f"{{{shown}}}"
     return _value(value)
+
+
+def _brief(value: Any) -> str:
+    """A value for a line of text: a number to 3 significant digits."""
+    return f"{value:.3g}" if isinstance(value, float) else _value(value)
 
 
 def _value(value: Any) -> str:

@@ -393,11 +393,17 @@ def compute_node(node: Node, inputs: dict[str, Any], file_values: dict[str, Any]
 
 
 def run_in_memory(
-    pipeline: Pipeline, base: Any, match: Any, names: Iterable[str] | None = None
+    pipeline: Pipeline,
+    base: Any,
+    match: Any,
+    names: Iterable[str] | None = None,
+    as_run: bool = False,
 ) -> dict[str, dict[str, Any]]:
     """The pipeline's nodes (all, or ``names`` and what they need) on two RGB arrays, no cache.
 
-    For evaluations and notebooks: stage algorithms on arrays, the outputs kept in memory.
+    For evaluations and notebooks: stage algorithms on arrays, the outputs kept in memory, the
+    maps in float32; ``as_run``: at the precision a run's nodes see them (``as_stored``), so the
+    outputs are a run's.
     """
     images = {"base": base, "match": match}
     outputs: dict[str, dict[str, Any]] = {}
@@ -407,6 +413,8 @@ def run_in_memory(
             slot: images.get(source, outputs.get(source)) for slot, source in node.inputs.items()
         }
         outputs[name] = compute_node(node, inputs, decoded_file_values(node))
+        if as_run:
+            outputs[name] = as_stored(outputs[name], node.implementation.outputs)
     return outputs
 
 

@@ -8,7 +8,7 @@
 | table   | JSON-able dicts and lists              | JSON                                  |
 | array   | any numpy array                        | .npy; .npz (deflated) from 1 MB       |
 
-Images are written uncompressed. A map is rounded to 8 significant bits (``stored_map``) and
+Images are written uncompressed. A map is rounded to 9 significant bits (``stored_map``) and
 stored as half floats (binary16), their 16-bit patterns a gray PNG, the PNG's description
 saying so; it is read back as float32. One with a value beyond half's range (65504) is
 float32 EXR. Previews are lossy: no node reads a preview.
@@ -35,11 +35,11 @@ _UNCOMPRESSED = {"compression": "none"}
 # even steps of the range changed 0.36 % of a real pair's result by a level, half floats
 # 0.05 %). A result rendered from it differs by at most 1 level on 8 bits, in under 0.05 % of
 # its pixels (docs/performance.md).
-# ... and of those, 8 significant bits are kept (bfloat16's 7 of the mantissa, rounded to the
-# nearest): the other 3 are noise deflate cannot shrink. The 6000 x 4000 disparity takes 5.5 MB
-# instead of 12.7; rendered from it, the demo pair's result differs by 1 level in 0.08 % of its
-# pixels, an Oxford pair's in 0.10 % (none by more), 0.2 % at 6 bits (by 2).
-MAP_DROPPED_BITS = 16  # of float32's 23 mantissa bits: 7 kept
+# ... and of those, 9 significant bits are kept (8 of the mantissa, rounded to the nearest): the
+# other 2 are noise deflate cannot shrink. The 6000 x 4000 disparity takes 7.6 MB instead of
+# 12.7 (8 bits: 5.5, 1/16 px steps as 16-bit integers: 13.9); rendered from it, the demo pair's
+# result differs by 1 level in 0.03 % of its pixels, an Oxford pair's in 0.01 %, none by more.
+MAP_DROPPED_BITS = 15  # of float32's 23 mantissa bits: 8 kept
 _HALF_MAX = 65504.0
 _HALF_MAP = "starfx map: 16-bit samples are IEEE half floats (binary16)"
 # Previews are for a person (contact sheets, compare pages): JPEG at quality 90 is 180 KB for
@@ -80,7 +80,7 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
 
 
 def stored_map(value: np.ndarray) -> np.ndarray:
-    """A float32 map at the precision the cache keeps: 8 significant bits, rounded to the
+    """A float32 map at the precision the cache keeps: 9 significant bits, rounded to the
     nearest (NaN and infinities as they are). A run hands this to the nodes reading the map,
     whether it computed the map or read it back: a result does not depend on the cache."""
     bits = np.asarray(value, dtype=np.float32).view(np.uint32)

@@ -13,7 +13,7 @@ from typing import Any
 
 from starfx.engine.store.artifacts import to_json
 
-_FORMAT_VERSION = 5  # the cache's storage format; 5: maps at 8 significant bits (stored_map)
+_FORMAT_VERSION = 5  # the cache's storage format; 5: maps at 9 significant bits (stored_map)
 
 
 def node_key(
