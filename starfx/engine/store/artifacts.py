@@ -38,7 +38,7 @@ _UNCOMPRESSED = {"compression": "none"}
 # ... and of those, 9 significant bits are kept (8 of the mantissa, rounded to the nearest): the
 # other 2 are noise deflate cannot shrink. The 6000 x 4000 disparity takes 7.6 MB instead of
 # 12.7 (8 bits: 5.5, 1/16 px steps as 16-bit integers: 13.9); rendered from it, the demo pair's
-# result differs by 1 level in 0.03 % of its pixels, an Oxford pair's in 0.01 %, none by more.
+# result differs by 1 level in 0.03 % of its pixels, an Oxford pair's in 0.04 %, none by more.
 MAP_DROPPED_BITS = 15  # of float32's 23 mantissa bits: 8 kept
 _HALF_MAX = 65504.0
 _HALF_MAP = "starfx map: 16-bit samples are IEEE half floats (binary16)"
