@@ -18,8 +18,15 @@ from starfx.engine.imaging.imageio import read_image, write_image
 
 
 def _starfx(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``starfx ARGS`` run in ``cwd``, its cache there too unless ``--cache`` says otherwise
+    (never the user's cache folder, the default)."""
+    environment = {**os.environ, "STARFX_CACHE": str(Path(cwd) / ".starfx-cache")}
     return subprocess.run(
-        [sys.executable, "-m", "starfx", *args], capture_output=True, text=True, cwd=cwd
+        [sys.executable, "-m", "starfx", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=environment,
     )
 
 
@@ -309,7 +316,8 @@ def _without_root_bypass(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         if shutil.which("setpriv") is None:
             pytest.skip("running as root and setpriv is missing: permissions cannot hold")
         command = ["setpriv", "--bounding-set", "-dac_override,-dac_read_search", *command]
-    return subprocess.run(command, capture_output=True, text=True, cwd=cwd)
+    environment = {**os.environ, "STARFX_CACHE": str(Path(cwd) / ".starfx-cache")}  # as _starfx
+    return subprocess.run(command, capture_output=True, text=True, cwd=cwd, env=environment)
 
 
 @pytest.mark.parametrize("unreadable", ["b_R.png", "c"])

@@ -22,12 +22,15 @@ from starfx.errors import ConfigError
 
 
 def _starfx(*args: str, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
+    """``starfx ARGS`` run in ``cwd``, its cache there too unless ``--cache`` says otherwise
+    (never the user's cache folder, the default)."""
     return subprocess.run(
         [sys.executable, "-m", "starfx", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
         timeout=timeout,
+        env={**os.environ, "STARFX_CACHE": str(Path(cwd) / ".starfx-cache")},
     )
 
 
