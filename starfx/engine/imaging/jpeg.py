@@ -105,13 +105,16 @@ def _luminance_table(data: bytes) -> list[int] | None:
 def mend_exif(path: Path) -> None:
     """Rewrite the EXIF of the JPEG at ``path`` with every Exif IFD tag in the Exif IFD and
     each directory's entries in tag order, when it is not so; a file whose EXIF this cannot
-    read (or holding a thumbnail or maker note, whose offsets it would move) is left as it is."""
-    data = Path(path).read_bytes()
-    for marker, start, end in _segments(data):
-        if marker == _APP1 and data[start : start + len(_EXIF_HEADER)] == _EXIF_HEADER:
-            mended = exif.mended(data[start + len(_EXIF_HEADER) : end])
+    read (or holding a thumbnail or maker note, whose offsets it would move) is left as it is.
+    Only the header is read unless the EXIF changes."""
+    with open(path, "rb") as file:
+        head = file.read(_HEADER_BYTES)
+    for marker, start, end in _segments(head):
+        if marker == _APP1 and head[start : start + len(_EXIF_HEADER)] == _EXIF_HEADER:
+            mended = exif.mended(head[start + len(_EXIF_HEADER) : end])
             if mended is None or len(_EXIF_HEADER) + len(mended) > _MAX_SEGMENT:
                 return
             segment = struct.pack(">H", 2 + len(_EXIF_HEADER) + len(mended)) + _EXIF_HEADER
+            data = Path(path).read_bytes()
             Path(path).write_bytes(data[: start - 2] + segment + mended + data[end:])
             return
