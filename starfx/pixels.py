@@ -110,19 +110,27 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
     return result
 
 
+# A preview shrinks by area from a grid of at most this many pixels per preview pixel a side: a
+# 24 MP photo shrunk to 480 px took 0.13 s from every pixel.
+PREVIEW_AREA_PX = 4
+
+
 def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarray:
     """(h, w, 3) uint8 picture no larger than ``max_side`` for a person to look at.
 
     Always a new array: previews are drawn on, and a stage never changes its inputs.
     """
     is_gray = image.ndim == 2  # repeated to RGB last: the resize treats each channel on its own
+    scale = min(1.0, max_side / max(image.shape[:2]))
+    size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+    step = int(1.0 / scale) // PREVIEW_AREA_PX
+    if step > 1:  # every step-th pixel first: the area resize still averages 4 x 4 of them
+        image = np.ascontiguousarray(image[::step, ::step])
     if image.dtype == np.uint16:  # each level converted once and looked up: the same numbers
         image = to_uint8(np.arange(65536, dtype=np.uint16))[image]
     elif image.dtype != np.uint8:
         image = to_uint8(image)
-    scale = min(1.0, max_side / max(image.shape[:2]))
     if scale < 1.0:
-        size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
         image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
     if is_gray:
         return image[:, :, np.newaxis].repeat(3, axis=2)
