@@ -64,8 +64,6 @@ def test_every_command_on_the_recipes_page_is_a_look_and_every_look_is_there():
         assert f"## {look.title}\n" in page and look.sentence in " ".join(page.split())
         assert f"](recipes/{look.slug}.jpg)" in page
         assert (DOCS / "recipes" / f"{look.slug}.jpg").is_file(), look.slug
-        if look.variant is not None:
-            assert look.variant in page
     assert page == recipes_page(LOOKS, CROP), "docs/recipes.md is stale: run the gallery"
 
 
@@ -89,13 +87,9 @@ def test_the_gallery_section_of_the_method_points_to_the_textures_page():
     assert "textures/previews/aperture-5.png" not in method  # the gallery lives in one place
 
 
-def test_every_look_is_a_pipeline_the_command_line_accepts(tmp_path: Path):
+def test_every_look_is_a_pipeline_the_command_line_accepts():
     for look in LOOKS:
-        where = look.pipeline
-        if look.variant is not None:
-            where = tmp_path / look.pipeline
-            where.write_text(look.variant)
-        pipeline = load_pipeline(where, list(look.overrides))
+        pipeline = load_pipeline(look.pipeline, list(look.overrides))
         assert pipeline.for_lone_shot() is not None
 
 

@@ -163,3 +163,11 @@ def test_an_impl_swapped_by_set_or_by_a_file_takes_the_inputs_the_new_impl_takes
     assert load_pipeline(tmp_path / "white.yaml").nodes["color"].inputs == {
         "highlights": "highlights"
     }
+
+
+def test_a_set_with_lone_applies_to_the_lone_shot_variant_only():
+    pipeline = load_pipeline("default", ["lone.highlights.min_probability=0.5"])
+    assert pipeline.for_lone_shot().nodes["highlights"].params["min_probability"] == 0.5
+    assert "min_probability" not in pipeline.nodes["highlights"].params
+    with pytest.raises(ConfigError, match=r"^--set lone.highlights.bogus=1: .*unknown param"):
+        load_pipeline("default", ["lone.highlights.bogus=1"])

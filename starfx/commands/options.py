@@ -187,7 +187,8 @@ def add_set_option(parser: argparse.ArgumentParser, where: str = "") -> None:
         default=[],
         metavar="NODE.PARAM=VALUE",
         help="override a param, or one entry of one (NODE.PARAM.KEY=VALUE), or"
-        f" NODE.impl=NAME{where}; VALUE is YAML; repeatable",
+        f" NODE.impl=NAME{where}; lone.NODE.PARAM=VALUE for lone shots only; VALUE is YAML;"
+        " repeatable",
     )
 
 

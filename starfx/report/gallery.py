@@ -41,15 +41,13 @@ JPEG_QUALITY = 85
 @dataclass(frozen=True)
 class Look:
     """One look: its picture's name, heading, what it does for the photo, and its command's
-    pipeline (a shipped name, or the file name of ``variant``, a pipeline file's text shown on
-    the page), ``--set`` overrides and input (the demo pair, or its base photo alone)."""
+    shipped pipeline, ``--set`` overrides and input (the demo pair, or its base photo alone)."""
 
     slug: str
     title: str
     sentence: str
     overrides: tuple[str, ...] = ()
     pipeline: str = "default"
-    variant: str | None = None
     lone: bool = False
 
     @property
@@ -61,14 +59,6 @@ class Look:
             words += ["--set", override]
         return " ".join(words)
 
-
-SURE_LIGHTS = """\
-# sure-lights.yaml: a lone shot's stars only on the lights the model is sure of
-extends: default
-lone:
-  highlights:
-    params: {min_probability: 0.5}
-"""
 
 LOOKS: tuple[Look, ...] = (
     Look(
@@ -98,9 +88,8 @@ LOOKS: tuple[Look, ...] = (
         "Fewer stars on a lone shot",
         "A lone shot's lights are found by `highlights/light-sources`, whose `min_probability`"
         " (0.2 by default) a light must reach: at 0.5 the faint stars the model gave the lit"
-        " sign strip and a hot pixel go.",
-        pipeline="sure-lights.yaml",
-        variant=SURE_LIGHTS,
+        " sign strip and a hot pixel go (`lone.`: for lone shots only).",
+        ("lone.highlights.min_probability=0.5",),
         lone=True,
     ),
     Look(
@@ -197,7 +186,7 @@ def render_looks(
         seconds: dict[str, float] = {}
         for look in looks:
             started = time.perf_counter()
-            pipeline = load_pipeline(_pipeline_file(look, root), list(look.overrides))
+            pipeline = load_pipeline(look.pipeline, list(look.overrides))
             options = RunOptions(jobs=jobs, progress=False, sheets=False)
             out = root / "out" / look.slug
             shoot = run_shoot([lone if look.lone else pair], pipeline, cache, out, options)
@@ -208,16 +197,6 @@ def render_looks(
             manifests[look.slug] = manifest
             seconds[look.slug] = time.perf_counter() - started
     return Rendered(np.ascontiguousarray(scene.base), results, manifests, seconds)
-
-
-def _pipeline_file(look: Look, root: Path) -> str | Path:
-    """What ``-p`` names: a shipped pipeline, or the look's variant written as its file."""
-    if look.variant is None:
-        return look.pipeline
-    path = root / "variants" / look.pipeline
-    path.parent.mkdir(exist_ok=True)
-    path.write_text(look.variant)
-    return path
 
 
 def _read_rgb(path: Path) -> np.ndarray:

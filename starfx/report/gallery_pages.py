@@ -84,9 +84,6 @@ def recipes_page(looks: Sequence[Look], crop: tuple[int, int, int, int]) -> str:
     ]
     for look in looks:
         lines += [f"## {look.title}", "", _wrapped(look.sentence), ""]
-        if look.variant is not None:
-            lines += [f"The pipeline file `{look.pipeline}`:", "", "```yaml"]
-            lines += [*look.variant.rstrip("\n").splitlines(), "```", ""]
         lines += ["```", look.command, "```", ""]
         lines += [f"![{look.title}](recipes/{look.slug}.jpg)", ""]
     return "\n".join(lines)

@@ -57,16 +57,19 @@ class Pipeline:
 
 
 def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeline:
-    """Load, merge ``extends``, apply ``--set NODE.FIELD=VALUE`` overrides and validate."""
+    """Load, merge ``extends``, apply ``--set NODE.FIELD=VALUE`` overrides and validate; a
+    ``--set lone.NODE.FIELD=VALUE`` applies to the lone shot variant only."""
     path = resolve_pipeline(name_or_path, relative_to=Path.cwd())
     raw_nodes, decode, lone_changes = _load_nodes(path, chain=())
+    lone_sets = [o.partition(".")[2] for o in overrides if _set_target(o) == LONE_KEY]
+    overrides = [override for override in overrides if _set_target(override) != LONE_KEY]
     for override in overrides:
-        if override.partition(".")[0].strip() == DECODE_KEY:
+        if _set_target(override) == DECODE_KEY:
             decode = _decode_override(decode, override)
         else:
             _apply_override(raw_nodes, override)
     pipeline = _built(path, raw_nodes, decode)
-    if not lone_changes:
+    if not lone_changes and not lone_sets:
         return pipeline
     lone_nodes = copy.deepcopy(raw_nodes)
     # ``--set NODE.impl=NAME`` picks the node's impl for lone shots too, as a file's impl does
@@ -77,7 +80,14 @@ def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeli
             continue
         inherited, _ = lone_nodes.get(name, ({}, where))
         lone_nodes[name] = (_merged_node(inherited, fields), where)
+    for override in lone_sets:
+        _apply_override(lone_nodes, override, f"{LONE_KEY}.")
     return dataclasses.replace(pipeline, lone=_built(path, lone_nodes, decode))
+
+
+def _set_target(override: str) -> str:
+    """What a ``--set`` names first: a node, ``decode`` or ``lone``."""
+    return override.partition(".")[0].strip()
 
 
 def _built(path: Path, raw_nodes: _RawNodes, decode: dict[str, str]) -> Pipeline:
@@ -298,10 +308,10 @@ def _field_location(path: Path, fields: LinedDict, node_where: str) -> str:
     return node_where
 
 
-def _apply_override(nodes: _RawNodes, override: str) -> None:
+def _apply_override(nodes: _RawNodes, override: str, prefix: str = "") -> None:
     """``NODE.PARAM=VALUE``, ``NODE.PARAM.KEY=VALUE`` (one entry of a mapping or list param)
-    or ``NODE.impl=NAME``; VALUE is YAML."""
-    where = f"--set {override}"
+    or ``NODE.impl=NAME``; VALUE is YAML. ``prefix``: what the ``--set`` named before NODE."""
+    where = f"--set {prefix}{override}"
     target, equals, text = override.partition("=")
     node_name, dot, field_name = target.strip().partition(".")
     if not equals or not dot or not node_name or not field_name:
