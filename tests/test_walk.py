@@ -142,3 +142,16 @@ def test_the_in_memory_api_computes_what_the_walker_names(names, monkeypatch):
     monkeypatch.setattr(execution, "decoded_file_values", lambda node: {})
     execution.run_in_memory(DEFAULT, None, None, names)
     assert called == to_compute(walk(DEFAULT, lambda name: False, names))
+
+
+def test_the_dry_run_and_the_run_agree_on_a_result_asked_for_at_another_quality(demo_run, tmp_path):
+    pairs = tmp_path / "pairs"
+    pairs.mkdir()
+    for side in ("L", "R"):
+        photo = read_image(copy_demo_pair(demo_run, tmp_path / "png", "a") / f"a_{side}.png")
+        write_image(pairs / f"a_{side}.jpg", photo.pixels, {"Compression": "jpeg:90"})
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    assert _run_computes(pairs, out, cache, []) == set(NODES)
+    assert _dry_computes(pairs, out, cache, []) == set()
+    planned = _dry_computes(pairs, out, cache, ["--quality", "70"])
+    assert planned == _run_computes(pairs, out, cache, ["--quality", "70"]) == {"render"}

@@ -95,7 +95,9 @@ def main(args: argparse.Namespace) -> int:
             )
             for v in variants
         ]
-        document = dry_run_variants(planned, cache, out_dir, args.format)
+        files = run_options(args, None, out_dir).pair_files
+        files.result_names(pairs)  # a result name --name cannot make: refused before any work
+        document = dry_run_variants(planned, cache, out_dir, files)
         return print_dry_run(document, args.json)
     if args.json:
         raise ConfigError("--json goes with --dry-run")

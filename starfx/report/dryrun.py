@@ -8,20 +8,22 @@ from typing import Any
 
 from starfx.engine.graph.overrides import overrides_notice
 from starfx.engine.graph.pipeline import Pipeline
-from starfx.engine.run.execution import output_is_current, previous_manifest
+from starfx.engine.run.execution import previous_manifest
 from starfx.engine.run.planning import (
+    PairFiles,
     PairPlan,
     final_image_node,
-    final_image_path,
     node_identity,
     read_nodes,
     result_node,
 )
+from starfx.engine.run.results import result_file
 from starfx.engine.run.walk import MISSING, RESULT_REBUILT, walk
 from starfx.engine.store.cache import Cache
 from starfx.report.inspection import change_reasons
 
 CACHED, COMPUTE = "cached", "would compute"
+DEFAULT_FILES = PairFiles()  # a run's result files without --format, --name or --quality
 
 
 def dry_run_pair(
@@ -29,9 +31,10 @@ def dry_run_pair(
     cache: Cache,
     out_dir: Path,
     made_before: dict[str, str] | None = None,
-    result_format: str = "same",
+    files: PairFiles = DEFAULT_FILES,
 ) -> dict:
-    """The verdict of every node of the pair's run, as ``run_pairs`` would reach it: the run's
+    """The verdict of every node of the pair's run (its result file as ``files`` names and
+    writes it), as ``run_pairs`` would reach it: the run's
     own walker (``walk``) told what the run would find. That is the cache's entries, those of
     them damaged (a run reads the records and warnings of ``read_nodes``, the final image when
     the result file is not the one already written, and the inputs of every node computed),
@@ -59,11 +62,7 @@ def dry_run_pair(
     previous = previous_manifest(out_dir, plan.pair)
     final = final_image_node(pipeline)
     read = set(read_nodes(pipeline))
-    result_current = output_is_current(
-        final_image_path(out_dir, plan.pair, result_format),
-        plan.keys[final],
-        previous.get("output"),
-    )
+    result_current = result_file(out_dir, plan.pair, files, plan.keys[final], previous).current
     if not result_current:
         read.add(final)
     rebuild = [] if result_current else [result_node(pipeline)]
@@ -103,10 +102,10 @@ def dry_run(
     pipeline: Pipeline,
     cache: Cache,
     out_dir: Path,
-    result_format: str = "same",
+    files: PairFiles = DEFAULT_FILES,
 ) -> dict:
     """Every pair's verdicts and the totals."""
-    pairs = [dry_run_pair(plan, cache, out_dir, None, result_format) for plan in plans]
+    pairs = [dry_run_pair(plan, cache, out_dir, None, files) for plan in plans]
     return {
         "pipeline": str(pipeline.path),
         "out": str(out_dir),
@@ -119,7 +118,7 @@ def dry_run_variants(
     variants: list[tuple[str, Pipeline, list[PairPlan]]],
     cache: Cache,
     out_dir: Path,
-    result_format: str = "same",
+    files: PairFiles = DEFAULT_FILES,
 ) -> dict:
     """``compare -n``: each variant's verdicts in ``OUT/<variant>/``, in the order the variants
     run, a node an earlier variant computes counted as cached for the later ones."""
@@ -128,7 +127,7 @@ def dry_run_variants(
     for name, pipeline, plans in variants:
         pairs = []
         for plan in plans:
-            pair = dry_run_pair(plan, cache, out_dir / name, made_before, result_format)
+            pair = dry_run_pair(plan, cache, out_dir / name, made_before, files)
             pairs.append({**pair, "variant": name})
             for node, verdict in pair["nodes"].items():
                 if verdict["verdict"] == COMPUTE:

@@ -28,11 +28,10 @@ from starfx.engine.run.planning import (
     PairPlan,
     file_stamp,
     final_image_node,
-    final_image_path,
     node_identity,
     result_node,
 )
-from starfx.engine.run.results import output_quality, write_result
+from starfx.engine.run.results import result_file, write_result
 from starfx.engine.run.sources import PairSources
 from starfx.engine.run.walk import RESULT_REBUILT, to_compute, walk
 from starfx.engine.shoot.pairs import Pair
@@ -118,13 +117,8 @@ def execute_pair(
         for attempt in range(_REPAIR_ATTEMPTS + 1):
             try:
                 final = final_image_node(pipeline)
-                result_path = final_image_path(out_dir, pair, files)
-                quality = output_quality(result_path, files.quality, pair.base)
-                result_current = (
-                    output_is_current(result_path, plan.keys[final], previous.get("output"))
-                    and previous["output"].get("quality") == quality
-                )  # a JPEG's asked for
-                run = _run_nodes(plan, cache, sources, manifest["nodes"], result_current)
+                result = result_file(out_dir, pair, files, plan.keys[final], previous)
+                run = _run_nodes(plan, cache, sources, manifest["nodes"], result.current)
                 entries, computed = run.entries, run.computed
                 manifest["highlights"] = _highlight_records(pipeline, entries)
                 manifest["warnings"] = (
@@ -139,14 +133,14 @@ def execute_pair(
                         for warning in entry.load("warnings")
                     ]
                 )
-                if not result_current:
+                if not result.current:
                     image = computed.get(final, {}).get("image")
-                    write_result(result_path, entries[final], image, sources, quality)
+                    write_result(result.path, entries[final], image, sources, result.quality)
                 manifest["output"] = {
-                    "path": str(result_path),
+                    "path": str(result.path),
                     "key": plan.keys[final],
-                    "sha256": file_key(result_path),
-                    "quality": quality,  # a JPEG result's; None for the lossless formats
+                    "sha256": file_key(result.path),
+                    "quality": result.quality,  # a JPEG result's; None for the lossless formats
                 }
                 break
             except DamagedEntry as damaged:
@@ -186,14 +180,6 @@ def previous_manifest(out_dir: Path, pair: Pair) -> dict[str, Any]:
     if not isinstance(previous.get("output"), dict):
         previous.pop("output", None)
     return previous
-
-
-def output_is_current(path: Path, key: str, previous: dict | None) -> bool:
-    """Whether the result file at ``path`` is the one the previous run wrote from entry ``key``."""
-    try:
-        return previous["key"] == key and file_key(path) == previous["sha256"]
-    except (OSError, KeyError, TypeError):
-        return False
 
 
 @dataclass

@@ -3,6 +3,7 @@ type), in the format and, for JPEG, at the quality the run asks for."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -11,8 +12,11 @@ import numpy as np
 from starfx import __version__
 from starfx.engine.imaging import jpeg
 from starfx.engine.imaging.imageio import JPEG_SUFFIXES, from_upright, write_image
+from starfx.engine.run.planning import PairFiles, final_image_path
 from starfx.engine.run.sources import PairSources
+from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.entries import Entry
+from starfx.engine.store.keys import file_key
 
 SOFTWARE = f"starfx {__version__}"  # a result's Software tag
 
@@ -30,6 +34,34 @@ def write_result(
     if quality is not None:
         attributes.update(jpeg.writer_attributes(quality))
     write_image(path, stored, attributes, base.attribute_types, base.pixel_type)
+
+
+@dataclass(frozen=True)
+class ResultFile:
+    path: Path  # OUT/<--name>.<ext>
+    quality: int | None  # a JPEG's (output_quality), else None
+    current: bool  # the file there is the one the previous run wrote, from this key and quality
+
+
+def result_file(
+    out_dir: Path, pair: Pair, files: PairFiles, key: str, previous: dict[str, Any]
+) -> ResultFile:
+    """The pair's result file, and whether the one there is what the previous run into
+    ``out_dir`` (its manifest ``previous``) wrote from the final node's entry ``key`` at the
+    quality asked for now: the run and its dry run decide from this alone."""
+    path = final_image_path(out_dir, pair, files)
+    quality = output_quality(path, files.quality, pair.base)
+    written = previous.get("output")
+    current = output_is_current(path, key, written) and written.get("quality") == quality
+    return ResultFile(path, quality, current)
+
+
+def output_is_current(path: Path, key: str, previous: dict | None) -> bool:
+    """Whether the result file at ``path`` is the one the previous run wrote from entry ``key``."""
+    try:
+        return previous["key"] == key and file_key(path) == previous["sha256"]
+    except (OSError, KeyError, TypeError):
+        return False
 
 
 def output_quality(path: Path, asked: int | None, base: Path) -> int | None:
