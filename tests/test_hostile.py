@@ -320,7 +320,7 @@ def _without_root_bypass(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(command, capture_output=True, text=True, cwd=cwd, env=environment)
 
 
-@pytest.mark.parametrize("unreadable", ["b_R.png", "c"])
+@pytest.mark.parametrize("unreadable", [pytest.param("b_R.png", marks=pytest.mark.slow), "c"])
 def test_an_unreadable_file_or_folder_fails_alone(demo_run, tmp_path: Path, unreadable):
     shoot = copy_demo_pair(demo_run, tmp_path / "shoot", "a")
     copy_demo_pair(demo_run, shoot, "b")

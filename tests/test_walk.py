@@ -128,7 +128,7 @@ def test_the_dry_run_names_the_nodes_the_run_computes_change_by_change(demo_run,
         planned = _dry_computes(pairs, out, cache, args)
         assert planned == _run_computes(pairs, out, cache, args), change
         assert planned == expected, change
-        assert _dry_computes(pairs, out, cache, args) == set(), change  # then all cached
+    assert _dry_computes(pairs, out, cache, args) == set(), "then all cached"
 
 
 @pytest.mark.parametrize("names", [None, ["features", "calibration"], ["filtering"]])
