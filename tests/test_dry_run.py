@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import copy_demo_pair, run_starfx
 
 from starfx.engine.graph.pipeline import load_pipeline
@@ -41,6 +42,7 @@ def _computed(out: Path, names: list[str]) -> dict[tuple[str, str], bool]:
     return found
 
 
+@pytest.mark.slow  # tests/test_walk.py checks the same agreement by default
 def test_a_dry_run_of_a_half_cached_shoot_names_what_the_run_computes(demo_run, tmp_path: Path):
     pairs = copy_demo_pair(demo_run, tmp_path / "pairs", "a")
     out, cache = tmp_path / "out", tmp_path / "cache"

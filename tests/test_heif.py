@@ -64,6 +64,7 @@ def test_a_heic_pair_runs_end_to_end_into_the_format_chosen(phone_shoot, tmp_pat
     assert np.abs(written.pixels.astype(np.int16) - photo).max() > 100, "stars were added"
 
 
+@pytest.mark.slow  # a hostile-input variant: CI runs it
 def test_a_damaged_heic_fails_its_pair_alone(phone_shoot, tmp_path):
     shoot = tmp_path / "shoot"
     shoot.mkdir()

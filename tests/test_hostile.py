@@ -100,9 +100,11 @@ def test_unwritable_formats_and_bad_addresses_are_one_line_errors(tmp_path: Path
 @pytest.mark.parametrize(
     "record",
     [
-        '{"artifacts": []}',
         "null",
-        *(pytest.param(r, marks=pytest.mark.slow) for r in ("{}", "[]", '{"artifacts": {"a": 1}}')),
+        *(
+            pytest.param(r, marks=pytest.mark.slow)
+            for r in ('{"artifacts": []}', "{}", "[]", '{"artifacts": {"a": 1}}')
+        ),
     ],
 )
 def test_an_entry_record_of_the_wrong_shape_is_recomputed_and_repairable(

@@ -147,6 +147,7 @@ def test_lone_changes_are_checked_as_nodes_are(tmp_path):
     assert lone.nodes["highlights"].params["min_probability"] == pytest.approx(0.2)
 
 
+@pytest.mark.slow  # a whole fit: CI runs it
 def test_fitting_command_reports_each_collection_left_out(tmp_path, capsys):
     from starfx.evaluation import lightmodel
 

@@ -135,6 +135,7 @@ def test_a_raw_s_highlights_are_where_the_sensor_clipped(shoots):
 DAMAGES = ("truncated", "empty", "jpeg")  # the last: a JPEG renamed .cr2
 
 
+@pytest.mark.slow  # a hostile-input variant: CI runs it
 def test_a_damaged_raw_fails_its_pair_alone(shoots, demo_run, tmp_path):
     shoot = tmp_path / "shoot"
     shoot.mkdir()
