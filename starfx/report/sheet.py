@@ -48,26 +48,21 @@ _LABEL_SCALE, _TITLE_SCALE, _PHOTO_SCALE = 0.6, 0.9, 0.8
 
 @dataclass(frozen=True)
 class Tile:
-    preview: Preview
+    label: str  # "before", "after", or the preview's caption
     left: int
     top: int  # of the picture; its label is the strip just above
     width: int
     height: int
 
-
-@dataclass(frozen=True)
-class PhotoTile:
-    label: str  # "before", "after"
-    left: int
-    top: int  # of the picture; its label is the strip just above
-    width: int
-    height: int
+    def area(self, sheet: np.ndarray) -> np.ndarray:
+        """The tile's picture on the sheet."""
+        return sheet[self.top : self.top + self.height, self.left : self.left + self.width]
 
 
 @dataclass(frozen=True)
 class Sheet:
     pixels: np.ndarray  # (H, W, 3) uint8
-    photos: list[PhotoTile]  # before and after, first on the sheet (none: the photo is gone)
+    photos: list[Tile]  # before and after, first on the sheet (none: the photo is gone)
     tiles: list[Tile]  # the node previews, after the photos
 
 
@@ -129,24 +124,20 @@ def contact_sheet(manifest: dict[str, Any]) -> Sheet | None:
     title_origin = (_GAP + 4, _TITLE_HEIGHT - 15)
     _put_text(sheet, _title(manifest), title_origin, _TITLE_SCALE, width - 2 * _GAP)
     for tile, pixels in zip(photos, (before, after), strict=False):
-        area = sheet[tile.top : tile.top + tile.height, tile.left : tile.left + tile.width]
         label = tile.label
         if pixels is None:
-            area[:] = _NO_PICTURE
+            tile.area(sheet)[:] = _NO_PICTURE
             label += ": none, " + (manifest.get("error") or "the result cannot be read")
         else:
-            area[:] = _shrunk(pixels, tile.width, tile.height)
-        baseline = (tile.left + 4, tile.top - 9)
-        _put_text(sheet, label, baseline, _PHOTO_SCALE, tile.width - 8)
+            tile.area(sheet)[:] = _shrunk(pixels, tile.width, tile.height)
+        _put_text(sheet, label, (tile.left + 4, tile.top - 9), _PHOTO_SCALE, tile.width - 8)
     for tile, (_, pixels) in zip(tiles, pictures, strict=True):
-        resized = cv2.resize(pixels, (tile.width, tile.height), interpolation=cv2.INTER_AREA)
-        sheet[tile.top : tile.top + tile.height, tile.left : tile.left + tile.width] = resized
-        baseline = (tile.left + 4, tile.top - 10)
-        _put_text(sheet, tile.preview.caption, baseline, _LABEL_SCALE, tile.width - 8)
+        tile.area(sheet)[:] = _shrunk(pixels, tile.width, tile.height)
+        _put_text(sheet, tile.label, (tile.left + 4, tile.top - 10), _LABEL_SCALE, tile.width - 8)
     return Sheet(sheet, photos, tiles)
 
 
-def photo_layout(width: int, height: int) -> list[PhotoTile]:
+def photo_layout(width: int, height: int) -> list[Tile]:
     """Where before and after go on the sheet for a photo of ``width`` x ``height``: each
     ``PHOTO_WIDTH`` wide (or ``width``, if smaller), side by side, or one above the other for
     a panorama (wider than ``PANORAMA``), where side by side would leave each a strip."""
@@ -158,7 +149,7 @@ def photo_layout(width: int, height: int) -> list[PhotoTile]:
         left = _GAP + (0 if stacked else number * (shown_width + _GAP))
         row = number if stacked else 0
         top = _TITLE_HEIGHT + _LABEL_HEIGHT + row * (shown_height + _GAP + _LABEL_HEIGHT)
-        tiles.append(PhotoTile(label, left, top, shown_width, shown_height))
+        tiles.append(Tile(label, left, top, shown_width, shown_height))
     return tiles
 
 
@@ -220,7 +211,8 @@ def _layout(pictures: list[tuple[Preview, np.ndarray]], top: int, max_width: int
         tile_width, tile_height = max(1, round(width * scale)), max(1, round(height * scale))
         if left > _GAP and left + tile_width + _GAP > max_width:
             left, row_top = _GAP, row_top + _LABEL_HEIGHT + TILE_HEIGHT + _GAP
-        tiles.append(Tile(preview, left, row_top + _LABEL_HEIGHT, tile_width, tile_height))
+        top = row_top + _LABEL_HEIGHT
+        tiles.append(Tile(preview.caption, left, top, tile_width, tile_height))
         left += tile_width + _GAP
     return tiles
 
