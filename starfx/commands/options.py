@@ -192,7 +192,9 @@ def add_set_option(parser: argparse.ArgumentParser, where: str = "") -> None:
     )
 
 
-def add_pipeline_option(parser: argparse.ArgumentParser, text: str = "YAML path or shipped name"):
+def add_pipeline_option(
+    parser: argparse.ArgumentParser, text: str = "YAML path or shipped name"
+) -> None:
     parser.add_argument("-p", "--pipeline", default="default", help=text)
 
 

@@ -34,13 +34,12 @@ def dry_run_pair(
     files: PairFiles = DEFAULT_FILES,
 ) -> dict:
     """The verdict of every node of the pair's run (its result file as ``files`` names and
-    writes it), as ``run_pairs`` would reach it: the run's
-    own walker (``walk``) told what the run would find. That is the cache's entries, those of
-    them damaged (a run reads the records and warnings of ``read_nodes``, the final image when
-    the result file is not the one already written, and the inputs of every node computed),
-    and whether the result file is current (the cache does not keep the result node's image).
-    A key in ``made_before`` (key -> who) is one an earlier run of the same command computes
-    first: cached by then.
+    writes it), as ``run_pairs`` would reach it: the run's own walker (``walk``) told what the
+    run would find. That is the cache's entries, those of them damaged (a run reads the
+    records and warnings of ``read_nodes``, the final image when the result file is not the
+    one already written, and the inputs of every node computed), and whether the result file
+    is current (the cache does not keep the result node's image). A key in ``made_before``
+    (key -> who) is one an earlier run of the same command computes first: cached by then.
     """
     if plan.error is not None:
         return {"pair": plan.pair.name, "error": plan.error, "nodes": {}}
