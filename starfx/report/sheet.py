@@ -53,6 +53,7 @@ class Tile:
     top: int  # of the picture; its label is the strip just above
     width: int
     height: int
+    preview: Preview | None = None  # a node's tile: the preview it shows
 
     def area(self, sheet: np.ndarray) -> np.ndarray:
         """The tile's picture on the sheet."""
@@ -212,7 +213,7 @@ def _layout(pictures: list[tuple[Preview, np.ndarray]], top: int, max_width: int
         if left > _GAP and left + tile_width + _GAP > max_width:
             left, row_top = _GAP, row_top + _LABEL_HEIGHT + TILE_HEIGHT + _GAP
         top = row_top + _LABEL_HEIGHT
-        tiles.append(Tile(preview.caption, left, top, tile_width, tile_height))
+        tiles.append(Tile(preview.caption, left, top, tile_width, tile_height, preview))
         left += tile_width + _GAP
     return tiles
 
