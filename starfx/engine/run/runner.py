@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.run.execution import execute_pair
+from starfx.engine.run.memory import keep_freed_memory
 from starfx.engine.run.planning import PairFiles, PairPlan, final_image_node, plan_pair
 from starfx.engine.shoot.names import DEFAULT_RESULT_NAME
 from starfx.engine.shoot.pairs import RUN_SUMMARY, Pair
@@ -48,6 +49,8 @@ def run_pairs(
     (loky) processes, or with ``scheduler`` the workers of that dask.distributed cluster, which
     must see the cache and output folders at the same paths.
     """
+    if scheduler is None:
+        keep_freed_memory()
     out_dir.mkdir(parents=True, exist_ok=True)
     for folder in (out_dir, cache.root / "staging"):
         remove_orphans(folder)
@@ -109,6 +112,7 @@ def _in_worker(parent: int, *args: Any) -> dict[str, Any]:
     """``execute_pair`` in a loky worker that ends itself when the run that started it ends:
     a run killed (even by SIGKILL) must not leave workers writing the remaining pairs."""
     _watch_parent(parent)
+    keep_freed_memory()
     return execute_pair(*args)
 
 
