@@ -2,7 +2,10 @@
 
 >>> import starfx
 >>> filtering = starfx.load("starfx-out/demo.json", "filtering")
->>> filtering["disparity"].shape        # float32 map, NaN where unknown
+>>> filtering["disparity"].shape        # float32 map at the working size, NaN where unknown
+
+``starfx.stages.filtering.full_size_disparity(filtering, base)`` brings it to the size of the
+base photo ``base`` (its pixels).
 """
 
 from __future__ import annotations

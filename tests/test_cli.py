@@ -22,6 +22,7 @@ from starfx.engine.run import execution, planning, runner, sources, walk
 from starfx.engine.run.planning import PairFiles
 from starfx.engine.shoot.pairs import discover_pairs
 from starfx.engine.store.cache import Cache
+from starfx.stages.filtering import full_size_disparity
 
 
 def test_demo_writes_image_manifest_and_run_summary(demo_run):
@@ -50,14 +51,21 @@ def test_demo_writes_image_manifest_and_run_summary(demo_run):
     assert summary["pipeline"].endswith("default.yaml")
 
 
-def test_filtering_disparity_artifact_is_a_base_frame_float_map(demo_run, demo_scene):
-    path = Path(demo_run.manifest()["nodes"]["filtering"]["artifacts"]["disparity"])
+def test_filtering_keeps_a_working_size_float_map_that_comes_to_the_base_frame(
+    demo_run, demo_scene
+):
+    artifacts = demo_run.manifest()["nodes"]["filtering"]["artifacts"]
+    path = Path(artifacts["disparity"])
     assert path.suffix == ".png" and path.is_absolute()
     stored = read_image(path)
     assert "half floats" in stored.attributes["ImageDescription"]
-    assert stored.pixels.shape == (*demo_scene.base.shape[:2], 1)
-    loaded = starfx.load(demo_run.out / "demo.json", "filtering")["disparity"]
-    assert loaded.dtype == np.float32 and loaded.shape == demo_scene.base.shape[:2]
+    working = demo_run.manifest()["nodes"]["disparity"]["artifacts"]["disparity"]
+    assert stored.pixels.shape == read_image(Path(working)).pixels.shape
+    assert stored.pixels.shape[1] < demo_scene.base.shape[1]
+    loaded = starfx.load(demo_run.out / "demo.json", "filtering")
+    full = full_size_disparity(loaded, demo_scene.base)
+    assert full.dtype == np.float32 and full.shape == demo_scene.base.shape[:2]
+    assert np.isfinite(full).mean() > 0.99
 
 
 def test_rerun_is_fully_cached(tmp_path: Path):

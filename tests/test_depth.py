@@ -13,7 +13,7 @@ from starfx.engine.run.execution import run_in_memory as run_pipeline
 from starfx.errors import InputError
 from starfx.evaluation.depth import DEPTH_NODES, DepthScore, score, targets
 from starfx.stages import calibration, matching, rectification, stereo_matching
-from starfx.stages.filtering import fill_occlusions
+from starfx.stages.filtering import fill_occlusions, full_size_disparity
 from starfx.synthetic import night_scene
 
 SIZE = {"width": 900, "height": 600}
@@ -21,7 +21,7 @@ SIZE = {"width": 900, "height": 600}
 
 def _depth_score(base, match, truth, overrides=()):
     outputs = run_pipeline(load_pipeline("default", list(overrides)), base, match, DEPTH_NODES)
-    return score(outputs["filtering"]["disparity"], truth, ""), outputs
+    return score(full_size_disparity(outputs["filtering"], base), truth, ""), outputs
 
 
 @pytest.mark.parametrize(

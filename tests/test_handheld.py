@@ -20,6 +20,7 @@ from conftest import run_in_memory
 from starfx.engine.imaging.imageio import read_image
 from starfx.evaluation.depth import DEPTH_NODES, hand_held, score
 from starfx.stages import rectification
+from starfx.stages.filtering import full_size_disparity
 from starfx.stages.rectification import FORWARD_MIN_EVIDENCE
 from starfx.synthetic import night_scene
 
@@ -204,7 +205,7 @@ def _lidar() -> np.ndarray:
 def oxford_00001_spearman() -> float:
     base, match = _oxford("00001")
     outputs = run_in_memory(base, match, DEPTH_NODES)
-    return score(outputs["filtering"]["disparity"], _lidar(), "").spearman
+    return score(full_size_disparity(outputs["filtering"], base), _lidar(), "").spearman
 
 
 @needs_oxford
@@ -226,7 +227,7 @@ def test_oxford_00001_shot_by_hand_follows_the_lidar_as_the_pair_does(
     base, match = _oxford("00001")
     outputs = run_in_memory(base, hand_held(match, *HAND_HELD[perturbation]), DEPTH_NODES)
     assert outputs["calibration"]["summary"]["ok"], outputs["calibration"]["warnings"]
-    spearman = score(outputs["filtering"]["disparity"], _lidar(), "").spearman
+    spearman = score(full_size_disparity(outputs["filtering"], base), _lidar(), "").spearman
     assert spearman > 0.85 and spearman > oxford_00001_spearman - 0.05, spearman
 
 

@@ -60,7 +60,9 @@ def test_inspect_one_node_shows_it_in_full(demo_run):
     assert "node disparity" in text and record["inputs"]["disparity"] in text
     for name, path in record["artifacts"].items():
         assert name in text and path in text
-    assert "float32 800x1200" in text, "the map's summary"
+    height, width = read_image(Path(record["artifacts"]["disparity"])).pixels.shape[:2]
+    assert f"float32 {height}x{width}, 100% known" in text, "the map's summary"
+    assert f"float32 2x{height}x{width}" in text, "the upsampling coefficients' summary"
     for param, value in record["params"].items():
         assert any(line.split(None, 1) == [param, str(value)] for line in text.splitlines())
 

@@ -20,6 +20,7 @@ from starfx.engine.run.sources import PairSources
 from starfx.engine.shoot.pairs import discover_pairs
 from starfx.engine.store.cache import Cache
 from starfx.stages import features
+from starfx.stages.filtering import full_size_disparity
 from starfx.synthetic import night_scene
 
 SIZE = (640, 416)  # small: the whole run of a lone shot takes a fraction of a second
@@ -58,7 +59,7 @@ def test_a_lone_image_renders_stars_and_its_manifest_says_lone(scene, tmp_path: 
         (Path(manifest["nodes"]["calibration"]["artifacts"]["summary"])).read_text()
     )
     assert calibration["ok"] is False
-    filtered = load(run.out / "night.json", "filtering")["disparity"]
+    filtered = full_size_disparity(load(run.out / "night.json", "filtering"), scene.base)
     assert filtered.shape == scene.base.shape[:2] and not np.isfinite(filtered).any()
     stars = [h for h in manifest["highlights"] if h.get("luminance")]
     assert len(stars) >= 3

@@ -8,6 +8,7 @@ import pytest
 from scipy.stats import spearmanr
 
 from starfx.stages import calibration, color, highlights, luminance, matching, render
+from starfx.stages.filtering import full_size_disparity
 from starfx.synthetic import night_scene
 
 
@@ -71,11 +72,14 @@ def test_the_papers_hartley_calibration_still_runs(demo_scene, demo_outputs):
 
 
 def test_disparity_matches_the_truth_in_the_base_frame(demo_scene, demo_outputs):
-    """The disparity node's map is at the working size (in full-size px), the filtered one at
-    the base image's size."""
+    """The disparity node's map is at the working size (in full-size px), and so is the filtered
+    one, which its upsampling brings to the base image's size."""
+    filtering = demo_outputs["filtering"]
+    assert filtering["disparity"].shape == demo_outputs["disparity"]["disparity"].shape
     for estimate, min_coverage in (
         (demo_outputs["disparity"]["disparity"], 0.75),
-        (demo_outputs["filtering"]["disparity"], 0.85),
+        (filtering["disparity"], 0.85),
+        (full_size_disparity(filtering, demo_scene.base), 0.85),
     ):
         size = (estimate.shape[1], estimate.shape[0])
         truth = cv2.resize(demo_scene.disparity, size, interpolation=cv2.INTER_NEAREST)

@@ -24,7 +24,7 @@ from starfx.engine.shoot.pairs import Pair, discover_pairs
 from starfx.engine.store.atomic import write_text
 from starfx.engine.store.cache import Cache, default_cache_root
 from starfx.errors import EXIT_OK, EXIT_PAIR_FAILED, ConfigError, OutputError
-from starfx.report.sheet import write_contact_sheets
+from starfx.report.sheet import write_contact_sheet
 
 EXAMPLES = """examples:
   starfx run                               the demo pair, into ./starfx-out
@@ -84,9 +84,9 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError("--json goes with --dry-run")
     if not args.quiet and args.inputs:
         _say_pairing(pairs, skipped)
-    manifests = run_shoot(pairs, pipeline, cache, out_dir, settings, skipped).manifests
-    unwritten = write_contact_sheets(manifests, out_dir) if args.sheets else []
-    failed = say_outcome(manifests, unwritten)
+    shoot = run_shoot(pairs, pipeline, cache, out_dir, settings, skipped)
+    manifests = shoot.manifests
+    failed = say_outcome(manifests, shoot.unwritten)
     if not args.quiet:
         done = len(manifests) - sum(m["status"] != "ok" for m in manifests)
         lone = sum(pair.lone for pair in pairs)
@@ -106,7 +106,7 @@ def run_options(args: argparse.Namespace, scheduler: str | None, out_dir: Path) 
         scheduler,
         args.keep_decoded,
         args.format,
-        args.sheets,
+        write_contact_sheet if args.sheets else None,
         quality=args.quality,
         result_name=args.result_name,
         overrides_dir=options.overrides_folder(args, out_dir),

@@ -25,6 +25,7 @@ from starfx.engine.run.execution import run_in_memory
 from starfx.engine.store.atomic import write_json
 from starfx.errors import StarfxError
 from starfx.evaluation import add_pipeline_options, require
+from starfx.stages.filtering import full_size_disparity
 
 DEPTH_NODES = ("features", "calibration", "disparity", "filtering")
 OXFORD_PAIR = "00001"
@@ -130,7 +131,7 @@ def evaluate(case: DepthCase, pipeline) -> DepthScore:
     outputs = run_in_memory(pipeline, case.base, case.match, DEPTH_NODES)
     summary = outputs["calibration"]["summary"]
     method = summary["method"] + (f" ({summary['fallback']})" if summary.get("fallback") else "")
-    return score(outputs["filtering"]["disparity"], case.truth, method)
+    return score(full_size_disparity(outputs["filtering"], case.base), case.truth, method)
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,6 @@ from starfx.errors import ConfigError
 from starfx.report.html import compare_page
 from starfx.report.pair_views import PREVIEWS_FOLDER, pair_comparison
 from starfx.report.ranking import psnr_text, ranked, variant_changes, variant_totals
-from starfx.report.sheet import write_contact_sheets
 
 
 @dataclass(frozen=True)
@@ -183,8 +182,7 @@ def run_variants(
             shoot = run_shoot(
                 pairs, variant.pipeline, cache, folder, replace(options, progress_bar=bar)
             )
-            unwritten = write_contact_sheets(shoot.manifests, folder) if options.sheets else []
-            runs.append(VariantRun(variant, shoot.plans, shoot.manifests, unwritten))
+            runs.append(VariantRun(variant, shoot.plans, shoot.manifests, shoot.unwritten))
     return runs
 
 

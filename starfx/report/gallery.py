@@ -187,7 +187,7 @@ def render_looks(
         for look in looks:
             started = time.perf_counter()
             pipeline = load_pipeline(look.pipeline, list(look.overrides))
-            options = RunOptions(jobs=jobs, progress=False, sheets=False)
+            options = RunOptions(jobs=jobs, progress=False)
             out = root / "out" / look.slug
             shoot = run_shoot([lone if look.lone else pair], pipeline, cache, out, options)
             manifest = shoot.manifests[0]

@@ -71,29 +71,29 @@ def sheet_path(out_dir: Path, pair_name: str) -> Path:
     return out_dir / f"{pair_name}.sheet.png"
 
 
-def write_contact_sheets(manifests: list[dict[str, Any]], out_dir: Path) -> list[str]:
-    """A sheet for every pair whose photo or nodes' previews can be read, failed pairs included
-    (what ran); the errors of the sheets that could not be written (a full disk), one line each.
+def write_contact_sheet(manifest: dict[str, Any], out_dir: Path) -> str | None:
+    """The pair's sheet, if its photo or nodes' previews can be read, a failed pair's too (what
+    ran); the error of a sheet that could not be written (a full disk), in one line, or None.
+    A ``RunOptions.finish_pair``: the run writes each pair's sheet in the pair's worker.
 
     A sheet already made of the same photos and previews by the same code is left alone, so a
     cached rerun costs reading one PNG header per pair.
     """
-    errors = []
-    for manifest in manifests:
-        path = sheet_path(out_dir, manifest["pair"])
-        signature = _signature(manifest, run_previews(manifest))
-        try:
-            if read_metadata(path)[0].get(_SIGNATURE_ATTRIBUTE) == signature:
-                continue
-        except InputError:
-            pass  # no sheet yet, or an unreadable one: make it
-        sheet = contact_sheet(manifest)
-        if sheet is not None:
-            try:
-                write_image(path, sheet.pixels, {_SIGNATURE_ATTRIBUTE: signature})
-            except OutputError as error:
-                errors.append(str(error))
-    return errors
+    path = sheet_path(out_dir, manifest["pair"])
+    signature = _signature(manifest, run_previews(manifest))
+    try:
+        if read_metadata(path)[0].get(_SIGNATURE_ATTRIBUTE) == signature:
+            return None
+    except InputError:
+        pass  # no sheet yet, or an unreadable one: make it
+    sheet = contact_sheet(manifest)
+    if sheet is None:
+        return None
+    try:
+        write_image(path, sheet.pixels, {_SIGNATURE_ATTRIBUTE: signature})
+    except OutputError as error:
+        return str(error)
+    return None
 
 
 def contact_sheet(manifest: dict[str, Any]) -> Sheet | None:

@@ -10,8 +10,9 @@ convolution), ``occlusion`` (holes shaped like occlusions take their background,
 the smooth fill; see ``fill_occlusions``) or ``none``.
 
 Both happen at the size of the disparity map, the disparity stage's working size, guided by
-the base image shrunk to it; the result is then brought to the base image's size by guided
-upsampling (the fast guided filter [He and Sun 2015]), so depth edges follow the full-size
+the base image shrunk to it. The node keeps the map at that size with the coefficients of
+guided upsampling (the fast guided filter [He and Sun 2015]); a reader brings the windows it
+reads to the base image's size (``filtered_disparity``), so depth edges follow the full-size
 photo.
 """
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -176,19 +178,15 @@ def filled(
     return fill_occlusions(disparity, smooth, match_left)
 
 
-def guided_upsample(
-    disparity: np.ndarray,
-    guide_small: np.ndarray,
-    guide: np.ndarray,
-    radius_px: int,
-    epsilon: float,
+def guided_coefficients(
+    disparity: np.ndarray, guide_small: np.ndarray, radius_px: int, epsilon: float
 ) -> np.ndarray:
-    """The map brought to ``guide``'s size by the fast guided filter [He and Sun 2015].
+    """The fast guided filter's [He and Sun 2015] coefficients: (2, h, w) float32 slope a and
+    offset b at the map's size, so that d = a I + b with I the full-size luma.
 
-    At the map's size, each window of ``2 radius_px + 1`` pixels fits d = a I + b to the known
-    disparities d and the guide's luma I (``guide_small``, in [0, 1]), ridge-regularised by
-    ``epsilon``; a and b, averaged over the windows, are enlarged bilinearly and applied to the
-    full-size luma, so depth edges follow the full-size image. Unknown stays NaN (nearest).
+    Each window of ``2 radius_px + 1`` pixels fits d = a I + b to the known disparities d and
+    the guide's luma I (``guide_small``, in [0, 1]), ridge-regularised by ``epsilon``; a and b
+    are then averaged over the windows. Where no window knows anything both are 0.
     """
     known = np.isfinite(disparity)
     weight = known.astype(np.float32)
@@ -210,14 +208,88 @@ def guided_upsample(
         offset = np.where(fitted, mean_d - slope * mean_i, 0).astype(np.float32)
         fitted_share = mean(fitted.astype(np.float32))
         slope, offset = (mean(c) / np.maximum(fitted_share, MIN_WEIGHT) for c in (slope, offset))
-    size = (guide.shape[1], guide.shape[0])
-    result = cv2.resize(slope, size, interpolation=cv2.INTER_LINEAR)
-    cv2.multiply(result, guide, dst=result)
-    cv2.add(result, cv2.resize(offset, size, interpolation=cv2.INTER_LINEAR), dst=result)
-    if not known.all():
-        unknown = cv2.resize((~known).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
-        result[unknown > 0] = np.nan
-    return result
+    return np.stack([slope, offset]).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class UpsampledDisparity:
+    """The filtered disparity at the base image's size, made only for the windows read:
+    ``upsampling``'s slope a and offset b (``guided_coefficients``) enlarged bilinearly as
+    ``cv2.resize`` enlarges, d = a I + b with I the base's luma, so depth edges follow the
+    full-size photo; unknown (NaN) where the working-size map is, enlarged to the nearest.
+    A 24 MP map made whole took more than the rest of the stage, and its file most of a
+    pair's cache; the luminance stage reads a ring around each light."""
+
+    working: np.ndarray  # (h, w) float32 the filtered map at the working size, NaN unknown
+    upsampling: np.ndarray  # (2, h, w) float32: slope and offset
+    base: np.ndarray  # the base image, (H, W, C)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.base.shape[0], self.base.shape[1]
+
+    def __getitem__(self, window: tuple[slice, slice]) -> np.ndarray:
+        """(rows, cols) float32 of the full-size map in the window of two slices (step 1)."""
+        rows, cols = (
+            range(*part.indices(size)) for part, size in zip(window, self.shape, strict=True)
+        )
+        height, width = self.working.shape
+        row_taps = _linear_taps(rows, self.shape[0], height)
+        col_taps = _linear_taps(cols, self.shape[1], width)
+        slope, offset = (_bilinear(c, row_taps, col_taps) for c in self.upsampling)
+        values = slope * luma(self.base[rows.start : rows.stop, cols.start : cols.stop])
+        values += offset
+        unknown = ~np.isfinite(self.working)
+        if unknown.any():
+            nearest_rows = _nearest_taps(rows, self.shape[0], height)
+            nearest_cols = _nearest_taps(cols, self.shape[1], width)
+            values[unknown[np.ix_(nearest_rows, nearest_cols)]] = np.nan
+        return values
+
+    def full(self) -> np.ndarray:
+        """The whole map at the base's size."""
+        return self[:, :]
+
+
+def _linear_taps(
+    positions: range, full: int, small: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For full-size ``positions`` along an axis of ``full`` px, the two working-size samples
+    (of ``small``) and the weight of the second, as ``cv2.resize``'s bilinear enlargement
+    takes them (pixel centres aligned, the border replicated)."""
+    where = (np.arange(positions.start, positions.stop) + 0.5) * (small / full) - 0.5
+    where = np.clip(where, 0, small - 1)
+    low = np.floor(where).astype(np.intp)
+    return low, np.minimum(low + 1, small - 1), (where - low).astype(np.float32)
+
+
+def _nearest_taps(positions: range, full: int, small: int) -> np.ndarray:
+    """``cv2.resize``'s nearest working-size sample of each full-size position."""
+    where = np.floor(np.arange(positions.start, positions.stop) * (small / full))
+    return np.minimum(where.astype(np.intp), small - 1)
+
+
+def _bilinear(values: np.ndarray, row_taps: tuple, col_taps: tuple) -> np.ndarray:
+    """``values`` (h, w) interpolated at the taps of ``_linear_taps``, rows then columns."""
+    top, bottom, down = row_taps
+    left, right, across = col_taps
+    rows = values[top] + (values[bottom] - values[top]) * down[:, None]
+    return rows[:, left] + (rows[:, right] - rows[:, left]) * across
+
+
+def filtered_disparity(filtering: Mapping, base: np.ndarray) -> np.ndarray | UpsampledDisparity:
+    """The filtering node's disparity at ``base``'s size, as a map to index by windows: the map
+    itself when it has that size (a small photo, a depth given as it is), else made from its
+    ``upsampling``. ``full_size_disparity`` makes it whole."""
+    disparity = filtering["disparity"]
+    if disparity.shape == base.shape[:2]:
+        return disparity
+    return UpsampledDisparity(disparity, filtering["upsampling"], base)
+
+
+def full_size_disparity(filtering: Mapping, base: np.ndarray) -> np.ndarray:
+    """The filtering node's whole disparity at ``base``'s size, float32, NaN where unknown."""
+    return np.asarray(filtered_disparity(filtering, base)[:, :], dtype=np.float32)
 
 
 def luma(image: np.ndarray) -> np.ndarray:
@@ -239,7 +311,8 @@ def filter_at_map_size(
 ) -> dict:
     """The node's outputs: ``smooth(disparity, guide_u8, sigma_gain)`` and its holes
     ``filled`` at the disparity map's size (the disparity stage's working size), guided by the
-    base image shrunk to it, then brought to the base image's size by ``guided_upsample``.
+    base image shrunk to it, and the coefficients that bring it to the base image's size
+    (``guided_coefficients``; ``UpsampledDisparity`` applies them).
 
     The guide's ``stretch_percentiles`` range is stretched to 0-255, as for the matcher: the
     colour sigmas are in levels of a full-range image, and a dark night image (levels 0-40)
@@ -247,17 +320,16 @@ def filter_at_map_size(
     noise too, so the colour sigmas are multiplied by ``sigma_gain``, the stretched guide's
     noise over ``NOISE_REFERENCE`` (at least 1): an edge must stand out of the noise. Guided
     upsampling is invariant to the stretch but for its epsilon, divided by the squared gain.
+    A map at the base's own size needs no upsampling: a slope of 0, the map as offset.
 
     A map with nothing known (self-calibration failed, or a lone shot) comes back unknown at
-    once, at the base image's size: smoothing and filling it would give the same.
+    once: smoothing and filling it would give the same.
     """
     disparity = disparity_outputs["disparity"]
     if not np.isfinite(disparity).any():  # no depth at all: nothing to filter
-        unknown = np.full(base.shape[:2], np.nan, np.float32)
-        return {
-            "disparity": unknown,
-            "preview": to_preview(colorize_disparity(preview_size(disparity))),
-        }
+        unknown = np.full(disparity.shape, np.nan, np.float32)
+        preview = to_preview(colorize_disparity(preview_size(disparity)))
+        return {"disparity": unknown, "upsampling": no_upsampling(unknown), "preview": preview}
     match_left = disparity_outputs["summary"].get("camera_order") == "match-left"
     guide = shrink(base, (disparity.shape[1], disparity.shape[0]))
     gray = to_gray8(guide)
@@ -272,16 +344,22 @@ def filter_at_map_size(
         fill_sigma_color * sigma_gain,
         match_left,
     )
-    result = smoothed
-    if guide is not base:
+    if guide is base:
+        upsampling = no_upsampling(smoothed)
+    else:
         gain = 255.0 / max(high - low, 1.0)
-        result = guided_upsample(
-            smoothed, luma(guide), luma(base), upsample_radius_px, upsample_epsilon / gain**2
-        )
-    return {"disparity": result, "preview": to_preview(colorize_disparity(preview_size(smoothed)))}
+        epsilon = upsample_epsilon / gain**2
+        upsampling = guided_coefficients(smoothed, luma(guide), upsample_radius_px, epsilon)
+    preview = to_preview(colorize_disparity(preview_size(smoothed)))
+    return {"disparity": smoothed, "upsampling": upsampling, "preview": preview}
 
 
-FILTERING_OUTPUTS = {"disparity": "map", "preview": "preview"}
+def no_upsampling(disparity: np.ndarray) -> np.ndarray:
+    """Coefficients that keep a map as it is: slope 0, the map (0 where unknown) as offset."""
+    return np.stack([np.zeros_like(disparity), np.nan_to_num(disparity, nan=0.0)])
+
+
+FILTERING_OUTPUTS = {"disparity": "map", "upsampling": "array", "preview": "preview"}
 FILTERING_CAPTIONS = {"preview": "disparity after filtering (Fig. 3)"}
 # params more than one implementation takes, declared once
 FILL = param(
@@ -325,8 +403,8 @@ def joint_bilateral_node(
     stretch_percentiles: list = STRETCH_PERCENTILES,
 ) -> dict:
     """The paper's joint bilateral filter, then hole filling, at the disparity's size (the
-    window and ``sigma_space_px`` are full-size px), then guided upsampling; larger = nearer,
-    NaN only where nothing is known at all."""
+    window and ``sigma_space_px`` are full-size px), with the coefficients of its guided
+    upsampling to full size; larger = nearer, NaN only where nothing is known at all."""
 
     def smooth(known: np.ndarray, guide_u8: np.ndarray, sigma_gain: float) -> np.ndarray:
         scale = known.shape[1] / base.shape[1]
@@ -376,7 +454,7 @@ def wls_node(
 ) -> dict:
     """Weighted-least-squares smoothing (the fast global smoother of ximgproc, the solver behind
     its DisparityWLSFilter) of the known values, then hole filling, at the disparity's size,
-    then guided upsampling.
+    with the coefficients of its guided upsampling to full size.
 
     ``smoothness`` is FGS's lambda at full size; FGS smooths over about sqrt(lambda) px, so at
     the working size it is scaled by the squared scale to smooth as far in full-size px. The

@@ -22,6 +22,7 @@ import numpy as np
 
 from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import to_unit
+from starfx.stages.filtering import UpsampledDisparity, filtered_disparity
 
 # Eq. (10) as (class, from_deg, to_deg) ranges; hues in no range are "others".
 PAPER_HUE_CLASSES = [
@@ -69,7 +70,7 @@ def _disc_window(
 
 
 def ring_disparity(
-    disparity: np.ndarray,
+    disparity: np.ndarray | UpsampledDisparity,
     x: float,
     y: float,
     inner_radius_px: float,
@@ -147,13 +148,15 @@ class MonocularGuess:
 def highlight_depths(
     base: np.ndarray,
     highlights: list[dict],
-    disparity: np.ndarray,
+    filtering: Mapping,
     ring: RingSampling,
     monocular: MonocularGuess,
 ) -> list[dict]:
-    """Per highlight: the ring disparity (None if unknown), the disparity used, where it came
-    from (``depth_source``) and whether that is a fallback (see the module docstring)."""
-    width = disparity.shape[1]
+    """Per highlight: the ring disparity (None if unknown) in the filtering node's disparity at
+    the base's size, the disparity used, where it came from (``depth_source``) and whether
+    that is a fallback (see the module docstring)."""
+    width = base.shape[1]
+    disparity = filtered_disparity(filtering, base)
     sampled_per_highlight = [
         ring_disparity(
             disparity,
@@ -165,9 +168,9 @@ def highlight_depths(
         )
         for h in highlights
     ]
-    # The map's median only when a ring knows nothing: over a 24 MP map it costs more than
-    # every ring together.
-    map_median = known_median(disparity) if any(s is None for s in sampled_per_highlight) else None
+    # The median of the map at its working size, only when a ring knows nothing.
+    unsampled = any(s is None for s in sampled_per_highlight)
+    map_median = known_median(filtering["disparity"]) if unsampled else None
     depths = []
     for highlight, sampled in zip(highlights, sampled_per_highlight, strict=True):
         depth = {"disparity": sampled, "depth_fallback": sampled is None}
@@ -271,7 +274,7 @@ def paper(
     depths = highlight_depths(
         base,
         highlights["records"],
-        filtering["disparity"],
+        filtering,
         RingSampling(ring_inner_factor, ring_outer_factor, ring_percentile),
         MonocularGuess(halo_level, halo_max_radius_fraction, monocular_disparity_per_halo_px),
     )

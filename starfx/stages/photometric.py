@@ -231,7 +231,7 @@ def photometric(
     depths = highlight_depths(
         base,
         records_in,
-        filtering["disparity"],
+        filtering,
         RingSampling(ring_inner_factor, ring_outer_factor, ring_percentile),
         MonocularGuess(halo_level, halo_max_radius_fraction, monocular_disparity_per_halo_px),
     )

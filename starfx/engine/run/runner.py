@@ -8,10 +8,11 @@ are all cached is finished in the parent (no worker is started for it), the othe
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,9 @@ from starfx.engine.store.cache import Cache
 from starfx.errors import ConfigError
 
 ALL_CORES = os.cpu_count() or 1  # the default -j
+# What a run does with each pair after it, in the pair's own worker (the contact sheet): given
+# the manifest and the output folder, the error line of a file it could not write, or None.
+PairFinish = Callable[[dict[str, Any], Path], "str | None"]
 
 
 def run_pairs(
@@ -42,8 +46,10 @@ def run_pairs(
     files: PairFiles,
     scheduler: str | None = None,
     bar: Any = None,
-) -> list[dict[str, Any]]:
-    """Run every planned pair; return their manifests in the order of ``plans``.
+    finish: PairFinish | None = None,
+) -> tuple[list[dict[str, Any]], list[str]]:
+    """Run every planned pair, then ``finish`` it where it ran; return their manifests in the
+    order of ``plans``, and the errors ``finish`` gave.
 
     Pairs whose nodes are all cached finish here; the others run in joblib workers: local
     (loky) processes, or with ``scheduler`` the workers of that dask.distributed cluster, which
@@ -56,17 +62,19 @@ def run_pairs(
         remove_orphans(folder)
     to_compute = [plan for plan in plans if not plan.complete]
     manifests: dict[str, dict[str, Any]] = {}
+    errors: dict[str, str | None] = {}
     with _counting(progress, bar, len(plans)) as counter:
-        for plan in plans:
-            if plan.complete:
-                manifests[plan.pair.name] = execute_pair(
-                    plan, cache.root, out_dir, min(n_jobs, ALL_CORES), files
-                )
-                counter.update()
-        for manifest in _computed(to_compute, cache, out_dir, n_jobs, files, scheduler):
-            manifests[manifest["pair"]] = manifest
+        cached = (
+            _finished(plan, cache.root, out_dir, min(n_jobs, ALL_CORES), files, finish)
+            for plan in plans
+            if plan.complete
+        )
+        computed = _computed(to_compute, cache, out_dir, n_jobs, files, scheduler, finish)
+        for manifest, error in itertools.chain(cached, computed):
+            manifests[manifest["pair"]], errors[manifest["pair"]] = manifest, error
             counter.update()
-    return [manifests[plan.pair.name] for plan in plans]
+    order = [plan.pair.name for plan in plans]
+    return [manifests[name] for name in order], [errors[n] for n in order if errors[n]]
 
 
 @contextmanager
@@ -87,10 +95,11 @@ def _computed(
     n_jobs: int,
     files: PairFiles,
     scheduler: str | None,
-) -> Iterator[dict[str, Any]]:
-    """Manifests of the pairs with work to do, as they finish."""
+    finish: PairFinish | None,
+) -> Iterator[tuple[dict[str, Any], str | None]]:
+    """The pairs with work to do, as they finish: each one's manifest and ``finish``'s error."""
     if scheduler is not None:
-        yield from _on_dask(plans, cache, out_dir, files, scheduler)
+        yield from _on_dask(plans, cache, out_dir, files, scheduler, finish)
         return
     # -j N is the run's core budget: up to N pairs at once, each worker's threads (OpenCV's,
     # the pair's decoding, the PNG deflate) sharing what the pairs leave.
@@ -98,22 +107,35 @@ def _computed(
     threads = max(1, min(n_jobs, ALL_CORES) // workers)
     if workers == 1:
         for plan in plans:
-            yield execute_pair(plan, cache.root, out_dir, threads, files)
+            yield _finished(plan, cache.root, out_dir, threads, files, finish)
         return
     from joblib import Parallel, delayed  # only here: a lone pair's run does without it (50 ms)
 
     parent = os.getpid()
     yield from Parallel(n_jobs=workers, return_as="generator_unordered")(
-        delayed(_in_worker)(parent, p, cache.root, out_dir, threads, files) for p in plans
+        delayed(_in_worker)(parent, p, cache.root, out_dir, threads, files, finish) for p in plans
     )
 
 
-def _in_worker(parent: int, *args: Any) -> dict[str, Any]:
-    """``execute_pair`` in a loky worker that ends itself when the run that started it ends:
+def _finished(
+    plan: PairPlan,
+    cache_root: Path,
+    out_dir: Path,
+    cores: int,
+    files: PairFiles,
+    finish: PairFinish | None,
+) -> tuple[dict[str, Any], str | None]:
+    """``execute_pair``, then ``finish`` in the same process: its manifest and finish's error."""
+    manifest = execute_pair(plan, cache_root, out_dir, cores, files)
+    return manifest, finish(manifest, out_dir) if finish else None
+
+
+def _in_worker(parent: int, *args: Any) -> tuple[dict[str, Any], str | None]:
+    """``_finished`` in a loky worker that ends itself when the run that started it ends:
     a run killed (even by SIGKILL) must not leave workers writing the remaining pairs."""
     _watch_parent(parent)
     keep_freed_memory()
-    return execute_pair(*args)
+    return _finished(*args)
 
 
 _WATCHED: set[int] = set()
@@ -143,7 +165,8 @@ def _on_dask(
     out_dir: Path,
     files: PairFiles,
     scheduler: str,
-) -> Iterator[dict[str, Any]]:
+    finish: PairFinish | None,
+) -> Iterator[tuple[dict[str, Any], str | None]]:
     """The pairs on a dask.distributed cluster through joblib's dask backend."""
     from joblib import Parallel, delayed, parallel_config
 
@@ -159,7 +182,7 @@ def _on_dask(
         ) from error
     with client, parallel_config(backend="dask"):
         yield from Parallel(n_jobs=-1, return_as="generator_unordered")(
-            delayed(execute_pair)(p, cache.root, out_dir, 1, files) for p in plans
+            delayed(_finished)(p, cache.root, out_dir, 1, files, finish) for p in plans
         )
 
 
@@ -217,7 +240,7 @@ class RunOptions:
     scheduler: str | None = None
     keep_decoded: bool = False
     result_format: str = "same"  # planning.RESULT_FORMATS
-    sheets: bool = True  # a contact sheet beside each result (the run and compare commands)
+    finish_pair: PairFinish | None = None  # after each pair, in its worker: the contact sheet
     quality: int | None = None  # a JPEG result's (None: the base photo's)
     result_name: str = DEFAULT_RESULT_NAME  # the result image's name (names.result_name)
     progress_bar: Any = None  # a bar to count the pairs on (compare's, over all variants)
@@ -240,6 +263,7 @@ class ShootRun:
     plans: list[PairPlan]
     manifests: list[dict[str, Any]]  # in the order of the pairs
     plan_seconds: float  # hashing the images and deriving the keys
+    unwritten: list[str]  # what ``RunOptions.finish_pair`` could not write, one error each
 
 
 def run_shoot(
@@ -264,7 +288,7 @@ def run_shoot(
     _check_cache_writable(plans, cache)
     if not (out_dir / RUN_SUMMARY).is_file():  # marks OUT as an output folder from the start
         write_run_summary(out_dir, pipeline, [], skipped)
-    manifests = run_pairs(
+    manifests, unwritten = run_pairs(
         plans,
         cache,
         out_dir,
@@ -273,6 +297,7 @@ def run_shoot(
         files,
         options.scheduler,
         options.progress_bar,
+        options.finish_pair,
     )
     write_run_summary(out_dir, pipeline, manifests, skipped)
-    return ShootRun(plans, manifests, plan_seconds)
+    return ShootRun(plans, manifests, plan_seconds, unwritten)

@@ -1,12 +1,12 @@
 """How each kind of node output is stored: images and maps through OpenImageIO, the rest as files.
 
-| kind    | value                                  | file                                  |
-|---------|----------------------------------------|---------------------------------------|
-| image   | (H, W, C) uint8 / uint16 / float32     | TIFF for integers, EXR for float      |
-| map     | (H, W) float32, NaN = unknown          | 16-bit gray PNG of half floats        |
-| preview | (H, W, 3) uint8, for a person          | JPEG, quality 90, colour 4:4:4        |
-| table   | JSON-able dicts and lists              | JSON                                  |
-| array   | any numpy array                        | .npy; .npz (deflated) from 1 MB       |
+| kind    | value                              | file                                       |
+|---------|------------------------------------|--------------------------------------------|
+| image   | (H, W, C) uint8 / uint16 / float32 | TIFF for integers, EXR for float           |
+| map     | (H, W) float32, NaN = unknown      | 16-bit gray PNG of half floats             |
+| preview | (H, W, 3) uint8, for a person      | JPEG, quality 90, colour 4:4:4             |
+| table   | JSON-able dicts and lists          | JSON                                       |
+| array   | any numpy array                    | .npy; .npz (deflated) for integers of 1 MB+ |
 
 Images are written uncompressed. A map is rounded to 9 significant bits (``stored_map``) and
 stored as half floats (binary16), their 16-bit patterns a gray PNG, the PNG's description
@@ -47,8 +47,10 @@ _HALF_MAP = "starfx map: 16-bit samples are IEEE half floats (binary16)"
 # kept at full resolution (4:4:4): halved, it smeared the thin coloured lines of the matches'
 # preview (99th percentile of the error 36 levels, 12 at 4:4:4).
 _PREVIEW = {"Compression": "jpeg:90", "jpeg:subsampling": "4:4:4"}
-# Larger arrays are deflated: the one that large, a label map, is nearly all zeros (a 2400 x
-# 1600 one: 3.8 MB as .npy, 6 KB as .npz, 15 ms more to write).
+# Larger integer arrays are deflated: the one that large, a label map, is nearly all zeros (a
+# 2400 x 1600 one: 3.8 MB as .npy, 6 KB as .npz, 15 ms more to write). Float arrays are not: the
+# low bits of their mantissas are noise (the filtering stage's guided-upsampling coefficients
+# of a 6000 x 4000 pair: 4.3 MB as .npy in 1 ms, 3.7 MB as .npz in 0.33 s).
 _DEFLATED_ARRAY_BYTES = 1 << 20
 
 
@@ -68,7 +70,7 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
         path.write_text(json.dumps(to_json(value), indent=1, sort_keys=True))
     elif kind == "array":
         value = np.asarray(value)
-        if value.nbytes >= _DEFLATED_ARRAY_BYTES:
+        if value.nbytes >= _DEFLATED_ARRAY_BYTES and not np.issubdtype(value.dtype, np.floating):
             path = directory / f"{name}.npz"
             np.savez_compressed(path, array=value)
         else:
