@@ -13,7 +13,13 @@ from starfx.engine.run.execution import run_in_memory as run_pipeline
 from starfx.errors import InputError
 from starfx.evaluation.depth import DEPTH_NODES, DepthScore, score, targets
 from starfx.stages import calibration, matching, rectification, stereo_matching
-from starfx.stages.filtering import fill_occlusions, full_size_disparity
+from starfx.stages.filtering import (
+    UpsampledDisparity,
+    fill_occlusions,
+    full_size_disparity,
+    guided_coefficients,
+    luma,
+)
 from starfx.synthetic import night_scene
 
 SIZE = {"width": 900, "height": 600}
@@ -297,3 +303,25 @@ def test_depth_targets_name_the_pairs_that_miss_them():
         {"motorcycle": scores["motorcycle"], "oxford 00001": DepthScore(0.99, 0.86, 0.6, "")}
     )
     assert [row["missed_by"] for row in oxford] == [[], []], "Oxford's target has no bad-2.0 limit"
+
+
+def test_the_upsampled_disparity_is_the_guided_filter_enlarged_and_any_window_of_it():
+    """A window of ``UpsampledDisparity`` is that window of the whole map, and the whole map is
+    what enlarging the coefficients with ``cv2.resize`` gives (NaN where the map is unknown)."""
+    generator = np.random.default_rng(3)
+    working = generator.random((60, 90)).astype(np.float32) * 50
+    working[10:20, 30:40] = np.nan
+    base = (generator.random((400, 600, 3)) * 255).astype(np.uint8)
+    guide = cv2.resize(luma(base), (90, 60), interpolation=cv2.INTER_AREA)
+    coefficients = guided_coefficients(working, guide, 1, 1e-4)
+    size = (600, 400)
+    slope, offset = (cv2.resize(c, size, interpolation=cv2.INTER_LINEAR) for c in coefficients)
+    expected = slope * luma(base) + offset
+    unknown = cv2.resize(np.isnan(working).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+    expected[unknown > 0] = np.nan
+    upsampled = UpsampledDisparity(working, coefficients, base)
+    whole = upsampled.full()
+    assert np.array_equal(np.isnan(whole), np.isnan(expected)) and np.isnan(whole).any()
+    assert np.nanmax(np.abs(whole - expected)) < 1e-3
+    window = (slice(95, 170), slice(180, 290))
+    assert np.array_equal(upsampled[window], whole[window], equal_nan=True)
