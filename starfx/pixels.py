@@ -110,6 +110,23 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
     return result
 
 
+def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The image at (width, height) ``size`` by area averaging; itself when already that size.
+
+    Exact halvings come first while the image stays at least twice ``size``: OpenCV's 2 x 2
+    box path is several times faster than one area resampling of a large image.
+    """
+    width, height = size
+    if (image.shape[1], image.shape[0]) == (width, height):
+        return image
+    while image.shape[1] >= 2 * width and image.shape[0] >= 2 * height:
+        if image.shape[1] % 2 or image.shape[0] % 2:
+            break  # an odd side would lose a row or column
+        halved = (image.shape[1] // 2, image.shape[0] // 2)
+        image = cv2.resize(image, halved, interpolation=cv2.INTER_AREA)
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+
+
 # A preview shrinks by area from a grid of at most this many pixels per preview pixel a side: a
 # 24 MP photo shrunk to 480 px took 0.13 s from every pixel.
 PREVIEW_AREA_PX = 4
@@ -131,7 +148,7 @@ def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarra
     elif image.dtype != np.uint8:
         image = to_uint8(image)
     if scale < 1.0:
-        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        image = shrink(image, size)
     if is_gray:
         return image[:, :, np.newaxis].repeat(3, axis=2)
     return image.copy()

@@ -55,6 +55,28 @@ def test_a_large_photo_is_shrunk_to_the_photo_width(demo_run, tmp_path):
         assert difference.mean() < 1, name
 
 
+def test_the_photos_a_run_holds_are_shown_without_reading_their_files(demo_run, tmp_path):
+    """The worker hands the sheet the photo and the result it has in memory: shown as their
+    files would be, and the files are not read (here they are gone)."""
+    manifest = demo_run.manifest()
+    held = {
+        side: cv2.resize(read_image(Path(path)).pixels, None, fx=2.5, fy=2.5)
+        for side, path in (("before", manifest["base"]), ("after", manifest["output"]["path"]))
+    }
+    for side, pixels in held.items():
+        write_image(tmp_path / f"{side}.png", pixels)
+    from_files = json.loads(json.dumps(manifest))
+    from_files["base"], from_files["output"]["path"] = (
+        str(tmp_path / f"{side}.png") for side in ("before", "after")
+    )
+    gone = json.loads(json.dumps(manifest))
+    gone["base"], gone["output"]["path"] = (str(tmp_path / f"gone-{s}.png") for s in "ab")
+    expected, made = contact_sheet(from_files), contact_sheet(gone, held)
+    for tile, shown in zip(expected.photos, made.photos, strict=True):
+        difference = np.abs(_shown(made.pixels, shown).astype(int) - _shown(expected.pixels, tile))
+        assert difference.mean() < 0.5, tile.label
+
+
 def test_a_failed_pair_still_shows_its_photo(demo_run):
     manifest = {**demo_run.manifest(), "status": "failed", "error": "render: disk full"}
     manifest.pop("output")

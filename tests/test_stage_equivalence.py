@@ -69,8 +69,8 @@ def test_contrast_stretch_by_lookup_table_is_per_pixel(seed):
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
 @pytest.mark.parametrize("shape", [(700, 530), (700, 530, 3)])
 def test_previews_are_the_whole_image_converted_then_resized(dtype, shape):
-    """A gray image is repeated to RGB after the resize, a 16-bit one converted by lookup table,
-    a float one a block of rows at a time."""
+    """A gray image is repeated to RGB after the resize (``shrink``: halvings, then by area), a
+    16-bit one converted by lookup table, a float one a block of rows at a time."""
     image = _random_image(np.random.default_rng(1), shape, dtype)
     expected = image[:, :, np.newaxis].repeat(3, axis=2) if image.ndim == 2 else image
     if dtype != np.uint8:
@@ -78,9 +78,7 @@ def test_previews_are_the_whole_image_converted_then_resized(dtype, shape):
     for max_side in (1000, 333, 96):
         scale = min(1.0, max_side / max(image.shape[:2]))
         size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
-        resized = (
-            cv2.resize(expected, size, interpolation=cv2.INTER_AREA) if scale < 1 else expected
-        )
+        resized = pixels.shrink(expected, size) if scale < 1 else expected
         assert np.array_equal(pixels.to_preview(image, max_side), resized)
 
 

@@ -22,7 +22,7 @@ from starfx.engine.imaging.imageio import (
     write_image,
 )
 from starfx.errors import InputError, OutputError
-from starfx.pixels import to_preview
+from starfx.pixels import shrink, to_preview
 from starfx.report.previews import Preview, run_previews
 
 TILE_HEIGHT = 300
@@ -71,10 +71,13 @@ def sheet_path(out_dir: Path, pair_name: str) -> Path:
     return out_dir / f"{pair_name}.sheet.png"
 
 
-def write_contact_sheet(manifest: dict[str, Any], out_dir: Path) -> str | None:
+def write_contact_sheet(
+    manifest: dict[str, Any], out_dir: Path, photos: dict[str, np.ndarray] | None = None
+) -> str | None:
     """The pair's sheet, if its photo or nodes' previews can be read, a failed pair's too (what
     ran); the error of a sheet that could not be written (a full disk), in one line, or None.
-    A ``RunOptions.finish_pair``: the run writes each pair's sheet in the pair's worker.
+    A ``RunOptions.finish_pair``: the run writes each pair's sheet in the pair's worker, from
+    the ``photos`` it still holds (``execute_pair``'s).
 
     A sheet already made of the same photos and previews by the same code is left alone, so a
     cached rerun costs reading one PNG header per pair.
@@ -86,7 +89,7 @@ def write_contact_sheet(manifest: dict[str, Any], out_dir: Path) -> str | None:
             return None
     except InputError:
         pass  # no sheet yet, or an unreadable one: make it
-    sheet = contact_sheet(manifest)
+    sheet = contact_sheet(manifest, photos)
     if sheet is None:
         return None
     try:
@@ -96,16 +99,26 @@ def write_contact_sheet(manifest: dict[str, Any], out_dir: Path) -> str | None:
     return None
 
 
-def contact_sheet(manifest: dict[str, Any]) -> Sheet | None:
+def contact_sheet(
+    manifest: dict[str, Any], photos: dict[str, np.ndarray] | None = None
+) -> Sheet | None:
     """The sheet of the run of ``manifest``: the photo before and after, then the previews
     scaled to one height in rows, graph order; None when neither the photo nor any preview can
-    be read."""
+    be read. ``photos`` may hold the upright pixels of either (``before``, ``after``): a 24 MP
+    photo shrinks in a quarter of the time its file takes to decode at a quarter size."""
+    held = photos or {}
     output = manifest.get("output")
+    files = {"before": (Path(manifest["base"]), manifest.get("decode"))}
+    if output:
+        files["after"] = (Path(output["path"]), None)
     with ThreadPoolExecutor(2) as decoding:  # the decoders let go of the GIL: both at once
-        before_job = decoding.submit(_photo, Path(manifest["base"]), manifest.get("decode"))
-        after_job = decoding.submit(_photo, Path(output["path"])) if output else None
-        before = before_job.result()
-        after = after_job.result() if after_job and before is not None else None
+        jobs = {
+            side: decoding.submit(_photo, *file) for side, file in files.items() if side not in held
+        }
+        shown = {side: _shown(pixels, 1) for side, pixels in held.items()}
+        shown.update({side: job.result() for side, job in jobs.items()})
+    before = shown.get("before")
+    after = shown.get("after") if before is not None else None
     pictures = []
     for preview in run_previews(manifest):
         try:
@@ -165,12 +178,18 @@ def _photo(path: Path, decode: dict[str, str] | None = None) -> np.ndarray | Non
         except InputError:
             return None
         pixels, orientation = photo.pixels, photo.orientation
+    return _shown(pixels, orientation)
+
+
+def _shown(pixels: np.ndarray, orientation: int) -> np.ndarray:
+    """A photo's pixels (as stored with EXIF ``orientation``, 1 when upright) upright, uint8,
+    shrunk to what the sheet shows."""
     if pixels.shape[2] != 3:  # gray, gray and alpha, RGBA: the colour channels as RGB
         pixels = pixels[:, :, :1].repeat(3, axis=2) if pixels.shape[2] < 3 else pixels[:, :, :3]
     scale = PHOTO_WIDTH / pixels.shape[1 if orientation <= 4 else 0]
     if scale < 1:  # shrunk first: the conversion to 8 bits and the turn handle fewer pixels
         size = (max(1, round(pixels.shape[1] * scale)), max(1, round(pixels.shape[0] * scale)))
-        pixels = cv2.resize(pixels, size, interpolation=cv2.INTER_AREA)
+        pixels = shrink(pixels, size)
     pixels = to_preview(np.ascontiguousarray(pixels), max_side=max(pixels.shape[:2]))
     return upright(pixels, orientation)
 

@@ -24,7 +24,6 @@ import numpy as np
 from starfx.engine.graph.registry import implementation, param
 from starfx.errors import InputError
 from starfx.pixels import to_gray8, to_preview
-from starfx.stages.features import preview_of
 from starfx.stages.matching import FilteredMatches, MatchFilter
 from starfx.stages.rectification import (
     check_sideways_baseline,
@@ -48,7 +47,7 @@ class PairPreviews:
 
     @classmethod
     def of(cls, base: np.ndarray, match: np.ndarray) -> PairPreviews:
-        left, right = preview_of(base, PAIR_PREVIEW_SIDE), preview_of(match, PAIR_PREVIEW_SIDE)
+        left, right = to_preview(base, PAIR_PREVIEW_SIDE), to_preview(match, PAIR_PREVIEW_SIDE)
         return cls(left, right, left.shape[1] / base.shape[1], left.shape[0] / base.shape[0])
 
     def matches(self, base_points: np.ndarray, match_points: np.ndarray) -> np.ndarray:

@@ -24,11 +24,12 @@ from starfx.pixels import (
     PREVIEW_MAX_SIDE,
     colorize_disparity,
     noise_level,
+    shrink,
     stretch_contrast,
     to_preview,
     to_uint8,
 )
-from starfx.stages.features import shrink, shrunk_gray8
+from starfx.stages.features import shrunk_gray8
 from starfx.stages.rectification import reduce_homography
 from starfx.stages.stereo_matching import (
     checked_disparity,

@@ -11,8 +11,8 @@ import numpy as np
 
 from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import (
-    PREVIEW_MAX_SIDE,
     full_scale,
+    shrink,
     stretch_contrast,
     to_gray8,
     to_preview,
@@ -45,30 +45,6 @@ def detect_orb(
     return table, descriptors
 
 
-def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """The image at (width, height) ``size`` by area averaging; itself when already that size.
-
-    Exact halvings come first while the image stays at least twice ``size``: OpenCV's 2 x 2
-    box path is several times faster than one area resampling of a large image.
-    """
-    width, height = size
-    if (image.shape[1], image.shape[0]) == (width, height):
-        return image
-    while image.shape[1] >= 2 * width and image.shape[0] >= 2 * height:
-        if image.shape[1] % 2 or image.shape[0] % 2:
-            break  # an odd side would lose a row or column
-        halved = (image.shape[1] // 2, image.shape[0] // 2)
-        image = cv2.resize(image, halved, interpolation=cv2.INTER_AREA)
-    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-
-
-def preview_of(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarray:
-    """``to_preview`` of the image, shrunk first by ``shrink``: the same picture, faster."""
-    scale = min(1.0, max_side / max(image.shape[:2]))
-    size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
-    return to_preview(shrink(image, size), max_side)
-
-
 def shrunk_gray8(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """(h, w) uint8 luma of an RGB image at (width, height) ``size``. When shrunk, the luma is
     taken first, so area averaging runs over one channel instead of three."""
@@ -92,7 +68,7 @@ def to_full_size(keypoints: np.ndarray, scale_x: float, scale_y: float) -> np.nd
 
 
 def keypoint_preview(image: np.ndarray, keypoints: np.ndarray) -> np.ndarray:
-    preview = preview_of(image)
+    preview = to_preview(image)
     scale = preview.shape[1] / image.shape[1]
     for x, y in np.rint(keypoints[:, :2] * scale).astype(int).tolist():
         cv2.circle(preview, (x, y), 2, (0, 255, 0), 1, cv2.LINE_AA)

@@ -31,13 +31,13 @@ from starfx.pixels import (
     full_scale,
     noise_level,
     percentiles_u8,
+    shrink,
     stretch_levels,
     to_gray8,
     to_preview,
     to_uint8,
 )
 from starfx.stages.disparity import preview_size
-from starfx.stages.features import shrink
 from starfx.stages.stereo_matching import row_neighbours
 
 MIN_WEIGHT = 1e-3  # share of the window's weight that must be known for a filtered value

@@ -59,12 +59,15 @@ def execute_pair(
     out_dir: Path,
     cores: int,
     files: PairFiles,
+    photos: dict[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Compute the pair's missing nodes (of its plan's pipeline, the pair's overrides in it),
     write its final image and manifest; never raises.
 
     ``cores`` is how many threads OpenCV, OpenImageIO and the engine's own pools may use (0:
-    as they are)."""
+    as they are). ``photos``, when given, gets the upright pixels this run held of the photo
+    (``before``) and of the result it rendered (``after``): a contact sheet need not decode
+    them again."""
     if cores:
         cv2.setNumThreads(cores)
         oiio.attribute("threads", openimageio_threads(cores))
@@ -136,6 +139,10 @@ def execute_pair(
                 if not result.current:
                     image = computed.get(final, {}).get("image")
                     write_result(result.path, entries[final], image, sources, result.quality)
+                    if photos is not None and image is not None:
+                        photos["after"] = image
+                if photos is not None and (before := sources.decoded_base()) is not None:
+                    photos["before"] = before
                 manifest["output"] = {
                     "path": str(result.path),
                     "key": plan.keys[final],

@@ -33,8 +33,9 @@ from starfx.errors import ConfigError
 
 ALL_CORES = os.cpu_count() or 1  # the default -j
 # What a run does with each pair after it, in the pair's own worker (the contact sheet): given
-# the manifest and the output folder, the error line of a file it could not write, or None.
-PairFinish = Callable[[dict[str, Any], Path], "str | None"]
+# the manifest, the output folder and the photos ``execute_pair`` held (its ``photos``), the
+# error line of a file it could not write, or None.
+PairFinish = Callable[[dict[str, Any], Path, dict[str, Any]], "str | None"]
 
 
 def run_pairs(
@@ -126,8 +127,11 @@ def _finished(
     finish: PairFinish | None,
 ) -> tuple[dict[str, Any], str | None]:
     """``execute_pair``, then ``finish`` in the same process: its manifest and finish's error."""
-    manifest = execute_pair(plan, cache_root, out_dir, cores, files)
-    return manifest, finish(manifest, out_dir) if finish else None
+    if finish is None:
+        return execute_pair(plan, cache_root, out_dir, cores, files), None
+    photos: dict[str, Any] = {}
+    manifest = execute_pair(plan, cache_root, out_dir, cores, files, photos)
+    return manifest, finish(manifest, out_dir, photos)
 
 
 def _in_worker(parent: int, *args: Any) -> tuple[dict[str, Any], str | None]:

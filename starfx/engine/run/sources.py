@@ -97,6 +97,11 @@ class PairSources:
     def pixels(self, side: str) -> Any:
         return self._read(side).pixels
 
+    def decoded_base(self) -> np.ndarray | None:
+        """The base image's upright pixels if this run has decoded them, else None."""
+        image = self._images.get("base")
+        return None if image is None else image.pixels
+
     def prefetch(self, sides: set[str]) -> None:
         """Decode ``sides`` now, both at once when both are needed and the core budget allows
         (decoding releases the GIL): the first node that needs the pair then finds it ready."""
