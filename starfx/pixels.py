@@ -3,11 +3,25 @@ conversion and small previews."""
 
 from __future__ import annotations
 
+import weakref
+
 import cv2
 import numpy as np
 
 PREVIEW_MAX_SIDE = 960
 _BLOCK_ROWS = 256  # rows converted at a time by to_uint8
+_SAMPLED_ROWS = 97  # same_pixels compares every 97th row first
+
+
+def same_pixels(first: np.ndarray, second: np.ndarray) -> bool:
+    """Whether two images hold the same pixels: two photos differ in a sample of their rows
+    already, so the whole comparison (30 ms at 24 MP) is for images that may be one."""
+    if first is second:
+        return True
+    if first.shape != second.shape or first.dtype != second.dtype:
+        return False
+    sample = slice(None, None, _SAMPLED_ROWS)
+    return np.array_equal(first[sample], second[sample]) and np.array_equal(first, second)
 
 
 def full_scale(dtype: np.dtype) -> float:
@@ -122,33 +136,47 @@ def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     while image.shape[1] >= 2 * width and image.shape[0] >= 2 * height:
         if image.shape[1] % 2 or image.shape[0] % 2:
             break  # an odd side would lose a row or column
-        halved = (image.shape[1] // 2, image.shape[0] // 2)
-        image = cv2.resize(image, halved, interpolation=cv2.INTER_AREA)
+        image = halved(image)
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
-# A preview shrinks by area from a grid of at most this many pixels per preview pixel a side: a
-# 24 MP photo shrunk to 480 px took 0.13 s from every pixel.
-PREVIEW_AREA_PX = 4
+# Read-only images (a run's decoded photos) -> their halves, while they live: the stages of a
+# pair shrink the same base photo five times (features, their preview, disparity, filtering,
+# the luminance preview), each 2 x 2 halving of 24 MP 15 to 20 ms.
+_HALVES: dict[int, tuple[weakref.ref, np.ndarray]] = {}
+
+
+def halved(image: np.ndarray) -> np.ndarray:
+    """The image (even sides) at half its size by 2 x 2 area averaging. Of a read-only image
+    the half is kept while the image lives, read-only too, and given again."""
+    size = (image.shape[1] // 2, image.shape[0] // 2)
+    if image.flags.writeable:
+        return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    key = id(image)
+    kept = _HALVES.get(key)
+    if kept is not None and kept[0]() is image:
+        return kept[1]
+    half = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    half.flags.writeable = False
+    _HALVES[key] = (weakref.ref(image, lambda _: _HALVES.pop(key, None)), half)
+    return half
 
 
 def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarray:
-    """(h, w, 3) uint8 picture no larger than ``max_side`` for a person to look at.
+    """(h, w, 3) uint8 picture no larger than ``max_side`` for a person to look at: shrunk
+    (``shrink``, whose halves of a run's photos are shared), then brought to 8 bits.
 
     Always a new array: previews are drawn on, and a stage never changes its inputs.
     """
     is_gray = image.ndim == 2  # repeated to RGB last: the resize treats each channel on its own
     scale = min(1.0, max_side / max(image.shape[:2]))
-    size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
-    step = int(1.0 / scale) // PREVIEW_AREA_PX
-    if step > 1:  # every step-th pixel first: the area resize still averages 4 x 4 of them
-        image = np.ascontiguousarray(image[::step, ::step])
+    if scale < 1.0:
+        size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+        image = shrink(image, size)
     if image.dtype == np.uint16:  # each level converted once and looked up: the same numbers
         image = to_uint8(np.arange(65536, dtype=np.uint16))[image]
     elif image.dtype != np.uint8:
         image = to_uint8(image)
-    if scale < 1.0:
-        image = shrink(image, size)
     if is_gray:
         return image[:, :, np.newaxis].repeat(3, axis=2)
     return image.copy()

@@ -13,7 +13,7 @@ import pytest
 
 from starfx import diffraction, pixels
 from starfx.pixels import full_scale, to_unit
-from starfx.stages import highlights, render
+from starfx.stages import highlights, lights, render
 
 RNG_SEEDS = range(5)
 
@@ -68,18 +68,19 @@ def test_contrast_stretch_by_lookup_table_is_per_pixel(seed):
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
 @pytest.mark.parametrize("shape", [(700, 530), (700, 530, 3)])
-def test_previews_are_the_whole_image_converted_then_resized(dtype, shape):
-    """A gray image is repeated to RGB after the resize (``shrink``: halvings, then by area), a
-    16-bit one converted by lookup table, a float one a block of rows at a time."""
+def test_previews_are_the_image_shrunk_then_converted(dtype, shape):
+    """A gray image is repeated to RGB after the resize (``shrink``: halvings, then by area),
+    then a 16-bit one converted by lookup table, a float one a block of rows at a time."""
     image = _random_image(np.random.default_rng(1), shape, dtype)
-    expected = image[:, :, np.newaxis].repeat(3, axis=2) if image.ndim == 2 else image
-    if dtype != np.uint8:
-        expected = np.clip(to_unit(expected) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     for max_side in (1000, 333, 96):
         scale = min(1.0, max_side / max(image.shape[:2]))
         size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
-        resized = pixels.shrink(expected, size) if scale < 1 else expected
-        assert np.array_equal(pixels.to_preview(image, max_side), resized)
+        expected = pixels.shrink(image, size) if scale < 1 else image
+        if expected.ndim == 2:
+            expected = expected[:, :, np.newaxis].repeat(3, axis=2)
+        if dtype != np.uint8:
+            expected = np.clip(to_unit(expected) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        assert np.array_equal(pixels.to_preview(image, max_side), expected)
 
 
 # --- highlights --------------------------------------------------------------------------
@@ -269,3 +270,37 @@ def test_linear_light_in_tiles_is_linear_light_on_the_whole_image(small_tiles, d
     expected = _linear_reference(image, alpha, stars, texture_gamma)
     assert result.dtype == image.dtype
     assert np.array_equal(result, expected, equal_nan=dtype == np.float32)
+
+
+def test_a_read_only_photo_is_halved_once_and_shrinks_as_a_writable_one():
+    image = _random_image(np.random.default_rng(5), (400, 600, 3), np.uint8)
+    frozen = image.copy()
+    frozen.flags.writeable = False
+    assert pixels.halved(frozen) is pixels.halved(frozen), "kept while the photo lives"
+    assert pixels.halved(image) is not pixels.halved(image)
+    np.testing.assert_array_equal(pixels.halved(frozen), pixels.halved(image))
+    for size in ((150, 100), (96, 64), (300, 200)):
+        np.testing.assert_array_equal(pixels.shrink(frozen, size), pixels.shrink(image, size))
+
+
+def test_same_pixels_tells_one_picture_from_two():
+    image = _random_image(np.random.default_rng(6), (300, 200, 3), np.uint8)
+    other = image.copy()
+    assert pixels.same_pixels(image, image) and pixels.same_pixels(image, other)
+    other[150, 100, 1] ^= 1  # one channel of one pixel, off the sampled rows
+    assert not pixels.same_pixels(image, other)
+    assert not pixels.same_pixels(image, image[:, :, :2].copy())
+
+
+@pytest.mark.parametrize("scale", [255, 65535])
+def test_the_white_level_rounds_every_channel_mean_and_peak_as_numpy_does(scale, monkeypatch):
+    """``white_level`` rounds with OpenCV in one pass: for every mean of three 8- or 16-bit
+    channels (and every peak) the levels numpy's clip-and-round gives."""
+    values = np.concatenate(
+        [np.arange(3 * scale + 1) / np.float32(3 * scale), np.arange(scale + 1) / np.float32(scale)]
+    ).astype(np.float32)[np.newaxis]
+    seen = []
+    monkeypatch.setattr(lights, "percentiles_u8", lambda levels, _: seen.append(levels) or [255])
+    lights.white_level(values)
+    expected = np.clip(values * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    assert np.array_equal(seen[0], expected)

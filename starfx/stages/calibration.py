@@ -23,7 +23,7 @@ import numpy as np
 
 from starfx.engine.graph.registry import implementation, param
 from starfx.errors import InputError
-from starfx.pixels import to_gray8, to_preview
+from starfx.pixels import same_pixels, to_gray8, to_preview
 from starfx.stages.matching import FilteredMatches, MatchFilter
 from starfx.stages.rectification import (
     check_sideways_baseline,
@@ -241,7 +241,7 @@ def self_calibrate(
     warning of its own; two files of one picture get it.
     """
     size = (base.shape[1], base.shape[0])
-    if match is base or (match.shape == base.shape and np.array_equal(match, base)):
+    if same_pixels(match, base):
         reason = f"{LONE_SHOT}; stars are sized without depth"
         return without_depth(reason, base, match, method, warn=match is not base)
 

@@ -12,6 +12,7 @@ import numpy as np
 from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import (
     full_scale,
+    same_pixels,
     shrink,
     stretch_contrast,
     to_gray8,
@@ -132,7 +133,7 @@ def orb(
         return to_full_size(keypoints, small[0] / width, small[1] / height), descriptors
 
     base_keypoints, base_descriptors = detect(base)
-    identical = match is base or (match.shape == base.shape and np.array_equal(match, base))
+    identical = same_pixels(match, base)
     match_keypoints, match_descriptors = (
         (base_keypoints, base_descriptors) if identical else detect(match)
     )

@@ -51,7 +51,7 @@ def white_level(mean_unit: np.ndarray, floor: float = _MIN_WHITE) -> float:
     """Where the image clips, in units of full scale: the level its brightest 0.01 % of pixels
     reach (of a map of full scale 1: the channels' mean, or their maximum), at least
     ``floor``."""
-    levels = np.clip(mean_unit * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    levels = cv2.convertScaleAbs(mean_unit, alpha=255.0)  # rounded, saturated: in one pass
     return max(float(percentiles_u8(levels, [_WHITE_PERCENTILE])[0]) / 255.0, floor)
 
 

@@ -35,8 +35,8 @@ MAX_ASPECT_RATIO = 100
 
 
 class PairSources:
-    """The pair's two images, decoded on first use as upright 3-channel RGB; a lone shot's one
-    image decoded once, the very same array its base and its match.
+    """The pair's two images, decoded on first use as upright 3-channel RGB, read-only; a lone
+    shot's one image decoded once, the very same array its base and its match.
 
     With ``keep_decoded`` the base image's decoded pixels are kept in the cache too (an
     integer image, as an uncompressed TIFF): every image stage and the render read it, and
@@ -149,6 +149,7 @@ class PairSources:
             notes.insert(0, _alpha_note(path, image.pixels[:, :, -1]))
         self._keep_notes(side, notes)
         pixels = upright(pixels, image.orientation)
+        pixels.flags.writeable = False  # a stage never changes its inputs; halves are kept
         return ImageFile(pixels, image.attributes, image.attribute_types, image.pixel_type)
 
     def _base_file(self) -> ImageFile:
