@@ -61,7 +61,8 @@ def dry_run_pair(
     previous = previous_manifest(out_dir, plan.pair)
     final = final_image_node(pipeline)
     read = set(read_nodes(pipeline))
-    result_current = result_file(out_dir, plan.pair, files, plan.keys[final], previous).current
+    result = result_file(out_dir, plan.pair, files, plan.keys[final], previous, cache.root)
+    result_current = result.current
     if not result_current:
         read.add(final)
     rebuild = [] if result_current else [result_node(pipeline)]

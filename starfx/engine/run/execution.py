@@ -26,7 +26,6 @@ from starfx.engine.imaging.userfiles import read_user_bytes
 from starfx.engine.run.planning import (
     PairFiles,
     PairPlan,
-    file_stamp,
     final_image_node,
     node_identity,
     result_node,
@@ -39,7 +38,7 @@ from starfx.engine.store.artifacts import as_stored, to_json
 from starfx.engine.store.atomic import write_json
 from starfx.engine.store.cache import Cache
 from starfx.engine.store.entries import DamagedEntry, Entry
-from starfx.engine.store.keys import file_key
+from starfx.engine.store.filekeys import file_stamp, remembered_file_key
 from starfx.errors import InputError, OutputError, StarfxError
 
 
@@ -120,7 +119,7 @@ def execute_pair(
         for attempt in range(_REPAIR_ATTEMPTS + 1):
             try:
                 final = final_image_node(pipeline)
-                result = result_file(out_dir, pair, files, plan.keys[final], previous)
+                result = result_file(out_dir, pair, files, plan.keys[final], previous, cache_root)
                 run = _run_nodes(plan, cache, sources, manifest["nodes"], result.current)
                 entries, computed = run.entries, run.computed
                 manifest["highlights"] = _highlight_records(pipeline, entries)
@@ -146,7 +145,7 @@ def execute_pair(
                 manifest["output"] = {
                     "path": str(result.path),
                     "key": plan.keys[final],
-                    "sha256": file_key(result.path),
+                    "sha256": remembered_file_key(cache_root, result.path),
                     "quality": result.quality,  # a JPEG result's; None for the lossless formats
                 }
                 break

@@ -3,7 +3,6 @@ pipeline and the code and libraries of each node, and which keys the cache alrea
 
 from __future__ import annotations
 
-import os
 import unicodedata
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from starfx.engine.shoot.names import (
 from starfx.engine.shoot.pairs import RESERVED_NAMES, Pair
 from starfx.engine.store.artifacts import to_json
 from starfx.engine.store.cache import Cache
+from starfx.engine.store.filekeys import file_stamp, remembered_file_key
 from starfx.engine.store.keys import file_key, node_key
 from starfx.errors import ConfigError
 
@@ -107,13 +107,6 @@ class PairPlan:
         return all(self.cached.values())
 
 
-def file_stamp(path: Path) -> tuple[int, ...]:
-    """What changes whenever a file is written or replaced: its size, inode, modification and
-    change times (the change time no one can set back)."""
-    status = os.stat(path)
-    return (status.st_size, status.st_ino, status.st_mtime_ns, status.st_ctime_ns)
-
-
 def plan_pair(
     pair: Pair, pipeline: Pipeline, cache: Cache, overrides_dir: Path | None = None
 ) -> PairPlan:
@@ -145,10 +138,12 @@ def plan_pair(
         # the run that decodes it says so instead of caching the other picture under the key.
         stamps = {side: file_stamp(getattr(pair, side)) for side in ("base", "match")}
         if pair.lone:  # one file, hashed once
-            base_key = match_key = file_key(pair.base)
+            base_key = match_key = remembered_file_key(cache.root, pair.base)
         else:
             with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
-                base_key, match_key = threads.map(file_key, (pair.base, pair.match))
+                base_key, match_key = threads.map(
+                    lambda path: remembered_file_key(cache.root, path), (pair.base, pair.match)
+                )
     except OSError as error:
         reason = f"{error.filename}: cannot read ({error.strerror})"
         return PairPlan(pair, pipeline, {}, {}, error=reason)

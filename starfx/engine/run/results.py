@@ -16,7 +16,7 @@ from starfx.engine.run.planning import PairFiles, final_image_path
 from starfx.engine.run.sources import PairSources
 from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.entries import Entry
-from starfx.engine.store.keys import file_key
+from starfx.engine.store.filekeys import remembered_file_key
 
 SOFTWARE = f"starfx {__version__}"  # a result's Software tag
 
@@ -44,22 +44,29 @@ class ResultFile:
 
 
 def result_file(
-    out_dir: Path, pair: Pair, files: PairFiles, key: str, previous: dict[str, Any]
+    out_dir: Path,
+    pair: Pair,
+    files: PairFiles,
+    key: str,
+    previous: dict[str, Any],
+    cache_root: Path,
 ) -> ResultFile:
     """The pair's result file, and whether the one there is what the previous run into
     ``out_dir`` (its manifest ``previous``) wrote from the final node's entry ``key`` at the
-    quality asked for now: the run and its dry run decide from this alone."""
+    quality asked for now: the run and its dry run decide from this alone. The file's key is
+    remembered in the cache at ``cache_root`` (``remembered_file_key``)."""
     path = final_image_path(out_dir, pair, files)
     quality = output_quality(path, files.quality, pair.base)
     written = previous.get("output")
-    current = output_is_current(path, key, written) and written.get("quality") == quality
-    return ResultFile(path, quality, current)
+    current = output_is_current(path, key, written, cache_root)
+    return ResultFile(path, quality, current and written.get("quality") == quality)
 
 
-def output_is_current(path: Path, key: str, previous: dict | None) -> bool:
+def output_is_current(path: Path, key: str, previous: dict | None, cache_root: Path) -> bool:
     """Whether the result file at ``path`` is the one the previous run wrote from entry ``key``."""
     try:
-        return previous["key"] == key and file_key(path) == previous["sha256"]
+        written = previous["sha256"]
+        return previous["key"] == key and remembered_file_key(cache_root, path) == written
     except (OSError, KeyError, TypeError):
         return False
 

@@ -13,7 +13,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -287,6 +287,8 @@ def run_shoot(
     files = options.pair_files
     files.result_names(pairs)  # a name --name makes that cannot be written: before any work
     started = time.perf_counter()
+    with suppress(OSError):  # one that cannot be made is refused below, before any work
+        cache.root.mkdir(parents=True, exist_ok=True)  # the photos' keys are recorded in it
     plans = [plan_pair(pair, pipeline, cache, options.overrides_dir) for pair in pairs]
     plan_seconds = time.perf_counter() - started
     _check_cache_writable(plans, cache)

@@ -19,10 +19,11 @@ from starfx.engine.imaging.imageio import (
     read_metadata,
     upright,
 )
-from starfx.engine.run.planning import PairFiles, file_stamp
+from starfx.engine.run.planning import PairFiles
 from starfx.engine.shoot.pairs import Pair
 from starfx.engine.store.cache import Cache
 from starfx.engine.store.entries import DamagedEntry
+from starfx.engine.store.filekeys import file_stamp
 from starfx.engine.store.keys import node_key
 from starfx.errors import InputError
 

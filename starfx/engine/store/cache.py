@@ -7,8 +7,9 @@ directory rename, so a reader sees either nothing or the complete entry. ``entry
 each artifact's size and SHA-256: ``get`` checks the sizes, every ``Entry.load`` checks the
 checksum and raises ``DamagedEntry`` on a mismatch (``starfx.engine.store.entries``), so a
 damaged file is recomputed, never used. ``ROOT/locks/KEY.lock`` serialises the computing of one
-key across processes. An entry directory's modification time is its last use (``get`` touches
-it), for ``prune``.
+key across processes; ``ROOT/files/`` remembers the photos' and results' SHA-256 by their
+stamps (``starfx.engine.store.filekeys``). An entry directory's modification time is its last
+use (``get`` touches it), for ``prune``.
 
 ``prune`` removes an entry only while holding its key's lock, and never one used in the last
 ``IN_USE_SECONDS``: ``get`` checks and touches an entry under the same lock (shared), so an
@@ -37,6 +38,8 @@ from typing import Any
 from starfx.engine.store.artifacts import to_json, write_artifact
 from starfx.engine.store.atomic import cannot_write, remove_orphans, temporary_folder
 from starfx.engine.store.entries import ENTRY_FILE, Entry, read_record, real_folder
+from starfx.engine.store.filekeys import FOLDER as FILE_KEYS
+from starfx.engine.store.filekeys import forget_changed_files
 from starfx.engine.store.keys import file_key
 from starfx.errors import ConfigError, OutputError
 
@@ -273,11 +276,13 @@ class Cache:
     ) -> Pruned:
         """Remove the entries unused for more than ``max_age_seconds``, then the least
         recently used until the rest take at most ``max_bytes``; also the staging folders of
-        writers that died. An entry used in the last ``IN_USE_SECONDS``, or whose key is
-        locked (being computed, read or removed), is kept. ``dry_run``: remove nothing, say
-        what would go."""
+        writers that died and the recorded keys of files gone or changed (``filekeys``). An
+        entry used in the last ``IN_USE_SECONDS``, or whose key is locked (being computed,
+        read or removed), is kept. ``dry_run``: remove nothing, say what would go."""
         if not dry_run and real_folder(self.root / "staging"):
             remove_orphans(self.root / "staging")
+        if not dry_run and real_folder(self.root / FILE_KEYS):
+            forget_changed_files(self.root)
         now = time.time()
         by_last_use = sorted(
             ((entry.last_used, entry) for entry in self.entries()), key=lambda pair: pair[0]
