@@ -27,7 +27,6 @@ from collections.abc import Callable
 from contextlib import suppress
 from dataclasses import dataclass
 from functools import cache
-from importlib.metadata import PackageNotFoundError, packages_distributions, version
 from pathlib import Path
 from typing import Any
 
@@ -169,13 +168,35 @@ def _imported_tops(module_name: str) -> set[str]:
     return tops - own - set(sys.stdlib_module_names)
 
 
+def _path_folders() -> list[tuple[str, int]]:
+    """The folders on ``sys.path`` and their modification times: an install or removal of a
+    distribution changes one."""
+    return [(entry, os.stat(entry).st_mtime_ns) for entry in sys.path if os.path.isdir(entry)]
+
+
+@cache
+def installed_entry_points(group: str) -> list[tuple[str, str]]:
+    """(name, value) of the installed distributions' entry points of ``group``, memoised under
+    ``_path_folders``: importing importlib.metadata to scan them costs a process 60 ms."""
+
+    def listed() -> list[list[str]]:
+        from importlib.metadata import entry_points
+
+        return sorted([point.name, point.value] for point in entry_points(group=group))
+
+    points = _memoised(["entry points", group, _path_folders()], listed)
+    return [(name, value) for name, value in points]
+
+
 @cache
 def _installed() -> dict[str, Any]:
     """Top-level module -> its distributions, and each distribution's version, memoised under
-    the modification times of the folders on ``sys.path`` (an install or removal changes one)."""
-    folders = [(entry, os.stat(entry).st_mtime_ns) for entry in sys.path if os.path.isdir(entry)]
+    ``_path_folders``."""
+    folders = _path_folders()
 
     def listed() -> dict[str, Any]:
+        from importlib.metadata import packages_distributions  # 30 ms: on a memo miss only
+
         tops = {top: sorted(set(names)) for top, names in packages_distributions().items()}
         names = {name for names in tops.values() for name in names}
         return {"tops": tops, "versions": {name: _version_of(name) for name in sorted(names)}}
@@ -184,6 +205,8 @@ def _installed() -> dict[str, Any]:
 
 
 def _version_of(distribution: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
         return version(distribution)
     except PackageNotFoundError:

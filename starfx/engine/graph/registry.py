@@ -15,11 +15,14 @@ import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
-from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from starfx.engine.graph.codeversion import code_and_data_hash, library_versions
+from starfx.engine.graph.codeversion import (
+    code_and_data_hash,
+    installed_entry_points,
+    library_versions,
+)
 from starfx.errors import ConfigError, did_you_mean
 
 PAIR_SOURCES = ("base", "match")
@@ -239,15 +242,22 @@ def load_all() -> None:
     """Import every module of the entry-point group: the built-in stages (``starfx.stages``,
     registered by starfx's own package metadata) and the plugins."""
     importlib.import_module(ENGINE_NODES)
-    for entry_point in entry_points(group=ENTRY_POINT_GROUP):
+    for name, value in installed_entry_points(ENTRY_POINT_GROUP):
         try:
-            entry_point.load()
+            _load_entry_point(value)
         except Exception as error:  # a broken plugin must name itself, not crash the run
-            raise ConfigError(
-                f"plugin {entry_point.name!r} ({entry_point.value}): {error}"
-            ) from error
+            raise ConfigError(f"plugin {name!r} ({value}): {error}") from error
     if "starfx.stages" not in sys.modules:
         raise ConfigError(
             f"starfx's own stages are not in the {ENTRY_POINT_GROUP!r} entry points:"
             " its package metadata is missing or old; reinstall starfx (pip install .)"
         )
+
+
+def _load_entry_point(value: str) -> Any:
+    """What an entry point's ``module:attribute`` value names (a module alone: the module)."""
+    module, _, attribute = value.partition(":")
+    loaded = importlib.import_module(module.strip())
+    for part in attribute.strip().split(".") if attribute.strip() else ():
+        loaded = getattr(loaded, part)
+    return loaded

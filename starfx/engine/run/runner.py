@@ -18,8 +18,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from starfx.engine.graph.pipeline import Pipeline
 from starfx.engine.run.execution import execute_pair
 from starfx.engine.run.memory import keep_freed_memory
@@ -85,8 +83,20 @@ def _counting(progress: bool, bar: Any, pairs: int) -> Iterator[Any]:
     if bar is not None:
         yield bar
         return
-    with tqdm(total=pairs, unit="pair", disable=not progress, desc="starfx") as bar:
+    if not progress:
+        yield _Unseen()
+        return
+    from tqdm import tqdm  # only for a bar shown: its import takes 40 ms of a cached rerun
+
+    with tqdm(total=pairs, unit="pair", desc="starfx") as bar:
         yield bar
+
+
+class _Unseen:
+    """The bar of a run without one: counts nothing."""
+
+    def update(self, count: int = 1) -> None:
+        pass
 
 
 def _computed(
