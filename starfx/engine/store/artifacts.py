@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +49,7 @@ _HALF_MAP = "starfx map: 16-bit samples are IEEE half floats (binary16)"
 # preview (99th percentile of the error 36 levels, 12 at 4:4:4).
 _PREVIEW = {"Compression": "jpeg:90", "jpeg:subsampling": "4:4:4"}
 # Larger integer arrays are deflated: the one that large, a label map, is nearly all zeros (a
-# 2400 x 1600 one: 3.8 MB as .npy, 6 KB as .npz, 15 ms more to write). Float arrays are not: the
+# 24 MP one: 24 MB as .npy, 110 KB as .npz, 55 ms more to write). Float arrays are not: the
 # low bits of their mantissas are noise (the filtering stage's guided-upsampling coefficients
 # of a 6000 x 4000 pair: 4.3 MB as .npy in 1 ms, 3.7 MB as .npz in 0.33 s).
 _DEFLATED_ARRAY_BYTES = 1 << 20
@@ -72,13 +73,24 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
         value = np.asarray(value)
         if value.nbytes >= _DEFLATED_ARRAY_BYTES and not np.issubdtype(value.dtype, np.floating):
             path = directory / f"{name}.npz"
-            np.savez_compressed(path, array=value)
+            _write_npz(path, value)
         else:
             path = directory / f"{name}.npy"
             np.save(path, value, allow_pickle=False)
     else:
         raise ValueError(f"unknown artifact kind {kind!r}")
     return path
+
+
+def _write_npz(path: Path, value: np.ndarray) -> None:
+    """``value`` as ``np.savez_compressed`` stores it (``array`` in the archive), deflated at
+    zlib's level 1: a 24 MP label map in 0.055 s instead of level 6's 0.12, 110 KB instead of
+    28."""
+    with (
+        zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive,
+        archive.open("array.npy", "w", force_zip64=True) as member,
+    ):
+        np.lib.format.write_array(member, value, allow_pickle=False)
 
 
 def stored_map(value: np.ndarray) -> np.ndarray:
