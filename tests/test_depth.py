@@ -320,7 +320,7 @@ def test_the_upsampled_disparity_is_the_guided_filter_enlarged_and_any_window_of
     unknown = cv2.resize(np.isnan(working).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
     expected[unknown > 0] = np.nan
     upsampled = UpsampledDisparity(working, coefficients, base)
-    whole = upsampled.full()
+    whole = upsampled[:, :]
     assert np.array_equal(np.isnan(whole), np.isnan(expected)) and np.isnan(whole).any()
     assert np.nanmax(np.abs(whole - expected)) < 1e-3
     window = (slice(95, 170), slice(180, 290))

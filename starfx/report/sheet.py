@@ -15,12 +15,14 @@ import numpy as np
 
 from starfx.engine.graph.codeversion import module_code_hash
 from starfx.engine.imaging.imageio import (
+    JPEG_SUFFIXES,
     read_header,
     read_image,
     read_metadata,
     upright,
     write_image,
 )
+from starfx.engine.store.filekeys import file_stamp
 from starfx.errors import InputError, OutputError
 from starfx.pixels import shrink, to_preview
 from starfx.report.previews import Preview, run_previews
@@ -29,7 +31,6 @@ TILE_HEIGHT = 300
 MAX_WIDTH = 1840  # of the rows of previews, unless the photos make the sheet wider
 PHOTO_WIDTH = 1200  # px: before and after, each, where the photo is wider
 PANORAMA = 2.0  # a photo wider than this (width / height) is shown before above after
-_JPEG_SUFFIXES = (".jpg", ".jpeg")
 _REDUCED_READS = (  # libjpeg's scaled decodings, the smallest first
     (8, cv2.IMREAD_REDUCED_COLOR_8),
     (4, cv2.IMREAD_REDUCED_COLOR_4),
@@ -199,7 +200,7 @@ def _jpeg_reduced(path: Path) -> tuple[np.ndarray, int] | None:
     24 MP about half the time of the whole), the most it can be while still at least
     ``PHOTO_WIDTH`` wide upright; RGB, as stored, and its EXIF Orientation. None for another
     format, a JPEG too small to reduce, or one OpenCV cannot read."""
-    if path.suffix.lower() not in _JPEG_SUFFIXES:
+    if path.suffix.lower() not in JPEG_SUFFIXES:
         return None
     try:
         width, height, attributes = read_header(path)
@@ -239,19 +240,18 @@ def _layout(pictures: list[tuple[Preview, np.ndarray]], top: int, max_width: int
 
 def _signature(manifest: dict[str, Any], previews: list[Preview]) -> str:
     """Hash of what the sheet shows and of the code that draws it."""
-    shown = [_title(manifest), module_code_hash(__name__), _file_stamp(Path(manifest["base"]))]
+    shown = [_title(manifest), module_code_hash(__name__), _photo_stamp(Path(manifest["base"]))]
     shown.append(str((manifest.get("output") or {}).get("sha256")))
     shown += [f"{preview.key}/{preview.artifact}" for preview in previews]
     return hashlib.sha256("\n".join(shown).encode()).hexdigest()
 
 
-def _file_stamp(path: Path) -> str:
-    """The base photo as the signature knows it: its path, size and time of change."""
+def _photo_stamp(path: Path) -> str:
+    """The base photo as the signature knows it: its path and stamp (``file_stamp``)."""
     try:
-        status = path.stat()
+        return f"{path} {file_stamp(path)}"
     except OSError:
         return f"{path} gone"
-    return f"{path} {status.st_size} {status.st_mtime_ns}"
 
 
 def _title(manifest: dict[str, Any]) -> str:

@@ -239,16 +239,10 @@ class UpsampledDisparity:
         slope, offset = (_bilinear(c, row_taps, col_taps) for c in self.upsampling)
         values = slope * luma(self.base[rows.start : rows.stop, cols.start : cols.stop])
         values += offset
-        unknown = ~np.isfinite(self.working)
-        if unknown.any():
-            nearest_rows = _nearest_taps(rows, self.shape[0], height)
-            nearest_cols = _nearest_taps(cols, self.shape[1], width)
-            values[unknown[np.ix_(nearest_rows, nearest_cols)]] = np.nan
+        nearest_rows = _nearest_taps(rows, self.shape[0], height)
+        nearest_cols = _nearest_taps(cols, self.shape[1], width)
+        values[~np.isfinite(self.working[np.ix_(nearest_rows, nearest_cols)])] = np.nan
         return values
-
-    def full(self) -> np.ndarray:
-        """The whole map at the base's size."""
-        return self[:, :]
 
 
 def _linear_taps(
