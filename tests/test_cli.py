@@ -164,6 +164,35 @@ def test_jobs_is_the_core_budget(demo_run, tmp_path: Path, monkeypatch):
     assert threads == [1, runner.ALL_CORES]
 
 
+def test_a_result_to_render_again_runs_in_a_worker(demo_run, tmp_path: Path, monkeypatch):
+    """A pair whose nodes are all cached but whose result file is another look's (a look
+    toggled back: the cache keeps no final image) is rendered again in a worker, where pairs
+    run side by side; an unchanged rerun finishes in the run's own process."""
+    sent = []
+
+    def computed(plans, cache, out_dir, n_jobs, files, scheduler, finish):
+        sent.extend(plan.pair.name for plan in plans)
+        for plan in plans:
+            yield runner._finished(plan, cache.root, out_dir, 1, files, finish)
+
+    monkeypatch.setattr(runner, "_computed", computed)
+    pair = _demo_pair(demo_run, tmp_path)
+    cache = Cache(demo_run.out.parent / "cache")
+
+    def workers_given(strength: float) -> list[str]:
+        sent.clear()
+        pipeline = load_pipeline("default", [f"render.strength={strength}"])
+        plans = [planning.plan_pair(pair, pipeline, cache)]
+        runner.run_pairs(plans, cache, tmp_path / "out", 2, False, PairFiles())
+        return list(sent)
+
+    assert workers_given(1.7) == [pair.name]
+    assert workers_given(1.7) == []
+    assert workers_given(1.9) == [pair.name]
+    assert workers_given(1.7) == [pair.name], "its render is cached, its result file is not"
+    assert workers_given(1.7) == []
+
+
 def test_the_core_budget_reaches_openimageio(demo_run, tmp_path: Path):
     """Each core of the budget is a worker of OpenImageIO's pool (which has one fewer than its
     ``threads``), and there are two at least: with fewer it leaves a zip TIFF's deflating to

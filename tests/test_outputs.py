@@ -49,7 +49,7 @@ def _attributes(path: Path) -> dict:
 def test_the_quality_estimate_reads_libjpegs_tables(tmp_path: Path):
     for quality in (10, 50, 75, 80, 92, 95, 100):
         assert estimated_quality(_write_jpeg(tmp_path / f"q{quality}.jpg", quality)) == quality
-    assert quality_table(50)[:3] == [16, 11, 12]  # the standard's table, in zigzag order
+    assert quality_table(50)[:3] == (16, 11, 12)  # the standard's table, in zigzag order
     png = tmp_path / "a.png"
     png.write_bytes(b"\x89PNG\r\n\x1a\n")
     assert estimated_quality(png) is None

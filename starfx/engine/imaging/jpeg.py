@@ -12,6 +12,7 @@ table by the quality in one known way (``quality_table``).
 from __future__ import annotations
 
 import struct
+from functools import cache
 from pathlib import Path
 
 from starfx.engine.imaging import exif
@@ -44,10 +45,11 @@ _EXIF_HEADER = b"Exif\0\0"
 _MAX_SEGMENT = 0xFFFF - 2  # a segment's payload, its length field excluded
 
 
-def quality_table(quality: int) -> list[int]:
+@cache
+def quality_table(quality: int) -> tuple[int, ...]:
     """The luminance table libjpeg writes at ``quality`` (1-100), in zigzag order."""
     scale = 5000 // quality if quality < 50 else 200 - 2 * quality
-    return [min(max((_LUMINANCE[i] * scale + 50) // 100, 1), 255) for i in _ZIGZAG]
+    return tuple(min(max((_LUMINANCE[i] * scale + 50) // 100, 1), 255) for i in _ZIGZAG)
 
 
 def estimated_quality(path: Path) -> int | None:

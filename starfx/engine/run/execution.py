@@ -167,6 +167,19 @@ def execute_pair(
     return manifest
 
 
+def finished_already(plan: PairPlan, out_dir: Path, files: PairFiles, cache_root: Path) -> bool:
+    """Whether the pair leaves ``execute_pair`` nothing to compute: every node cached and its
+    result file the one the previous run into ``out_dir`` wrote (else the final node, whose
+    image the cache does not keep, is rendered again), or it fails before any work."""
+    if not plan.complete:
+        return False
+    if plan.error is not None:
+        return True
+    key = plan.keys[final_image_node(plan.pipeline)]
+    previous = previous_manifest(out_dir, plan.pair)
+    return result_file(out_dir, plan.pair, files, key, previous, cache_root).current
+
+
 _REMEMBERED_FIELDS = ("impl", "key", "params", "inputs", "code", "libraries")
 
 _REPAIR_ATTEMPTS = 3  # damaged cache entries replaced in one pair before it counts as failed

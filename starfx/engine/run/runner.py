@@ -1,7 +1,7 @@
 """Running a pipeline over pairs: plan keys in the parent, compute misses in joblib workers.
 
-For each pair the parent hashes the two images and derives every node's key; a pair whose nodes
-are all cached is finished in the parent (no worker is started for it), the others go to joblib
+For each pair the parent hashes the two images and derives every node's key; a pair with nothing
+to compute is finished in the parent (no worker is started for it), the others go to joblib
 (local loky processes or a dask cluster). ``run_shoot`` is the front door: the command line,
 ``compare`` and the bench all run pairs through it.
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from starfx.engine.graph.pipeline import Pipeline
-from starfx.engine.run.execution import execute_pair
+from starfx.engine.run.execution import execute_pair, finished_already
 from starfx.engine.run.memory import keep_freed_memory
 from starfx.engine.run.planning import PairFiles, PairPlan, final_image_node, plan_pair
 from starfx.engine.shoot.names import DEFAULT_RESULT_NAME
@@ -50,23 +50,25 @@ def run_pairs(
     """Run every planned pair, then ``finish`` it where it ran; return their manifests in the
     order of ``plans``, and the errors ``finish`` gave.
 
-    Pairs whose nodes are all cached finish here; the others run in joblib workers: local
-    (loky) processes, or with ``scheduler`` the workers of that dask.distributed cluster, which
-    must see the cache and output folders at the same paths.
+    Pairs with nothing to compute (``finished_already``) finish here; the others, those with
+    only a result to render again among them, run in joblib workers: local (loky) processes,
+    or with ``scheduler`` the workers of that dask.distributed cluster, which must see the
+    cache and output folders at the same paths.
     """
     if scheduler is None:
         keep_freed_memory()
     out_dir.mkdir(parents=True, exist_ok=True)
     for folder in (out_dir, cache.root / "staging"):
         remove_orphans(folder)
-    to_compute = [plan for plan in plans if not plan.complete]
+    finished = [finished_already(plan, out_dir, files, cache.root) for plan in plans]
+    to_compute = [plan for plan, done in zip(plans, finished, strict=True) if not done]
     manifests: dict[str, dict[str, Any]] = {}
     errors: dict[str, str | None] = {}
     with _counting(progress, bar, len(plans)) as counter:
         cached = (
             _finished(plan, cache.root, out_dir, min(n_jobs, ALL_CORES), files, finish)
-            for plan in plans
-            if plan.complete
+            for plan, done in zip(plans, finished, strict=True)
+            if done
         )
         computed = _computed(to_compute, cache, out_dir, n_jobs, files, scheduler, finish)
         for manifest, error in itertools.chain(cached, computed):
