@@ -46,7 +46,7 @@ def circumradius(points_xy: np.ndarray) -> float:
     return float(radius)
 
 
-def overexposed_regions(mask: np.ndarray) -> tuple[np.ndarray, list[dict]]:
+def overexposed_regions(mask: np.ndarray, compact: bool = True) -> tuple[np.ndarray, list[dict]]:
     """The family F_overexposed: 4-connected regions of ``mask``, as a label map and records.
 
     A record's centroid is Eq. (6), (mu_10 / mu_00, mu_01 / mu_00), in pixel coordinates; its
@@ -56,7 +56,8 @@ def overexposed_regions(mask: np.ndarray) -> tuple[np.ndarray, list[dict]]:
     labelled on its own and the dark rows of a night photo cost nothing. Labels (numbered in
     raster order), boxes and centroids are those of labelling the whole mask at once. The
     labels come in the smallest unsigned type that holds their count: at 24 MP, int32 labels
-    are 96 MB to cache for a few hundred lamps.
+    are 96 MB to cache for a few hundred lamps. Not ``compact``: int32, for a caller that adds
+    labels of its own.
     """
     labels = np.zeros(mask.shape, np.int32)
     records = []
@@ -79,7 +80,7 @@ def overexposed_regions(mask: np.ndarray) -> tuple[np.ndarray, list[dict]]:
                     "aspect": max(width, height) / min(width, height),
                 }
             )
-    return labels.astype(np.min_scalar_type(len(records))), records
+    return (labels.astype(np.min_scalar_type(len(records))) if compact else labels), records
 
 
 def _moved_mean(mean: float, count: int, shift: int) -> float:

@@ -165,8 +165,7 @@ def classify_light_regions(
     joined, or a lamp over the wall it lights: its ``merged_cores`` are judged as regions of
     their own, their glare measured outside the whole region.
     """
-    labels, records = overexposed_regions(mask)
-    labels = labels.astype(np.int32)
+    labels, records = overexposed_regions(mask, compact=False)  # int32: cores get labels
     kept, rejected = [], []
     pending = deque((record, None) for record in records)
     while pending:
