@@ -38,7 +38,7 @@ from starfx.engine.store.artifacts import as_stored, to_json
 from starfx.engine.store.atomic import write_json
 from starfx.engine.store.cache import Cache
 from starfx.engine.store.entries import DamagedEntry, Entry
-from starfx.engine.store.filekeys import file_stamp, remembered_file_key
+from starfx.engine.store.filekeys import file_stamp, remembered_file_key, written_file_key
 from starfx.errors import InputError, OutputError, StarfxError
 
 
@@ -135,9 +135,12 @@ def execute_pair(
                         for warning in entry.load("warnings")
                     ]
                 )
-                if not result.current:
+                if result.current:
+                    result_key = remembered_file_key(cache_root, result.path)
+                else:
                     image = computed.get(final, {}).get("image")
                     write_result(result.path, entries[final], image, sources, result.quality)
+                    result_key = written_file_key(cache_root, result.path)
                     if photos is not None and image is not None:
                         photos["after"] = image
                 if photos is not None and (before := sources.decoded_base()) is not None:
@@ -145,7 +148,7 @@ def execute_pair(
                 manifest["output"] = {
                     "path": str(result.path),
                     "key": plan.keys[final],
-                    "sha256": remembered_file_key(cache_root, result.path),
+                    "sha256": result_key,
                     "quality": result.quality,  # a JPEG result's; None for the lossless formats
                 }
                 break

@@ -4,9 +4,12 @@ about 0.1 s of a fully cached run's 0.5).
 
 ``CACHE/files/NAME.json`` holds one file's absolute path, its stamp when it was hashed (size,
 inode, modification and change times: ``file_stamp``) and its SHA-256. A record is kept only
-for a file whose stamp was already ``SETTLED_NS`` old when it was hashed, and unchanged by the
-hashing: a file written again within its file system's time resolution (2 s on FAT) could keep
-its stamp with other bytes, so a file that fresh is hashed again each time until it settles.
+for a file whose stamp had settled when it was hashed, and unchanged by the hashing: a file
+written again within its file system's time resolution could keep its stamp with other bytes,
+so a file that fresh is hashed again each time until it settles. Stamps in whole seconds may
+come from a file system that keeps no finer (2 s on FAT): they settle in ``SETTLED_NS``.
+Stamps with fractions of a second settle in ``SETTLED_FINE_NS``, many ticks of any clock that
+keeps them (10 ms on exFAT, a few on ext4): a rerun right after a run need not hash its results.
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ from starfx.engine.store.keys import file_key
 from starfx.errors import OutputError
 
 FOLDER = "files"  # under the cache's root
-SETTLED_NS = 2_000_000_000
+SETTLED_NS = 2_000_000_000  # whole-second stamps
+SETTLED_FINE_NS = 100_000_000  # stamps with fractions of a second
 
 
 def file_stamp(path: Path) -> tuple[int, ...]:
@@ -47,12 +51,29 @@ def remembered_file_key(cache_root: Path, path: Path) -> str:
     return key
 
 
+def written_file_key(cache_root: Path, path: Path) -> str:
+    """``file_key`` of a file this run has just put in place (its result, renamed there whole),
+    recorded at once: no one else was writing it, so it need not settle first."""
+    stamp = file_stamp(path)
+    key = file_key(path)
+    _record(cache_root, path, stamp, key)
+    return key
+
+
 def record_file_key(cache_root: Path, path: Path, stamp: tuple[int, ...], key: str) -> None:
     """Record ``key``, hashed from ``path`` when it had ``stamp``, if the file still has it and
     had settled then; only into a cache that exists (a dry run creates none), and never an
     error (a read-only cache records nothing)."""
-    settled = time.time_ns() - max(stamp[2], stamp[3]) > SETTLED_NS
-    if not (settled and cache_root.is_dir()):
+    whole_seconds = stamp[2] % 1_000_000_000 == 0
+    settled = time.time_ns() - max(stamp[2], stamp[3]) > (
+        SETTLED_NS if whole_seconds else SETTLED_FINE_NS
+    )
+    if settled:
+        _record(cache_root, path, stamp, key)
+
+
+def _record(cache_root: Path, path: Path, stamp: tuple[int, ...], key: str) -> None:
+    if not cache_root.is_dir():
         return
     absolute = str(Path(path).absolute())
     with suppress(OSError, OutputError):
