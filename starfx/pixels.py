@@ -4,6 +4,7 @@ conversion and small previews."""
 from __future__ import annotations
 
 import weakref
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -126,6 +127,7 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
 
 def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """The image at (width, height) ``size`` by area averaging; itself when already that size.
+    Of a read-only image, kept while it lives (``derived``).
 
     Exact halvings come first while the image stays at least twice ``size``: OpenCV's 2 x 2
     box path is several times faster than one area resampling of a large image.
@@ -133,6 +135,11 @@ def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     width, height = size
     if (image.shape[1], image.shape[0]) == (width, height):
         return image
+    return derived(image, size, lambda: _shrunk(image, size))
+
+
+def _shrunk(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    width, height = size
     while image.shape[1] >= 2 * width and image.shape[0] >= 2 * height:
         if image.shape[1] % 2 or image.shape[0] % 2:
             break  # an odd side would lose a row or column
@@ -140,26 +147,39 @@ def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
-# Read-only images (a run's decoded photos) -> their halves, while they live: the stages of a
-# pair shrink the same base photo five times (features, their preview, disparity, filtering,
-# the luminance preview), each 2 x 2 halving of 24 MP 15 to 20 ms.
-_HALVES: dict[int, tuple[weakref.ref, np.ndarray]] = {}
-
-
 def halved(image: np.ndarray) -> np.ndarray:
-    """The image (even sides) at half its size by 2 x 2 area averaging. Of a read-only image
-    the half is kept while the image lives, read-only too, and given again."""
+    """The image (even sides) at half its size by 2 x 2 area averaging; of a read-only image,
+    kept while it lives (``derived``)."""
     size = (image.shape[1] // 2, image.shape[0] // 2)
+    return derived(image, "half", lambda: cv2.resize(image, size, interpolation=cv2.INTER_AREA))
+
+
+def luma(image: np.ndarray) -> np.ndarray:
+    """(H, W) luma of an RGB image, in its pixel type (OpenCV's weights); of a read-only image,
+    kept while it lives (``derived``)."""
+    return derived(image, "luma", lambda: cv2.cvtColor(image, cv2.COLOR_RGB2GRAY))
+
+
+# Read-only images (a run's decoded photos) -> what ``derived`` made of them, while they live:
+# the stages of a pair shrink the same base photo to the same sizes and take its luma several
+# times (features, calibration, their previews, disparity, filtering, the luminance preview),
+# each 2 x 2 halving of 24 MP 15 to 20 ms, each luma 10.
+_DERIVED: dict[tuple[int, object], tuple[weakref.ref, np.ndarray]] = {}
+
+
+def derived(image: np.ndarray, what: object, make: Callable[[], np.ndarray]) -> np.ndarray:
+    """``make()``, an array made from ``image``. Of a read-only image it is made once per
+    ``what`` and kept, read-only too, while the image lives."""
     if image.flags.writeable:
-        return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-    key = id(image)
-    kept = _HALVES.get(key)
+        return make()
+    key = (id(image), what)
+    kept = _DERIVED.get(key)
     if kept is not None and kept[0]() is image:
         return kept[1]
-    half = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-    half.flags.writeable = False
-    _HALVES[key] = (weakref.ref(image, lambda _: _HALVES.pop(key, None)), half)
-    return half
+    made = make()
+    made.flags.writeable = False
+    _DERIVED[key] = (weakref.ref(image, lambda _: _DERIVED.pop(key, None)), made)
+    return made
 
 
 def to_preview(image: np.ndarray, max_side: int = PREVIEW_MAX_SIDE) -> np.ndarray:

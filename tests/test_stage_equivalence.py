@@ -272,7 +272,7 @@ def test_linear_light_in_tiles_is_linear_light_on_the_whole_image(small_tiles, d
     assert np.array_equal(result, expected, equal_nan=dtype == np.float32)
 
 
-def test_a_read_only_photo_is_halved_once_and_shrinks_as_a_writable_one():
+def test_a_read_only_photo_is_halved_shrunk_and_made_luma_once_as_a_writable_one():
     image = _random_image(np.random.default_rng(5), (400, 600, 3), np.uint8)
     frozen = image.copy()
     frozen.flags.writeable = False
@@ -281,6 +281,9 @@ def test_a_read_only_photo_is_halved_once_and_shrinks_as_a_writable_one():
     np.testing.assert_array_equal(pixels.halved(frozen), pixels.halved(image))
     for size in ((150, 100), (96, 64), (300, 200)):
         np.testing.assert_array_equal(pixels.shrink(frozen, size), pixels.shrink(image, size))
+        assert pixels.shrink(frozen, size) is pixels.shrink(frozen, size)
+    assert pixels.luma(frozen) is pixels.luma(frozen) and not pixels.luma(frozen).flags.writeable
+    np.testing.assert_array_equal(pixels.luma(frozen), pixels.luma(image))
 
 
 def test_same_pixels_tells_one_picture_from_two():

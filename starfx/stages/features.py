@@ -12,6 +12,7 @@ import numpy as np
 from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import (
     full_scale,
+    luma,
     same_pixels,
     shrink,
     stretch_contrast,
@@ -51,7 +52,7 @@ def shrunk_gray8(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     taken first, so area averaging runs over one channel instead of three."""
     if (image.shape[1], image.shape[0]) == tuple(size):
         return to_gray8(image)
-    gray = shrink(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), size)
+    gray = shrink(luma(image), size)
     if gray.dtype == np.uint8:
         return gray
     levels = gray.astype(np.float32) * np.float32(255.0 / full_scale(image.dtype)) + 0.5
