@@ -163,7 +163,7 @@ def luma(image: np.ndarray) -> np.ndarray:
 # Read-only images (a run's decoded photos) -> what ``derived`` made of them, while they live:
 # the stages of a pair shrink the same base photo to the same sizes and take its luma several
 # times (features, calibration, their previews, disparity, filtering, the luminance preview),
-# each 2 x 2 halving of 24 MP 15 to 20 ms, each luma 10.
+# each 2 x 2 halving of 24 MP 15 to 20 ms, each luma about 10.
 _DERIVED: dict[tuple[int, object], tuple[weakref.ref, np.ndarray]] = {}
 
 

@@ -276,6 +276,14 @@ def eq12(
         )
     ]
     image = render_stars(base, alpha, stars)
+    return rendered_outputs(image)
+
+
+def rendered_outputs(image: np.ndarray) -> dict:
+    """A renderer's outputs: the result, read-only (no one changes a node's output, and the
+    halves its preview and the contact sheet shrink it by are then made once, ``shrink``),
+    and its preview."""
+    image.flags.writeable = False
     return {"image": image, "preview": to_preview(image)}
 
 
@@ -387,4 +395,4 @@ def linear(
         for region, patch in canvas.under(*place_star(light, h["x"], h["y"])):
             add_star_light(region, patch, rgb, peak)
     image = canvas.encoded(encode_linear)
-    return {"image": image, "preview": to_preview(image)}
+    return rendered_outputs(image)
