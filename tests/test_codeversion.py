@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -68,3 +69,16 @@ def test_the_memo_is_used_and_a_damaged_memo_is_recomputed(package, tmp_path: Pa
         path.write_text("{not json")
     assert _fresh_hash("deep_pkg.stage") == first
     assert all(json.loads(path.read_text()) for path in files), "rewritten whole"
+
+
+def test_the_memo_keeps_at_most_its_bound_the_newest(package, tmp_path: Path, monkeypatch):
+    monkeypatch.setattr(codeversion, "MEMO_FILES", 8)
+    memo = tmp_path / "memo"
+    for number in range(12):
+        before = set(memo.glob("*.json"))
+        codeversion._memoised(["entry", number], lambda number=number: number)
+        for path in set(memo.glob("*.json")) - before:  # written in this order, a second apart
+            os.utime(path, ns=(10**18 + number * 10**9,) * 2)
+    kept = sorted(json.loads(path.read_text()) for path in memo.glob("*.json"))
+    assert len(kept) <= 8 and kept[-1] == 11, kept
+    assert kept == list(range(12 - len(kept), 12)), "the oldest written went first"

@@ -11,7 +11,9 @@ key (``keys.node_key``).
 Parsing the modules and listing the installed distributions take about 0.1 s each, on every
 run; both are memoised on disk (``$STARFX_CODE_MEMO``, else ``$XDG_CACHE_HOME/starfx/code``
 or ``~/.cache/starfx/code``; ``off`` turns it off): a module's facts under the SHA-256 of its
-source, the distributions under the modification times of the folders on ``sys.path``.
+source, the distributions under the modification times of the folders on ``sys.path``. Every
+edit, upgrade and install makes new entries, so the memo keeps at most ``MEMO_FILES``: the
+write that passes them removes the oldest written, down to three quarters.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from starfx.engine.store.atomic import write_json
 from starfx.errors import ConfigError, OutputError
 
 MEMO_VARIABLE = "STARFX_CODE_MEMO"
+MEMO_FILES = 2000  # about 8 MB of entries: a few installs' worth of modules and folders
 _MEMO_FORMAT = 1
 STAGE_API = ("starfx.engine", "starfx.errors")  # packages and modules a closure stops at
 
@@ -242,4 +245,20 @@ def _memoised(key: list, compute: Callable[[], Any]) -> Any:
     value = compute()
     with suppress(OSError, OutputError):  # a memo that cannot be kept is computed again
         write_json(path, value)
+        _bound(folder)
     return value
+
+
+def _bound(folder: Path) -> None:
+    """At most ``MEMO_FILES`` entries in the memo: past them, the oldest written go, down to
+    three quarters (another process may be removing them too)."""
+    entries = list(os.scandir(folder))
+    if len(entries) <= MEMO_FILES:
+        return
+    written = []
+    for entry in entries:
+        with suppress(OSError):
+            written.append((entry.stat().st_mtime_ns, entry.path))
+    for _, path in sorted(written)[: len(written) - MEMO_FILES * 3 // 4]:
+        with suppress(OSError):
+            os.unlink(path)
