@@ -82,3 +82,17 @@ def test_the_memo_keeps_at_most_its_bound_the_newest(package, tmp_path: Path, mo
     kept = sorted(json.loads(path.read_text()) for path in memo.glob("*.json"))
     assert len(kept) <= 8 and kept[-1] == 11, kept
     assert kept == list(range(12 - len(kept), 12)), "the oldest written went first"
+
+
+def test_only_folders_that_hold_distributions_key_the_installed_memo(tmp_path, monkeypatch):
+    """The working folder ``python -m`` puts on sys.path changes with every output written
+    there; it keys the memo only once it holds a distribution."""
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    monkeypatch.syspath_prepend(str(plain))
+    before = codeversion._path_folders()
+    (plain / "street.jpg").write_bytes(b"a result")
+    os.utime(plain, ns=(10**18, 10**18))
+    assert codeversion._path_folders() == before
+    (plain / "plugin-1.0.dist-info").mkdir()
+    assert (str(plain), os.stat(plain).st_mtime_ns) in codeversion._path_folders()

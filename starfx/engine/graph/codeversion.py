@@ -172,9 +172,25 @@ def _imported_tops(module_name: str) -> set[str]:
 
 
 def _path_folders() -> list[tuple[str, int]]:
-    """The folders on ``sys.path`` and their modification times: an install or removal of a
-    distribution changes one."""
-    return [(entry, os.stat(entry).st_mtime_ns) for entry in sys.path if os.path.isdir(entry)]
+    """The folders on ``sys.path`` that hold distributions' metadata, and their modification
+    times: an install or removal of a distribution changes one. A folder that holds none (the
+    working folder ``python -m`` puts first, where a run writes its outputs) does not count
+    until it holds one."""
+    return [
+        (entry, os.stat(entry).st_mtime_ns)
+        for entry in sys.path
+        if os.path.isdir(entry) and _holds_distributions(entry)
+    ]
+
+
+def _holds_distributions(folder: str) -> bool:
+    """Whether the folder holds what ``importlib.metadata`` finds distributions by."""
+    with suppress(OSError), os.scandir(folder) as entries:
+        return any(entry.name.endswith(_METADATA_SUFFIXES) for entry in entries)
+    return False
+
+
+_METADATA_SUFFIXES = (".dist-info", ".egg-info")
 
 
 @cache
