@@ -18,7 +18,7 @@ from starfx.stages.filtering import (
     fill_occlusions,
     full_size_disparity,
     guided_coefficients,
-    luma,
+    unit_luma,
 )
 from starfx.synthetic import night_scene
 
@@ -312,11 +312,11 @@ def test_the_upsampled_disparity_is_the_guided_filter_enlarged_and_any_window_of
     working = generator.random((60, 90)).astype(np.float32) * 50
     working[10:20, 30:40] = np.nan
     base = (generator.random((400, 600, 3)) * 255).astype(np.uint8)
-    guide = cv2.resize(luma(base), (90, 60), interpolation=cv2.INTER_AREA)
+    guide = cv2.resize(unit_luma(base), (90, 60), interpolation=cv2.INTER_AREA)
     coefficients = guided_coefficients(working, guide, 1, 1e-4)
     size = (600, 400)
     slope, offset = (cv2.resize(c, size, interpolation=cv2.INTER_LINEAR) for c in coefficients)
-    expected = slope * luma(base) + offset
+    expected = slope * unit_luma(base) + offset
     unknown = cv2.resize(np.isnan(working).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
     expected[unknown > 0] = np.nan
     upsampled = UpsampledDisparity(working, coefficients, base)

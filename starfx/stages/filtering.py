@@ -29,6 +29,7 @@ from starfx.engine.graph.registry import implementation, param
 from starfx.pixels import (
     colorize_disparity,
     full_scale,
+    luma,
     noise_level,
     percentiles_u8,
     shrink,
@@ -237,7 +238,7 @@ class UpsampledDisparity:
         row_taps = _linear_taps(rows, self.shape[0], height)
         col_taps = _linear_taps(cols, self.shape[1], width)
         slope, offset = (_bilinear(c, row_taps, col_taps) for c in self.upsampling)
-        values = slope * luma(self.base[rows.start : rows.stop, cols.start : cols.stop])
+        values = slope * unit_luma(self.base[rows.start : rows.stop, cols.start : cols.stop])
         values += offset
         nearest_rows = _nearest_taps(rows, self.shape[0], height)
         nearest_cols = _nearest_taps(cols, self.shape[1], width)
@@ -286,10 +287,9 @@ def full_size_disparity(filtering: Mapping, base: np.ndarray) -> np.ndarray:
     return np.asarray(filtered_disparity(filtering, base)[:, :], dtype=np.float32)
 
 
-def luma(image: np.ndarray) -> np.ndarray:
-    """(H, W) float32 luma in [0, 1] of an RGB image of any pixel type."""
-    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    return gray.astype(np.float32) * np.float32(1.0 / full_scale(image.dtype))
+def unit_luma(image: np.ndarray) -> np.ndarray:
+    """(H, W) float32 luma in [0, 1] of an RGB image of any pixel type (``pixels.luma``)."""
+    return luma(image).astype(np.float32) * np.float32(1.0 / full_scale(image.dtype))
 
 
 def filter_at_map_size(
@@ -343,7 +343,7 @@ def filter_at_map_size(
     else:
         gain = 255.0 / max(high - low, 1.0)
         epsilon = upsample_epsilon / gain**2
-        upsampling = guided_coefficients(smoothed, luma(guide), upsample_radius_px, epsilon)
+        upsampling = guided_coefficients(smoothed, unit_luma(guide), upsample_radius_px, epsilon)
     preview = to_preview(colorize_disparity(preview_size(smoothed)))
     return {"disparity": smoothed, "upsampling": upsampling, "preview": preview}
 
