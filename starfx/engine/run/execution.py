@@ -38,7 +38,7 @@ from starfx.engine.store.artifacts import as_stored, to_json
 from starfx.engine.store.atomic import write_json
 from starfx.engine.store.cache import Cache
 from starfx.engine.store.entries import DamagedEntry, Entry
-from starfx.engine.store.filekeys import file_stamp, remembered_file_key, written_file_key
+from starfx.engine.store.filekeys import file_stamp, written_file_key
 from starfx.errors import InputError, OutputError, StarfxError
 
 
@@ -135,8 +135,8 @@ def execute_pair(
                         for warning in entry.load("warnings")
                     ]
                 )
-                if result.current:
-                    result_key = remembered_file_key(cache_root, result.path)
+                if result.current:  # the file's key is the one the previous run wrote
+                    result_key = previous["output"]["sha256"]
                 else:
                     image = computed.get(final, {}).get("image")
                     write_result(result.path, entries[final], image, sources, result.quality)
