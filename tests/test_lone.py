@@ -13,6 +13,7 @@ import pytest
 from conftest import run_starfx
 
 from starfx import load
+from starfx.commands.run import say_outcome
 from starfx.engine.graph.pipeline import load_pipeline
 from starfx.engine.imaging.imageio import read_image, write_image
 from starfx.engine.run.planning import PairFiles, plan_pair
@@ -218,4 +219,21 @@ def test_photos_without_capture_times_each_render_as_a_lone_shot(scene, tmp_path
         manifest = run.manifest(name)
         assert (manifest["status"], manifest["lone"]) == ("ok", True)
         assert manifest["paired_by"].startswith("lone shot: no capture time to pair it by")
+        assert manifest["warnings"][0].startswith("a lone shot (no match image: no capture time")
         assert (run.out / f"{name}.png").is_file()
+    # Why they are lone is said once for both, each manifest keeping its own warning.
+    assert run.stderr.count("warning: a lone shot") == 1
+    assert "starfx: harbour, street: warning: a lone shot (no match image: no capture" in run.stderr
+
+
+def test_a_warning_many_pairs_share_is_said_once_naming_the_first_three(capsys):
+    shared, own = "a lone shot (no match image: the only image in its folder)", "calibration: x"
+    manifests = [
+        {"pair": f"p{index}", "status": "ok", "warnings": [shared] + [own] * (index == 4)}
+        for index in range(6)
+    ]
+    assert say_outcome(manifests, [], "v/") == 0
+    assert capsys.readouterr().err.splitlines() == [
+        f"starfx: v/p0, v/p1, v/p2 and 3 more: warning: {shared}",
+        f"starfx: v/p4: warning: {own}",
+    ]

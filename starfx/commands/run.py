@@ -113,6 +113,13 @@ def run_options(args: argparse.Namespace, scheduler: str | None, out_dir: Path) 
     )
 
 
+def _listed(names: list[str]) -> str:
+    """``a``, ``a, b, c`` or ``a, b, c and 4 more``."""
+    shown = ", ".join(names[:NAMED_PER_WARNING])
+    hidden = len(names) - NAMED_PER_WARNING
+    return f"{shown} and {hidden} more" if hidden > 0 else shown
+
+
 def print_dry_run(document: dict, as_json: bool) -> int:
     from starfx.report.dryrun import format_dry_run
 
@@ -120,15 +127,26 @@ def print_dry_run(document: dict, as_json: bool) -> int:
     return EXIT_OK
 
 
+NAMED_PER_WARNING = 3  # pairs named beside a warning they share; the rest are counted
+
+
 def say_outcome(manifests: list[dict], unwritten: list[str], prefix: str = "") -> int:
     """The pairs' warnings, then their failures and each contact sheet not written, on stderr
-    (pairs named ``prefix`` + name); how many failed."""
+    (pairs named ``prefix`` + name); how many failed.
+
+    A warning several pairs share is said once, naming the first of them and counting the rest
+    (a folder of lone shots says why they are lone once, not once a photo); each manifest
+    keeps its own.
+    """
+    sharing: dict[str, list[str]] = {}
     for manifest in manifests:
         notice = overrides_notice(manifest.get("overrides"))
         if notice:
             print(f"starfx: {prefix}{manifest['pair']}: {notice}", file=sys.stderr)
         for warning in manifest["warnings"]:
-            print(f"starfx: {prefix}{manifest['pair']}: warning: {warning}", file=sys.stderr)
+            sharing.setdefault(warning, []).append(prefix + manifest["pair"])
+    for warning, names in sharing.items():
+        print(f"starfx: {_listed(names)}: warning: {warning}", file=sys.stderr)
     failed = [m for m in manifests if m["status"] != "ok"]
     for manifest in failed:
         print(f"starfx: {prefix}{manifest['pair']} failed: {manifest['error']}", file=sys.stderr)
