@@ -171,3 +171,16 @@ def test_a_set_with_lone_applies_to_the_lone_shot_variant_only():
     assert "min_probability" not in pipeline.nodes["highlights"].params
     with pytest.raises(ConfigError, match=r"^--set lone.highlights.bogus=1: .*unknown param"):
         load_pipeline("default", ["lone.highlights.bogus=1"])
+
+
+def test_a_set_of_a_param_only_the_lone_shots_impl_takes_names_the_lone_set():
+    hint = r"lone shots' highlights/light-sources, not of highlights/lights: --set lone\.highlights"
+    with pytest.raises(ConfigError, match=r"^--set highlights.min_probability=0.1: .*" + hint):
+        load_pipeline("default", ["highlights.min_probability=0.1"])
+    # Where the pair's impl takes it too, it is the pair's; a param no impl takes is unknown.
+    chosen = load_pipeline(
+        "default", ["highlights.impl=light-sources", "highlights.min_probability=0.1"]
+    )
+    assert chosen.nodes["highlights"].params["min_probability"] == 0.1
+    with pytest.raises(ConfigError, match=r"unknown param 'bogus' for highlights/lights"):
+        load_pipeline("default", ["highlights.bogus=1"])

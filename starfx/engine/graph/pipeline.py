@@ -68,6 +68,8 @@ def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeli
             decode = _decode_override(decode, override)
         else:
             _apply_override(raw_nodes, override)
+    for override in overrides:
+        _refuse_lone_only_param(override, raw_nodes, lone_changes)
     pipeline = _built(path, raw_nodes, decode)
     if not lone_changes and not lone_sets:
         return pipeline
@@ -83,6 +85,31 @@ def load_pipeline(name_or_path: str | Path, overrides: list[str] = ()) -> Pipeli
     for override in lone_sets:
         _apply_override(lone_nodes, override, f"{LONE_KEY}.")
     return dataclasses.replace(pipeline, lone=_built(path, lone_nodes, decode))
+
+
+def _refuse_lone_only_param(override: str, nodes: _RawNodes, lone_changes: _RawNodes) -> None:
+    """A ``--set NODE.PARAM`` whose param only the lone shots' impl of NODE takes (the default's
+    ``highlights.min_probability``): an error that names ``--set lone.NODE.PARAM``, not only
+    an unknown param."""
+    node_name, _, field_name = override.partition("=")[0].strip().partition(".")
+    param = field_name.partition(".")[0]
+    if node_name not in nodes:
+        return  # decode
+    fields, lone_fields = nodes[node_name][0], lone_changes.get(node_name, ({},))[0]
+    if param not in (fields.get("params") or {}) or "impl" not in lone_fields:
+        return
+    try:
+        ours = registry.lookup(fields.get("stage", node_name), fields.get("impl"))
+        lone = registry.lookup(
+            lone_fields.get("stage", fields.get("stage", node_name)), lone_fields["impl"]
+        )
+    except ConfigError:
+        return  # a node the pipeline cannot build: building it says why
+    if param in lone.defaults and param not in ours.defaults:
+        raise ConfigError(
+            f"--set {override}: {param!r} is a param of the lone shots' {lone.ident}, not of"
+            f" {ours.ident}: --set lone.{override.strip()}"
+        )
 
 
 def _set_target(override: str) -> str:
