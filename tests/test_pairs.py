@@ -133,25 +133,25 @@ def test_clashing_pair_names_are_refused(tmp_path: Path):
     _touch(tmp_path, "one/a_L.png", "one/a_R.png", "two/a_L.png", "two/a_R.png")
     with pytest.raises(ConfigError, match="share the name 'a': rename one, outputs would collide$"):
         discover_pairs([tmp_path / "one", tmp_path / "two"])
-    _touch(tmp_path, "three/holiday.png", "three/holiday.jpg", "four/run.png")
-    with pytest.raises(ConfigError, match=r"'holiday'.*\(lone shots: holiday.jpg, holiday.png;"):
-        discover_pairs([tmp_path / "three"])
+    _touch(tmp_path, "three/holiday.png", "five/holiday.jpg", "four/run.png")
+    with pytest.raises(ConfigError, match=r"'holiday'.*\(lone shots: holiday.png, holiday.jpg;"):
+        discover_pairs([tmp_path / "three", tmp_path / "five"])
     with pytest.raises(ConfigError, match="run.png: a lone shot named 'run' would overwrite"):
         discover_pairs([tmp_path / "four"])
     assert discover_pairs([tmp_path / "one", tmp_path / "three"], lone_shots=False).pairs
 
 
 def test_each_skipped_image_says_why_it_pairs_with_nothing(tmp_path: Path):
-    for name in ("a_L.png", "a_L.jpg", "a_R.png", "b_L.png", "photo.png"):
+    for name in ("a_L.png", "a_left.png", "a_R.png", "b_L.png", "photo.png"):
         (tmp_path / name).write_bytes(b"x")
     for name in ("x_L.png", "x_R.png"):
         (tmp_path / name).write_bytes(b"x")
     found = discover_pairs([tmp_path], lone_shots=False)
     reasons = {path.name: why for path, why in found.unpaired.items()}
-    two_bases = "2 images claim to be the base of pair 'a' (a_L.jpg, a_L.png); keep one"
+    two_bases = "2 images claim to be the base of pair 'a' (a_L.png, a_left.png); keep one"
     assert reasons == {
-        "a_L.jpg": two_bases,
         "a_L.png": two_bases,
+        "a_left.png": two_bases,
         "a_R.png": two_bases,
         "b_L.png": "pair 'b' has no match image",
         "photo.png": "its name has no side (NAME_L / NAME_R)",
@@ -401,3 +401,50 @@ def test_two_cameras_shooting_at_once_pair_each_its_own_shots(tmp_path: Path):
         ("B_0001.JPG", "B_0002.JPG", "capture time: 2.0 s apart"),
     ]
     assert found.unpaired == {}
+
+
+def test_a_shot_in_two_formats_runs_once_from_the_rendered_one(tmp_path: Path):
+    """A camera's RAW + JPEG (and an export beside its photo): one shot, not a pair of itself,
+    and not two lone shots whose outputs collide. The RAWs here hold no RAW: they are never read."""
+    stamps = {"IMG_0001": "2026:12:01 21:00:00", "IMG_0002": "2026:12:01 21:00:01"}
+    card = _shots(tmp_path / "card", {f"{n}.JPG": ("EOS R6", t) for n, t in stamps.items()})
+    _touch(card, "IMG_0001.CR2", "IMG_0002.CR2", "IMG_0002.tif")
+    _touch(tmp_path, "named/night_L.jpg", "named/night_L.dng", "named/night_R.jpg")
+    _touch(tmp_path, "named/night_R.dng", "named/street/a.JPG", "named/street/a.ARW")
+    found = discover_pairs([card, tmp_path / "named"])
+    assert [(p.name, p.base.name, p.match.name, p.lone) for p in found.pairs] == [
+        ("IMG_0001", "IMG_0001.JPG", "IMG_0002.JPG", False),
+        ("a", "a.JPG", "a.JPG", True),  # the folder of a shot in two formats: a lone shot
+        ("night", "night_L.jpg", "night_R.jpg", False),
+    ]
+    skipped = {path.relative_to(tmp_path).as_posix(): why for path, why in found.unpaired.items()}
+    assert skipped == {
+        "card/IMG_0001.CR2": "the same shot as IMG_0001.JPG, which runs (one shot in two formats)",
+        "card/IMG_0002.CR2": "the same shot as IMG_0002.JPG, which runs (one shot in two formats)",
+        "card/IMG_0002.tif": "the same shot as IMG_0002.JPG, which runs (one shot in two formats)",
+        "named/night_L.dng": "the same shot as night_L.jpg, which runs (one shot in two formats)",
+        "named/night_R.dng": "the same shot as night_R.jpg, which runs (one shot in two formats)",
+        "named/street/a.ARW": "the same shot as a.JPG, which runs (one shot in two formats)",
+    }
+    # Named directly, or with lone shots skipped, the other format is still skipped, not run.
+    direct = discover_pairs([card / "IMG_0001.CR2", card / "IMG_0001.JPG"])
+    assert [p.base.name for p in direct.pairs] == ["IMG_0001.JPG"]
+    assert list(direct.unpaired) == [card / "IMG_0001.CR2"]
+    assert card / "IMG_0001.CR2" in discover_pairs([card], lone_shots=False).unpaired
+    # A RAW alone runs.
+    _touch(tmp_path, "raws/IMG_0003.CR2")
+    assert [p.base.name for p in discover_pairs([tmp_path / "raws"]).pairs] == ["IMG_0003.CR2"]
+
+
+def test_a_run_names_the_first_skipped_images_and_counts_the_rest(tmp_path: Path, capsys):
+    from starfx.commands.run import SKIPS_SAID, input_pairs
+
+    _touch(tmp_path, "card/x_L.png", "card/x_R.png")
+    _touch(tmp_path, *(f"card/IMG_{n:04d}.JPG" for n in range(SKIPS_SAID + 2)))
+    _touch(tmp_path, *(f"card/IMG_{n:04d}.CR2" for n in range(SKIPS_SAID + 2)))
+    pairs, skipped, unreadable = input_pairs([tmp_path / "card"], tmp_path / "out")
+    assert [pair.name for pair in pairs if not pair.lone] == ["x"] and unreadable == 0
+    assert sorted(Path(image).suffix for image in skipped) == [".CR2"] * (SKIPS_SAID + 2)
+    said = capsys.readouterr().err.splitlines()
+    assert len(said) == SKIPS_SAID + 1 and all(line.startswith("starfx: skipped") for line in said)
+    assert said[-1] == "starfx: skipped 2 more images; `starfx pairs` says why"

@@ -215,6 +215,9 @@ def refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
                 )
 
 
+SKIPS_SAID = 5  # images skipped that a run names on the terminal; run.json lists them all
+
+
 def input_pairs(
     inputs: list[Path], out_dir: Path, make_demo: bool = True, lone_shots: bool = True
 ) -> tuple[list[Pair], dict[str, str], int]:
@@ -231,8 +234,14 @@ def input_pairs(
             return [_write_demo_pair(folder)], {}, 0
         return [Pair("demo", folder / "demo_L.png", folder / "demo_R.png")], {}, 0
     discovery = discover_pairs(inputs, lone_shots)
-    for image, reason in discovery.unpaired.items():
+    for image, reason in list(discovery.unpaired.items())[:SKIPS_SAID]:
         print(f"starfx: skipped {image}: {reason}", file=sys.stderr)
+    if len(discovery.unpaired) > SKIPS_SAID:
+        print(
+            f"starfx: skipped {len(discovery.unpaired) - SKIPS_SAID} more images; `starfx pairs`"
+            " says why",
+            file=sys.stderr,
+        )
     for problem in discovery.unreadable:
         print(f"starfx: skipped {problem}", file=sys.stderr)
     skipped = {str(image): why for image, why in discovery.unpaired.items()}

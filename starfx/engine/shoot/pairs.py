@@ -6,6 +6,10 @@ two images a folder's ``pairs.csv`` or their capture times pair (``starfx.engine
 The folder named itself is a shoot, not a pair: two loose images there, without those names,
 a ``pairs.csv`` or capture times, are two lone shots (as likely unrelated photos as one scene).
 
+A shot a camera saved in two formats (``IMG_0412.CR2`` beside ``IMG_0412.JPG``: one stem in one
+folder) is one image: the rendered one runs, not the RAW (of two rendered ones, the first by
+name), and the other is skipped, saying which runs.
+
 An image that pairs with nothing is a lone shot: a ``Pair`` whose match is its base, named by
 its stem, its reason saying why it paired with nothing. It runs without depth (self-calibration
 finds no baseline between an image and itself, and the stages fall back to sizing stars from
@@ -22,7 +26,7 @@ from pathlib import Path
 
 from starfx.engine.imaging.heif import HEIF_SUFFIXES
 from starfx.engine.imaging.imageio import openimageio_suffixes
-from starfx.engine.imaging.raw import RAW_SUFFIXES
+from starfx.engine.imaging.raw import RAW_SUFFIXES, is_raw
 from starfx.engine.shoot.names import OVERRIDES_FOLDER, name_problem
 from starfx.engine.shoot.pairing import PAIRING_FILE, Paired, pair_by_capture, pairs_from_file
 from starfx.errors import ConfigError
@@ -72,7 +76,9 @@ def lone_shot(image: Path, why: str) -> Pair:
 @dataclass(frozen=True)
 class Discovery:
     pairs: list[Pair]  # the lone shots among them (``Pair.lone``) unless they were skipped
-    unpaired: dict[Path, str]  # image -> why it pairs with nothing, when lone shots are skipped
+    # image -> why it does not run: it pairs with nothing and lone shots are skipped, or it is
+    # another format of a shot that runs
+    unpaired: dict[Path, str]
     unreadable: list[str]  # "FOLDER: cannot read (why)" for folders that cannot be listed
 
 
@@ -96,6 +102,7 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
     given: list[Path] = []
     pairs: list[Pair] = []
     unpaired: dict[Path, str] = {}
+    other_formats: dict[Path, str] = {}  # image -> the shot it is another format of
     seen: set[Path] = set()
     in_folders: set[Path] = set()  # the images of the folders named: a group of their own
     unreadable: list[str] = []
@@ -111,9 +118,9 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
                 raise ConfigError(f"{path}: not an image file OpenImageIO reads")
             given.append(path)
             continue
-        _folder(path, pairs, unpaired, unreadable, in_folders)
+        _folder(path, pairs, unpaired, unreadable, in_folders, other_formats)
     given = [image for image in given if image.absolute() not in in_folders]
-    group_pairs, group_unpaired = _group(given, None)
+    group_pairs, group_unpaired = _group(_one_format_each(given, other_formats), None)
     pairs += group_pairs
     unpaired.update(group_unpaired)
     pairs = list({(pair.base.absolute(), pair.match.absolute()): pair for pair in pairs}.values())
@@ -122,6 +129,7 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
     if lone_shots:
         pairs += [lone_shot(image, why) for image, why in unpaired.items()]
         unpaired = {}
+    unpaired.update(other_formats)
     _check_names(pairs)
     if not pairs:
         if unreadable:
@@ -145,24 +153,26 @@ def _folder(
     unpaired: dict[Path, str],
     unreadable: list[str],
     in_folders: set[Path],
+    other_formats: dict[Path, str],
 ) -> None:
     """The pairs of a folder's own images, of its side folders (``_side_folders``) and of its
     other subfolders (one level down)."""
     children = _listing(folder, unreadable)
     images = [child for child in children if is_image(child)]
     in_folders.update(image.absolute() for image in images)
-    group_pairs, group_unpaired = _group(images, folder)
+    group_pairs, group_unpaired = _group(_one_format_each(images, other_formats), folder)
     pairs += group_pairs
     unpaired.update(group_unpaired)
     sides = _side_folders(children)
     if sides is not None:
-        side_pairs, side_unpaired = _side_folder_pairs(*sides, unreadable)
+        side_pairs, side_unpaired = _side_folder_pairs(*sides, unreadable, other_formats)
         pairs += side_pairs
         unpaired.update(side_unpaired)
         in_folders.update(image.absolute() for image in side_unpaired)
         in_folders.update(
             side.absolute() for pair in side_pairs for side in (pair.base, pair.match)
         )
+        in_folders.update(image.absolute() for image in other_formats)
     for sub in (
         child
         for child in children
@@ -170,6 +180,7 @@ def _folder(
     ):
         sub_images = [child for child in _listing(sub, unreadable) if is_image(child)]
         in_folders.update(image.absolute() for image in sub_images)
+        sub_images = _one_format_each(sub_images, other_formats)
         two = len(sub_images) == 2 and not _by_suffix(sub_images)[0]
         if two and not (sub / PAIRING_FILE).exists():
             pairs.append(Pair(sub.name, sub_images[0], sub_images[1], "folder of two images"))
@@ -193,14 +204,15 @@ def _side_folders(children: list[Path]) -> tuple[Path, Path] | None:
 
 
 def _side_folder_pairs(
-    base_folder: Path, match_folder: Path, unreadable: list[str]
+    base_folder: Path, match_folder: Path, unreadable: list[str], other_formats: dict[Path, str]
 ) -> tuple[list[Pair], dict[Path, str]]:
     """``BASE/NAME.ext`` with ``MATCH/NAME.ext`` (any image suffix each), named NAME."""
     reason = f"folders {base_folder.name}/ and {match_folder.name}/"
     found = {}
     for folder in (base_folder, match_folder):
         found[folder] = {}
-        for image in filter(is_image, _listing(folder, unreadable)):
+        images = list(filter(is_image, _listing(folder, unreadable)))
+        for image in _one_format_each(images, other_formats):
             found[folder].setdefault(image.stem, []).append(image)
     pairs, unpaired = [], {}
     for name, bases in found[base_folder].items():
@@ -214,6 +226,25 @@ def _side_folder_pairs(
         if name not in found[base_folder]:
             unpaired.update((image, _unpaired_reason(name, [], matches)) for image in matches)
     return pairs, unpaired
+
+
+def _one_format_each(images: list[Path], other_formats: dict[Path, str]) -> list[Path]:
+    """``images`` with one of each shot saved in several formats (one stem in one folder, as a
+    camera's RAW + JPEG): the first by name that is not a RAW, else the first; each other is
+    noted in ``other_formats`` with the one that runs."""
+    shots: dict[tuple[Path, str], list[Path]] = {}
+    for image in images:
+        shots.setdefault((image.parent, image.stem), []).append(image)
+    kept = []
+    for formats in shots.values():
+        chosen = min(formats, key=lambda image: (is_raw(image), image.name))
+        kept.append(chosen)
+        other_formats.update(
+            (image, f"the same shot as {chosen.name}, which runs (one shot in two formats)")
+            for image in formats
+            if image != chosen
+        )
+    return kept
 
 
 def _group(images: list[Path], folder: Path | None) -> tuple[list[Pair], dict[Path, str]]:
