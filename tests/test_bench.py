@@ -26,15 +26,15 @@ slow = pytest.mark.slow  # the bench itself: deselected by default; CI runs them
 
 
 @pytest.fixture(scope="module")
-def quick_run(tmp_path_factory) -> tuple[dict, str, Path]:
-    """The JSON, the printed table and the kept work folder of one quick bench."""
+def quick_run(tmp_path_factory) -> tuple[dict, str, Path, str]:
+    """The JSON, the printed table, the kept work folder and the progress of one quick bench."""
     folder = tmp_path_factory.mktemp("bench")
     path = folder / "bench.json"
     arguments = ["eval", "bench", "--quick", "--work", str(folder / "work"), "--json", str(path)]
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
+    printed, said = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(said):
         assert main(arguments) == 0
-    return json.loads(path.read_text()), printed.getvalue(), folder / "work"
+    return json.loads(path.read_text()), printed.getvalue(), folder / "work", said.getvalue()
 
 
 @pytest.fixture(scope="module")
@@ -87,10 +87,17 @@ def test_reruns_compute_only_what_changed(quick_bench):
 
 @slow
 def test_the_table_is_printed(quick_run):
-    document, printed, _ = quick_run
+    document, printed, _, said = quick_run
     for figure in document["figures"]:
         assert f"{figure['figure']:40} {figure['size']:>9}" in printed
     assert "cold run, per node" in printed
+    # Progress on stderr: a line as each figure is measured, with its seconds.
+    lines = said.splitlines()
+    assert lines[0] == "starfx bench: making the pairs (not timed)"
+    assert len(lines) == 1 + len(document["figures"])  # one run of each
+    for figure in document["figures"]:
+        line = f"starfx bench: run 1 of 1: {figure['figure']}, {figure['size']}: "
+        assert any(entry.startswith(line) for entry in lines), line
 
 
 @slow
@@ -139,7 +146,7 @@ def test_the_tune_row_is_ten_previews_after_slider_changes(quick_bench):
 
 @slow
 def test_the_shoot_rows_are_starfx_run_processes_of_its_jpegs(quick_run):
-    document, printed, work = quick_run
+    document, printed, work, _ = quick_run
     figures = {(f["figure"], f["size"]): f for f in document["figures"]}
     size = "{}x{}".format(*bench.QUICK_SHOOT_SIZE)
     reference = figures[(bench_table.SHOOT_REFERENCE, size)]

@@ -478,11 +478,18 @@ def measure(
 ) -> list[Figure]:
     """Every figure ``repeat`` times, the repeats interleaved (reference, cold, cached, warm,
     then the batches, the processes and the shoot), so a machine that gets busier slows alike
-    the figures compared."""
+    the figures compared; a line on stderr as each is measured."""
     results: dict[tuple[str, tuple[int, int]], list[dict]] = {}
 
     def record(name: str, size: tuple[int, int], figure: Callable[..., dict], *args) -> None:
-        results.setdefault((name, size), []).append(in_fresh_process(figure, *args))
+        result = in_fresh_process(figure, *args)
+        results.setdefault((name, size), []).append(result)
+        print(
+            f"starfx bench: run {run + 1} of {repeat}: {name}, {size[0]}x{size[1]}:"
+            f" {result['seconds']:.3f} s",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def reference(name: str, size: tuple[int, int], shoot: bool = False) -> None:
         if all(r["seconds"] < SLOW_REFERENCE_SECONDS for r in results.get((name, size), [])):
@@ -577,6 +584,7 @@ def run(args: argparse.Namespace) -> int:
     root = args.work or Path(tempfile.mkdtemp(prefix="starfx-bench-"))
     workspace = Workspace(root / "pairs", root / "runs")
     try:
+        print("starfx bench: making the pairs (not timed)", file=sys.stderr, flush=True)
         generation = make_pairs(workspace, sizes, batch, (shoot_size, shoot_pairs))
         shutil.rmtree(workspace.runs, ignore_errors=True)
         figures = measure(workspace, sizes, batch, shoot_size, repeat, args.overrides)
