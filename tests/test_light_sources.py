@@ -167,9 +167,13 @@ def test_fitting_command_reports_each_collection_left_out(tmp_path, capsys):
     parser = argparse.ArgumentParser()
     lightmodel.add_arguments(parser)
     assert lightmodel.run(parser.parse_args(["--photos", str(folder)])) == 0
-    printed = capsys.readouterr().out
+    printed = capsys.readouterr()
     for collection in ("llvip", "night-enhancement", "nighttime-dehaze", "synthetic"):
-        assert collection in printed
+        assert collection in printed.out
+    assert printed.err.splitlines() == [  # progress, a line a photo
+        f"eval lightmodel: {number} of 3: {name}.png ..."
+        for number, name in enumerate(document, 1)
+    ]
 
 
 def test_unlabelled_cores_count_as_weak_non_sources():

@@ -18,6 +18,7 @@ their own) and tested on it: the honest estimate of how it does on photos from e
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,7 +134,8 @@ def collect(photos: Path | None, pairs: Path | None, pair_labels: Path) -> list[
             (p.base, labelled[p.name], PAIRS_SOURCE, 0.0) for p in found if p.name in labelled
         ]
     samples = scene_samples()
-    for path, labels, source, unlabelled in images:
+    for number, (path, labels, source, unlabelled) in enumerate(images, 1):
+        print(f"eval lightmodel: {number} of {len(images)}: {path.name} ...", file=sys.stderr)
         photo = read_rgb(path)
         for scale in SCALES:
             resized = scaled(LabelledPair(path.stem, photo, photo, labels), scale)
