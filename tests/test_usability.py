@@ -56,6 +56,8 @@ def test_every_help_has_examples_and_shows_defaults(capsys, command):
     assert "examples:" in shown and "  starfx " in shown.split("examples:")[1]
     if command in ("run", "compare"):
         assert "(default: starfx-" in shown  # -o
+    # A flag's default is not shown: "--no-overrides ... (default: True)" would read as on.
+    assert "(default: True)" not in shown and "(default: False)" not in shown
     if command == "texture make":
         # the flags come from the generators' specs: their defaults and limits
         words = " ".join(shown.split())

@@ -23,13 +23,15 @@ DEFAULT_MAX_MEGAPIXELS = 100.0
 
 
 class Formatter(argparse.RawDescriptionHelpFormatter):
-    """Help with each option's default shown (unless it is empty or the text gives it), and
-    the examples of the epilog kept as written."""
+    """Help with each option's default shown (unless it is empty, the text gives it, or the
+    option is a flag: ``--no-overrides (default: True)`` would read as on), and the examples of
+    the epilog kept as written."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
-        if default in (None, False, [], argparse.SUPPRESS) or "default" in text or not text:
+        flag = action.nargs == 0
+        if flag or default in (None, [], argparse.SUPPRESS) or "default" in text or not text:
             return text
         return f"{text} (default: %(default)s)"
 
@@ -111,8 +113,8 @@ def add_batch_options(parser: argparse.ArgumentParser) -> None:
         "--sheets",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="a contact sheet of every node's preview beside each result (NAME.sheet.png);"
-        " --no-sheet is --no-sheets",
+        help="a contact sheet of every node's preview beside each result (NAME.sheet.png;"
+        " the default); --no-sheet is --no-sheets",
     )
     parser.add_argument("--no-sheet", dest="sheets", action="store_false", help=argparse.SUPPRESS)
 
