@@ -171,8 +171,7 @@ def test_fitting_command_reports_each_collection_left_out(tmp_path, capsys):
     for collection in ("llvip", "night-enhancement", "nighttime-dehaze", "synthetic"):
         assert collection in printed.out
     assert printed.err.splitlines() == [  # progress, a line a photo
-        f"eval lightmodel: {number} of 3: {name}.png ..."
-        for number, name in enumerate(document, 1)
+        f"eval lightmodel: {number} of 3: {name}.png ..." for number, name in enumerate(document, 1)
     ]
 
 
