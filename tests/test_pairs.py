@@ -431,6 +431,17 @@ def test_a_shot_in_two_formats_runs_once_from_the_rendered_one(tmp_path: Path):
     assert [p.base.name for p in direct.pairs] == ["IMG_0001.JPG"]
     assert list(direct.unpaired) == [card / "IMG_0001.CR2"]
     assert card / "IMG_0001.CR2" in discover_pairs([card], lone_shots=False).unpaired
+    # A pairs.csv that names the RAWs runs them, and the JPEGs are the ones left out.
+    (card / "pairs.csv").write_text("night,IMG_0001.CR2,IMG_0002.CR2\n")
+    listed = discover_pairs([card])
+    assert [(p.name, p.base.name, p.match.name) for p in listed.pairs] == [
+        ("night", "IMG_0001.CR2", "IMG_0002.CR2")
+    ]
+    assert {path.name: why.split(",")[0] for path, why in listed.unpaired.items()} == {
+        "IMG_0001.JPG": "the same shot as IMG_0001.CR2",
+        "IMG_0002.JPG": "the same shot as IMG_0002.CR2",
+        "IMG_0002.tif": "the same shot as IMG_0002.CR2",
+    }
     # A RAW alone runs.
     _touch(tmp_path, "raws/IMG_0003.CR2")
     assert [p.base.name for p in discover_pairs([tmp_path / "raws"]).pairs] == ["IMG_0003.CR2"]

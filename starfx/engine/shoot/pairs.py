@@ -7,8 +7,8 @@ The folder named itself is a shoot, not a pair: two loose images there, without 
 a ``pairs.csv`` or capture times, are two lone shots (as likely unrelated photos as one scene).
 
 A shot a camera saved in two formats (``IMG_0412.CR2`` beside ``IMG_0412.JPG``: one stem in one
-folder) is one image: the rendered one runs, not the RAW (of two rendered ones, the first by
-name), and the other is skipped, saying which runs.
+folder) is one image: the one the folder's ``pairs.csv`` lists, else the rendered one, not the
+RAW (of two rendered ones, the first by name), runs; the other is skipped, saying which runs.
 
 An image that pairs with nothing is a lone shot: a ``Pair`` whose match is its base, named by
 its stem, its reason saying why it paired with nothing. It runs without depth (self-calibration
@@ -120,7 +120,7 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
             continue
         _folder(path, pairs, unpaired, unreadable, in_folders, other_formats)
     given = [image for image in given if image.absolute() not in in_folders]
-    group_pairs, group_unpaired = _group(_one_format_each(given, other_formats), None)
+    group_pairs, group_unpaired = _group(given, None, other_formats)
     pairs += group_pairs
     unpaired.update(group_unpaired)
     pairs = list({(pair.base.absolute(), pair.match.absolute()): pair for pair in pairs}.values())
@@ -129,7 +129,7 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
     if lone_shots:
         pairs += [lone_shot(image, why) for image, why in unpaired.items()]
         unpaired = {}
-    unpaired.update(other_formats)
+    unpaired.update((i, why) for i, why in other_formats.items() if i.absolute() not in paired)
     _check_names(pairs)
     if not pairs:
         if unreadable:
@@ -160,7 +160,7 @@ def _folder(
     children = _listing(folder, unreadable)
     images = [child for child in children if is_image(child)]
     in_folders.update(image.absolute() for image in images)
-    group_pairs, group_unpaired = _group(_one_format_each(images, other_formats), folder)
+    group_pairs, group_unpaired = _group(images, folder, other_formats)
     pairs += group_pairs
     unpaired.update(group_unpaired)
     sides = _side_folders(children)
@@ -180,12 +180,12 @@ def _folder(
     ):
         sub_images = [child for child in _listing(sub, unreadable) if is_image(child)]
         in_folders.update(image.absolute() for image in sub_images)
-        sub_images = _one_format_each(sub_images, other_formats)
-        two = len(sub_images) == 2 and not _by_suffix(sub_images)[0]
-        if two and not (sub / PAIRING_FILE).exists():
-            pairs.append(Pair(sub.name, sub_images[0], sub_images[1], "folder of two images"))
-            continue
-        group_pairs, group_unpaired = _group(sub_images, sub)
+        if not (sub / PAIRING_FILE).exists():
+            sub_images = _one_format_each(sub_images, other_formats)
+            if len(sub_images) == 2 and not _by_suffix(sub_images)[0]:
+                pairs.append(Pair(sub.name, sub_images[0], sub_images[1], "folder of two images"))
+                continue
+        group_pairs, group_unpaired = _group(sub_images, sub, other_formats)
         pairs += group_pairs
         unpaired.update(group_unpaired)
 
@@ -228,35 +228,50 @@ def _side_folder_pairs(
     return pairs, unpaired
 
 
+def _shot(image: Path) -> tuple[Path, str]:
+    """What a shot saved in several formats has in common: its folder and its stem."""
+    return image.parent.absolute(), image.stem
+
+
+def _other_format(chosen: Path) -> str:
+    return f"the same shot as {chosen.name}, which runs (one shot in two formats)"
+
+
 def _one_format_each(images: list[Path], other_formats: dict[Path, str]) -> list[Path]:
     """``images`` with one of each shot saved in several formats (one stem in one folder, as a
     camera's RAW + JPEG): the first by name that is not a RAW, else the first; each other is
     noted in ``other_formats`` with the one that runs."""
     shots: dict[tuple[Path, str], list[Path]] = {}
     for image in images:
-        shots.setdefault((image.parent, image.stem), []).append(image)
+        shots.setdefault(_shot(image), []).append(image)
     kept = []
     for formats in shots.values():
         chosen = min(formats, key=lambda image: (is_raw(image), image.name))
         kept.append(chosen)
-        other_formats.update(
-            (image, f"the same shot as {chosen.name}, which runs (one shot in two formats)")
-            for image in formats
-            if image != chosen
-        )
+        other_formats.update((image, _other_format(chosen)) for image in formats if image != chosen)
     return kept
 
 
-def _group(images: list[Path], folder: Path | None) -> tuple[list[Pair], dict[Path, str]]:
-    """The pairs of one folder's images (or of the images named directly, ``folder`` None)."""
+def _group(
+    images: list[Path], folder: Path | None, other_formats: dict[Path, str]
+) -> tuple[list[Pair], dict[Path, str]]:
+    """The pairs of one folder's images (or of the images named directly, ``folder`` None).
+
+    A folder's ``pairs.csv`` says which format of a shot runs: an image it leaves out that is
+    another format of one it lists is noted in ``other_formats``, not left for a lone shot.
+    """
     if folder is not None and (folder / PAIRING_FILE).exists():  # any kind: the reader says
         listed = [_pair(found) for found in pairs_from_file(folder)]
         in_file = {image.absolute() for pair in listed for image in (pair.base, pair.match)}
-        return listed, {
-            image: f"not listed in {folder / PAIRING_FILE}"
-            for image in images
-            if image.absolute() not in in_file
-        }
+        shots = {_shot(image): image for pair in listed for image in (pair.base, pair.match)}
+        unlisted = {}
+        for image in (image for image in images if image.absolute() not in in_file):
+            if _shot(image) in shots:
+                other_formats[image] = _other_format(shots[_shot(image)])
+            else:
+                unlisted[image] = f"not listed in {folder / PAIRING_FILE}"
+        return listed, unlisted
+    images = _one_format_each(images, other_formats)
     named, unpaired = _by_suffix(images)
     if len(images) == 1:
         alone = _ALONE[folder is not None]
