@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.graph.registry import DEPTH_STAGES
 from starfx.engine.imaging.imageio import read_image
 from starfx.engine.run.execution import run_in_memory
 from starfx.engine.store.atomic import write_json
@@ -27,7 +28,7 @@ from starfx.errors import StarfxError
 from starfx.evaluation import add_pipeline_options, require
 from starfx.stages.filtering import full_size_disparity
 
-DEPTH_NODES = ("features", "calibration", "disparity", "filtering")
+DEPTH_NODES = DEPTH_STAGES  # the shipped pipelines name each node after its stage
 OXFORD_PAIR = "00001"
 
 

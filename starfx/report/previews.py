@@ -57,7 +57,9 @@ def artifact_names(record: dict[str, Any], stored: dict[str, Any]) -> list[str]:
 
 
 def run_previews(manifest: dict[str, Any]) -> list[Preview]:
-    """Every node's previews in graph order, the node that made the result last."""
+    """Every node's previews in graph order, the node that made the result last; a lone
+    shot's without those of the depth stages (``registry.DEPTH_STAGES``: the photo matched
+    with itself, and maps of unknown depth)."""
     final_node = next(
         (
             name
@@ -66,6 +68,11 @@ def run_previews(manifest: dict[str, Any]) -> list[Preview]:
         ),
         None,
     )
-    order = [name for name in manifest["nodes"] if name != final_node]
+    order = [
+        name
+        for name, record in manifest["nodes"].items()
+        if name != final_node
+        and not (manifest.get("lone") and record["stage"] in registry.DEPTH_STAGES)
+    ]
     order += [final_node] if final_node else []
     return [preview for name in order for preview in node_previews(manifest, name)]

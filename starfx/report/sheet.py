@@ -265,7 +265,8 @@ def _title(manifest: dict[str, Any]) -> str:
     pipeline = Path(manifest.get("pipeline") or "?").stem
     found = len(manifest.get("highlights") or [])
     status = manifest["status"] if manifest["status"] == "ok" else f"FAILED: {manifest['error']}"
-    return f"{manifest['pair']}   pipeline {pipeline}   {found} highlights   {status}"
+    lone = "   lone shot: no depth" if manifest.get("lone") else ""
+    return f"{manifest['pair']}   pipeline {pipeline}{lone}   {found} highlights   {status}"
 
 
 def _put_text(

@@ -2,9 +2,9 @@
 and light edits, at preview size.
 
 The stereo nodes come from the cache (a pair is run once through the engine when first
-opened); the look nodes (``LOOK_STAGES``) are taken from memory, from the cache or computed, by
-their keys, so a change recomputes only the nodes it reaches. The final image is rendered on
-the base photo shrunk to the preview's size, its lights scaled with it.
+opened); the look nodes (``registry.LOOK_STAGES``) are taken from memory, from the cache or
+computed, by their keys, so a change recomputes only the nodes it reaches. The final image is
+rendered on the base photo shrunk to the preview's size, its lights scaled with it.
 """
 
 from __future__ import annotations
@@ -54,8 +54,7 @@ from starfx.engine.store.cache import Cache
 from starfx.errors import StarfxError
 from starfx.pixels import to_preview
 
-LOOK_STAGES = ("highlights", "color", "luminance", "render")  # the stages after depth
-COMPUTED_HERE = (*LOOK_STAGES, LIGHT_EDITS[0])  # what a preview computes when not cached
+COMPUTED_HERE = (*registry.LOOK_STAGES, LIGHT_EDITS[0])  # what a preview computes when not cached
 PREVIEW_SIDE_PX = 1600  # the preview's long side
 # The preview's stars are drawn at twice its size, then shrunk as the result would be: drawn at
 # its size, a thin ray's sub-pixel blur differs from the result's shrunk (MAD 2.2 levels on the
@@ -116,7 +115,7 @@ class TuneSession:
     def look_nodes(self, lone: bool = False) -> list[Node]:
         """The nodes after depth, of the pipeline's lone shot variant for a ``lone`` shot."""
         pipeline = self.pipeline.for_lone_shot() if lone else self.pipeline
-        return [node for node in pipeline.nodes.values() if node.stage in LOOK_STAGES]
+        return [node for node in pipeline.nodes.values() if node.stage in registry.LOOK_STAGES]
 
     def overrides_file(self, name: str) -> Path:
         return overrides_path(self.overrides_dir, self.pair(name))

@@ -29,6 +29,10 @@ PAIR_SOURCES = ("base", "match")
 ARTIFACT_KINDS = ("image", "map", "preview", "table", "array")
 ENTRY_POINT_GROUP = "starfx.stages"
 ENGINE_NODES = "starfx.engine.graph.overrides"  # the engine's own implementations (light edits)
+# The paper's stages that find depth from the two views: a lone shot (no match) has no use for
+# what they show. Then the look stages, which find, colour, size and draw the stars.
+DEPTH_STAGES = ("features", "calibration", "disparity", "filtering")
+LOOK_STAGES = ("highlights", "color", "luminance", "render")
 
 
 @dataclass(frozen=True)
