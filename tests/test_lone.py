@@ -197,12 +197,12 @@ def test_a_lone_shot_is_decoded_hashed_and_detected_once(scene, tmp_path: Path, 
     )
     base = images.pixels("base")
     alone = features.orb(base, images.pixels("match"))
-    assert len(detected) == 1
-    assert np.array_equal(alone["match_keypoints"], alone["base_keypoints"])
-    copy = features.orb(base, base.copy())  # identical, not the same array: also once
-    assert len(detected) == 2
+    copy = features.orb(base, base.copy())  # identical, not the same array: the same
+    assert detected == [], "nothing to match: no keypoints detected"
     for name in ("base_keypoints", "base_descriptors", "match_keypoints", "match_descriptors"):
-        assert np.array_equal(copy[name], alone[name]), name
+        assert len(alone[name]) == 0 and np.array_equal(copy[name], alone[name]), name
+    assert len(features.orb(base, base[:, ::-1])["base_keypoints"]) > 100  # a pair: detected
+    assert len(detected) == 2
 
 
 def test_photos_without_capture_times_each_render_as_a_lone_shot(scene, tmp_path: Path):

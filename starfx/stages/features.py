@@ -116,7 +116,8 @@ def orb(
 
     Images whose longer side exceeds ``max_side_px`` (0: no limit) are shrunk to it first;
     keypoints are given in full-size pixels either way. Two identical images (a lone shot, its
-    own match) are detected once: both sides get the same keypoints and descriptors.
+    own match) have nothing to match, and calibration takes them for a lone shot without
+    looking at matches: none are detected.
     """
     low, high = stretch_percentiles
     height, width = base.shape[:2]
@@ -133,11 +134,12 @@ def orb(
         )
         return to_full_size(keypoints, small[0] / width, small[1] / height), descriptors
 
-    base_keypoints, base_descriptors = detect(base)
-    identical = same_pixels(match, base)
-    match_keypoints, match_descriptors = (
-        (base_keypoints, base_descriptors) if identical else detect(match)
-    )
+    if same_pixels(match, base):
+        base_keypoints, base_descriptors = np.zeros((0, 6), np.float32), np.zeros((0, 32), np.uint8)
+        match_keypoints, match_descriptors = base_keypoints, base_descriptors
+    else:
+        base_keypoints, base_descriptors = detect(base)
+        match_keypoints, match_descriptors = detect(match)
     return {
         "base_keypoints": base_keypoints,
         "base_descriptors": base_descriptors,
