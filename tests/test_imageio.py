@@ -17,6 +17,24 @@ def _random(shape, dtype, seed=0):
     return (rng.standard_normal(shape) * 100).astype(dtype)
 
 
+def test_a_large_array_is_deflated_when_integer_or_one_value_throughout(tmp_path: Path):
+    """Float noise does not deflate and is kept as .npy; a lone shot's all-zero upsampling
+    coefficients (4.3 MB at 24 MP) and integer label maps do."""
+    shape = (2, 600, 900)
+    arrays = {
+        "noise": (_random(shape, np.float32), ".npy"),
+        "zeros": (np.zeros(shape, np.float32), ".npz"),
+        "labels": (np.zeros(shape, np.int32), ".npz"),
+        "unknown": (np.full(shape, np.nan, np.float32), ".npy"),
+        "small": (np.zeros((2, 10, 10), np.float32), ".npy"),
+    }
+    for name, (value, suffix) in arrays.items():
+        path = write_artifact(tmp_path, name, "array", value)
+        assert path.suffix == suffix, name
+        assert np.array_equal(read_artifact(path, "array"), value, equal_nan=True), name
+    assert (tmp_path / "zeros.npz").stat().st_size < 50_000
+
+
 @pytest.mark.parametrize(
     "kind, value",
     [

@@ -6,11 +6,12 @@
 | map     | (H, W) float32, NaN = unknown      | 16-bit gray PNG of half floats             |
 | preview | (H, W, 3) uint8, for a person      | JPEG, quality 90, colour 4:4:4             |
 | table   | JSON-able dicts and lists          | JSON                                       |
-| array   | any numpy array                    | .npy; .npz (deflated) for integers of 1 MB+ |
+| array   | any numpy array                    | .npy; .npz (deflated): see below           |
 
-Images are written uncompressed. A map is rounded to 9 significant bits (``stored_map``) and
-stored as half floats (binary16), their 16-bit patterns a gray PNG, the PNG's description
-saying so; it is read back as float32. One with a value beyond half's range (65504) is
+Images are written uncompressed, arrays of 1 MB or more deflated when they hold integers or
+one value throughout. A map is rounded to 9 significant bits (``stored_map``) and stored as
+half floats (binary16), their 16-bit patterns a gray PNG, the PNG's description saying so; it
+is read back as float32. One with a value beyond half's range (65504) is
 float32 EXR. Previews are lossy: no node reads a preview.
 """
 
@@ -51,7 +52,9 @@ _PREVIEW = {"Compression": "jpeg:90", "jpeg:subsampling": "4:4:4"}
 # Larger integer arrays are deflated: the one that large, a label map, is nearly all zeros (a
 # 24 MP one: 24 MB as .npy, 110 KB as .npz, 55 ms more to write). Float arrays are not: the
 # low bits of their mantissas are noise (the filtering stage's guided-upsampling coefficients
-# of a 6000 x 4000 pair: 4.3 MB as .npy in 1 ms, 3.7 MB as .npz in 0.33 s).
+# of a 6000 x 4000 pair: 4.3 MB as .npy in 1 ms, 3.7 MB as .npz in 0.33 s). Unless it holds
+# one value throughout: those coefficients of a lone shot, which has no depth to bring to full
+# size, are 4.3 MB of zeros, and 4 KB deflated.
 _DEFLATED_ARRAY_BYTES = 1 << 20
 
 
@@ -71,7 +74,9 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
         path.write_text(json.dumps(to_json(value), indent=1, sort_keys=True))
     elif kind == "array":
         value = np.asarray(value)
-        if value.nbytes >= _DEFLATED_ARRAY_BYTES and not np.issubdtype(value.dtype, np.floating):
+        if value.nbytes >= _DEFLATED_ARRAY_BYTES and (
+            not np.issubdtype(value.dtype, np.floating) or _one_value(value)
+        ):
             path = directory / f"{name}.npz"
             _write_npz(path, value)
         else:
@@ -80,6 +85,11 @@ def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
     else:
         raise ValueError(f"unknown artifact kind {kind!r}")
     return path
+
+
+def _one_value(value: np.ndarray) -> bool:
+    """Whether every element is the same number (not NaN)."""
+    return value.size > 0 and bool(value.min() == value.max())
 
 
 def _write_npz(path: Path, value: np.ndarray) -> None:
