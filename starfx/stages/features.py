@@ -40,11 +40,16 @@ def detect_orb(
     )
     keypoints, descriptors = orb.detectAndCompute(gray, None)
     if descriptors is None:
-        return np.zeros((0, 6), np.float32), np.zeros((0, 32), np.uint8)
+        return no_keypoints()
     table = np.array(
         [(k.pt[0], k.pt[1], k.size, k.angle, k.response, k.octave) for k in keypoints], np.float32
     )
     return table, descriptors
+
+
+def no_keypoints() -> tuple[np.ndarray, np.ndarray]:
+    """``detect_orb``'s keypoints and descriptors when there are none."""
+    return np.zeros((0, len(KEYPOINT_COLUMNS)), np.float32), np.zeros((0, 32), np.uint8)
 
 
 def shrunk_gray8(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -135,7 +140,7 @@ def orb(
         return to_full_size(keypoints, small[0] / width, small[1] / height), descriptors
 
     if same_pixels(match, base):
-        base_keypoints, base_descriptors = np.zeros((0, 6), np.float32), np.zeros((0, 32), np.uint8)
+        base_keypoints, base_descriptors = no_keypoints()
         match_keypoints, match_descriptors = base_keypoints, base_descriptors
     else:
         base_keypoints, base_descriptors = detect(base)
