@@ -180,12 +180,7 @@ def _folder(
     ):
         sub_images = [child for child in _listing(sub, unreadable) if is_image(child)]
         in_folders.update(image.absolute() for image in sub_images)
-        if not (sub / PAIRING_FILE).exists():
-            sub_images = _one_format_each(sub_images, other_formats)
-            if len(sub_images) == 2 and not _by_suffix(sub_images)[0]:
-                pairs.append(Pair(sub.name, sub_images[0], sub_images[1], "folder of two images"))
-                continue
-        group_pairs, group_unpaired = _group(sub_images, sub, other_formats)
+        group_pairs, group_unpaired = _group(sub_images, sub, other_formats, subfolder=True)
         pairs += group_pairs
         unpaired.update(group_unpaired)
 
@@ -253,9 +248,10 @@ def _one_format_each(images: list[Path], other_formats: dict[Path, str]) -> list
 
 
 def _group(
-    images: list[Path], folder: Path | None, other_formats: dict[Path, str]
+    images: list[Path], folder: Path | None, other_formats: dict[Path, str], subfolder: bool = False
 ) -> tuple[list[Pair], dict[Path, str]]:
-    """The pairs of one folder's images (or of the images named directly, ``folder`` None).
+    """The pairs of one folder's images (or of the images named directly, ``folder`` None);
+    a ``subfolder`` of exactly two images without side names is their pair.
 
     A folder's ``pairs.csv`` says which format of a shot runs: an image it leaves out that is
     another format of one it lists is noted in ``other_formats``, not left for a lone shot.
@@ -273,6 +269,8 @@ def _group(
         return listed, unlisted
     images = _one_format_each(images, other_formats)
     named, unpaired = _by_suffix(images)
+    if subfolder and len(images) == 2 and not named:
+        return [Pair(folder.name, images[0], images[1], "folder of two images")], {}
     if len(images) == 1:
         alone = _ALONE[folder is not None]
         return named, {image: alone if why == _NO_SIDE else why for image, why in unpaired.items()}
