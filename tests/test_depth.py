@@ -195,9 +195,12 @@ def test_a_lone_shot_takes_the_depth_fallback_at_once(own_match):
     scene = night_scene(**SIZE)
     outputs = run_in_memory(scene.base, own_match(scene.base), DEPTH_NODES)
     calibrated = outputs["calibration"]
-    reason = "a lone shot: no match image; stars are sized without depth"
-    assert calibrated["summary"]["fallback"] == reason and not calibrated["summary"]["ok"]
-    assert calibrated["warnings"] == ([] if own_match(scene.base) is scene.base else [reason])
+    lone = own_match(scene.base) is scene.base
+    why = "a lone shot: no match image" if lone else "the match image is the same picture"
+    reason = calibrated["summary"]["fallback"]
+    assert reason.startswith(why) and reason.endswith("; stars are sized without depth")
+    assert not calibrated["summary"]["ok"]
+    assert calibrated["warnings"] == ([] if lone else [reason])
     assert len(calibrated["matches"]) == 0 and len(calibrated["filtered"]) == 0
     assert np.isnan(outputs["filtering"]["disparity"]).all()
     failed = run_in_memory(*_flat_pair(), ["features", "calibration"])["calibration"]
@@ -209,7 +212,7 @@ def test_a_lone_shot_takes_the_depth_fallback_at_once(own_match):
             assert calibrated[name].shape == value.shape and calibrated[name].dtype == value.dtype
     # No features are looked at, and the error setting does not fail a lone shot.
     alone = calibration.align_rows(scene.base, scene.base, {}, on_depth_failure="error")
-    assert alone["summary"]["fallback"] == reason
+    assert alone["summary"]["fallback"].startswith("a lone shot: no match image;")
 
 
 def test_a_rectification_that_tears_the_image_is_a_failure_of_self_calibration():

@@ -19,12 +19,17 @@ def _random(shape, dtype, seed=0):
 
 def test_a_large_array_is_deflated_when_integer_or_one_value_throughout(tmp_path: Path):
     """Float noise does not deflate and is kept as .npy; a lone shot's all-zero upsampling
-    coefficients (4.3 MB at 24 MP) and integer label maps do."""
+    coefficients (4.3 MB at 24 MP) and integer label maps do, a web photo's too; ORB's
+    descriptors (5000 of 32 random bytes) stay as they are."""
     shape = (2, 600, 900)
+    web_labels = np.zeros((512, 768), np.uint16)
+    web_labels[100:104, 200:205] = 1
     arrays = {
         "noise": (_random(shape, np.float32), ".npy"),
         "zeros": (np.zeros(shape, np.float32), ".npz"),
         "labels": (np.zeros(shape, np.int32), ".npz"),
+        "web_labels": (web_labels, ".npz"),
+        "descriptors": (_random((5000, 32), np.uint8), ".npy"),
         "unknown": (np.full(shape, np.nan, np.float32), ".npy"),
         "small": (np.zeros((2, 10, 10), np.float32), ".npy"),
     }
@@ -33,6 +38,7 @@ def test_a_large_array_is_deflated_when_integer_or_one_value_throughout(tmp_path
         assert path.suffix == suffix, name
         assert np.array_equal(read_artifact(path, "array"), value, equal_nan=True), name
     assert (tmp_path / "zeros.npz").stat().st_size < 50_000
+    assert (tmp_path / "web_labels.npz").stat().st_size < 20_000
 
 
 @pytest.mark.parametrize(

@@ -15,11 +15,13 @@ from conftest import run_starfx
 from starfx import load
 from starfx.commands.run import say_outcome
 from starfx.engine.graph.pipeline import load_pipeline
+from starfx.engine.graph.registry import DEPTH_STAGES
 from starfx.engine.imaging.imageio import read_image, write_image
-from starfx.engine.run.planning import PairFiles, plan_pair
+from starfx.engine.run.planning import NO_MATCH_KEY, PairFiles, plan_pair
 from starfx.engine.run.sources import PairSources
 from starfx.engine.shoot.pairs import discover_pairs
 from starfx.engine.store.cache import Cache
+from starfx.report.sheet import contact_sheet
 from starfx.stages import features
 from starfx.stages.filtering import full_size_disparity
 from starfx.synthetic import night_scene
@@ -90,6 +92,40 @@ def test_a_lone_image_renders_stars_and_its_manifest_says_lone(scene, tmp_path: 
     assert inspected.stdout.startswith("lone shot night: ok"), inspected.stdout
     again = run_starfx(str(image), "--quiet", out=tmp_path / "out", cache=tmp_path / "cache")
     assert again.returncode == 0 and all(again.cached("night").values())
+
+
+def test_a_lone_shot_keeps_no_depth_previews_and_shares_no_entry_with_two_copies(
+    scene, tmp_path: Path
+):
+    """A lone shot's depth stages would preview the photo matched with itself and maps of
+    unknown depth: its cache keeps none of those, and its sheet shows none. A pair of two
+    files of the same picture is no lone shot: it computes its own depth nodes (warned that
+    the two are one picture) rather than take the lone shot's, and keeps their previews."""
+    image = _lone_folder(scene, tmp_path / "in") / "night.png"
+    cache = tmp_path / "cache"
+    lone = run_starfx(str(image), "--quiet", out=tmp_path / "out", cache=cache)
+    assert lone.returncode == 0, lone.stderr
+
+    def previews(manifest: dict) -> set[str]:
+        return {
+            name
+            for name, record in manifest["nodes"].items()
+            if any(artifact.endswith("preview") for artifact in record["artifacts"])
+        }
+
+    kept = previews(lone.manifest("night"))
+    assert {"highlights", "render"} <= kept and not kept & set(DEPTH_STAGES)
+    assert {tile.preview.node for tile in contact_sheet(lone.manifest("night")).tiles} == kept
+    copies = tmp_path / "copies"
+    copies.mkdir()
+    for side in "LR":
+        (copies / f"night_{side}.png").write_bytes(image.read_bytes())
+    pair = run_starfx(str(copies), "--quiet", out=tmp_path / "copies-out", cache=cache)
+    manifest = pair.manifest("night")
+    assert manifest["lone"] is False and not any(pair.cached("night").values())
+    same = "calibration: the match image is the same picture as the base: no parallax; stars"
+    assert f"{same} are sized without depth" in manifest["warnings"]
+    assert previews(manifest) == kept | set(DEPTH_STAGES)
 
 
 def test_a_folder_mixing_a_pair_and_a_lone_shot_runs_both(scene, demo_run, tmp_path: Path):
@@ -178,7 +214,7 @@ def test_a_lone_shot_is_decoded_hashed_and_detected_once(scene, tmp_path: Path, 
     pipeline = load_pipeline("default")
     cache = Cache(tmp_path / "cache")
     plan = plan_pair(pair, pipeline, cache)
-    assert plan.keys["base"] == plan.keys["match"]
+    assert plan.keys["match"] == NO_MATCH_KEY != plan.keys["base"]
     from starfx.engine.run import sources as sources_module
 
     decoded = []

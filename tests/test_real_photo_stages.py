@@ -255,7 +255,7 @@ def test_a_pair_without_sideways_baseline_is_flagged_and_its_stars_stay_visible(
     outputs = run_in_memory(scene.base, match)
     warnings = outputs["calibration"]["warnings"]
     assert len(warnings) == 1 and "stars are sized without depth" in warnings[0]
-    expected = {"identical": "a lone shot", "forward": "moved forward"}.get(
+    expected = {"identical": "the same picture as the base", "forward": "moved forward"}.get(
         kind, "not by a sideways step"
     )
     assert expected in warnings[0]

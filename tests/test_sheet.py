@@ -118,16 +118,10 @@ def test_a_large_turned_jpeg_is_decoded_reduced_and_shown_upright(demo_run, tmp_
     assert difference.mean() < 2
 
 
-def test_a_lone_shot_s_sheet_leaves_out_the_depth_stages_and_says_it_is_one(demo_run):
-    """A lone shot is matched with itself: its features, calibration, disparity and filtering
-    previews show the photo twice and maps of unknown depth, nothing to look at."""
-    from starfx.engine.graph.registry import DEPTH_STAGES
+def test_a_lone_shot_s_sheet_says_it_is_one(demo_run):
+    """(Its depth stages keep no previews to show: ``test_lone``.)"""
     from starfx.report.sheet import _title
 
     manifest = demo_run.manifest()
-    pair = {tile.preview.node for tile in contact_sheet(manifest).tiles}
-    assert set(DEPTH_STAGES) <= pair
     lone = {**manifest, "lone": True}
-    shown = {tile.preview.node for tile in contact_sheet(lone).tiles}
-    assert shown == pair - set(DEPTH_STAGES) and "render" in shown
     assert "lone shot" in _title(lone) and "lone shot" not in _title(manifest)

@@ -57,9 +57,8 @@ def artifact_names(record: dict[str, Any], stored: dict[str, Any]) -> list[str]:
 
 
 def run_previews(manifest: dict[str, Any]) -> list[Preview]:
-    """Every node's previews in graph order, the node that made the result last; a lone
-    shot's without those of the depth stages (``registry.DEPTH_STAGES``: the photo matched
-    with itself, and maps of unknown depth)."""
+    """Every node's previews in graph order, the node that made the result last (a lone
+    shot's depth stages keep none: ``execution.stored_outputs``)."""
     final_node = next(
         (
             name
@@ -68,11 +67,6 @@ def run_previews(manifest: dict[str, Any]) -> list[Preview]:
         ),
         None,
     )
-    order = [
-        name
-        for name, record in manifest["nodes"].items()
-        if name != final_node
-        and not (manifest.get("lone") and record["stage"] in registry.DEPTH_STAGES)
-    ]
+    order = [name for name in manifest["nodes"] if name != final_node]
     order += [final_node] if final_node else []
     return [preview for name in order for preview in node_previews(manifest, name)]

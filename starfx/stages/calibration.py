@@ -174,6 +174,7 @@ ON_DEPTH_FAILURE = param(
 
 
 LONE_SHOT = "a lone shot: no match image"
+SAME_PICTURE = "the match image is the same picture as the base: no parallax"
 
 
 def without_depth(
@@ -238,12 +239,13 @@ def self_calibrate(
     A lone shot (the base handed in as its own match) has nothing to calibrate: it takes the
     fallback at once, whatever ``on_depth_failure`` says, as it is no pair that failed. Handed
     the very same array (the engine's lone shot, whose manifest says so), the node adds no
-    warning of its own; two files of one picture get it.
+    warning of its own; two files of one picture get one that says so.
     """
     size = (base.shape[1], base.shape[0])
     if same_pixels(match, base):
-        reason = f"{LONE_SHOT}; stars are sized without depth"
-        return without_depth(reason, base, match, method, warn=match is not base)
+        lone = match is base
+        reason = f"{LONE_SHOT if lone else SAME_PICTURE}; stars are sized without depth"
+        return without_depth(reason, base, match, method, warn=not lone)
 
     def calibrate() -> dict:
         found = match_filter.apply(features, size)

@@ -249,7 +249,7 @@ def _run_nodes(
                     outputs = as_stored(fresh, node.implementation.outputs)  # as cached
                     if entry is None:
                         made = {"pair": plan.pair.name, "seconds": time.perf_counter() - started}
-                        kinds = stored_outputs(pipeline, node)
+                        kinds = stored_outputs(pipeline, node, plan.pair.lone)
                         entry = _store(cache, key, node, outputs, kinds, made)
                     in_memory[name] = outputs
         cached = name not in in_memory
@@ -265,12 +265,15 @@ def _run_nodes(
     return run
 
 
-def stored_outputs(pipeline: Pipeline, node: Node) -> dict[str, str]:
+def stored_outputs(pipeline: Pipeline, node: Node, lone: bool) -> dict[str, str]:
     """The outputs of ``node`` its cache entry holds: all, but the result's image (the result
-    file is that image)."""
+    file is that image) and a ``lone`` shot's previews of the depth stages (the photo matched
+    with itself, maps of unknown depth: no report shows them)."""
     outputs = dict(node.implementation.outputs)
     if node.name == result_node(pipeline):
         del outputs["image"]
+    if lone and node.stage in registry.DEPTH_STAGES:
+        outputs = {name: kind for name, kind in outputs.items() if kind != "preview"}
     return outputs
 
 

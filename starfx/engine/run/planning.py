@@ -37,6 +37,9 @@ from starfx.engine.store.keys import file_key, node_key
 from starfx.errors import ConfigError
 
 ENGINE_LIBRARIES = {"OpenImageIO": oiio.__version__}  # reads every pair image and file param
+# A lone shot's match: no image. Its nodes' keys are not those of a pair of two copies of the
+# photo, whose calibration warns that the two are one picture (and whose previews are kept).
+NO_MATCH_KEY = "none: a lone shot"
 
 
 @dataclass(frozen=True)
@@ -137,8 +140,8 @@ def plan_pair(
         # Stamped before hashing: a file changed from then on no longer matches its key, and
         # the run that decodes it says so instead of caching the other picture under the key.
         stamps = {side: file_stamp(getattr(pair, side)) for side in ("base", "match")}
-        if pair.lone:  # one file, hashed once
-            base_key = match_key = remembered_file_key(cache.root, pair.base)
+        if pair.lone:  # one file, hashed once; no match
+            base_key, match_key = remembered_file_key(cache.root, pair.base), NO_MATCH_KEY
         else:
             with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
                 base_key, match_key = threads.map(
@@ -149,7 +152,7 @@ def plan_pair(
         return PairPlan(pair, pipeline, {}, {}, error=reason)
     sources = {
         "base": source_key(pair.base, base_key, pipeline.decode),
-        "match": source_key(pair.match, match_key, pipeline.decode),
+        "match": match_key if pair.lone else source_key(pair.match, match_key, pipeline.decode),
     }
     try:  # the file params (textures) stamped before node_keys hashes them, as the images are
         file_stamps = {

@@ -8,7 +8,7 @@
 | table   | JSON-able dicts and lists          | JSON                                       |
 | array   | any numpy array                    | .npy; .npz (deflated): see below           |
 
-Images are written uncompressed, arrays of 1 MB or more deflated when they hold integers or
+Images are written uncompressed, arrays of 256 KB or more deflated when they hold integers or
 one value throughout. A map is rounded to 9 significant bits (``stored_map``) and stored as
 half floats (binary16), their 16-bit patterns a gray PNG, the PNG's description saying so; it
 is read back as float32. One with a value beyond half's range (65504) is
@@ -50,12 +50,14 @@ _HALF_MAP = "starfx map: 16-bit samples are IEEE half floats (binary16)"
 # preview (99th percentile of the error 36 levels, 12 at 4:4:4).
 _PREVIEW = {"Compression": "jpeg:90", "jpeg:subsampling": "4:4:4"}
 # Larger integer arrays are deflated: the one that large, a label map, is nearly all zeros (a
-# 24 MP one: 24 MB as .npy, 110 KB as .npz, 55 ms more to write). Float arrays are not: the
-# low bits of their mantissas are noise (the filtering stage's guided-upsampling coefficients
+# 24 MP one: 24 MB as .npy, 110 KB as .npz, 55 ms more to write; a web photo's, 768 x 512 of
+# uint16: 786 KB as .npy, 4.4 KB as .npz, in 2.5 ms). ORB's descriptors stay under the size
+# at 5000 features (160 KB, which deflate would shrink by 4 % in 3 ms). Float arrays are not:
+# the low bits of their mantissas are noise (the filtering stage's guided-upsampling coefficients
 # of a 6000 x 4000 pair: 4.3 MB as .npy in 1 ms, 3.7 MB as .npz in 0.33 s). Unless it holds
 # one value throughout: those coefficients of a lone shot, which has no depth to bring to full
 # size, are 4.3 MB of zeros, and 4 KB deflated.
-_DEFLATED_ARRAY_BYTES = 1 << 20
+_DEFLATED_ARRAY_BYTES = 1 << 18
 
 
 def write_artifact(directory: Path, name: str, kind: str, value: Any) -> Path:
