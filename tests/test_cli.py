@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import struct
 import subprocess
@@ -329,7 +330,7 @@ def test_16_bit_float_and_gray_pairs_in_parallel_keep_their_format(demo_scene, t
         write_image(pairs / f"gray_{side}.png", image.mean(axis=2).round().astype(np.uint8))
     run = run_starfx(str(pairs), "-j", "2", out=tmp_path / "out", cache=tmp_path / "cache")
     assert run.returncode == 0, run.stderr
-    assert "3/3" in run.stderr, "the progress bar counts pairs"
+    assert re.search(r"3/3 \[.*(pair/s|s/pair)\]", run.stderr), "the bar counts pairs"
     expected = {"deep.tif": np.uint16, "hdr.exr": np.float32, "gray.png": np.uint8}
     for name, dtype in expected.items():
         result = read_image(tmp_path / "out" / name)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -44,8 +45,8 @@ def test_a_lone_image_renders_stars_and_its_manifest_says_lone(scene, tmp_path: 
     image = _lone_folder(scene, tmp_path / "in") / "night.png"
     run = run_starfx(str(image), out=tmp_path / "out", cache=tmp_path / "cache")
     assert run.returncode == 0, run.stderr
-    assert "starfx: 0 pairs, 1 lone shots, 0 images skipped" in run.stderr
-    assert "starfx: 1 of 1 (0 pairs, 1 lone shots) rendered into" in run.stderr
+    assert "starfx: 0 pairs, 1 lone shot, 0 images skipped" in run.stderr
+    assert "starfx: 1 of 1 (0 pairs, 1 lone shot) rendered into" in run.stderr
     manifest = run.manifest("night")
     assert (manifest["status"], manifest["lone"], manifest["match"]) == ("ok", True, None)
     assert manifest["base"] == str(image.resolve())
@@ -135,7 +136,8 @@ def test_a_folder_mixing_a_pair_and_a_lone_shot_runs_both(scene, demo_run, tmp_p
         write_image(shoot / f"street_{'L' if side == 'base' else 'R'}.png", pixels)
     run = run_starfx(str(shoot), out=tmp_path / "out", cache=tmp_path / "cache")
     assert run.returncode == 0, run.stderr
-    assert "starfx: 1 pairs (1 by names), 1 lone shots, 0 images skipped" in run.stderr
+    assert "starfx: 1 pair (1 by names), 1 lone shot, 0 images skipped" in run.stderr
+    assert re.search(r"2/2 \[.*(result/s|s/result)\]", run.stderr), "a pair and a shot"
     pair, lone = run.manifest("street"), run.manifest("night")
     assert (pair["status"], pair["lone"], pair["match"]) == (
         "ok",
@@ -156,7 +158,7 @@ def test_a_folder_mixing_a_pair_and_a_lone_shot_runs_both(scene, demo_run, tmp_p
     )
     assert skipping.returncode == 0, skipping.stderr
     assert f"starfx: skipped {shoot / 'night.png'}: its name has no side" in skipping.stderr
-    assert "starfx: 1 pairs (1 by names), 0 lone shots, 1 images skipped" in skipping.stderr
+    assert "starfx: 1 pair (1 by names), 0 lone shots, 1 image skipped" in skipping.stderr
     assert sorted(p.name for p in (tmp_path / "out2").glob("*.json")) == ["run.json", "street.json"]
     summary = json.loads((tmp_path / "out2" / "run.json").read_text())
     assert list(summary["pairs"]) == ["street"]
@@ -251,6 +253,7 @@ def test_photos_without_capture_times_each_render_as_a_lone_shot(scene, tmp_path
     run = run_starfx(str(shoot), out=tmp_path / "out", cache=tmp_path / "cache")
     assert run.returncode == 0, run.stderr
     assert "starfx: 0 pairs, 2 lone shots, 0 images skipped" in run.stderr
+    assert re.search(r"2/2 \[.*(shot/s|s/shot)\]", run.stderr), "the bar counts shots"
     for name in ("harbour", "street"):
         manifest = run.manifest(name)
         assert (manifest["status"], manifest["lone"]) == ("ok", True)

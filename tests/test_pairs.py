@@ -294,8 +294,7 @@ def test_a_run_says_how_each_pair_was_found_and_what_it_skipped(demo_run, tmp_pa
     run = run_starfx(str(card), "--lone", "skip", out=tmp_path / "out", cache=tmp_path / "cache")
     assert run.returncode == 0, run.stderr
     assert (
-        "starfx: 1 pairs (1 by capture time), 0 lone shots, 1 images skipped;"
-        " `starfx pairs` says why"
+        "starfx: 1 pair (1 by capture time), 0 lone shots, 1 image skipped; `starfx pairs` says why"
     ) in run.stderr
     assert f"starfx: skipped {card / 'IMG_0003.JPG'}: no other shot of the same" in run.stderr
     summary = json.loads((tmp_path / "out" / "run.json").read_text())

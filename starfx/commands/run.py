@@ -90,9 +90,11 @@ def main(args: argparse.Namespace) -> int:
     if not args.quiet:
         done = len(manifests) - sum(m["status"] != "ok" for m in manifests)
         lone = sum(pair.lone for pair in pairs)
-        counted = f" ({len(pairs) - lone} pairs, {lone} lone shots)" if lone else " pairs"
+        kinds = f" ({counted(len(pairs) - lone, 'pair')}, {counted(lone, 'lone shot')})"
         print(
-            f"starfx: {done} of {len(manifests)}{counted} rendered into {out_dir}", file=sys.stderr
+            f"starfx: {done} of {len(manifests)}{kinds if lone else ' pairs'} rendered into"
+            f" {out_dir}",
+            file=sys.stderr,
         )
     return EXIT_PAIR_FAILED if failed or unreadable else EXIT_OK
 
@@ -259,11 +261,16 @@ def _say_pairing(pairs: list[Pair], skipped: dict[str, str]) -> None:
     shown = ", ".join(f"{count} by {kind}" for kind, count in kinds.items())
     lone = sum(pair.lone for pair in pairs)
     print(
-        f"starfx: {len(pairs) - lone} pairs{f' ({shown})' if shown else ''}, {lone} lone shots,"
-        f" {len(skipped)} images skipped"
+        f"starfx: {counted(len(pairs) - lone, 'pair')}{f' ({shown})' if shown else ''},"
+        f" {counted(lone, 'lone shot')}, {counted(len(skipped), 'image')} skipped"
         + ("; `starfx pairs` says why" if skipped or lone else ""),
         file=sys.stderr,
     )
+
+
+def counted(count: int, noun: str) -> str:
+    """``3 pairs``, ``1 lone shot``."""
+    return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
 def jobs_to_use(jobs: int | None) -> int:

@@ -64,7 +64,7 @@ def run_pairs(
     to_compute = [plan for plan, done in zip(plans, finished, strict=True) if not done]
     manifests: dict[str, dict[str, Any]] = {}
     errors: dict[str, str | None] = {}
-    with _counting(progress, bar, len(plans)) as counter:
+    with _counting(progress, bar, plans) as counter:
         cached = (
             _finished(plan, cache.root, out_dir, min(n_jobs, ALL_CORES), files, finish)
             for plan, done in zip(plans, finished, strict=True)
@@ -79,9 +79,10 @@ def run_pairs(
 
 
 @contextmanager
-def _counting(progress: bool, bar: Any, pairs: int) -> Iterator[Any]:
+def _counting(progress: bool, bar: Any, plans: list[PairPlan]) -> Iterator[Any]:
     """The bar that counts the pairs done: ``bar`` when given (a caller's, as compare's over
-    all its variants), else a new one, hidden unless ``progress``."""
+    all its variants), else a new one, hidden unless ``progress``, counting pairs, lone shots
+    (``shot``) or, of a mix, results."""
     if bar is not None:
         yield bar
         return
@@ -90,7 +91,9 @@ def _counting(progress: bool, bar: Any, pairs: int) -> Iterator[Any]:
         return
     from tqdm import tqdm  # only for a bar shown: its import takes 40 ms of a cached rerun
 
-    with tqdm(total=pairs, unit="pair", desc="starfx") as bar:
+    lone = sum(plan.pair.lone for plan in plans)
+    unit = "pair" if not lone else "shot" if lone == len(plans) else "result"
+    with tqdm(total=len(plans), unit=unit, desc="starfx") as bar:
         yield bar
 
 
