@@ -131,7 +131,8 @@ def test_missing_path_is_named(tmp_path: Path):
 
 def test_clashing_pair_names_are_refused(tmp_path: Path):
     _touch(tmp_path, "one/a_L.png", "one/a_R.png", "two/a_L.png", "two/a_R.png")
-    with pytest.raises(ConfigError, match="share the name 'a': rename one, outputs would collide$"):
+    clash = r"share the name 'a' \(of \S+/one/a_L.png and \S+/two/a_L.png\): rename one, outputs"
+    with pytest.raises(ConfigError, match=clash + " would collide$"):
         discover_pairs([tmp_path / "one", tmp_path / "two"])
     _touch(tmp_path, "three/holiday.png", "five/holiday.jpg", "four/run.png")
     with pytest.raises(ConfigError, match=r"'holiday'.*\(lone shots: holiday.png, holiday.jpg;"):
@@ -458,3 +459,53 @@ def test_a_run_names_the_first_skipped_images_and_counts_the_rest(tmp_path: Path
     said = capsys.readouterr().err.splitlines()
     assert len(said) == SKIPS_SAID + 1 and all(line.startswith("starfx: skipped") for line in said)
     assert said[-1] == "starfx: skipped 2 more images; `starfx pairs` says why"
+
+
+def test_a_camera_card_is_searched_at_every_depth_and_its_folders_of_two_kept_apart(
+    tmp_path: Path,
+):
+    """``starfx run CARD`` finds ``DCIM/100CANON/`` and the other folders down to any depth,
+    but not hidden ones (a disk's trash), a comparison's output nor a folder a link leads
+    back to. A folder of two
+    shots minutes apart by their capture times is two lone shots, not a pair: the second
+    would get no result and the first an unrelated photo's depth."""
+    card = tmp_path / "card"
+    dcim = card / "DCIM"
+    dcim.mkdir(parents=True)
+    _shots(
+        dcim / "100CANON",
+        {
+            "IMG_0001.JPG": ("EOS R6", "2026:12:01 21:00:00"),
+            "IMG_0002.JPG": ("EOS R6", "2026:12:01 21:03:10"),
+        },
+    )
+    _shots(
+        dcim / "101CANON",
+        {
+            "IMG_0003.JPG": ("EOS R6", "2026:12:01 21:10:00"),
+            "IMG_0004.JPG": ("EOS R6", "2026:12:01 21:10:02"),
+            "IMG_0005.JPG": ("EOS R6", "2026:12:01 21:20:00"),
+        },
+    )
+    _shots(
+        dcim / "102CANON",
+        {
+            "IMG_0006.JPG": ("EOS R6", "2026:12:01 21:30:00"),
+            "IMG_0007.JPG": ("EOS R6", "2026:12:01 21:30:01"),
+        },
+    )
+    _photos(card / ".Trashes" / "501", ["deleted.jpg"])
+    _photos(card / "ab" / "previews" / "IMG_0001", ["original.png", "difference.png"])
+    (card / "ab" / "compare.json").write_text("{}")  # a comparison written into the card
+    (dcim / "101CANON" / "back").symlink_to(card, target_is_directory=True)
+    found = discover_pairs([card])
+    by_name = {pair.name: pair for pair in found.pairs}
+    assert sorted(by_name) == ["102CANON", "IMG_0001", "IMG_0002", "IMG_0003", "IMG_0005"]
+    assert by_name["IMG_0003"].match.name == "IMG_0004.JPG"
+    assert by_name["102CANON"].reason == "folder of two images"
+    assert by_name["IMG_0001"].lone and by_name["IMG_0002"].lone
+    assert by_name["IMG_0002"].reason == (
+        "lone shot: a folder of two, but taken 190 s apart (capture times), more than the 5 s"
+        " of a pair's two shots"
+    )
+    assert not found.unreadable

@@ -43,7 +43,7 @@ from starfx.engine.graph.nodes import Node
 from starfx.engine.graph.pipeline import Pipeline, load_pipeline
 from starfx.engine.run.planning import PairPlan, final_image_node
 from starfx.engine.run.runner import RunOptions, run_shoot
-from starfx.engine.shoot.pairs import Pair
+from starfx.engine.shoot.pairs import COMPARISON, Pair
 from starfx.engine.store.atomic import write_text
 from starfx.engine.store.cache import Cache
 from starfx.errors import ConfigError
@@ -241,7 +241,7 @@ def write_comparison(runs: list[VariantRun], out_dir: Path, rank: str = "given")
             for index, plan in enumerate(runs[0].plans)
         },
     }
-    write_text(out_dir / "compare.json", json.dumps(comparison, indent=1) + "\n")
+    write_text(out_dir / COMPARISON, json.dumps(comparison, indent=1) + "\n")
     write_text(out_dir / "compare.html", compare_page(comparison))
     return comparison
 

@@ -89,6 +89,17 @@ def capture_seconds(attributes: dict[str, object]) -> float | None:
     return seconds + (float(f"0.{sub.group(0)}") if sub else 0.0)
 
 
+def seconds_apart(first: Path, second: Path) -> float | None:
+    """How far apart the two were taken, by their capture times; None when either has none."""
+    try:
+        times = [shot(image).seconds for image in (first, second)]
+    except InputError:
+        return None
+    if None in times:
+        return None
+    return abs(times[1] - times[0])
+
+
 def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:
     """Pairs of the images from their capture times, and every image left out with why (those
     without a capture time among them)."""

@@ -1,10 +1,12 @@
 """Finding stereo pairs in the folders and files a user names.
 
 A pair is ``NAME_L.ext`` + ``NAME_R.ext`` (also ``_left``/``_right``, ``_base``/``_match``, any
-case), or a subfolder holding exactly two images (sorted by name, the first is the base), or
-two images a folder's ``pairs.csv`` or their capture times pair (``starfx.engine.shoot.pairing``).
-The folder named itself is a shoot, not a pair: two loose images there, without those names,
-a ``pairs.csv`` or capture times, are two lone shots (as likely unrelated photos as one scene).
+case), or a subfolder holding exactly two images (sorted by name, the first is the base) that
+their capture times do not put minutes apart, or two images a folder's ``pairs.csv`` or their
+capture times pair (``starfx.engine.shoot.pairing``). The folder named itself is a shoot, not a
+pair: two loose images there, without those names, a ``pairs.csv`` or capture times, are two
+lone shots (as likely unrelated photos as one scene). Subfolders are searched at any depth (a
+camera card's ``DCIM/100CANON/``), but not hidden ones nor those starfx wrote.
 
 A shot a camera saved in two formats (``IMG_0412.CR2`` beside ``IMG_0412.JPG``: one stem in one
 folder) is one image: the one the folder's ``pairs.csv`` lists, else the rendered one, not the
@@ -28,7 +30,14 @@ from starfx.engine.imaging.heif import HEIF_SUFFIXES
 from starfx.engine.imaging.imageio import openimageio_suffixes
 from starfx.engine.imaging.raw import RAW_SUFFIXES, is_raw
 from starfx.engine.shoot.names import OVERRIDES_FOLDER, name_problem
-from starfx.engine.shoot.pairing import PAIRING_FILE, Paired, pair_by_capture, pairs_from_file
+from starfx.engine.shoot.pairing import (
+    CAPTURE_GAP_S,
+    PAIRING_FILE,
+    Paired,
+    pair_by_capture,
+    pairs_from_file,
+    seconds_apart,
+)
 from starfx.errors import ConfigError
 
 # Every suffix OpenImageIO reads, HEIC / HEIF and camera RAW.
@@ -41,6 +50,7 @@ _SIDE_FOLDERS = (("left", "right"), ("base", "match"), ("l", "r"))  # a stereo d
 
 RESERVED_NAMES = ("run", "compare")  # OUT/run.json, OUT/compare.json and .html
 RUN_SUMMARY = "run.json"  # what a run writes into OUT; a folder holding it is never an input
+COMPARISON = "compare.json"  # what a comparison writes into its OUT: nor is a folder holding it
 LONE_SHOT = "lone shot"  # how a lone shot's reason starts: "lone shot: WHY"
 
 
@@ -94,7 +104,8 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
     without an image to run or names that would collide are a ConfigError.
 
     The images named directly are one group, each folder's and subfolder's another. In a group,
-    names pair first (``NAME_L`` / ``NAME_R``); a subfolder of exactly two images is a pair; a
+    names pair first (``NAME_L`` / ``NAME_R``); a subfolder of exactly two images is a pair
+    (unless taken more than ``CAPTURE_GAP_S`` apart); a
     folder's ``pairs.csv``, or else capture times, pair images whose names say nothing
     (``starfx.engine.shoot.pairing``; one without a capture time pairs no other way). Subfolders
     ``left/`` and ``right/`` (or ``base/`` and ``match/``) pair their images of the same name.
@@ -118,7 +129,7 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
                 raise ConfigError(f"{path}: not an image file OpenImageIO reads")
             given.append(path)
             continue
-        _folder(path, pairs, unpaired, unreadable, in_folders, other_formats)
+        _folder(path, pairs, unpaired, unreadable, in_folders, other_formats, set())
     given = [image for image in given if image.absolute() not in in_folders]
     group_pairs, group_unpaired = _group(given, None, other_formats)
     pairs += group_pairs
@@ -154,13 +165,24 @@ def _folder(
     unreadable: list[str],
     in_folders: set[Path],
     other_formats: dict[Path, str],
+    searched: set[Path],
+    subfolder: bool = False,
 ) -> None:
-    """The pairs of a folder's own images, of its side folders (``_side_folders``) and of its
-    other subfolders (one level down)."""
+    """The pairs of a folder's own images (of a ``subfolder``'s two, their pair), of its side
+    folders (``_side_folders``) and, in turn, of each of its other subfolders at any depth (a
+    camera card's ``DCIM/100CANON/``), each folder once however links lead back to it
+    (``searched``)."""
+    try:
+        real = folder.resolve()
+    except (OSError, RuntimeError):  # a link loop: nothing to search there
+        return
+    if real in searched:
+        return
+    searched.add(real)
     children = _listing(folder, unreadable)
     images = [child for child in children if is_image(child)]
     in_folders.update(image.absolute() for image in images)
-    group_pairs, group_unpaired = _group(images, folder, other_formats)
+    group_pairs, group_unpaired = _group(images, folder, other_formats, subfolder)
     pairs += group_pairs
     unpaired.update(group_unpaired)
     sides = _side_folders(children)
@@ -173,16 +195,10 @@ def _folder(
             side.absolute() for pair in side_pairs for side in (pair.base, pair.match)
         )
         in_folders.update(image.absolute() for image in other_formats)
-    for sub in (
-        child
-        for child in children
-        if _input_folder(child, unreadable) and (sides is None or child not in sides)
-    ):
-        sub_images = [child for child in _listing(sub, unreadable) if is_image(child)]
-        in_folders.update(image.absolute() for image in sub_images)
-        group_pairs, group_unpaired = _group(sub_images, sub, other_formats, subfolder=True)
-        pairs += group_pairs
-        unpaired.update(group_unpaired)
+    for sub in children:
+        if sides is not None and sub in sides or not _input_folder(sub, unreadable):
+            continue
+        _folder(sub, pairs, unpaired, unreadable, in_folders, other_formats, searched, True)
 
 
 def _side_folders(children: list[Path]) -> tuple[Path, Path] | None:
@@ -270,7 +286,14 @@ def _group(
     images = _one_format_each(images, other_formats)
     named, unpaired = _by_suffix(images)
     if subfolder and len(images) == 2 and not named:
-        return [Pair(folder.name, images[0], images[1], "folder of two images")], {}
+        apart = seconds_apart(*images)
+        if apart is None or apart <= CAPTURE_GAP_S:
+            return [Pair(folder.name, images[0], images[1], "folder of two images")], {}
+        why = (
+            f"a folder of two, but taken {apart:.0f} s apart (capture times), more than the"
+            f" {CAPTURE_GAP_S:g} s of a pair's two shots"
+        )
+        return [], dict.fromkeys(images, why)
     if len(images) == 1:
         alone = _ALONE[folder is not None]
         return named, {image: alone if why == _NO_SIDE else why for image, why in unpaired.items()}
@@ -294,8 +317,9 @@ def _check_names(pairs: list[Pair]) -> None:
     if clashes:
         sharing = [pair for pair in pairs if pair.name == clashes[0]]
         lone = [pair.base.name for pair in sharing if pair.lone]
+        of = " and ".join(str(pair.base) for pair in sharing)
         raise ConfigError(
-            f"two pairs share the name {clashes[0]!r}: rename one, outputs would collide"
+            f"two pairs share the name {clashes[0]!r} (of {of}): rename one, outputs would collide"
             + (f" (lone shots: {', '.join(lone)}; --lone skip skips them)" if lone else "")
         )
     by_case: dict[str, Pair] = {}
@@ -330,11 +354,15 @@ def _listing(folder: Path, unreadable: list[str]) -> list[Path]:
 
 
 def _input_folder(path: Path, unreadable: list[str]) -> bool:
-    """A subfolder that may hold a pair: not one that starfx wrote (its run summary marks it),
-    nor the shoot's overrides."""
+    """A subfolder that may hold a pair: not one that starfx wrote (its run summary or its
+    comparison marks it), nor the shoot's overrides, nor a hidden one (a disk's ``.Trashes``,
+    an app's thumbnails)."""
     try:
         return (
-            path.is_dir() and path.name != OVERRIDES_FOLDER and not (path / RUN_SUMMARY).is_file()
+            path.is_dir()
+            and not path.name.startswith(".")
+            and path.name != OVERRIDES_FOLDER
+            and not any((path / marker).is_file() for marker in (RUN_SUMMARY, COMPARISON))
         )
     except OSError as error:  # a folder that cannot be searched
         unreadable.append(f"{path}: cannot read ({error.strerror})")
