@@ -81,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
         args.inputs, out_dir, make_demo=not args.dry_run, lone_shots=args.lone_shots
     )
     for folder in (out_dir, *(out_dir / variant.name for variant in variants)):
-        refuse_overwriting_inputs(pairs, folder)
+        refuse_overwriting_inputs(pairs, folder, args.inputs)
     cache = Cache(default_cache_root(args.cache))
     if args.dry_run:
         from starfx.report.dryrun import dry_run_variants

@@ -11,6 +11,7 @@ import re
 import shutil
 import sys
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 from starfx.commands import options
@@ -69,7 +70,7 @@ def main(args: argparse.Namespace) -> int:
     pairs, skipped, unreadable = input_pairs(
         args.inputs, out_dir, make_demo=not args.dry_run, lone_shots=args.lone_shots
     )
-    refuse_overwriting_inputs(pairs, out_dir)
+    refuse_overwriting_inputs(pairs, out_dir, args.inputs)
     cache = Cache(default_cache_root(args.cache))
     settings = run_options(args, scheduler, out_dir)
     files = settings.pair_files
@@ -206,15 +207,22 @@ def output_folder(folder: Path, dry_run: bool) -> Path:
     return folder
 
 
-def refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path) -> None:
-    """Outputs never land in a folder that holds input images: nothing there is overwritten."""
+def refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path, inputs: Iterable[Path]) -> None:
+    """Outputs never land in a folder that holds input images, directly or, below a folder of
+    ``inputs``, in a subfolder: nothing there is overwritten, and a later run of the same
+    folders neither takes a result for a photo nor passes over the photos below (a folder
+    holding a ``run.json`` is no input)."""
+    named = [folder.resolve() for folder in map(Path, inputs) if folder.is_dir()]
+    searched = [out_dir] if any(out_dir.is_relative_to(root) for root in named) else []
     for pair in pairs:
         for image in (pair.base, pair.match):
             # Where the name is and where a link leads: a linked input still lies in its folder.
-            if out_dir in (image.resolve().parent, image.absolute().parent.resolve()):
-                raise ConfigError(
-                    f"{out_dir}: the output folder holds input images; choose another -o"
-                )
+            for folder in (image.resolve().parent, image.absolute().parent.resolve()):
+                if folder == out_dir or (searched and folder.is_relative_to(out_dir)):
+                    raise ConfigError(
+                        f"{out_dir}: the output folder holds input images"
+                        f" ({folder.relative_to(out_dir) / image.name}); choose another -o"
+                    )
 
 
 SKIPS_SAID = 5  # images skipped that a run names on the terminal; run.json lists them all

@@ -40,7 +40,7 @@ def main(args: argparse.Namespace) -> int:
     pipeline = load_pipeline(args.pipeline, args.overrides)
     out_dir = output_folder(args.out.resolve(), dry_run=False)
     pairs, _, _ = input_pairs(args.inputs, out_dir, lone_shots=args.lone_shots)
-    refuse_overwriting_inputs(pairs, out_dir)
+    refuse_overwriting_inputs(pairs, out_dir, args.inputs)
     cache = Cache(default_cache_root(args.cache))
     overrides_dir = options.overrides_folder(args, out_dir)
     session = TuneSession(pairs, pipeline, cache, out_dir, overrides_dir=overrides_dir)
