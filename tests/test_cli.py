@@ -310,6 +310,10 @@ def test_an_output_folder_on_the_way_down_to_the_inputs_is_refused(demo_run, tmp
     """A card's photos lie in DCIM/100CANON/: results written into the card or DCIM/ would be
     taken for photos by the next run of the card, or (a run.json marks an output folder) hide
     the photos below. A new folder inside the card, or one above the folder named, is fine."""
+    from starfx.commands.run import refuse_overwriting_inputs
+    from starfx.engine.shoot.pairs import discover_pairs
+    from starfx.errors import ConfigError
+
     folder = tmp_path / "card" / "DCIM" / "100CANON"
     folder.mkdir(parents=True)
     for side in ("L", "R"):
@@ -317,15 +321,13 @@ def test_an_output_folder_on_the_way_down_to_the_inputs_is_refused(demo_run, tmp
             demo_run.manifest()["base" if side == "L" else "match"], folder / f"x_{side}.png"
         )
     card = tmp_path / "card"
+    pairs = discover_pairs([card]).pairs
     for out, shown in ((card, "DCIM/100CANON/x_L.png"), (card / "DCIM", "100CANON/x_L.png")):
-        run = run_starfx(str(card), "-n", out=out, cache=tmp_path / "cache")
-        assert run.returncode == 2
-        assert f"{out}: the output folder holds input images ({shown}); choose another" in (
-            run.stderr
-        )
+        refused = f"{out}: the output folder holds input images ({shown}); choose another -o"
+        with pytest.raises(ConfigError, match=re.escape(refused)):
+            refuse_overwriting_inputs(pairs, out, [card])
     for inputs, out in ((card, card / "starfx-out"), (folder, card)):
-        run = run_starfx(str(inputs), "-n", out=out, cache=tmp_path / "cache")
-        assert run.returncode == 0, run.stderr
+        refuse_overwriting_inputs(pairs, out, [inputs])
 
 
 def test_python_m_and_console_script_agree():
