@@ -509,3 +509,20 @@ def test_a_camera_card_is_searched_at_every_depth_and_its_folders_of_two_kept_ap
         " of a pair's two shots"
     )
     assert not found.unreadable
+
+
+def test_a_folder_of_two_images_of_different_sizes_is_two_lone_shots(tmp_path: Path):
+    """A folder of a photo and its crop, or of two exports, is no pair: the stages need one
+    size, and as a pair both would fail. Each is a lone shot, saying why."""
+    folder = tmp_path / "shoot" / "best"
+    folder.mkdir(parents=True)
+    pixels = np.random.default_rng(1).integers(0, 255, (64, 96, 3)).astype(np.uint8)
+    write_image(folder / "harbour.jpg", pixels)
+    write_image(folder / "harbour-crop.jpg", pixels[:48, :80])
+    found = discover_pairs([tmp_path / "shoot"])
+    by_name = {pair.name: pair for pair in found.pairs}
+    assert sorted(by_name) == ["harbour", "harbour-crop"]
+    assert by_name["harbour"].lone and by_name["harbour-crop"].lone
+    assert by_name["harbour"].reason == (
+        "lone shot: a folder of two, but of different sizes (80 x 48 and 96 x 64)"
+    )

@@ -89,15 +89,27 @@ def capture_seconds(attributes: dict[str, object]) -> float | None:
     return seconds + (float(f"0.{sub.group(0)}") if sub else 0.0)
 
 
-def seconds_apart(first: Path, second: Path) -> float | None:
-    """How far apart the two were taken, by their capture times; None when either has none."""
+def not_one_scene(first: Path, second: Path) -> str | None:
+    """Why the headers say two images are no pair's two shots: sizes or orientations that
+    differ (the stages need one size), or capture times more than ``CAPTURE_GAP_S`` apart;
+    None when nothing there says so, or a header cannot be read (the run then says why)."""
     try:
-        times = [shot(image).seconds for image in (first, second)]
+        one, other = shot(first), shot(second)
     except InputError:
         return None
-    if None in times:
-        return None
-    return abs(times[1] - times[0])
+    if one.size != other.size:
+        sizes = " and ".join(f"{width} x {height}" for width, height in (one.size, other.size))
+        return f"of different sizes ({sizes})"
+    if one.orientation != other.orientation:
+        return "of different orientations (EXIF)"
+    if one.seconds is not None and other.seconds is not None:
+        apart = abs(other.seconds - one.seconds)
+        if apart > CAPTURE_GAP_S:
+            return (
+                f"taken {apart:.0f} s apart (capture times), more than the {CAPTURE_GAP_S:g} s"
+                " of a pair's two shots"
+            )
+    return None
 
 
 def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:

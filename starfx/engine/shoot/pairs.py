@@ -1,12 +1,13 @@
 """Finding stereo pairs in the folders and files a user names.
 
 A pair is ``NAME_L.ext`` + ``NAME_R.ext`` (also ``_left``/``_right``, ``_base``/``_match``, any
-case), or a subfolder holding exactly two images (sorted by name, the first is the base) that
-their capture times do not put minutes apart, or two images a folder's ``pairs.csv`` or their
-capture times pair (``starfx.engine.shoot.pairing``). The folder named itself is a shoot, not a
-pair: two loose images there, without those names, a ``pairs.csv`` or capture times, are two
-lone shots (as likely unrelated photos as one scene). Subfolders are searched at any depth (a
-camera card's ``DCIM/100CANON/``), but not hidden ones nor those starfx wrote.
+case), or a subfolder holding exactly two images (sorted by name, the first is the base) of one
+size and orientation that their capture times do not put minutes apart, or two images a
+folder's ``pairs.csv`` or their capture times pair (``starfx.engine.shoot.pairing``). The folder
+named itself is a shoot, not a pair: two loose images there, without those names, a
+``pairs.csv`` or capture times, are two lone shots (as likely unrelated photos as one scene).
+Subfolders are searched at any depth (a camera card's ``DCIM/100CANON/``), but not hidden ones
+nor those starfx wrote.
 
 A shot a camera saved in two formats (``IMG_0412.CR2`` beside ``IMG_0412.JPG``: one stem in one
 folder) is one image: the one the folder's ``pairs.csv`` lists, else the rendered one, not the
@@ -31,12 +32,11 @@ from starfx.engine.imaging.imageio import openimageio_suffixes
 from starfx.engine.imaging.raw import RAW_SUFFIXES, is_raw
 from starfx.engine.shoot.names import OVERRIDES_FOLDER, name_problem
 from starfx.engine.shoot.pairing import (
-    CAPTURE_GAP_S,
     PAIRING_FILE,
     Paired,
+    not_one_scene,
     pair_by_capture,
     pairs_from_file,
-    seconds_apart,
 )
 from starfx.errors import ConfigError
 
@@ -105,7 +105,7 @@ def discover_pairs(inputs: list[Path], lone_shots: bool = True) -> Discovery:
 
     The images named directly are one group, each folder's and subfolder's another. In a group,
     names pair first (``NAME_L`` / ``NAME_R``); a subfolder of exactly two images is a pair
-    (unless taken more than ``CAPTURE_GAP_S`` apart); a
+    (unless their headers say otherwise: ``pairing.not_one_scene``); a
     folder's ``pairs.csv``, or else capture times, pair images whose names say nothing
     (``starfx.engine.shoot.pairing``; one without a capture time pairs no other way). Subfolders
     ``left/`` and ``right/`` (or ``base/`` and ``match/``) pair their images of the same name.
@@ -286,14 +286,10 @@ def _group(
     images = _one_format_each(images, other_formats)
     named, unpaired = _by_suffix(images)
     if subfolder and len(images) == 2 and not named:
-        apart = seconds_apart(*images)
-        if apart is None or apart <= CAPTURE_GAP_S:
+        why = not_one_scene(*images)
+        if why is None:
             return [Pair(folder.name, images[0], images[1], "folder of two images")], {}
-        why = (
-            f"a folder of two, but taken {apart:.0f} s apart (capture times), more than the"
-            f" {CAPTURE_GAP_S:g} s of a pair's two shots"
-        )
-        return [], dict.fromkeys(images, why)
+        return [], dict.fromkeys(images, f"a folder of two, but {why}")
     if len(images) == 1:
         alone = _ALONE[folder is not None]
         return named, {image: alone if why == _NO_SIDE else why for image, why in unpaired.items()}
