@@ -526,3 +526,27 @@ def test_a_folder_of_two_images_of_different_sizes_is_two_lone_shots(tmp_path: P
     assert by_name["harbour"].reason == (
         "lone shot: a folder of two, but of different sizes (80 x 48 and 96 x 64)"
     )
+
+
+def test_an_edit_saved_beside_its_photo_is_no_second_shot(tmp_path: Path):
+    """Lightroom's export to the photo's own folder keeps its capture time: by time alone,
+    IMG_0001 and IMG_0001-Edit would be a pair 0 s apart (one view twice, no depth), and the
+    true second shot IMG_0002 a burst's leftover. The edit runs alone; the pair holds."""
+    card = _shots(
+        tmp_path / "card",
+        {
+            "IMG_0001.JPG": ("EOS R6", "2026:12:01 21:00:00"),
+            "IMG_0001-Edit.jpg": ("EOS R6", "2026:12:01 21:00:00"),
+            "IMG_0002.JPG": ("EOS R6", "2026:12:01 21:00:02"),
+            "IMG_0003.JPG": ("EOS R6", "2026:12:01 21:05:00"),  # a burst's frames in one
+            "IMG_0004.JPG": ("EOS R6", "2026:12:01 21:05:00"),  # second, no sub-seconds
+        },
+    )
+    by_name = {pair.name: pair for pair in discover_pairs([card]).pairs}
+    assert sorted(by_name) == ["IMG_0001", "IMG_0001-Edit", "IMG_0003"]
+    assert by_name["IMG_0001"].match.name == "IMG_0002.JPG"
+    assert by_name["IMG_0001-Edit"].reason == (
+        "lone shot: taken at the same moment as IMG_0001.JPG: that shot saved again (an edit or"
+        " an export), not a second shot"
+    )
+    assert by_name["IMG_0003"].match.name == "IMG_0004.JPG"

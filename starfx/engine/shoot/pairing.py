@@ -9,7 +9,9 @@ are taken a moment apart. In a folder without ``NAME_L`` / ``NAME_R`` names:
   where the camera wrote it). Shots at most ``CAPTURE_GAP_S`` apart from the same camera, of
   the same size and orientation, form a run. A run of two is a pair (the earlier is the base);
   of three or more, a burst, its first two are the pair and the rest are left out; of one, a
-  lone shot, it is left out.
+  lone shot, it is left out. An edit or export saved beside its photo (``IMG_0412-Edit.jpg``:
+  the photo's capture time, camera and size, its name beginning with the photo's) is left out
+  of the runs: it is no second shot.
 - Images without a capture time are left out (``NO_CAPTURE_TIME`` says why): photos off the
   web or exported without EXIF are as often unrelated as two views of one scene, and names or
   file order say nothing of which. A wrong pair loses a result and gives stars an unrelated
@@ -124,6 +126,8 @@ def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:
         except InputError as error:
             left_out[image] = str(error).removeprefix(f"{image}: ")
     timed = sorted((s for s in shots if s.seconds is not None), key=lambda s: (s.seconds, s.path))
+    timed, copies = _one_shot_each_moment(timed)
+    left_out.update(copies)
     for run in _runs(timed):
         if len(run) == 1:
             left_out[run[0].path] = (
@@ -142,6 +146,32 @@ def pair_by_capture(images: list[Path]) -> tuple[list[Paired], dict[Path, str]]:
         pairs.append(Paired(run[0].path.stem, run[0].path, run[1].path, reason))
     left_out.update((s.path, NO_CAPTURE_TIME) for s in shots if s.seconds is None)
     return pairs, left_out
+
+
+def _one_shot_each_moment(shots: list[Shot]) -> tuple[list[Shot], dict[Path, str]]:
+    """The shots without their copies, and the copies left out with why: an image of the same
+    camera, size and moment as a photo whose name begins its own is that photo saved again (an
+    edit or export beside it, ``IMG_0412-Edit.jpg``), not a second shot. Paired, the two would
+    be one view twice (no depth), and the second would get no result. Shots of one moment
+    named otherwise (a burst's frames where the camera writes no sub-seconds) stay."""
+    moments: dict[tuple, list[Shot]] = {}
+    for one in shots:
+        moments.setdefault((one.camera, one.size, one.orientation, one.seconds), []).append(one)
+    copies = {}
+    for same in moments.values():
+        stems = [one.path.stem.casefold() for one in same]
+        photo = next(
+            (one for one in same if all(s.startswith(one.path.stem.casefold()) for s in stems)),
+            None,
+        )
+        if len(same) > 1 and photo is not None:
+            for one in same:
+                if one is not photo:
+                    copies[one.path] = (
+                        f"taken at the same moment as {photo.path.name}: that shot saved again"
+                        " (an edit or an export), not a second shot"
+                    )
+    return [one for one in shots if one.path not in copies], copies
 
 
 def _runs(shots: list[Shot]) -> list[list[Shot]]:
