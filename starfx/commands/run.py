@@ -213,7 +213,7 @@ def refuse_overwriting_inputs(pairs: list[Pair], out_dir: Path, inputs: Iterable
     folders neither takes a result for a photo nor passes over the photos below (a folder
     holding a ``run.json`` is no input)."""
     named = [folder.resolve() for folder in map(Path, inputs) if folder.is_dir()]
-    searched = [out_dir] if any(out_dir.is_relative_to(root) for root in named) else []
+    searched = any(out_dir.is_relative_to(root) for root in named)  # the next run searches it
     for pair in pairs:
         for image in (pair.base, pair.match):
             # Where the name is and where a link leads: a linked input still lies in its folder.
