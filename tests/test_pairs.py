@@ -495,6 +495,7 @@ def test_a_camera_card_is_searched_at_every_depth_and_its_folders_of_two_kept_ap
         },
     )
     _photos(card / ".Trashes" / "501", ["deleted.jpg"])
+    _photos(card / "$RECYCLE.BIN" / "S-1-5-21", ["$R1X2Y3.JPG"])
     _photos(card / "ab" / "previews" / "IMG_0001", ["original.png", "difference.png"])
     (card / "ab" / "compare.json").write_text("{}")  # a comparison written into the card
     (dcim / "101CANON" / "back").symlink_to(card, target_is_directory=True)

@@ -351,12 +351,12 @@ def _listing(folder: Path, unreadable: list[str]) -> list[Path]:
 
 def _input_folder(path: Path, unreadable: list[str]) -> bool:
     """A subfolder that may hold a pair: not one that starfx wrote (its run summary or its
-    comparison marks it), nor the shoot's overrides, nor a hidden one (a disk's ``.Trashes``,
-    an app's thumbnails)."""
+    comparison marks it), nor the shoot's overrides, nor a hidden or system one (a disk's
+    ``.Trashes`` or ``$RECYCLE.BIN``, an app's thumbnails)."""
     try:
         return (
             path.is_dir()
-            and not path.name.startswith(".")
+            and not path.name.startswith((".", "$"))
             and path.name != OVERRIDES_FOLDER
             and not any((path / marker).is_file() for marker in (RUN_SUMMARY, COMPARISON))
         )
