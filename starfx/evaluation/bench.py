@@ -483,9 +483,10 @@ def measure(
 
     def record(name: str, size: tuple[int, int], figure: Callable[..., dict], *args) -> None:
         result = in_fresh_process(figure, *args)
-        results.setdefault((name, size), []).append(result)
+        runs = results.setdefault((name, size), [])
+        runs.append(result)
         print(
-            f"starfx bench: run {run + 1} of {repeat}: {name}, {size[0]}x{size[1]}:"
+            f"starfx bench: run {len(runs)} of {repeat}: {name}, {size[0]}x{size[1]}:"
             f" {result['seconds']:.3f} s",
             file=sys.stderr,
             flush=True,
