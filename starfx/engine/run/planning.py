@@ -141,7 +141,7 @@ def plan_pair(
         # the run that decodes it says so instead of caching the other picture under the key.
         stamps = {side: file_stamp(getattr(pair, side)) for side in ("base", "match")}
         if pair.lone:  # one file, hashed once; no match
-            base_key, match_key = remembered_file_key(cache.root, pair.base), NO_MATCH_KEY
+            base_key = remembered_file_key(cache.root, pair.base)
         else:
             with ThreadPoolExecutor(2) as threads:  # hashing releases the GIL
                 base_key, match_key = threads.map(
@@ -152,7 +152,7 @@ def plan_pair(
         return PairPlan(pair, pipeline, {}, {}, error=reason)
     sources = {
         "base": source_key(pair.base, base_key, pipeline.decode),
-        "match": match_key if pair.lone else source_key(pair.match, match_key, pipeline.decode),
+        "match": NO_MATCH_KEY if pair.lone else source_key(pair.match, match_key, pipeline.decode),
     }
     try:  # the file params (textures) stamped before node_keys hashes them, as the images are
         file_stamps = {

@@ -51,6 +51,11 @@ class Shot:
     size: tuple[int, int]
     orientation: int
 
+    @property
+    def kind(self) -> tuple[str, tuple[int, int], int]:
+        """Camera, size and orientation: a pair's two shots share them."""
+        return self.camera, self.size, self.orientation
+
 
 @dataclass(frozen=True)
 class Paired:
@@ -156,7 +161,7 @@ def _one_shot_each_moment(shots: list[Shot]) -> tuple[list[Shot], dict[Path, str
     named otherwise (a burst's frames where the camera writes no sub-seconds) stay."""
     moments: dict[tuple, list[Shot]] = {}
     for one in shots:
-        moments.setdefault((one.camera, one.size, one.orientation, one.seconds), []).append(one)
+        moments.setdefault((one.kind, one.seconds), []).append(one)
     copies = {}
     for same in moments.values():
         stems = [one.path.stem.casefold() for one in same]
@@ -164,13 +169,12 @@ def _one_shot_each_moment(shots: list[Shot]) -> tuple[list[Shot], dict[Path, str
             (one for one in same if all(s.startswith(one.path.stem.casefold()) for s in stems)),
             None,
         )
-        if len(same) > 1 and photo is not None:
-            for one in same:
-                if one is not photo:
-                    copies[one.path] = (
-                        f"taken at the same moment as {photo.path.name}: that shot saved again"
-                        " (an edit or an export), not a second shot"
-                    )
+        for one in same:
+            if photo is not None and one is not photo:
+                copies[one.path] = (
+                    f"taken at the same moment as {photo.path.name}: that shot saved again"
+                    " (an edit or an export), not a second shot"
+                )
     return [one for one in shots if one.path not in copies], copies
 
 
@@ -181,7 +185,7 @@ def _runs(shots: list[Shot]) -> list[list[Shot]]:
     runs: list[list[Shot]] = []
     open_runs: dict[tuple, list[Shot]] = {}  # the latest run of each camera, size, orientation
     for current in shots:
-        kind = (current.camera, current.size, current.orientation)
+        kind = current.kind
         run = open_runs.get(kind)
         if run is not None and current.seconds - run[-1].seconds <= CAPTURE_GAP_S:
             run.append(current)

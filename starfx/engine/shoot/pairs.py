@@ -187,14 +187,11 @@ def _folder(
     unpaired.update(group_unpaired)
     sides = _side_folders(children)
     if sides is not None:
-        side_pairs, side_unpaired = _side_folder_pairs(*sides, unreadable, other_formats)
+        side_pairs, side_unpaired = _side_folder_pairs(
+            *sides, unreadable, in_folders, other_formats
+        )
         pairs += side_pairs
         unpaired.update(side_unpaired)
-        in_folders.update(image.absolute() for image in side_unpaired)
-        in_folders.update(
-            side.absolute() for pair in side_pairs for side in (pair.base, pair.match)
-        )
-        in_folders.update(image.absolute() for image in other_formats)
     for sub in children:
         if sides is not None and sub in sides or not _input_folder(sub, unreadable):
             continue
@@ -215,7 +212,11 @@ def _side_folders(children: list[Path]) -> tuple[Path, Path] | None:
 
 
 def _side_folder_pairs(
-    base_folder: Path, match_folder: Path, unreadable: list[str], other_formats: dict[Path, str]
+    base_folder: Path,
+    match_folder: Path,
+    unreadable: list[str],
+    in_folders: set[Path],
+    other_formats: dict[Path, str],
 ) -> tuple[list[Pair], dict[Path, str]]:
     """``BASE/NAME.ext`` with ``MATCH/NAME.ext`` (any image suffix each), named NAME."""
     reason = f"folders {base_folder.name}/ and {match_folder.name}/"
@@ -223,6 +224,7 @@ def _side_folder_pairs(
     for folder in (base_folder, match_folder):
         found[folder] = {}
         images = list(filter(is_image, _listing(folder, unreadable)))
+        in_folders.update(image.absolute() for image in images)
         for image in _one_format_each(images, other_formats):
             found[folder].setdefault(image.stem, []).append(image)
     pairs, unpaired = [], {}
